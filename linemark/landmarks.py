@@ -1,0 +1,41 @@
+"""The four line-landmark types of the paper (§3.1) and the BEV segmentation classes.
+
+The landmark type and the mask class share ids for the three painted lines so that a mask pixel's
+class id is also the landmark type of the line it belongs to. The stationary-vehicle boundary line
+is virtual: it has a landmark type but no mask class (it is derived from vehicle boxes).
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+
+class MaskClass(IntEnum):
+    """Pixel classes of the BEV segmentation mask (paper §3.2.3: background + three painted lines)."""
+
+    BACKGROUND = 0
+    PARKING = 1
+    LANE = 2
+    MEDIAN = 3
+
+
+class LandmarkType(IntEnum):
+    """Line-landmark types (paper §3.1). Ids 1..3 equal the matching :class:`MaskClass`."""
+
+    PARKING = 1
+    LANE = 2
+    MEDIAN = 3
+    VEHICLE_BOUNDARY = 4
+
+    @property
+    def mask_class(self) -> MaskClass | None:
+        """The segmentation class of this landmark, or ``None`` for the virtual boundary line."""
+        return MaskClass(int(self)) if self != LandmarkType.VEHICLE_BOUNDARY else None
+
+    @property
+    def slug(self) -> str:
+        return self.name.lower()
+
+
+NUM_MASK_CLASSES = len(MaskClass)
+PAINTED_TYPES = (LandmarkType.PARKING, LandmarkType.LANE, LandmarkType.MEDIAN)
