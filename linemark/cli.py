@@ -16,6 +16,9 @@ from linemark.errors import LineMarkError
 COMMANDS: dict[str, str] = {
     "rig": "linemark.commands.rig",
     "stitch": "linemark.commands.stitch",
+    "profile": "linemark.commands.profile",
+    "train": "linemark.commands.train",
+    "export": "linemark.commands.export",
 }
 
 

@@ -28,3 +28,7 @@ class ModelError(LineMarkError):
 
 class ConfigError(LineMarkError):
     """A configuration value (preset, size, parameter) is invalid."""
+
+
+class ExecutorError(LineMarkError):
+    """A batch executor cannot start or reach its cluster (e.g. an unreachable ``--ray-address``)."""

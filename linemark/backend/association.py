@@ -1,0 +1,37 @@
+"""Detection-to-track association (beyond the paper, which assumes one instance per landmark type).
+
+Cost = the inconsistency sigma (paper eq. 4) between a detection and a track's prediction, only
+between a detection and a track of the same landmark type; pairs above the gate are forbidden.
+The assignment minimises the summed cost (Hungarian algorithm, ``scipy.optimize.linear_sum_assignment``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+_FORBIDDEN = 1e12
+
+
+@dataclass(frozen=True)
+class Assignment:
+    """``pairs`` (K, 2) int (track index, detection index); unmatched tracks and detections (sorted)."""
+
+    pairs: np.ndarray
+    unmatched_tracks: np.ndarray
+    unmatched_detections: np.ndarray
+
+
+def assign(cost: np.ndarray, gate: float) -> Assignment:
+    """Optimal one-to-one assignment on ``cost`` (T, D) with entries > ``gate`` (or NaN) forbidden."""
+    cost = np.atleast_2d(np.asarray(cost, np.float64))
+    n_t, n_d = cost.shape
+    if n_t == 0 or n_d == 0:
+        return Assignment(np.zeros((0, 2), np.int64), np.arange(n_t), np.arange(n_d))
+    c = np.where(np.isfinite(cost) & (cost <= gate), cost, _FORBIDDEN)
+    rows, cols = linear_sum_assignment(c)
+    ok = c[rows, cols] < _FORBIDDEN
+    pairs = np.stack([rows[ok], cols[ok]], axis=1).astype(np.int64)
+    return Assignment(pairs, np.setdiff1d(np.arange(n_t), pairs[:, 0]), np.setdiff1d(np.arange(n_d), pairs[:, 1]))

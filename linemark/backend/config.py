@@ -1,0 +1,51 @@
+"""Typed configuration of the filtering backend (paper §3.3), with documented defaults.
+
+Units: the line state lives in BEV pixels of the pipeline's :class:`~linemark.geometry.bev.BevSpec`
+(centre in px, intercept in px, slope in px/px), as in the paper, so the inconsistency
+``sigma = l1 * ||c - c~|| + l2 * |theta - theta~| + l3 * |beta - beta~|`` is in pixels
+(0.03 m each at the default BEV).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from linemark.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class BackendConfig:
+    """Parameters of :class:`linemark.backend.tracker.LineTracker`."""
+
+    lambda_center: float = 1.0          # l1 (paper: 1.0)
+    lambda_intercept: float = 1.0       # l2
+    lambda_slope: float = 1.0           # l3
+    sigma_threshold: float = 8.0        # px: a matched detection with a larger sigma is rejected
+    gate_sigma: float = 30.0            # px: pairs above this are never associated (-> new track)
+    meas_std_center_px: float = 4.0     # measurement noise (std) of the centre (across the line)
+    meas_std_intercept_px: float = 2.0
+    meas_std_slope: float = 0.02
+    proc_std_center_px: float = 0.7     # process noise (std) per reference frame interval
+    proc_std_intercept_px: float = 0.35
+    proc_std_slope: float = 0.004
+    reference_dt_s: float = 0.1         # process noise is given per this interval and scaled by dt
+    no_odometry_noise_scale: float = 25.0   # process variance multiplier when a frame has no pose
+    max_gap_s: float = 1.0              # a larger time gap (missing frames) resets the backend
+    confirm_hits: int = 2               # updates before a track is confirmed and published
+    max_misses: int = 8                 # frames without an accepted update before a track dies
+    publish_coast_frames: int = 3       # confirmed tracks are published this many frames coasting
+
+    def __post_init__(self) -> None:
+        for name in ("lambda_center", "lambda_intercept", "lambda_slope"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"backend config: field '{name}' must be >= 0, got {getattr(self, name)}")
+        for name in ("sigma_threshold", "gate_sigma", "meas_std_center_px", "meas_std_intercept_px",
+                     "meas_std_slope", "proc_std_center_px", "proc_std_intercept_px", "proc_std_slope",
+                     "reference_dt_s", "max_gap_s", "no_odometry_noise_scale"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"backend config: field '{name}' must be > 0, got {getattr(self, name)}")
+        if self.gate_sigma < self.sigma_threshold:
+            raise ConfigError(f"backend config: field 'gate_sigma' ({self.gate_sigma}) must be >= 'sigma_threshold' "
+                              f"({self.sigma_threshold})")
+        if self.confirm_hits < 1 or self.max_misses < 0 or self.publish_coast_frames < 0:
+            raise ConfigError("backend config: fields 'confirm_hits' >= 1, 'max_misses' >= 0, 'publish_coast_frames' >= 0")

@@ -1,0 +1,108 @@
+"""The line state of the temporal-consistency filter (paper §3.3.2) and its pure functions.
+
+State (4,) in *centred line coordinates* of the BEV, pixels: ``x = [c_p, c_q, theta, beta]``:
+the centre point c = (c_p, c_q), the intercept theta and the slope beta of the line
+``q = beta * p + theta``. Which BEV axis is p depends on the track's ``axis``:
+
+* ``axis = "v"`` (lines within 45 deg of the heading, the paper's form): p = v - ego_v, q = u - ego_u,
+  i.e. ``u = beta * (v - ego_v) + (theta + ego_u)`` = the :class:`~linemark.structures.LineDetections`
+  slope and intercept;
+* ``axis = "u"`` (lines closer to perpendicular): p = u - ego_u, q = v - ego_v.
+
+Prediction from odometry: with ``T_curr_prev`` (ego motion, yaw psi, translation t), centred BEV
+points move by ``(p', q') = R(psi_e) (p, q) - tau`` (psi_e = psi, tau = (t_x, t_y)/m for axis v;
+psi_e = -psi, tau = (t_y, t_x)/m for axis u); the slope by ``beta' = tan(atan(beta) + psi_e)``.
+:func:`predict_state` returns the new state and its Jacobian F (EKF-style prediction; the update is
+linear, H = I, done by filterpy). A track whose slope passes |beta| > 1 switches axis (:func:`switch_axis`).
+
+Inconsistency (paper eq. 4): ``sigma = l1 ||c - c~|| + l2 |theta - theta~| + l3 |beta - beta~|`` with
+``c~`` the point of the predicted line nearest the measured centre: the visible extent slides along a
+line as the car moves, so only the across-line offset of the centre is a property of the landmark.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from linemark.geometry.bev import BevSpec
+
+AXES = ("v", "u")
+
+
+def choose_axis(heading_rad: float) -> str:
+    """'v' for lines within 45 deg of the ego x axis, else 'u'."""
+    return "v" if abs(heading_rad) <= np.pi / 4 else "u"
+
+
+def measurement(center_m: np.ndarray, heading_rad: float, axis: str, spec: BevSpec) -> np.ndarray:
+    """A detection (centre (2,) ego m, heading rad) -> state-space measurement z (4,) for ``axis``."""
+    cu, cv = spec.ego_to_bev_px(np.asarray(center_m, np.float64)[None])[0]
+    du, dv = -np.sin(heading_rad), -np.cos(heading_rad)     # BEV direction of the heading
+    if axis == "v":
+        p, q, dp, dq = cv - spec.ego_v, cu - spec.ego_u, dv, du
+    else:
+        p, q, dp, dq = cu - spec.ego_u, cv - spec.ego_v, du, dv
+    beta = dq / dp if abs(dp) > 1e-12 else np.sign(dq) * 1e12
+    return np.array([p, q, q - beta * p, beta])
+
+
+def motion_2d(T_curr_prev: np.ndarray) -> tuple[float, np.ndarray]:
+    """(4, 4) ego motion -> (yaw psi, translation t (2,) m) of its ground-plane part."""
+    return float(np.arctan2(T_curr_prev[1, 0], T_curr_prev[0, 0])), np.asarray(T_curr_prev[:2, 3], np.float64)
+
+
+def predict_state(x: np.ndarray, psi: float, t_m: np.ndarray, axis: str, m_per_px: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Move the line state by the ego motion (points p_curr = R(psi) p_prev + t) -> (x' (4,), F (4, 4))."""
+    if axis == "v":
+        pe, tau = psi, np.array([t_m[0], t_m[1]]) / m_per_px
+    else:
+        pe, tau = -psi, np.array([t_m[1], t_m[0]]) / m_per_px
+    # centred BEV coordinates are -ego/m, so the translation enters with a minus sign
+    c, s = np.cos(pe), np.sin(pe)
+    cp, cq, theta, beta = x
+    denom = c - s * beta
+    if abs(denom) < 1e-9:
+        denom = 1e-9
+    beta2 = (s + c * beta) / denom
+    p0, q0 = -s * theta - tau[0], c * theta - tau[1]
+    theta2 = q0 - beta2 * p0
+    dbeta = (1 + beta2 * beta2) / (1 + beta * beta)
+    x2 = np.array([c * cp - s * cq - tau[0], s * cp + c * cq - tau[1], theta2, beta2])
+    F = np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, c + beta2 * s, -p0 * dbeta], [0.0, 0.0, 0.0, dbeta]])
+    return x2, F
+
+
+def switch_axis(x: np.ndarray, P: np.ndarray, axis: str) -> tuple[np.ndarray, np.ndarray, str]:
+    """Re-express the state in the other axis (p <-> q): q = b p + th  <=>  p = q / b - th / b."""
+    cp, cq, th, b = x
+    x2 = np.array([cq, cp, -th / b, 1.0 / b])
+    J = np.array([[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, -1 / b, th / b**2], [0, 0, 0, -1 / b**2]], np.float64)
+    return x2, J @ P @ J.T, ("u" if axis == "v" else "v")
+
+
+def anchor_center(z: np.ndarray, x_pred: np.ndarray) -> np.ndarray:
+    """The point of the predicted line (theta~, beta~) nearest the measured centre (z[0], z[1])."""
+    th, b = x_pred[2], x_pred[3]
+    d = np.array([1.0, b]) / np.hypot(1.0, b)
+    rel = np.array([z[0], z[1] - th])
+    return np.array([0.0, th]) + (rel @ d) * d
+
+
+def inconsistency(z: np.ndarray, x_pred: np.ndarray, lambdas: tuple[float, float, float]) -> float:
+    """sigma (px) of measurement ``z`` against the predicted state ``x_pred`` (paper eq. 4)."""
+    c_tilde = anchor_center(z, x_pred)
+    return float(lambdas[0] * np.hypot(z[0] - c_tilde[0], z[1] - c_tilde[1])
+                 + lambdas[1] * abs(z[2] - x_pred[2]) + lambdas[2] * abs(z[3] - x_pred[3]))
+
+
+def state_to_line(x: np.ndarray, axis: str, spec: BevSpec) -> tuple[np.ndarray, np.ndarray]:
+    """State -> (point (2,) BEV px (u, v): the centre's foot on the line, unit BEV direction (2,))."""
+    foot = anchor_center(x, x)
+    if axis == "v":
+        point = np.array([foot[1] + spec.ego_u, foot[0] + spec.ego_v])
+        d = np.array([-x[3], -1.0])
+    else:
+        point = np.array([foot[0] + spec.ego_u, foot[1] + spec.ego_v])
+        d = np.array([1.0, x[3]])
+    return point, d / np.linalg.norm(d)

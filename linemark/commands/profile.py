@@ -1,0 +1,132 @@
+"""``linemark profile``: where the time goes on this machine, and what it would cost on a Snapdragon 820A.
+
+Measured: the pipeline is run over N frames of a sequence (the demo sequence by default) and every stage
+is reported with median / p95 / max and the peak memory. Simulated (``--sim 820a``): each configuration's
+ONNX graph is counted node by node and put through a roofline of the chosen 820A unit; the CPU stages are
+the measured host medians scaled to a Kryo core. The simulated numbers are a model, not a measurement.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from linemark.errors import ConfigError, LineMarkError
+
+DEFAULT_CONFIGS = "paper,small,nano"
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(
+        "profile", help="per-stage timing on this machine and a simulated Snapdragon 820A timing",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="examples:\n"
+               "  linemark profile --frames 50 --json profile.json\n"
+               "  linemark profile --sim 820a --unit gpu-fp16 --json profile.json\n"
+               "  linemark profile --no-measure --sim 820a --configs paper,small,nano\n"
+               "  linemark profile --no-measure --sim 820a --configs my_net.onnx --set dram_efficiency=0.5\n"
+               "  linemark profile --constants")
+    p.add_argument("--model", default="small", metavar="NAME|PATH",
+                   help="network for the measured run: a registry name (paper, small, nano) or an .onnx file "
+                        "(default: small, the shipped model)")
+    p.add_argument("--frames", type=int, default=30, metavar="N", help="frames to time (default 30, after 1 warm-up)")
+    p.add_argument("--sequence", type=Path, default=None, metavar="DIR",
+                   help="sequence folder to run on (default: the demo sequence)")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE",
+                   help="write the profile as JSON (read by the studio's profiler panel; schema in docs/profiler.md)")
+    p.add_argument("--no-measure", action="store_true", help="skip the measured run (simulation only)")
+    p.add_argument("--sim", default=None, metavar="PLATFORM", help="also simulate on PLATFORM (820a)")
+    p.add_argument("--unit", default="gpu-fp16", choices=("gpu-fp32", "gpu-fp16", "dsp-int8"),
+                   help="820A unit that runs the network in the simulation (default gpu-fp16)")
+    p.add_argument("--configs", default=DEFAULT_CONFIGS, metavar="LIST",
+                   help=f"comma-separated configs or .onnx files to simulate side by side (default {DEFAULT_CONFIGS})")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override a platform constant (repeatable), e.g. --set gpu_dense_efficiency=0.3")
+    p.add_argument("--input-shape", action="append", default=[], metavar="NAME=DxDxDxD",
+                   help="fix a dynamic graph input for counting, e.g. --input-shape fisheye=4x3x960x1280")
+    p.add_argument("--block-depth", type=int, default=1, metavar="N",
+                   help="module-path depth of the per-block table (1 = sv_encoder, bev_encoder, ...)")
+    p.add_argument("--constants", action="store_true", help="print the platform constants table and exit")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    return p
+
+
+def _parse_shapes(items: list[str]) -> dict[str, tuple[int, ...]]:
+    out = {}
+    for item in items:
+        name, sep, dims = item.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            out[name] = tuple(int(d) for d in dims.lower().split("x"))
+        except ValueError:
+            raise ConfigError(f"--input-shape {item!r}: expected NAME=DxDxD with integer dims") from None
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from linemark.fileio import atomic_write_text
+    from linemark.profile import report
+    from linemark.profile.platforms import get_platform, parse_overrides
+
+    platform = get_platform(args.sim or "820a").with_overrides(parse_overrides(args.overrides))
+    if args.constants:
+        print(platform.markdown())
+        return 0
+    if args.frames < 1:
+        raise ConfigError(f"--frames {args.frames}: must be >= 1")
+    measured = None
+    if not args.no_measure:
+        from linemark.profile.run import measure_pipeline
+
+        measured = measure_pipeline(args.model, frames=args.frames, sequence=args.sequence,
+                                    progress=not args.quiet)
+        print(report.measured_table(measured))
+    simulated = None
+    if args.sim:
+        simulated = _simulate(args, platform, measured)
+    if measured is None and simulated is None:
+        raise ConfigError("nothing to do: --no-measure without --sim")
+    if args.json:
+        atomic_write_text(args.json, report.dumps(report.profile_json(measured, simulated)))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _simulate(args: argparse.Namespace, platform, measured) -> dict:
+    from linemark.profile import report
+    from linemark.profile.graphs import resolve_graph
+    from linemark.profile.opcount import count_model
+    from linemark.profile.simulate import CPU_STAGES, simulate_pipeline
+
+    cpu_ms = None
+    if measured is not None:
+        cpu_ms = {s: measured.median_ms(s) for s in CPU_STAGES if measured.median_ms(s) is not None}
+    shapes = _parse_shapes(args.input_shape)
+    sims, counts = {}, {}
+    for name in [c.strip() for c in args.configs.split(",") if c.strip()]:
+        src = resolve_graph(name, progress=not args.quiet)
+        gc = count_model(src.path, input_shapes={k: v for k, v in shapes.items()} or None)
+        for issue in gc.issues:
+            print(f"warning: {issue}", file=sys.stderr)
+        fish, bev = src.fisheye_size, src.bev_size
+        if fish is None or bev is None:
+            if shapes:  # sizes from the user's fixed shapes
+                dims = list(shapes.values())
+                fish = fish or (dims[0][3], dims[0][2])
+                bev = bev or ((dims[1][2], dims[1][3]) if len(dims) > 1 else (600, 480))
+            else:
+                raise LineMarkError(f"{src.path}: graph inputs: cannot find a fixed-size [4,3,H,W] fisheye and "
+                                    "[1,3,H,W] BEV input; pass --input-shape")
+        sims[src.name] = simulate_pipeline(gc, platform, args.unit, config=src.name, fisheye_size=fish,
+                                           bev_size=bev, measured_cpu_ms=cpu_ms, block_depth=args.block_depth)
+        counts[src.name] = gc
+    print()
+    print(report.sim_table(sims, platform))
+    for sim in sims.values():
+        print()
+        print(report.blocks_table(sim))
+        for note in sim.notes:
+            print(f"  * {note}")
+    return report.simulated_json(sims, counts, platform)

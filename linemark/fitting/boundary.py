@@ -1,0 +1,91 @@
+"""The stationary-vehicle boundary line (paper §3.2.3 and §3.3.1 multi-view consistency).
+
+1. key point of every (parked, confident) vehicle box: the mid-point of its bottom edge, whose ego
+   coordinates are (x, y, 0) — placed on the ground with the fisheye IPM
+   (:func:`linemark.geometry.ipm.pixel_to_ground`);
+2. multi-view association: two key points from *different* cameras are the same car when they are
+   within ``boundary_assoc_m`` (25 cm, paper §3.3.1); associated points are averaged;
+3. per side (left y > 0, right y < 0): the cars closest to the ego laterally (within
+   ``boundary_lateral_tol_m`` of the nearest one);
+4. the boundary is the line through them parallel to the ego heading (heading 0, lateral = the median
+   y of those cars), visible from the first to the last of them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from linemark.fitting.config import FittingConfig
+from linemark.fitting.lines import FittedLine
+from linemark.geometry.bev import BevSpec
+from linemark.geometry.ipm import pixel_to_ground
+from linemark.geometry.rig import CAMERA_ORDER, Rig
+from linemark.landmarks import LandmarkType
+from linemark.structures import VehicleBoxes
+
+
+def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Ground key points of the usable boxes -> ((M, 2) ego x, y metres, (M,) camera index)."""
+    ok = vehicles.scores >= cfg.boundary_min_score
+    if cfg.boundary_parked_only:
+        ok &= vehicles.parked
+    v = vehicles[ok]
+    pts, cams = [], []
+    for ci, cam in enumerate(CAMERA_ORDER):
+        sel = v.camera == ci
+        if not np.any(sel):
+            continue
+        b = v.boxes_xyxy[sel].astype(np.float64)
+        px = np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1)
+        g = pixel_to_ground(rig[cam], px)[:, :2]
+        good = np.all(np.isfinite(g), axis=1)
+        pts.append(g[good])
+        cams.append(np.full(int(good.sum()), ci, np.int8))
+    if not pts:
+        return np.zeros((0, 2)), np.zeros(0, np.int8)
+    return np.concatenate(pts), np.concatenate(cams)
+
+
+def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -> np.ndarray:
+    """Merge key points of different cameras closer than ``radius_m`` (union-find) -> (K, 2) cars."""
+    n = len(points_m)
+    parent = np.arange(n)
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    if n > 1:
+        d = np.linalg.norm(points_m[:, None] - points_m[None], axis=2)
+        ii, jj = np.nonzero((d < radius_m) & (camera[:, None] != camera[None]))
+        for i, j in zip(ii, jj):
+            if i < j:
+                parent[find(i)] = find(j)
+    roots = np.array([find(i) for i in range(n)], np.int64)
+    return np.array([points_m[roots == r].mean(axis=0) for r in np.unique(roots)]).reshape(-1, 2)
+
+
+def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingConfig) -> list[FittedLine]:
+    """Left and right stationary-vehicle boundary lines (0, 1 or 2 lines), in BEV px at ``spec``."""
+    pts, cams = vehicle_keypoints(vehicles, rig, cfg)
+    if len(pts) == 0:
+        return []
+    cars = associate_views(pts, cams, cfg.boundary_assoc_m)
+    near = (np.abs(cars[:, 1]) <= cfg.boundary_max_lateral_m) & (np.abs(cars[:, 0]) <= cfg.boundary_max_longitudinal_m)
+    half_width = rig.footprint.width_m / 2
+    near &= np.abs(cars[:, 1]) > half_width   # a key point inside the ego's own lane width is no boundary
+    lines = []
+    for side in (1.0, -1.0):
+        c = cars[near & (np.sign(cars[:, 1]) == side)]
+        if len(c) == 0:
+            continue
+        lat = np.abs(c[:, 1])
+        sel = c[lat <= lat.min() + cfg.boundary_lateral_tol_m]
+        y = float(np.median(sel[:, 1]))
+        x0, x1 = float(sel[:, 0].min()), float(sel[:, 0].max())
+        p = spec.ego_to_bev_px(np.array([[(x0 + x1) / 2, y]]))[0]
+        half = (x1 - x0) / 2 / spec.m_per_px
+        lines.append(FittedLine(LandmarkType.VEHICLE_BOUNDARY, p, np.array([0.0, -1.0]), -half, half, len(sel)))
+    return lines

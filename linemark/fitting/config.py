@@ -1,0 +1,57 @@
+"""Typed configuration of the line-fitting stage (paper §3.2.3), with documented defaults.
+
+All lengths in BEV pixels are at the :class:`~linemark.geometry.bev.BevSpec` the masks come in;
+lengths in metres are converted with ``BevSpec.m_per_px`` so the defaults hold at any resolution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from linemark.errors import ConfigError
+
+FIT_METHODS = ("oriented", "paper")
+
+
+@dataclass(frozen=True)
+class FittingConfig:
+    """Parameters of :func:`linemark.fitting.fit_frame`.
+
+    ``method``: ``"paper"`` = Algorithm 1 exactly (horizontal scan lines over the whole class mask,
+    one pass); ``"oriented"`` = Algorithm 1 run per orientation group of connected components, on the
+    mask rotated so that the group runs vertically, repeated on the pixels no fitted line explains
+    (so lines perpendicular to the heading, paper Fig. 12a, and lines of different scan-line counts work).
+    """
+
+    method: str = "oriented"
+    scan_interval_px: int = 4          # rows between two scan lines (Algorithm 1 step 1)
+    min_scan_rows: int = 3             # fewer kept scan lines than this -> no line (step 3)
+    min_run_px: int = 1                # runs shorter than this are not intersections (1 = the paper)
+    min_line_length_m: float = 1.0     # fitted lines with a shorter visible extent are dropped
+    extent_tolerance_px: float = 4.0   # mask runs this close to a fitted line give its visible extent
+    max_passes: int = 3                # "oriented": Algorithm 1 repeats on unexplained pixels
+    min_component_px: int = 25         # "oriented": smaller connected components are ignored
+    orientation_cluster_deg: float = 20.0  # "oriented": components this close in angle scan together
+    rotate_above_deg: float = 20.0     # "oriented": groups closer than this to vertical are not rotated
+    steep_run_px: int = 16             # "oriented": no run longer than this -> all lines steep, no rotation
+    parking_min_run_m: float = 1.2     # longitudinal traversal: runs shorter than this (dividers) go
+    parking_group_gap_px: int = 3      # columns of kept runs closer than this belong to one line
+    boundary_assoc_m: float = 0.25     # multi-view association of vehicle key points (paper §3.3.1)
+    boundary_lateral_tol_m: float = 0.6    # cars this much farther out than the nearest still count
+    boundary_max_lateral_m: float = 8.0    # key points farther out to the side are ignored
+    boundary_max_longitudinal_m: float = 9.0
+    boundary_min_score: float = 0.5    # vehicle boxes below this score are not key points
+    boundary_parked_only: bool = True  # only boxes flagged parked (stationary) give key points
+
+    def __post_init__(self) -> None:
+        if self.method not in FIT_METHODS:
+            raise ConfigError(f"fitting config: field 'method' is {self.method!r}, expected one of {FIT_METHODS}")
+        if self.scan_interval_px < 1:
+            raise ConfigError(f"fitting config: field 'scan_interval_px' must be >= 1, got {self.scan_interval_px}")
+        if self.min_scan_rows < 2:
+            raise ConfigError(f"fitting config: field 'min_scan_rows' must be >= 2, got {self.min_scan_rows}")
+        if self.max_passes < 1:
+            raise ConfigError(f"fitting config: field 'max_passes' must be >= 1, got {self.max_passes}")
+        for name in ("min_line_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"fitting config: field '{name}' must be > 0, got {getattr(self, name)}")

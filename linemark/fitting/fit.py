@@ -1,0 +1,63 @@
+"""One frame's line fitting: BEV masks + vehicle boxes -> raw :class:`~linemark.structures.LineDetections`.
+
+Order (paper §3.2.3): lane and median lines first (their rotation angle gives the aisle direction),
+then the longitudinal parking lines at that angle, then the stationary-vehicle boundary lines.
+Lines shorter than ``min_line_length_m`` are dropped. Non-finite input never crashes: an empty or
+all-background mask gives no lines.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from linemark.fitting.boundary import fit_boundary
+from linemark.fitting.config import FittingConfig
+from linemark.fitting.lines import FittedLine, to_detections
+from linemark.fitting.oriented import fit_oriented
+from linemark.fitting.parking import fit_parking
+from linemark.fitting.scanline import fit_scanlines
+from linemark.geometry.bev import BevSpec
+from linemark.geometry.rig import Rig
+from linemark.landmarks import LandmarkType, MaskClass
+from linemark.structures import BevMasks, LineDetections, VehicleBoxes
+
+
+def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float) -> list[FittedLine]:
+    """Lane, median and longitudinal parking lines of a (H, W) class-id mask."""
+    out: list[FittedLine] = []
+    for t in (LandmarkType.LANE, LandmarkType.MEDIAN):
+        m = labels == int(t.mask_class)
+        if not m.any():
+            continue
+        out.extend(fit_oriented(m, t, cfg) if cfg.method == "oriented" else fit_scanlines(m, t, cfg).lines)
+    out = [ln for ln in out if ln.length_px * m_per_px >= cfg.min_line_length_m]
+    heading = aisle_heading(out)
+    park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
+    out.extend(ln for ln in park if ln.length_px * m_per_px >= cfg.min_line_length_m)
+    return out
+
+
+def aisle_heading(lines: list[FittedLine]) -> float:
+    """Length-weighted mean ego heading (rad) of the lane/median lines; 0 (the ego heading) if none."""
+    if not lines:
+        return 0.0
+    w = np.array([ln.length_px for ln in lines])
+    # ego heading of BEV direction (du, dv): atan2(-du, -dv); doubled angles make it sign-free
+    h = np.array([np.arctan2(-ln.direction_px[0], -ln.direction_px[1]) for ln in lines])
+    z = np.sum(w * np.exp(2j * h))
+    return float(np.angle(z) / 2) if abs(z) > 0 else 0.0
+
+
+def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: BevSpec,
+              cfg: FittingConfig = FittingConfig()) -> LineDetections:
+    """All line landmarks of one frame. ``masks`` at ``spec``; ``vehicles`` in the rig's fisheye pixels
+    (``rig`` None skips the vehicle boundary line)."""
+    labels = masks.labels
+    if labels.shape != spec.shape:
+        raise ValueError(f"masks {labels.shape} do not match the BEV spec {spec.shape}")
+    lines = fit_painted(labels, cfg, spec.m_per_px)
+    if rig is not None and len(vehicles):
+        boxes_ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
+        lines.extend(fit_boundary(vehicles[boxes_ok], rig, spec, cfg))
+    lines = [ln for ln in lines if np.all(np.isfinite(ln.point_px)) and np.all(np.isfinite(ln.direction_px))]
+    return to_detections(lines, spec)

@@ -1,0 +1,153 @@
+"""Orientation-robust variant of Algorithm 1 (beyond the paper, which fails on lines perpendicular to
+the heading, Fig. 12a: horizontal scan lines run *along* such lines).
+
+1. split the class mask into connected components; each elongated component votes for its axis
+   angle (second moments), weighted by its area;
+2. group components whose angles agree within ``orientation_cluster_deg`` (dashes of one line, parallel
+   lines); round blobs join the nearest group;
+3. per group, rotate the mask about its centre so the group's direction is vertical (skipped when it is
+   already within ``rotate_above_deg`` of vertical, which is then exactly Algorithm 1 on that group);
+   (fast path: when no scan-line run is longer than ``steep_run_px``, no group needs rotating and
+   Algorithm 1 runs on the whole mask);
+4. run Algorithm 1 (:func:`~linemark.fitting.scanline.fit_scanlines`); remove the pixels the fitted
+   lines explain and run it again on the rest (up to ``max_passes``), so lines whose scan lines have a
+   different intersection count than the majority are found too;
+5. rotate the fitted lines back.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from linemark.fitting.config import FittingConfig
+from linemark.fitting.lines import FittedLine
+from linemark.fitting.scanline import ScanRuns, fit_scanlines, scan_runs
+from linemark.landmarks import LandmarkType
+
+_ELONGATION = 3.0   # eigenvalue ratio above which a component has a meaningful axis
+
+
+def component_axes(mask: np.ndarray, min_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Connected components of ``mask`` (H, W) bool -> (labels (H, W) int32, ids (K,), axis angle (K,)
+    in [0, pi) of the direction in (u, v) measured from +u, elongation (K,), area (K,))."""
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    ids = np.nonzero(stats[:, cv2.CC_STAT_AREA] >= max(min_px, 1))[0]
+    ids = ids[ids > 0]
+    angle, elong = np.zeros(len(ids)), np.zeros(len(ids))
+    for k, i in enumerate(ids):
+        x, y, w, h = stats[i, :4]
+        mo = cv2.moments((labels[y:y + h, x:x + w] == i).view(np.uint8), binaryImage=True)
+        cuu, cvv, cuv = mo["mu20"], mo["mu02"], mo["mu11"]
+        angle[k] = np.mod(0.5 * np.arctan2(2 * cuv, cuu - cvv), np.pi)
+        tr, det = cuu + cvv, cuu * cvv - cuv * cuv
+        disc = np.sqrt(max(tr * tr / 4 - det, 0.0))
+        elong[k] = (tr / 2 + disc) / max(tr / 2 - disc, 0.25 * mo["m00"])
+    return labels, ids, angle, elong, stats[ids, cv2.CC_STAT_AREA].astype(np.float64)
+
+
+def group_by_angle(angle: np.ndarray, elong: np.ndarray, area: np.ndarray, tol_rad: float) -> list[tuple[np.ndarray, float]]:
+    """Greedy clustering of axis angles (mod pi) -> list of (member indices, group angle in [0, pi))."""
+    order = np.argsort(-area)
+    centres: list[complex] = []   # doubled-angle unit vectors weighted by area
+    members: list[list[int]] = []
+    blobs: list[int] = []
+    for i in order:
+        if elong[i] < _ELONGATION:
+            blobs.append(int(i))
+            continue
+        z = np.exp(2j * angle[i])
+        best, best_d = -1, tol_rad
+        for g, c in enumerate(centres):
+            d = abs(np.angle(z / (c / abs(c)))) / 2
+            if d <= best_d:
+                best, best_d = g, d
+        if best < 0:
+            centres.append(area[i] * z)
+            members.append([int(i)])
+        else:
+            centres[best] += area[i] * z
+            members[best].append(int(i))
+    if not members:
+        return [(np.array(blobs, np.int64), np.pi / 2)] if blobs else []
+    for i in blobs:   # round blobs (noise, crossings) join the group nearest in angle
+        z = np.exp(2j * angle[i])
+        g = int(np.argmin([abs(np.angle(z / (c / abs(c)))) for c in centres]))
+        members[g].append(i)
+    return [(np.array(m, np.int64), float(np.mod(np.angle(c) / 2, np.pi))) for m, c in zip(members, centres)]
+
+
+def rotation_to_vertical(axis_angle: float, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """Rotation (2, 2) and offset (2,) with ``p' = R p + o`` taking direction ``axis_angle`` to vertical,
+    into a square canvas (side, side) large enough to hold the whole rotated image."""
+    delta = np.pi / 2 - axis_angle
+    c, s = np.cos(delta), np.sin(delta)
+    R = np.array([[c, -s], [s, c]])
+    h, w = shape
+    side = int(np.ceil(np.hypot(h, w))) + 2
+    centre = np.array([(w - 1) / 2, (h - 1) / 2])
+    o = np.array([(side - 1) / 2, (side - 1) / 2]) - R @ centre
+    return R, o, (side, side)
+
+
+def _peel(mask: np.ndarray, landmark: LandmarkType, cfg: FittingConfig,
+          runs: ScanRuns | None = None) -> list[FittedLine]:
+    """Algorithm 1, repeated on the scan-line runs not explained by the lines found so far."""
+    if runs is None:
+        runs = scan_runs(mask, cfg.scan_interval_px, cfg.min_run_px)
+    out: list[FittedLine] = []
+    for _ in range(cfg.max_passes):
+        if len(runs.run_scan) < cfg.min_scan_rows:
+            break
+        fit = fit_scanlines(mask, landmark, cfg, runs=runs)
+        if not fit.lines:
+            break
+        out.extend(fit.lines)
+        pts = runs.centres_uv()
+        explained = np.zeros(len(pts), bool)
+        for ln in fit.lines:
+            rel = pts - ln.point_px
+            t = rel @ ln.direction_px
+            dist = np.abs(rel[:, 0] * ln.direction_px[1] - rel[:, 1] * ln.direction_px[0])
+            pad = cfg.scan_interval_px
+            explained |= (dist <= cfg.extent_tolerance_px) & (t >= ln.t0 - pad) & (t <= ln.t1 + pad)
+        if not explained.any():
+            break
+        keep = ~explained
+        runs = ScanRuns(runs.rows, runs.run_scan[keep], runs.start_u[keep], runs.end_u[keep])
+    return out
+
+
+def fit_oriented(mask: np.ndarray, landmark: LandmarkType, cfg: FittingConfig) -> list[FittedLine]:
+    """Orientation-robust Algorithm 1 on one class mask (H, W) bool -> fitted lines (BEV px).
+
+    Fast path: when no scan-line run is longer than ``steep_run_px`` every line crosses the scan lines
+    steeply, so no rotation is needed and the component analysis is skipped."""
+    runs = scan_runs(mask, cfg.scan_interval_px, cfg.min_run_px)
+    if not np.any(runs.end_u - runs.start_u + 1 > cfg.steep_run_px):
+        return _peel(mask, landmark, cfg, runs)
+    labels, ids, angle, elong, area = component_axes(mask, cfg.min_component_px)
+    n_components = int(labels.max())
+    if len(ids) == 0:
+        return []
+    out: list[FittedLine] = []
+    for members, group_angle in group_by_angle(angle, elong, area, np.deg2rad(cfg.orientation_cluster_deg)):
+        if len(members) == len(ids) == n_components:
+            sub = mask
+        else:
+            lut = np.zeros(n_components + 1, bool)
+            lut[ids[members]] = True
+            sub = lut[labels]
+        delta = np.pi / 2 - group_angle
+        delta = (delta + np.pi / 2) % np.pi - np.pi / 2
+        if abs(delta) < np.deg2rad(cfg.rotate_above_deg):
+            out.extend(_peel(sub, landmark, cfg))
+            continue
+        R, o, size = rotation_to_vertical(group_angle, mask.shape)
+        M = np.hstack([R, o[:, None]])
+        rot = cv2.warpAffine(sub.astype(np.uint8), M, size, flags=cv2.INTER_NEAREST) > 0
+        for ln in _peel(rot, landmark, cfg):
+            p = R.T @ (ln.point_px - o)
+            d = R.T @ ln.direction_px
+            out.append(FittedLine(landmark, p, d, ln.t0, ln.t1, ln.n_points, ln.score))
+    return out

@@ -1,0 +1,80 @@
+"""Which synthetic sequences a training run uses (torch-free): presets mixed, disjoint seeds per split.
+
+Seeds: training sequence k of preset p uses ``data_seed + 100 * p + k``; validation adds 50 (so the two
+never meet for k < 50); the held-out test sets of the model card use ``TEST_SEED_BASE + 100 * p + k``,
+far from any training seed.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from linemark.geometry.bev import BevSpec
+
+PRESET_NAMES = ("default", "night", "occluded", "perpendicular", "worn")
+TEST_SEED_BASE = 900_000
+
+
+@dataclass(frozen=True)
+class SeqSpec:
+    """One sequence to generate: folder name, preset, seed and frame count."""
+
+    name: str
+    preset: str
+    seed: int
+    frames: int
+
+
+@dataclass(frozen=True)
+class DataPlan:
+    """Training/validation data of one run. ``seqs_per_preset`` x ``frames`` per preset for training."""
+
+    data_seed: int = 1000
+    seqs_per_preset: int = 6
+    frames: int = 120
+    val_frames: int = 30
+    presets: tuple[str, ...] = PRESET_NAMES
+
+    def train(self) -> list[SeqSpec]:
+        return [SeqSpec(f"{p}_{self.data_seed + 100 * i + k}", p, self.data_seed + 100 * i + k, self.frames)
+                for i, p in enumerate(self.presets) for k in range(self.seqs_per_preset)]
+
+    def val(self) -> list[SeqSpec]:
+        return [SeqSpec(f"{p}_{self.data_seed + 100 * i + 50}", p, self.data_seed + 100 * i + 50, self.val_frames)
+                for i, p in enumerate(self.presets)]
+
+
+def test_plan(presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2, frames: int = 40) -> list[SeqSpec]:
+    """Held-out test sequences (seeds never used for training or validation)."""
+    return [SeqSpec(f"{p}_{TEST_SEED_BASE + 100 * i + k}", p, TEST_SEED_BASE + 100 * i + k, frames)
+            for i, p in enumerate(presets) for k in range(seqs)]
+
+
+def network_bev_spec(bev_size: tuple[int, int]) -> BevSpec:
+    """The default BEV extent (18 m x 14.4 m) at the network's BEV size (H, W)."""
+    return BevSpec().scaled_to(*bev_size)
+
+
+def _complete(path: Path, frames: int) -> bool:
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False
+    return bool(d.get("complete", True)) and d.get("num_frames") == frames
+
+
+def ensure_sequences(specs: list[SeqSpec], root: Path, image_size: tuple[int, int], bev_size: tuple[int, int],
+                     progress: bool = True) -> list[Path]:
+    """Generate the sequences of ``specs`` under ``root`` unless already complete; returns their folders."""
+    from linemark.data.synth import generate_sequence  # the data module (written in parallel)
+
+    out = []
+    for s in specs:
+        d = root / s.name
+        if not _complete(d / "sequence.json", s.frames):
+            generate_sequence(d, frames=s.frames, seed=s.seed, preset=s.preset, image_size=tuple(image_size),
+                              bev_spec=network_bev_spec(bev_size), force=True, progress=progress)
+        out.append(d)
+    return out

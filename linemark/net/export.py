@@ -1,0 +1,103 @@
+"""ONNX export of LineMarkNet (``linemark export``) with an onnxruntime-vs-torch parity check.
+
+The exported graph takes normalised tensors ``fisheye [4, 3, Hs, Ws]`` and ``bev [1, 3, Hb, Wb]`` and
+returns ``seg_probs [1, C, Hb, Wb]`` (softmax), ``heatmap [4, 1, h, w]`` (sigmoid), ``offset`` and ``wh``
+``[4, 2, h, w]`` (heads of the config's tasks only). Opset 17 (>= 17 required for LayerNormalization).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from linemark.errors import ModelError
+from linemark.net.model import LineMarkNet, build_model, count_parameters
+from linemark.net.registry import NetConfig, get_config
+from linemark.net.sidecar import write_sidecar
+
+OPSET = 17
+
+
+class ExportWrapper(torch.nn.Module):
+    """Adds the output activations and fixes the output order/names."""
+
+    def __init__(self, model: LineMarkNet) -> None:
+        super().__init__()
+        self.model = model
+        self.names = (["seg_probs"] if model.seg_head is not None else []) + \
+                     (["heatmap", "offset", "wh"] if model.det_head is not None else [])
+
+    def forward(self, fisheye: torch.Tensor, bev: torch.Tensor):
+        o = self.model(fisheye, bev)
+        res = []
+        if "seg" in o:
+            res.append(torch.softmax(o["seg"], 1))
+        if "hm" in o:
+            res += [torch.sigmoid(o["hm"]), o["off"], o["wh"]]
+        return tuple(res)
+
+
+def load_checkpoint(path: str | os.PathLike) -> tuple[LineMarkNet, dict]:
+    """Model (eval mode) and the raw checkpoint dict of a training checkpoint."""
+    p = Path(path)
+    try:
+        ck = torch.load(p, map_location="cpu", weights_only=False)
+        cfg = NetConfig.from_dict(ck["config"], str(p))
+        model = build_model(cfg)
+        model.load_state_dict(ck["model"])
+    except FileNotFoundError:
+        raise ModelError(f"{p}: checkpoint not found") from None
+    except (KeyError, RuntimeError, EOFError, ValueError) as exc:
+        raise ModelError(f"{p}: not a LineMarkNet checkpoint ({str(exc).splitlines()[0]})") from None
+    return model.eval(), ck
+
+
+def export_onnx(model: LineMarkNet, out_path: str | os.PathLike, training: dict | None = None,
+                check: bool = True, seed: int = 0) -> dict:
+    """Write ``out_path`` (+ sidecar JSON). Returns ``{"max_abs_diff": ..., "size_bytes": ..., "params": ...}``.
+
+    The parity check runs torch and onnxruntime on the same random input and compares every output.
+    """
+    import onnxruntime as ort
+
+    cfg = model.config
+    model = model.eval()
+    W, H = cfg.fisheye_size
+    bh, bw = cfg.bev_size
+    g = torch.Generator().manual_seed(seed)
+    fish = torch.randn(4, 3, H, W, generator=g)
+    bev = torch.randn(1, 3, bh, bw, generator=g)
+    wrapper = ExportWrapper(model).eval()
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out_path.with_suffix(".tmp.onnx")
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(wrapper, (fish, bev), str(tmp), opset_version=OPSET, input_names=["fisheye", "bev"],
+                          output_names=wrapper.names, dynamo=False, do_constant_folding=True)
+        ref = wrapper(fish, bev)
+    os.replace(tmp, out_path)
+    diff = float("nan")
+    if check:
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = 2
+        sess = ort.InferenceSession(str(out_path), so, providers=["CPUExecutionProvider"])
+        got = sess.run(None, {"fisheye": fish.numpy(), "bev": bev.numpy()})
+        diff = max(float(np.abs(a - r.numpy()).max()) for a, r in zip(got, ref))
+    outputs = {n: list(r.shape) for n, r in zip(wrapper.names, ref)}
+    prov = {"exporter": f"torch {torch.__version__} torch.onnx (TorchScript), opset {OPSET}",
+            "python": platform.python_version(), "params": count_parameters(model), "parity_max_abs_diff": diff}
+    write_sidecar(out_path, cfg, {"fisheye": [4, 3, H, W], "bev": [1, 3, bh, bw]}, outputs, training, prov)
+    return {"max_abs_diff": diff, "size_bytes": out_path.stat().st_size, "params": count_parameters(model)}
+
+
+def export_untrained(config_name: str, out_path: str | os.PathLike, seed: int = 0) -> dict:
+    """Randomly initialised model of a registry config (for op counting/timing, e.g. ``paper``)."""
+    torch.manual_seed(seed)
+    return export_onnx(build_model(get_config(config_name)), out_path,
+                       training={"note": "untrained (random weights), for op counting and timing only"})

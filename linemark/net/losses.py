@@ -1,0 +1,63 @@
+"""Training losses (paper §3.2.3; CenterNet for detection): focal + L1 for the heads, CE + dice for the BEV.
+
+``total = lambda_seg * (CE_w + dice) + lambda_det * (focal + L1_off + 0.1 * L1_wh)``, lambdas 1 as in the
+paper (§4.1.2). Tasks missing from the outputs contribute nothing (single-task ablations).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+# Background is ~95 % of BEV pixels; the lines are 1-3 px wide: weight them up.
+DEFAULT_CLASS_WEIGHTS = (0.5, 2.0, 2.0, 2.0)
+
+
+def focal_loss(logits: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0) -> torch.Tensor:
+    """CenterNet penalty-reduced focal loss; ``logits``/``target`` ``[N, 1, h, w]``, target peaks == 1."""
+    p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
+    pos = target.eq(1).float()
+    neg = 1.0 - pos
+    pos_loss = torch.log(p) * (1 - p) ** alpha * pos
+    neg_loss = torch.log(1 - p) * p ** alpha * (1 - target) ** beta * neg
+    num_pos = pos.sum()
+    return -(pos_loss.sum() + neg_loss.sum()) / num_pos.clamp(min=1.0)
+
+
+def masked_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean L1 over the masked centre pixels; ``pred``/``target`` ``[N, 2, h, w]``, mask ``[N, 1, h, w]``."""
+    m = mask.expand_as(pred)
+    return (torch.abs(pred - target) * m).sum() / (m.sum() + 1e-4)
+
+
+def dice_loss(logits: torch.Tensor, labels: torch.Tensor, classes: tuple[int, ...] = (1, 2, 3)) -> torch.Tensor:
+    """1 - mean soft dice over ``classes``; ``logits`` ``[B, C, H, W]``, ``labels`` ``[B, H, W]`` long."""
+    prob = torch.softmax(logits, 1)
+    losses = []
+    for c in classes:
+        p = prob[:, c]
+        g = (labels == c).float()
+        inter = (p * g).sum()
+        losses.append(1 - (2 * inter + 1.0) / (p.sum() + g.sum() + 1.0))
+    return torch.stack(losses).mean()
+
+
+def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
+                  class_weights: tuple[float, ...] = DEFAULT_CLASS_WEIGHTS,
+                  lambda_seg: float = 1.0, lambda_det: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
+    """Total loss and its parts (floats, for logging) for the heads present in ``out``."""
+    parts: dict[str, torch.Tensor] = {}
+    if "seg" in out:
+        w = torch.tensor(class_weights, dtype=out["seg"].dtype, device=out["seg"].device)
+        parts["ce"] = F.cross_entropy(out["seg"], batch["mask"], weight=w)
+        parts["dice"] = dice_loss(out["seg"], batch["mask"])
+    if "hm" in out:
+        parts["focal"] = focal_loss(out["hm"], batch["hm"])
+        parts["off"] = masked_l1(out["off"], batch["off"], batch["reg_mask"])
+        parts["wh"] = masked_l1(out["wh"], batch["wh"], batch["reg_mask"])
+    total = out[next(iter(out))].new_zeros(())
+    if "ce" in parts:
+        total = total + lambda_seg * (parts["ce"] + parts["dice"])
+    if "focal" in parts:
+        total = total + lambda_det * (parts["focal"] + parts["off"] + 0.1 * parts["wh"])
+    return total, {k: float(v.detach()) for k, v in parts.items()}

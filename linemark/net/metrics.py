@@ -1,0 +1,108 @@
+"""Evaluation metrics of the network (numpy, torch-free): per-class IoU and box AP/AR at an IoU threshold.
+
+* IoU per class, accumulated over a set: ``sum |P & G| / sum |P | G|`` (classes absent from both count
+  as NaN, not 1).
+* AP (VOC all-point interpolation over the precision/recall curve) and AR (recall at the threshold and at
+  all scores kept) of vehicle boxes per view at IoU >= 0.7, the paper's Table 6 criterion. Ground-truth
+  boxes more than ``max_occlusion`` hidden are "ignore" regions: a detection matching one is neither a TP
+  nor an FP, and they are not counted as misses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def pairwise_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 4) x (M, 4) XYXY -> (N, M) IoU."""
+    a = np.asarray(a, np.float64).reshape(-1, 4)
+    b = np.asarray(b, np.float64).reshape(-1, 4)
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.prod(np.clip(rb - lt, 0, None), axis=2)
+    area_a = np.prod(np.clip(a[:, 2:] - a[:, :2], 0, None), 1)
+    area_b = np.prod(np.clip(b[:, 2:] - b[:, :2], 0, None), 1)
+    return inter / np.maximum(area_a[:, None] + area_b[None] - inter, 1e-9)
+
+
+@dataclass
+class SegMeter:
+    """Accumulates intersections and unions per class over frames."""
+
+    num_classes: int = 4
+    inter: np.ndarray = field(default=None)  # type: ignore[assignment]
+    union: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        self.inter = np.zeros(self.num_classes, np.int64)
+        self.union = np.zeros(self.num_classes, np.int64)
+
+    def add(self, pred: np.ndarray, gt: np.ndarray) -> None:
+        """(H, W) predicted and ground-truth class ids."""
+        for c in range(self.num_classes):
+            p, g = pred == c, gt == c
+            self.inter[c] += int(np.count_nonzero(p & g))
+            self.union[c] += int(np.count_nonzero(p | g))
+
+    def iou(self) -> np.ndarray:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.union > 0, self.inter / np.maximum(self.union, 1), np.nan)
+
+
+@dataclass
+class DetMeter:
+    """Accumulates matched detections per frame for AP/AR at ``iou_threshold``."""
+
+    iou_threshold: float = 0.7
+    max_occlusion: float = 0.9
+    scores: list = field(default_factory=list)
+    tp: list = field(default_factory=list)
+    num_gt: int = 0
+
+    def add(self, det_boxes: np.ndarray, det_scores: np.ndarray, det_cam: np.ndarray,
+            gt_boxes: np.ndarray, gt_cam: np.ndarray, gt_occlusion: np.ndarray | None = None) -> None:
+        """One frame: detections and ground truth of all views (camera indices select the view)."""
+        det_cam, gt_cam = np.asarray(det_cam).reshape(-1), np.asarray(gt_cam).reshape(-1)
+        occ = np.zeros(len(gt_cam)) if gt_occlusion is None else np.asarray(gt_occlusion).reshape(-1)
+        for v in np.union1d(np.unique(det_cam), np.unique(gt_cam)):
+            d = np.nonzero(det_cam == v)[0]
+            g = np.nonzero(gt_cam == v)[0]
+            ignore = occ[g] > self.max_occlusion
+            self.num_gt += int((~ignore).sum())
+            d = d[np.argsort(-np.asarray(det_scores)[d], kind="stable")]
+            ious = pairwise_iou(np.asarray(det_boxes)[d], np.asarray(gt_boxes)[g])
+            taken = np.zeros(len(g), bool)
+            for r, di in enumerate(d):
+                s = float(det_scores[di])
+                if len(g) == 0:
+                    self.scores.append(s), self.tp.append(False)
+                    continue
+                cand = np.where(taken | ignore, -1.0, ious[r])
+                j = int(np.argmax(cand))
+                if cand[j] >= self.iou_threshold:
+                    taken[j] = True
+                    self.scores.append(s), self.tp.append(True)
+                elif (ious[r][ignore] >= self.iou_threshold).any() if ignore.any() else False:
+                    continue  # matches an ignored (hidden) car: neither TP nor FP
+                else:
+                    self.scores.append(s), self.tp.append(False)
+
+    def ap_ar(self) -> tuple[float, float]:
+        """(AP, AR): VOC all-point AP and the recall of all kept detections."""
+        if self.num_gt == 0:
+            return float("nan"), float("nan")
+        if not self.scores:
+            return 0.0, 0.0
+        order = np.argsort(-np.asarray(self.scores), kind="stable")
+        tp = np.asarray(self.tp, bool)[order]
+        ctp, cfp = np.cumsum(tp), np.cumsum(~tp)
+        recall = ctp / self.num_gt
+        precision = ctp / np.maximum(ctp + cfp, 1)
+        mrec = np.concatenate([[0.0], recall, [1.0]])
+        mpre = np.concatenate([[0.0], precision, [0.0]])
+        mpre = np.maximum.accumulate(mpre[::-1])[::-1]
+        idx = np.nonzero(mrec[1:] != mrec[:-1])[0]
+        ap = float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1]))
+        return ap, float(recall[-1])

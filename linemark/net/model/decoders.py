@@ -1,0 +1,77 @@
+"""Multi-task decoders (paper §3.2.3, Fig. 5).
+
+* :class:`BoundaryAwareAttention`: 1x1 conv (reduce) -> 7x7 conv (local relations) -> GELU -> 1x1 conv
+  (restore) -> sigmoid; the result gates the features.
+* :class:`SegmentationDecoder`: fused stride-4 BEV features -> boundary-aware attention -> upsampling with
+  shallow skips from the BEV image (the painted lines are 1-3 px wide at the network's BEV scale) ->
+  per-class logits ``[B, C, Hb, Wb]``.
+* :class:`CenterNetHead`: centre heatmap (1 class: vehicle), centre offset and width/height, at stride 4
+  on each fisheye view.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from linemark.net.model.dla import conv_bn_relu, resize_to
+
+
+class BoundaryAwareAttention(nn.Module):
+    """``x * sigmoid(restore(GELU(conv7x7(reduce(x)))))``; shape preserving ``[B, C, H, W]``."""
+
+    def __init__(self, ch: int, reduce: int = 2) -> None:
+        super().__init__()
+        r = max(4, ch // reduce)
+        self.reduce = nn.Conv2d(ch, r, 1)
+        self.local = nn.Conv2d(r, r, 7, padding=3)
+        self.restore = nn.Conv2d(r, ch, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * torch.sigmoid(self.restore(F.gelu(self.local(self.reduce(x)))))
+
+
+class SegmentationDecoder(nn.Module):
+    """Fused features ``[B, Cin, Hb/4, Wb/4]`` + BEV image ``[B, 3, Hb, Wb]`` -> logits ``[B, C, Hb, Wb]``."""
+
+    def __init__(self, cin: int, ch: int, num_classes: int) -> None:
+        super().__init__()
+        skip1, skip2 = max(4, ch // 4), max(4, ch // 2)
+        self.inp = conv_bn_relu(cin, ch)
+        self.attn = BoundaryAwareAttention(ch)
+        self.skip_full = conv_bn_relu(3, skip1)  # stride 1
+        self.skip_half = conv_bn_relu(skip1, skip2, stride=2)  # stride 2
+        self.up2 = conv_bn_relu(ch + skip2, ch // 2 if ch >= 8 else ch)
+        c2 = ch // 2 if ch >= 8 else ch
+        self.up1 = conv_bn_relu(c2 + skip1, c2)
+        self.cls = nn.Conv2d(c2, num_classes, 1)
+
+    def forward(self, fused: torch.Tensor, bev: torch.Tensor) -> torch.Tensor:
+        s1 = self.skip_full(bev)
+        s2 = self.skip_half(s1)
+        x = self.attn(self.inp(fused))
+        x = self.up2(torch.cat([resize_to(x, s2), s2], 1))
+        x = self.up1(torch.cat([resize_to(x, s1), s1], 1))
+        return self.cls(x)
+
+
+class CenterNetHead(nn.Module):
+    """Fused per-view features ``[N, Cin, h, w]`` -> (heatmap logits ``[N,1,h,w]``, offset ``[N,2,h,w]``, wh ``[N,2,h,w]``).
+
+    ``wh`` is in units of output-stride pixels (CenterNet convention).
+    """
+
+    def __init__(self, cin: int, ch: int) -> None:
+        super().__init__()
+
+        def head(cout: int) -> nn.Sequential:
+            return nn.Sequential(nn.Conv2d(cin, ch, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(ch, cout, 1))
+
+        self.heatmap = head(1)
+        self.offset = head(2)
+        self.wh = head(2)
+        nn.init.constant_(self.heatmap[-1].bias, -2.19)  # CenterNet prior ~0.1
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        return self.heatmap(x), self.offset(x), self.wh(x)

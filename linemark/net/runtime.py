@@ -1,0 +1,167 @@
+"""LineMarkNet inference with onnxruntime only (no torch): pre-processing, the ONNX graph, post-processing.
+
+    rt = LineMarkRuntime.load()                 # the shipped 'small' model in linemark/models/
+    out = rt.infer(fisheye_4_rgb, bev_rgb)      # -> NetOutputs(masks: BevMasks, vehicles: VehicleBoxes, timings_ms)
+
+Images of another size than the model input are resized (boxes are mapped back to the caller's pixels,
+masks to the caller's BEV size). Wrong counts, dtypes or a BEV of another aspect ratio raise
+:class:`~linemark.errors.ModelError` naming what is wrong.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from linemark.errors import ModelError
+from linemark.net.postprocess import bev_masks, decode_centernet
+from linemark.net.preprocess import to_network
+from linemark.net.registry import REGISTRY, NetConfig
+from linemark.net.sidecar import read_sidecar
+from linemark.structures import BevMasks, VehicleBoxes
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+DEFAULT_MODEL = "small"
+ASPECT_TOLERANCE = 0.02
+
+
+@dataclass(frozen=True)
+class NetOutputs:
+    """``masks`` at the BEV resolution given to :meth:`LineMarkRuntime.infer`; ``vehicles`` in the pixels of
+    the fisheye images given (camera = CAMERA_ORDER index); ``timings_ms``: preprocess, inference,
+    postprocess."""
+
+    masks: BevMasks
+    vehicles: VehicleBoxes
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+def resolve_model_path(path_or_name: str | os.PathLike | None) -> Path:
+    """None -> shipped default; a registry name -> ``linemark/models/<name>.onnx``; else a file path."""
+    if path_or_name is None:
+        path_or_name = DEFAULT_MODEL
+    s = str(path_or_name)
+    if s in REGISTRY and not Path(s).exists():
+        return MODELS_DIR / f"{s}.onnx"
+    return Path(path_or_name)
+
+
+def _resize(img: np.ndarray, wh: tuple[int, int]) -> np.ndarray:
+    if (img.shape[1], img.shape[0]) == tuple(wh):
+        return img
+    shrink = img.shape[1] > wh[0]
+    return cv2.resize(img, tuple(wh), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def _check_rgb(img: object, what: str) -> np.ndarray:
+    if not isinstance(img, np.ndarray):
+        raise ModelError(f"{what}: expected a numpy array, got {type(img).__name__}")
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+        raise ModelError(f"{what}: expected RGB uint8 (H, W, 3), got {img.dtype} {img.shape}")
+    return img
+
+
+class LineMarkRuntime:
+    """An onnxruntime session of an exported LineMarkNet plus its sidecar; use :meth:`load`."""
+
+    def __init__(self, session, sidecar: dict, path: Path) -> None:
+        self._session = session
+        self.sidecar = sidecar
+        self.path = path
+        self.config = NetConfig.from_dict(sidecar["config"], str(path))
+        self.output_names = [o.name for o in session.get_outputs()]
+
+    @classmethod
+    def load(cls, path_or_name: str | os.PathLike | None = None, threads: int = 2) -> LineMarkRuntime:
+        """Open a model (see :func:`resolve_model_path`); :class:`ModelError` on a missing/corrupt file."""
+        import onnxruntime as ort
+
+        path = resolve_model_path(path_or_name)
+        if not path.is_file():
+            raise ModelError(f"{path}: model file not found")
+        side = read_sidecar(path)
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = threads
+        so.inter_op_num_threads = 1
+        so.log_severity_level = 3
+        try:
+            sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise ModelError(f"{path}: not a readable ONNX model ({str(exc).splitlines()[0][:160]})") from None
+        inputs = {i.name: list(i.shape) for i in sess.get_inputs()}
+        for name, shape in side["inputs"].items():
+            if inputs.get(name) != list(shape):
+                raise ModelError(f"{path}: input '{name}' has shape {inputs.get(name)}, the sidecar field "
+                                 f"'inputs.{name}' says {shape}")
+        return cls(sess, side, path)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """(W, H) of each fisheye input."""
+        return tuple(self.config.fisheye_size)  # type: ignore[return-value]
+
+    @property
+    def bev_shape(self) -> tuple[int, int]:
+        """(H, W) of the network's BEV input."""
+        return tuple(self.config.bev_size)  # type: ignore[return-value]
+
+    def check_compatible(self, image_size: tuple[int, int], bev_shape: tuple[int, int], source: str = "rig") -> None:
+        """ModelError unless fisheye images of ``image_size`` (W, H) and a BEV of ``bev_shape`` (H, W) fit
+        the model's input aspect ratios (sizes themselves are resized)."""
+        W, H = self.input_size
+        if abs(image_size[0] / image_size[1] - W / H) > ASPECT_TOLERANCE * W / H:
+            raise ModelError(f"{source}: fisheye image size {image_size[0]}x{image_size[1]} does not match the "
+                             f"model input aspect {W}x{H} ({self.path.name})")
+        bh, bw = self.bev_shape
+        if abs(bev_shape[0] / bev_shape[1] - bh / bw) > ASPECT_TOLERANCE * bh / bw:
+            raise ModelError(f"{source}: BEV {bev_shape[1]}x{bev_shape[0]} (WxH) does not match the model's BEV "
+                             f"aspect {bw}x{bh} ({self.path.name})")
+
+    # ------------------------------------------------------------------ inference
+    def infer(self, fisheye: list[np.ndarray], bev: np.ndarray, score_threshold: float = 0.3,
+              top_k: int = 50) -> NetOutputs:
+        """Four (H, W, 3) uint8 RGB views in CAMERA_ORDER and a (Hb, Wb, 3) uint8 RGB BEV -> :class:`NetOutputs`."""
+        t0 = time.perf_counter()
+        if not isinstance(fisheye, (list, tuple)) or len(fisheye) != 4:
+            n = len(fisheye) if hasattr(fisheye, "__len__") else "?"
+            raise ModelError(f"infer: expected 4 fisheye images (front, rear, left, right), got {n}")
+        views = [_check_rgb(im, f"fisheye[{i}]") for i, im in enumerate(fisheye)]
+        bev = _check_rgb(bev, "bev")
+        W, H = self.input_size
+        bh, bw = self.bev_shape
+        for i, v in enumerate(views):
+            self.check_compatible((v.shape[1], v.shape[0]), (bh, bw), source=f"fisheye[{i}]")
+        self.check_compatible((W, H), bev.shape[:2], source="bev")
+        x_fish = to_network(np.stack([_resize(v, (W, H)) for v in views]), self.config.mean, self.config.std)
+        x_bev = to_network(_resize(bev, (bw, bh))[None], self.config.mean, self.config.std)
+        t1 = time.perf_counter()
+        outs = dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev})))
+        t2 = time.perf_counter()
+        if "seg_probs" in outs:
+            masks = bev_masks(outs["seg_probs"][0], bev.shape[:2])
+        else:
+            masks = BevMasks.from_labels(np.zeros(bev.shape[:2], np.uint8), self.config.num_classes)
+        if "heatmap" in outs:
+            parts = []
+            for i, v in enumerate(views):
+                sx, sy = v.shape[1] / W, v.shape[0] / H
+                d = decode_centernet(outs["heatmap"][i:i + 1], outs["offset"][i:i + 1], outs["wh"][i:i + 1],
+                                     self.config.det_stride, top_k, score_threshold, (sx, sy),
+                                     (v.shape[1], v.shape[0]))
+                parts.append(VehicleBoxes(d.boxes_xyxy, d.scores, np.full(len(d), i, np.int8)))
+            vehicles = VehicleBoxes.concat(parts)
+        else:
+            vehicles = VehicleBoxes.empty()
+        t3 = time.perf_counter()
+        return NetOutputs(masks, vehicles, {"preprocess": (t1 - t0) * 1e3, "inference": (t2 - t1) * 1e3,
+                                            "postprocess": (t3 - t2) * 1e3})
+
+    def run_raw(self, x_fish: np.ndarray, x_bev: np.ndarray) -> dict[str, np.ndarray]:
+        """The graph on already normalised tensors (benchmarks, parity tests)."""
+        return dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev})))

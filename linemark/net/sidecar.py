@@ -1,0 +1,66 @@
+"""The JSON sidecar of a shipped ONNX model (torch-free): what the runtime needs besides the graph.
+
+``<model>.json``::
+
+    {"format": "linemark.model", "version": 1, "config": {...NetConfig...},
+     "inputs": {"fisheye": [4, 3, Hs, Ws], "bev": [1, 3, Hb, Wb]}, "outputs": {"seg_probs": [...], ...},
+     "normalization": {"mean": [...], "std": [...], "scale": "x/255"}, "onnx_sha256": "...",
+     "training": {"command": "...", "options": {...}, "metrics": {...}}, "provenance": {...}}
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from linemark.errors import ModelError
+from linemark.fileio import atomic_write_text
+from linemark.net.registry import NetConfig
+
+MODEL_FORMAT = "linemark.model"
+MODEL_VERSION = 1
+
+
+def sidecar_path(onnx_path: str | os.PathLike) -> Path:
+    return Path(onnx_path).with_suffix(".json")
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def write_sidecar(onnx_path: str | os.PathLike, config: NetConfig, inputs: dict[str, list[int]],
+                  outputs: dict[str, list[int]], training: dict[str, Any] | None = None,
+                  provenance: dict[str, Any] | None = None) -> Path:
+    d = {"format": MODEL_FORMAT, "version": MODEL_VERSION, "config": config.to_dict(), "inputs": inputs,
+         "outputs": outputs, "normalization": {"mean": list(config.mean), "std": list(config.std), "scale": "x/255"},
+         "onnx_sha256": file_sha256(onnx_path), "training": training or {}, "provenance": provenance or {}}
+    p = sidecar_path(onnx_path)
+    atomic_write_text(p, json.dumps(d, indent=1))
+    return p
+
+
+def read_sidecar(onnx_path: str | os.PathLike) -> dict[str, Any]:
+    """The sidecar of ``onnx_path``; :class:`ModelError` naming the file and field when unusable."""
+    p = sidecar_path(onnx_path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise ModelError(f"{p}: model sidecar not found (export writes it next to the .onnx)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ModelError(f"{p}: not valid JSON ({exc})") from None
+    if not isinstance(d, dict) or d.get("format") != MODEL_FORMAT:
+        raise ModelError(f"{p}: field 'format' must be '{MODEL_FORMAT}'")
+    if d.get("version") != MODEL_VERSION:
+        raise ModelError(f"{p}: field 'version' is {d.get('version')!r}, this LineMark reads {MODEL_VERSION}")
+    for key in ("config", "inputs", "outputs"):
+        if not isinstance(d.get(key), dict):
+            raise ModelError(f"{p}: field '{key}' is missing or not an object")
+    return d

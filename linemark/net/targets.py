@@ -1,0 +1,69 @@
+"""CenterNet training targets from vehicle boxes (numpy, torch-free; Zhou et al. 2019, §3-4).
+
+For each box on a view: its centre at output stride ``s`` splats a Gaussian on the heatmap (radius from
+the box size, CornerNet's ``gaussian_radius`` with min overlap 0.7), the sub-pixel remainder is the
+offset target and the box size in output pixels is the ``wh`` target, both stored densely at the centre
+pixel with a mask.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def gaussian_radius(h: float, w: float, min_overlap: float = 0.7) -> float:
+    """CornerNet radius (output pixels) such that corners moved by it keep IoU >= ``min_overlap``."""
+    a1, b1 = 1.0, h + w
+    c1 = w * h * (1 - min_overlap) / (1 + min_overlap)
+    r1 = (b1 + np.sqrt(b1 ** 2 - 4 * a1 * c1)) / 2
+    a2, b2 = 4.0, 2 * (h + w)
+    c2 = (1 - min_overlap) * w * h
+    r2 = (b2 + np.sqrt(b2 ** 2 - 4 * a2 * c2)) / 2
+    a3, b3 = 4 * min_overlap, -2 * min_overlap * (h + w)
+    c3 = (min_overlap - 1) * w * h
+    r3 = (b3 + np.sqrt(b3 ** 2 - 4 * a3 * c3)) / 2
+    return float(min(r1, r2, r3))
+
+
+def draw_gaussian(heatmap: np.ndarray, cx: int, cy: int, radius: int) -> None:
+    """Max-splat a Gaussian of sigma = (2r+1)/6 at integer (cx, cy) into (h, w) ``heatmap`` in place."""
+    d = 2 * radius + 1
+    sigma = d / 6.0
+    y, x = np.ogrid[-radius:radius + 1, -radius:radius + 1]
+    g = np.exp(-(x * x + y * y) / (2 * sigma * sigma))
+    h, w = heatmap.shape
+    l, r = min(cx, radius), min(w - cx, radius + 1)
+    t, b = min(cy, radius), min(h - cy, radius + 1)
+    if l + r <= 0 or t + b <= 0:
+        return
+    patch = heatmap[cy - t:cy + b, cx - l:cx + r]
+    np.maximum(patch, g[radius - t:radius + b, radius - l:radius + r], out=patch)
+
+
+def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[int, int], stride: int,
+                      num_views: int = 4) -> dict[str, np.ndarray]:
+    """Boxes (N, 4) XYXY in input pixels with camera index (N,) -> dense targets for ``num_views`` views.
+
+    Returns ``hm`` (V, 1, h, w) float32, ``off`` and ``wh`` (V, 2, h, w) float32 (output-stride pixels),
+    ``reg_mask`` (V, 1, h, w) float32 (1 at box centres).
+    """
+    h, w = out_hw
+    hm = np.zeros((num_views, 1, h, w), np.float32)
+    off = np.zeros((num_views, 2, h, w), np.float32)
+    wh = np.zeros((num_views, 2, h, w), np.float32)
+    mask = np.zeros((num_views, 1, h, w), np.float32)
+    b = np.asarray(boxes_xyxy, np.float32).reshape(-1, 4) / stride
+    for (x0, y0, x1, y1), cam in zip(b, np.asarray(camera).reshape(-1)):
+        bw, bh = x1 - x0, y1 - y0
+        if bw <= 0.5 or bh <= 0.5:
+            continue
+        c = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+        ci = np.floor(c).astype(int)
+        if not (0 <= ci[0] < w and 0 <= ci[1] < h):
+            continue
+        r = max(0, int(gaussian_radius(bh, bw)))
+        draw_gaussian(hm[cam, 0], int(ci[0]), int(ci[1]), r)
+        off[cam, :, ci[1], ci[0]] = c - ci
+        wh[cam, :, ci[1], ci[0]] = (bw, bh)
+        mask[cam, 0, ci[1], ci[0]] = 1.0
+    return {"hm": hm, "off": off, "wh": wh, "reg_mask": mask}

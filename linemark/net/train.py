@@ -1,0 +1,219 @@
+"""Training loop of LineMarkNet (``linemark train``): time-budgeted, checkpointed, resumable.
+
+One call generates the synthetic data it needs (if absent), caches the stitched BEVs, then trains with
+AdamW and a cosine learning rate over the wall-clock budget. Every epoch it validates on held-out
+sequences (other seeds) and writes ``ckpt/last.pt`` (and ``ckpt/best.pt`` on the best validation score);
+``ckpt/last.pt`` is also refreshed every ``save_every_s``. Running the same command again resumes.
+``log.jsonl`` holds one JSON line per log interval and per validation.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from linemark.errors import ConfigError
+from linemark.net.cache import build_cache
+from linemark.net.data_plan import DataPlan, ensure_sequences
+from linemark.net.dataset import LineMarkDataset, collate
+from linemark.net.losses import linemark_loss
+from linemark.net.metrics import DetMeter, SegMeter
+from linemark.net.model import build_model, count_parameters
+from linemark.net.postprocess import decode_centernet
+from linemark.net.registry import NetConfig, get_config
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """Options of one run (the CLI maps onto these). ``minutes``: wall-clock budget of the optimisation."""
+
+    config: str = "small"
+    out: str = "runs/small"
+    minutes: float = 55.0
+    data_seed: int = 1000
+    batch: int = 2
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    tasks: tuple[str, ...] = ("seg", "det")
+    seqs_per_preset: int = 6
+    frames: int = 120
+    val_frames: int = 30
+    threads: int = 2
+    seed: int = 0
+    save_every_s: float = 300.0
+    log_every: int = 50
+    data_root: str | None = None  # default: <out>/data
+
+
+def _lr_at(frac: float, base: float, warmup: float = 0.03) -> float:
+    if frac < warmup:
+        return base * (0.1 + 0.9 * frac / warmup)
+    t = min(1.0, (frac - warmup) / (1 - warmup))
+    return base * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * t)))
+
+
+@torch.no_grad()
+def validate(model: torch.nn.Module, ds: LineMarkDataset, batch: int = 2) -> dict[str, float]:
+    """Per-class IoU, mean line IoU and AP/AR@0.7 of ``model`` on ``ds`` (no augmentation)."""
+    model.eval()
+    seg, det = SegMeter(), DetMeter()
+    cfg: NetConfig = ds.config
+    for k0 in range(0, len(ds), batch):
+        idx = list(range(k0, min(len(ds), k0 + batch)))
+        b = collate([ds[k] for k in idx])
+        out = model(b["fisheye"], b["bev"])
+        if "seg" in out:
+            lab = out["seg"].argmax(1).numpy()
+            for j in range(len(idx)):
+                seg.add(lab[j], b["mask"][j].numpy())
+        if "hm" in out:
+            hm = torch.sigmoid(out["hm"]).numpy()
+            off, wh = out["off"].numpy(), out["wh"].numpy()
+            for j, k in enumerate(idx):
+                sl = slice(4 * j, 4 * j + 4)
+                d = decode_centernet(hm[sl], off[sl], wh[sl], cfg.det_stride, score_threshold=0.05,
+                                     image_wh=cfg.fisheye_size)
+                ci, i = ds.index[k]
+                gb, gc, go = ds.caches[ci].frame_boxes(i)
+                det.add(d.boxes_xyxy, d.scores, d.camera, gb, gc, go)
+    model.train()
+    res: dict[str, float] = {}
+    if "seg" in cfg.tasks:
+        iou = seg.iou()
+        res.update({f"iou_{n}": float(iou[c]) for c, n in enumerate(("background", "parking", "lane", "median"))})
+        res["miou_lines"] = float(np.nanmean(iou[1:]))
+    if "det" in cfg.tasks:
+        res["ap70"], res["ar70"] = det.ap_ar()
+    score = [res[k] for k in ("miou_lines", "ap70") if k in res and np.isfinite(res[k])]
+    res["score"] = float(np.mean(score)) if score else 0.0
+    return res
+
+
+def _save(path: Path, state: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def prepare_datasets(opts: TrainOptions, cfg: NetConfig, progress: bool = True):
+    out = Path(opts.out)
+    data_root = Path(opts.data_root) if opts.data_root else out / "data"
+    plan = DataPlan(opts.data_seed, opts.seqs_per_preset, opts.frames, opts.val_frames)
+    caches = {}
+    for split, specs in (("train", plan.train()), ("val", plan.val())):
+        dirs = ensure_sequences(specs, data_root / split, cfg.fisheye_size, cfg.bev_size, progress)
+        caches[split] = [build_cache(d, data_root / "cache" / split / d.name, cfg.fisheye_size, cfg.bev_size, progress)
+                         for d in dirs]
+    train_ds = LineMarkDataset(caches["train"], cfg, augment=True, seed=opts.seed)
+    val_ds = LineMarkDataset(caches["val"], cfg, augment=False)
+    return train_ds, val_ds
+
+
+def train(opts: TrainOptions, progress: bool = True) -> dict:
+    """Run (or resume) training; returns the last validation metrics."""
+    torch.set_num_threads(opts.threads)
+    torch.manual_seed(opts.seed)
+    cfg = get_config(opts.config).with_tasks(opts.tasks)
+    if opts.batch < 1 or opts.minutes <= 0:
+        raise ConfigError(f"train: fields 'batch' ({opts.batch}) and 'minutes' ({opts.minutes}) must be positive")
+    train_ds, val_ds = prepare_datasets(opts, cfg, progress)
+    return fit(opts, cfg, train_ds, val_ds, progress)
+
+
+def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: LineMarkDataset,
+        progress: bool = True) -> dict:
+    """The optimisation itself on given datasets (resumes from ``<out>/ckpt/last.pt`` if present)."""
+    torch.set_num_threads(opts.threads)
+    out = Path(opts.out)
+    (out / "ckpt").mkdir(parents=True, exist_ok=True)
+    model = build_model(cfg)
+    optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
+    state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": -1.0}
+    last = out / "ckpt" / "last.pt"
+    if last.is_file():
+        ck = torch.load(last, map_location="cpu", weights_only=False)
+        model.load_state_dict(ck["model"])
+        optim.load_state_dict(ck["optim"])
+        state = ck["state"]
+        train_ds.rng = np.random.default_rng(opts.seed + 7919 * (state["step"] + 1))
+        torch.manual_seed(opts.seed + state["step"])
+    budget = opts.minutes * 60.0
+    (out / "train_options.json").write_text(json.dumps(asdict(opts), indent=1))
+    logf = open(out / "log.jsonl", "a")
+
+    def log(d: dict) -> None:
+        logf.write(json.dumps(d) + "\n")
+        logf.flush()
+
+    log({"event": "start", "params": count_parameters(model), "train_frames": len(train_ds),
+         "val_frames": len(val_ds), **state})
+
+    def checkpoint(path: Path, metrics: dict | None = None) -> None:
+        _save(path, {"model": model.state_dict(), "optim": optim.state_dict(), "state": dict(state),
+                     "config": cfg.to_dict(), "options": asdict(opts), "metrics": metrics})
+
+    model.train()
+    metrics: dict = {}
+    t_start = time.monotonic() - state["elapsed_s"]
+    last_save = time.monotonic()
+    done = state["elapsed_s"] >= budget
+    bar = tqdm(total=int(budget), initial=int(state["elapsed_s"]), unit="s", desc=f"train {cfg.name}",
+               disable=not progress)
+    while not done:
+        loader = DataLoader(train_ds, batch_size=opts.batch, shuffle=True, collate_fn=collate, drop_last=True,
+                            generator=torch.Generator().manual_seed(opts.seed + state["epoch"]))
+        run_loss, n_loss = 0.0, 0
+        for batch in loader:
+            elapsed = time.monotonic() - t_start
+            if elapsed >= budget:
+                done = True
+                break
+            for g in optim.param_groups:
+                g["lr"] = _lr_at(elapsed / budget, opts.lr)
+            out_d = model(batch["fisheye"], batch["bev"])
+            loss, parts = linemark_loss(out_d, batch)
+            optim.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+            optim.step()
+            state["step"] += 1
+            run_loss += float(loss.detach())
+            n_loss += 1
+            state["elapsed_s"] = time.monotonic() - t_start
+            bar.n = int(min(budget, state["elapsed_s"]))
+            bar.set_postfix(loss=f"{run_loss / n_loss:.3f}", ep=state["epoch"], step=state["step"])
+            if state["step"] % opts.log_every == 0:
+                log({"event": "train", "step": state["step"], "epoch": state["epoch"], "t": round(state["elapsed_s"], 1),
+                     "lr": optim.param_groups[0]["lr"], "loss": run_loss / n_loss, **parts})
+                run_loss, n_loss = 0.0, 0
+            if time.monotonic() - last_save > opts.save_every_s:
+                checkpoint(last)
+                last_save = time.monotonic()
+        if not done:
+            state["epoch"] += 1
+        metrics = validate(model, val_ds, opts.batch)
+        state["elapsed_s"] = time.monotonic() - t_start
+        log({"event": "val", "epoch": state["epoch"], "step": state["step"], "t": round(state["elapsed_s"], 1), **metrics})
+        if metrics["score"] > state["best"]:
+            state["best"] = metrics["score"]
+            checkpoint(out / "ckpt" / "best.pt", metrics)
+        checkpoint(last, metrics)
+        checkpoint(out / "ckpt" / f"epoch_{state['epoch']:03d}.pt", metrics)
+        last_save = time.monotonic()
+    bar.close()
+    log({"event": "done", **state, **metrics})
+    logf.close()
+    return metrics
+
+
+def options_with(opts: TrainOptions, **kw) -> TrainOptions:
+    return replace(opts, **kw)

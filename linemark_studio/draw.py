@@ -1,0 +1,216 @@
+"""Turns (frame, pipeline result, labels, per-client state) into scene and GUI updates of one client.
+
+The board's five images are scene images (so they get click and drag events); overlays and labels
+are baked into them, which keeps one node per view and makes every state visible in a screenshot.
+All writes of one redraw happen inside ``client.atomic()`` and are flushed together.
+"""
+
+from __future__ import annotations
+
+import time
+
+import cv2
+import numpy as np
+
+from linemark.geometry.rig import CAMERA_ORDER
+from linemark.structures import LineDetections, VehicleBoxes
+from linemark_studio.layout import SCENE3D_ORIGIN
+from linemark_studio.scene3d import Scene3D
+from linemark_studio.views_bev import _poly, render_bev
+from linemark_studio.views_fisheye import render_fisheye
+
+LABEL_BOX_COLOR = (255, 0, 255)
+SELECT_COLOR = (255, 255, 255)
+JPEG_Q = 88
+
+
+def label_boxes_as_vehicles(labels, camera_index: dict[str, int]) -> VehicleBoxes:
+    """Annotated boxes -> :class:`VehicleBoxes` (score 1, parked per attribute), for the boundary line."""
+    if not labels.boxes:
+        return VehicleBoxes.empty()
+    return VehicleBoxes(np.array([b.xyxy for b in labels.boxes], np.float32), np.ones(len(labels.boxes), np.float32),
+                        np.array([camera_index[b.camera] for b in labels.boxes], np.int8),
+                        parked=np.array([bool(b.attributes.get("parked", True)) for b in labels.boxes]))
+
+
+def boundary_from_labels(labels, rig, spec) -> LineDetections | None:
+    """The stationary-vehicle boundary line derived live from the annotated boxes (as the pipeline does)."""
+    if not labels.boxes:
+        return None
+    from linemark.fitting import FittingConfig, to_detections
+    from linemark.fitting.boundary import fit_boundary
+
+    cam_index = {c.value: i for i, c in enumerate(CAMERA_ORDER)}
+    return to_detections(fit_boundary(label_boxes_as_vehicles(labels, cam_index), rig, spec, FittingConfig()), spec)
+
+
+def draw_label_lines(img: np.ndarray, labels, schema, state, preview_pts=None) -> None:
+    """Annotated polylines (type colour, vertices as dots; selected line white; drawing line dashed)."""
+    for ln in labels.lines:
+        col = schema.by_id(ln.type_id).color
+        pts = np.asarray(ln.points_px, float)
+        if state.drag and state.drag.get("line") == ln.id and preview_pts is not None:
+            pts = preview_pts
+        sel = ln.id == state.sel_line
+        _poly(img, pts, SELECT_COLOR if sel else col, 2 if sel else 1, dashed=ln.id == state.drawing)
+        for k, p in enumerate(pts):
+            r = 4 if (sel and k == state.sel_vertex) else 2
+            cv2.circle(img, (int(round(p[0])), int(round(p[1]))), r, SELECT_COLOR if sel else col, -1, cv2.LINE_AA)
+
+
+class BoardDrawer:
+    """Owns one client's scene nodes and redraws them."""
+
+    def __init__(self, session):
+        self.s = session
+        self.handles: dict[str, object] = {}
+        self.scene3d: Scene3D | None = None
+        self.last_bev: np.ndarray | None = None
+        self.last_fisheye: dict = {}
+        self.redraw_ms: list[float] = []
+        self.build()
+
+    # ------------------------------------------------------------- nodes
+    def build(self) -> None:
+        s, sc = self.s, self.s.client.scene
+        lay = s.layout
+        app = s.app
+        blank = np.zeros((lay.bev.px_h, lay.bev.px_w, 3), np.uint8)
+        h = sc.add_image(lay.bev.name, blank, lay.bev.w, lay.bev.h, format="jpeg", position=(lay.bev.cx, lay.bev.cy, 0.0))
+        self.handles["bev"] = h
+
+        @h.on_click
+        def _(ev, panel=lay.bev):
+            uv = s.board_pixel(panel, ev.ray_origin, ev.ray_direction)
+            if uv is not None:
+                s.post("bev_click", tuple(uv), ev.modifier)
+
+        @h.on_drag
+        def _(ev, panel=lay.bev):
+            s.post("bev_drag", ev.phase, tuple(panel.world_to_pixel(np.array([ev.start_position[:2]]))[0]),
+                   tuple(panel.world_to_pixel(np.array([ev.end_position[:2]]))[0]), ev.modifier)
+
+        for cam in CAMERA_ORDER:
+            p = lay.fisheye[cam]
+            blank = np.zeros((p.px_h, p.px_w, 3), np.uint8)
+            fh = sc.add_image(p.name, blank, p.w, p.h, format="jpeg", position=(p.cx, p.cy, 0.0))
+            self.handles[cam.value] = fh
+            scale = app.source.display_scale()
+
+            @fh.on_click
+            def _(ev, panel=p, cam=cam, scale=scale):
+                uv = s.board_pixel(panel, ev.ray_origin, ev.ray_direction)
+                if uv is not None:
+                    s.post("fish_click", cam.value, tuple(np.asarray(uv) / scale), ev.modifier)
+
+            @fh.on_drag
+            def _(ev, panel=p, cam=cam, scale=scale):
+                a = panel.world_to_pixel(np.array([ev.start_position[:2]]))[0] / scale
+                b = panel.world_to_pixel(np.array([ev.end_position[:2]]))[0] / scale
+                s.post("fish_drag", cam.value, ev.phase, tuple(a), tuple(b), ev.modifier)
+
+        b = lay.bev
+        self.handles["bev_b"] = sc.add_image("/board/bev_b", np.zeros((b.px_h, b.px_w, 3), np.uint8), b.w, b.h,
+                                             format="jpeg", position=(b.cx + b.w + 0.15, b.cy, 0.0), visible=False)
+        self.handles["label_a"] = sc.add_label("/board/label_a", "A", position=(b.cx - b.w / 2, b.cy + b.h / 2 + 0.1, 0),
+                                               visible=False)
+        self.handles["label_b"] = sc.add_label("/board/label_b", "B", position=(b.cx + b.w / 2 + 0.15, b.cy + b.h / 2 + 0.1, 0),
+                                               visible=False)
+        self.scene3d = Scene3D(sc, SCENE3D_ORIGIN, app.source.rig.footprint, app.schema)
+
+    def rebuild(self) -> None:
+        for h in self.handles.values():
+            try:
+                h.remove()
+            except Exception:
+                pass
+        self.handles.clear()
+        self.build()
+
+    # ------------------------------------------------------------- redraw
+    def redraw(self, dirty: set[str]) -> None:
+        t0 = time.perf_counter()
+        s = self.s
+        with s.client.atomic():
+            if dirty & {"frame", "result", "labels"}:
+                self._draw_images(full=bool(dirty & {"frame", "result"}))
+            s.panels.update(dirty)
+        s.client.flush()
+        self.redraw_ms.append((time.perf_counter() - t0) * 1e3)
+
+    def _draw_images(self, full: bool) -> None:
+        s = self.s
+        app, st = s.app, s.state
+        ov = st.overlays
+        fd = app.source.view(st.frame)
+        res = s.result()
+        labels = app.store.get(st.frame)
+        preview = st.drag.get("preview") if st.drag else None
+        spec = app.source.bev_spec
+        boundary = boundary_from_labels(labels, app.source.rig, spec) if ov.boundary else None
+        base = res.bev if (res is not None and res.bev is not None) else fd.bev
+        err = fd.error or (res.error if res is not None else None)
+        bev = render_bev(base, spec, app.schema, ov, masks=_masks(res), gt=fd.gt,
+                         raw=res.raw_lines if res is not None else None,
+                         filtered=res.filtered_lines if res is not None else None,
+                         label_mask=app.store.mask(st.frame) if ov.labels else None, boundary=boundary, error=err)
+        draw_label_lines(bev, labels, app.schema, st, preview_pts=preview if st.drag and st.drag.get("line") else None)
+        if st.drag and st.drag.get("stroke") is not None:
+            pts = np.asarray(st.drag["stroke"], float)
+            _poly(bev, pts, (255, 255, 255), max(1, int(2 * float(s.panels.annotate.brush_radius.value))))
+        self.handles["bev"].image = bev
+        self.last_bev = bev
+        if st.view == "compare":
+            other = "B" if st.run == "A" else "A"
+            rb = app.worker.result(other, st.frame)
+            base_b = rb.bev if (rb is not None and rb.bev is not None) else fd.bev
+            bev_b = render_bev(base_b, spec, app.schema, ov, masks=_masks(rb), gt=fd.gt,
+                               raw=rb.raw_lines if rb is not None else None,
+                               filtered=rb.filtered_lines if rb is not None else None,
+                               error=None if rb is not None else "run B: computing...")
+            self.handles["bev_b"].image = bev_b
+            self.handles["label_a"].text = f"{st.run}: {app.worker.params(st.run).label()}"
+            self.handles["label_b"].text = f"{other}: {app.worker.params(other).label()}"
+        for k in ("bev_b", "label_a", "label_b"):
+            self.handles[k].visible = st.view == "compare"
+        for cam in CAMERA_ORDER:
+            self.handles[cam.value].visible = st.view in ("board", "3d")
+        scale = app.source.display_scale()
+        for ci, cam in enumerate(CAMERA_ORDER):
+            rc = app.source.rig[cam]
+            boxes = res.vehicles.for_camera(cam) if (res is not None and len(res.vehicles)) else None
+            gt_boxes = fd.gt.vehicles_2d.for_camera(cam) if (fd.gt is not None and ov.gt) else None
+            img = render_fisheye(fd.display[cam], rc, scale, app.schema, boxes=boxes if ov.boxes else None,
+                                 gt_boxes=gt_boxes, lines=res.filtered_lines if (res is not None and ov.filtered) else None,
+                                 gt_lines=getattr(fd.gt, "lines", None) if ov.gt else None, show_gt=ov.gt)
+            for b in labels.boxes:
+                if b.camera != cam.value:
+                    continue
+                xyxy = b.xyxy
+                if st.drag and st.drag.get("box") == b.id and preview is not None:
+                    xyxy = preview
+                x0, y0, x1, y1 = (np.asarray(xyxy) * scale).round().astype(int)
+                cv2.rectangle(img, (x0, y0), (x1, y1), SELECT_COLOR if b.id == st.sel_box else LABEL_BOX_COLOR, 2)
+            if st.drag and st.drag.get("new_box") == cam.value and preview is not None:
+                x0, y0, x1, y1 = (np.asarray(preview) * scale).round().astype(int)
+                cv2.rectangle(img, (x0, y0), (x1, y1), SELECT_COLOR, 1)
+            self.handles[cam.value].image = img
+            self.last_fisheye[cam.value] = img
+        if full and self.scene3d is not None and st.view == "3d":
+            lines = res.filtered_lines if res is not None else None
+            self.scene3d.update(lines, fd.gt, ov.gt)
+
+
+def _masks(res):
+    if res is None or res.mask_labels is None:
+        return None
+    from linemark.structures import BevMasks
+
+    return _LabelsOnly(res.mask_labels) if not isinstance(res.mask_labels, BevMasks) else res.mask_labels
+
+
+class _LabelsOnly:
+    """Duck-typed BevMasks for drawing (labels only; probabilities are not cached)."""
+
+    def __init__(self, labels):
+        self.labels = labels

@@ -1,0 +1,49 @@
+"""Pipeline parameter widgets of one run (shared by all clients: a change re-runs that run for everyone).
+
+Sigma threshold, the three lambdas of sigma (paper eq. 10), scan interval (Algorithm 1), vehicle
+score threshold and filtering on/off. Callbacks only post the change to the app, which hands it to
+the worker (re-run from the first affected frame) and syncs the widgets of the other clients.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class ParamsPanel:
+    run: str
+    filtering: object
+    sigma: object
+    lam: tuple
+    scan: object
+    score: object
+
+    def sync(self, params) -> None:
+        """Show ``params`` (a StudioParams) without firing callbacks (server-side writes don't)."""
+        self.filtering.value = bool(params.filtering)
+        self.sigma.value = float(params.sigma_threshold)
+        for h, v in zip(self.lam, params.lambdas, strict=True):
+            h.value = float(v)
+        self.scan.value = int(params.scan_interval_px)
+        self.score.value = float(params.score_threshold)
+
+
+def make_params_panel(gui, app, run: str, title: str) -> ParamsPanel:
+    p = app.worker.params(run)
+    with gui.add_folder(title):
+        filtering = gui.add_checkbox("Filtering (Kalman backend)", p.filtering)
+        sigma = gui.add_slider("Sigma threshold", min=0.05, max=5.0, step=0.05, initial_value=p.sigma_threshold)
+        lam = tuple(gui.add_number(f"lambda {i + 1}", initial_value=float(v), min=0.0, max=10.0, step=0.1)
+                    for i, v in enumerate(p.lambdas))
+        scan = gui.add_slider("Scan interval (px)", min=1, max=16, step=1, initial_value=p.scan_interval_px)
+        score = gui.add_slider("Box score threshold", min=0.05, max=0.95, step=0.05, initial_value=p.score_threshold)
+    panel = ParamsPanel(run, filtering, sigma, lam, scan, score)
+    filtering.on_update(lambda ev: app.post_params(run, filtering=bool(ev.target.value)))
+    sigma.on_update(lambda ev: app.post_params(run, sigma_threshold=float(ev.target.value)))
+    for i, h in enumerate(lam):
+        h.on_update(lambda ev, i=i: app.post_params(run, lambda_index=(i, float(ev.target.value))))
+    scan.on_update(lambda ev: app.post_params(run, scan_interval_px=int(ev.target.value)))
+    score.on_update(lambda ev: app.post_params(run, score_threshold=float(ev.target.value)))
+    app.register_params_panel(panel)
+    return panel

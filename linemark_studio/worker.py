@@ -1,0 +1,206 @@
+"""The pipeline worker: runs the full pipeline behind the UI, in its own thread, never in callbacks.
+
+There are named *runs* (``"A"`` = filtering on, ``"B"`` = filtering off by default, for Compare),
+each with its own :class:`StudioParams` and its own stateful pipeline (the Kalman backend carries
+state from frame to frame, so a run is computed in frame order). Results are cached per run and
+frame. Changing a run's parameters bumps its generation and re-runs it from the first affected
+frame; until the worker gets there the views show the newest frame available and say so.
+
+The worker processes, in priority order: frames some client is waiting for, then the rest of the
+sequence (prefetch), so stepping through cached frames costs only drawing.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from linemark.errors import LineMarkError
+from linemark.structures import LineDetections, VehicleBoxes
+from linemark_studio.runner import PipelineRunner, StudioParams, StudioResult
+from linemark_studio.source import SequenceSource
+
+log = logging.getLogger("linemark_studio.worker")
+
+ResultListener = Callable[[str, int], None]
+
+
+@dataclass
+class _Run:
+    params: StudioParams
+    runner: PipelineRunner | None = None
+    generation: int = 0
+    results: dict[int, StudioResult] = field(default_factory=dict)
+    next_frame: int = 0  # results[0..next_frame-1] are valid for this generation
+
+
+class PipelineWorker:
+    """Owns the runs and the thread. ``result(run, i)`` is non-blocking; ``wait_for`` blocks."""
+
+    def __init__(self, source: SequenceSource, runs: dict[str, StudioParams],
+                 make_runner: Callable[[SequenceSource, StudioParams], PipelineRunner]):
+        self.source = source
+        self._make_runner = make_runner
+        self._runs: dict[str, _Run] = {k: _Run(p) for k, p in runs.items()}
+        self._cv = threading.Condition()
+        self._wanted: dict[str, int] = {}  # client id -> frame it waits for
+        self._listeners: list[ResultListener] = []
+        self._stop = False
+        self._paused = False
+        self.prefetch = True
+        self.busy_s = 0.0
+        self.frames_done = 0
+        self._thread = threading.Thread(target=self._loop, name="linemark-studio-worker", daemon=True)
+
+    # ------------------------------------------------------------- lifecycle
+    def start(self) -> PipelineWorker:
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        if self._thread.is_alive():
+            self._thread.join(timeout=10)
+
+    def add_listener(self, fn: ResultListener) -> None:
+        self._listeners.append(fn)
+
+    # ------------------------------------------------------------- queries
+    @property
+    def run_names(self) -> list[str]:
+        return list(self._runs)
+
+    def params(self, run: str) -> StudioParams:
+        return self._runs[run].params
+
+    def result(self, run: str, frame: int) -> StudioResult | None:
+        with self._cv:
+            r = self._runs[run]
+            return r.results.get(int(frame)) if int(frame) < r.next_frame else None
+
+    def latest_at_or_before(self, run: str, frame: int) -> StudioResult | None:
+        with self._cv:
+            r = self._runs[run]
+            k = min(int(frame), r.next_frame - 1)
+            return r.results.get(k) if k >= 0 else None
+
+    def progress(self, run: str) -> int:
+        """How many frames of ``run`` are computed for its current parameters."""
+        with self._cv:
+            return self._runs[run].next_frame
+
+    def results(self, run: str) -> list[StudioResult]:
+        with self._cv:
+            r = self._runs[run]
+            return [r.results[i] for i in range(r.next_frame)]
+
+    def want(self, client: str, frame: int) -> None:
+        """A client now shows ``frame``: compute up to it first."""
+        with self._cv:
+            self._wanted[client] = int(frame)
+            self._cv.notify_all()
+
+    def forget(self, client: str) -> None:
+        with self._cv:
+            self._wanted.pop(client, None)
+
+    def wait_for(self, run: str, frame: int, timeout: float = 30.0) -> StudioResult | None:
+        deadline = time.monotonic() + timeout
+        with self._cv:
+            while True:
+                r = self._runs[run]
+                if int(frame) < r.next_frame:
+                    return r.results[int(frame)]
+                left = deadline - time.monotonic()
+                if left <= 0 or self._stop:
+                    return None
+                self._cv.wait(min(left, 0.5))
+
+    # ------------------------------------------------------------- control
+    def set_params(self, run: str, params: StudioParams) -> None:
+        """New parameters for ``run``: re-run it from the first frame they affect."""
+        with self._cv:
+            r = self._runs[run]
+            if params == r.params:
+                return
+            first = r.params.first_affected_frame(params)
+            r.params = params
+            r.generation += 1
+            r.runner = None  # stateful pipeline: rebuilt and re-run from `first` (0 for stateful params)
+            r.results = {k: v for k, v in r.results.items() if k < first}
+            r.next_frame = min(r.next_frame, first)
+            self._cv.notify_all()
+
+    def pause(self, paused: bool) -> None:
+        with self._cv:
+            self._paused = paused
+            self._cv.notify_all()
+
+    # ------------------------------------------------------------- the thread
+    def _pick(self) -> tuple[str, int, int] | None:
+        """(run, frame, generation) to compute next, or None when idle."""
+        n = len(self.source)
+        want = max(self._wanted.values(), default=-1)
+        behind = [(name, r) for name, r in self._runs.items() if r.next_frame < n]
+        if not behind:
+            return None
+        urgent = [(name, r) for name, r in behind if r.next_frame <= want]
+        pool = urgent or (behind if self.prefetch else [])
+        if not pool:
+            return None
+        name, r = min(pool, key=lambda nr: nr[1].next_frame)
+        return name, r.next_frame, r.generation
+
+    def _loop(self) -> None:
+        while True:
+            with self._cv:
+                while not self._stop and (self._paused or self._pick() is None):
+                    self._cv.wait(0.5)
+                if self._stop:
+                    return
+                name, frame, gen = self._pick()  # type: ignore[misc]
+                r = self._runs[name]
+                if r.runner is None or frame == 0:
+                    r.runner = self._make_runner(self.source, r.params)
+                runner = r.runner
+            t0 = time.perf_counter()
+            try:
+                fd = self.source.frame(frame)
+                res = runner.process(fd)
+            except LineMarkError as exc:
+                log.error("run %s frame %d: %s", name, frame, exc)
+                res = StudioResult.failed(frame, str(exc))
+            except Exception as exc:  # a pipeline bug must not kill the UI; say it, keep going
+                log.exception("run %s frame %d failed", name, frame)
+                res = StudioResult.failed(frame, f"pipeline error: {type(exc).__name__}: {exc}")
+            dt = time.perf_counter() - t0
+            with self._cv:
+                r = self._runs[name]
+                if r.generation != gen or r.next_frame != frame:
+                    continue  # parameters changed meanwhile: drop the stale result
+                r.results[frame] = res
+                r.next_frame = frame + 1
+                self.busy_s += dt
+                self.frames_done += 1
+                self._cv.notify_all()
+            for fn in list(self._listeners):
+                try:
+                    fn(name, frame)
+                except Exception:
+                    log.exception("worker listener failed")
+
+
+def empty_result(frame: int) -> StudioResult:
+    return StudioResult(index=frame, bev=None, mask_labels=None, vehicles=VehicleBoxes.empty(),
+                        raw_lines=LineDetections.empty(), filtered_lines=LineDetections.empty(),
+                        stage_ms={}, error=None)
+
+
+__all__ = ["PipelineWorker", "StudioParams", "StudioResult", "empty_result", "replace", "np"]

@@ -1,0 +1,171 @@
+"""Tracker lifecycle and filtering (linemark/backend/tracker.py)."""
+
+import numpy as np
+import pytest
+from _backend_helpers import SPEC, dets_from_ego, pose, visible, world_to_ego
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from linemark.backend import BackendConfig, LineTracker
+from linemark.structures import LineDetections
+
+# world: two lane lines (type 2) at y = +-1.8 and a median (3) at y = -5, along x
+WORLD = [(2, (-50, 1.8), (200, 1.8)), (2, (-50, -1.8), (200, -1.8)), (3, (-50, -5.0), (200, -5.0))]
+
+
+def frame_dets(k, speed=0.2, noise=0.0, rng=None):
+    T = pose(k * speed)
+    segs = visible(world_to_ego(WORLD, T))
+    if noise and rng is not None:
+        segs = [(t, (a[0], a[1] + rng.normal(0, noise)), (b[0], b[1] + rng.normal(0, noise))) for t, a, b in segs]
+    return dets_from_ego(segs), T
+
+
+def run(tr, frames, dt=0.1, **kw):
+    outs = []
+    for k in range(frames):
+        d, T = frame_dets(k, **kw)
+        outs.append(tr.step(d, T, k * dt))
+    return outs
+
+
+def test_several_lines_of_one_type_tracked_with_stable_ids():
+    tr = LineTracker(SPEC)
+    outs = run(tr, 20)
+    assert len(tr.tracks) == 3
+    ids = [set(o.filtered.track_id.tolist()) for o in outs]
+    assert all(s == ids[0] for s in ids) and len(ids[0]) == 3
+    last = outs[-1].filtered
+    assert sorted(np.round(last.lateral_m, 3).tolist()) == [-5.0, -1.8, 1.8]
+    assert np.all(last.accepted) and np.all(last.sigma < 1.0)
+
+
+def test_birth_confirmation_and_death():
+    tr = LineTracker(SPEC, BackendConfig(confirm_hits=3, max_misses=2))
+    run(tr, 3)
+    d_new = dets_from_ego([(1, (-5, 6.0), (5, 6.0))])
+    T = pose(3 * 0.2)
+    both = LineDetections.concat([frame_dets(3)[0], d_new])
+    o = tr.step(both, T, 0.3)
+    assert any("born (parking)" in e for e in o.events)
+    assert 1 not in o.filtered.type.tolist()        # tentative: not yet published
+    for k in (4, 5):
+        both = LineDetections.concat([frame_dets(k)[0], dets_from_ego([(1, (-5, 6.0), (5, 6.0))])])
+        # the parking line is static in ego -> it moves in the world; make it static in world instead
+    park_world = [(1, (-5 + 0.6, 6.0), (5 + 0.6, 6.0))]
+    for k in (4, 5):
+        T = pose(k * 0.2)
+        both = LineDetections.concat([frame_dets(k)[0], dets_from_ego(world_to_ego(park_world, T))])
+        o = tr.step(both, T, k * 0.1)
+    assert any("confirmed" in e for e in o.events)
+    assert 1 in o.filtered.type.tolist()
+    # the parking line disappears: coasts, then dies after max_misses + 1 frames
+    died_at = None
+    for k in range(6, 12):
+        o = tr.step(frame_dets(k)[0], pose(k * 0.2), k * 0.1)
+        if any("died" in e for e in o.events):
+            died_at = k
+            break
+    assert died_at == 6 + 2
+    assert all(t.type != 1 for t in tr.tracks)
+
+
+def test_tentative_track_dies_at_first_miss():
+    tr = LineTracker(SPEC)
+    run(tr, 2)
+    o = tr.step(LineDetections.concat([frame_dets(2)[0], dets_from_ego([(1, (-5, 6.0), (5, 6.0))])]), pose(0.4), 0.2)
+    assert any("born" in e for e in o.events)
+    o = tr.step(frame_dets(3)[0], pose(0.6), 0.3)
+    assert any("died" in e for e in o.events)
+
+
+def test_outlier_rejected_and_track_coasts():
+    tr = LineTracker(SPEC)
+    run(tr, 10)
+    d, T = frame_dets(10)
+    bad = dets_from_ego([(2, (-8, 1.8 + 0.45), (8, 1.8 + 0.45)), (2, (-8, -1.8), (8, -1.8)), (3, (-8, -5.0), (8, -5.0))])
+    o = tr.step(bad, T, 1.0)
+    left = o.raw.lateral_m > 0
+    assert not o.raw.accepted[left][0] and o.raw.sigma[left][0] > BackendConfig().sigma_threshold
+    assert np.all(o.raw.accepted[~left])
+    # the published left line is the coasting prediction, still at 1.8 m
+    f = o.filtered
+    assert f.lateral_m[f.lateral_m > 0][0] == pytest.approx(1.8, abs=0.02)
+    assert not f.accepted[f.lateral_m > 0][0]
+
+
+def test_filtering_reduces_noise():
+    rng = np.random.default_rng(1)
+    tr = LineTracker(SPEC)
+    raw_err, filt_err = [], []
+    for k in range(150):
+        d, T = frame_dets(k, noise=0.05, rng=rng)
+        o = tr.step(d, T, k * 0.1)
+        if k > 20:
+            raw_err += np.abs(np.abs(o.raw.lateral_m) - np.array([1.8, 1.8, 5.0])[np.argsort(np.argsort(np.abs(o.raw.lateral_m)))]).tolist()
+            f = o.filtered
+            filt_err += np.abs(np.abs(f.lateral_m) - np.array([1.8, 1.8, 5.0])[np.argsort(np.argsort(np.abs(f.lateral_m)))]).tolist()
+    assert np.percentile(filt_err, 95) < 0.7 * np.percentile(raw_err, 95)
+
+
+def test_nan_detection_ignored():
+    tr = LineTracker(SPEC)
+    run(tr, 3)
+    d, T = frame_dets(3)
+    h = d.heading_rad.copy()
+    h[0] = np.nan
+    fields = {k: getattr(d, k) for k in d.__dataclass_fields__}
+    o = tr.step(LineDetections(**{**fields, "heading_rad": h}), T, 0.3)
+    assert not o.raw.accepted[0] and np.isnan(o.raw.sigma[0])
+    assert len(o.filtered) == 3                       # its track coasts
+    assert all(np.all(np.isfinite(t.kf.P)) for t in tr.tracks)
+
+
+def test_missing_odometry_coasts_on_last_motion():
+    tr = LineTracker(SPEC)
+    run(tr, 5)
+    d, _ = frame_dets(5)
+    o = tr.step(d, None, 0.5)
+    assert any("no odometry" in e for e in o.events)
+    assert np.all(o.raw.accepted)                    # last motion extrapolated: still consistent
+    d, T = frame_dets(6)
+    o = tr.step(d, T, 0.6)
+    assert np.all(o.raw.accepted) and np.all(o.raw.sigma < 2.0)
+
+
+def test_gap_resets():
+    tr = LineTracker(SPEC)
+    run(tr, 5)
+    ids_before = {t.track_id for t in tr.tracks}
+    d, T = frame_dets(30)
+    o = tr.step(d, T, 3.0)
+    assert any("reset" in e for e in o.events)
+    assert ids_before.isdisjoint({t.track_id for t in tr.tracks})
+    assert len(o.filtered) == 3                       # first frame after a reset publishes at once
+
+
+def test_empty_frames():
+    tr = LineTracker(SPEC)
+    o = tr.step(LineDetections.empty(), pose(0), 0.0)
+    assert len(o.raw) == 0 and len(o.filtered) == 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.floats(-0.5, 1.0), st.floats(-0.1, 0.1), st.floats(-0.15, 0.15),
+                          st.floats(-0.3, 0.3), st.booleans()), min_size=1, max_size=25))
+def test_covariance_stays_spd(motions):
+    """Random ego motions, detection noise and dropped frames: every P stays symmetric positive definite."""
+    tr = LineTracker(SPEC)
+    T = pose(0)
+    t = 0.0
+    for dx, dy, dyaw, noise, drop in motions:
+        T = T @ pose(dx, dy, dyaw)
+        t += 0.1
+        segs = visible(world_to_ego(WORLD, T), half_len=8.0)
+        segs = [(k, (a[0], a[1] + noise), (b[0], b[1] - noise)) for k, a, b in segs]
+        d = dets_from_ego(segs) if (segs and not drop) else LineDetections.empty()
+        tr.step(d, None if drop else T, t)
+        for trk in tr.tracks:
+            P = trk.kf.P
+            assert np.allclose(P, P.T)
+            assert np.all(np.linalg.eigvalsh(P) > 0)

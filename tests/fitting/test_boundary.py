@@ -1,0 +1,70 @@
+"""Stationary-vehicle boundary line (linemark/fitting/boundary.py)."""
+
+import numpy as np
+import pytest
+
+from linemark.fitting.boundary import associate_views, fit_boundary, vehicle_keypoints
+from linemark.fitting.config import FittingConfig
+from linemark.geometry.bev import BevSpec
+from linemark.geometry.ipm import ground_to_pixel
+from linemark.geometry.rig import CAMERA_ORDER, CameraName
+from linemark.geometry.synthetic_rig import synthetic_rig
+from linemark.landmarks import LandmarkType
+from linemark.structures import VehicleBoxes
+
+RIG = synthetic_rig((640, 480))
+SPEC = BevSpec()
+
+
+def boxes_at(points_by_cam, parked=True, score=1.0):
+    """Boxes whose bottom mid-point is the image of the given ego ground point, per camera."""
+    b, cams = [], []
+    for cam, pts in points_by_cam.items():
+        px = ground_to_pixel(RIG[cam], np.asarray(pts, float))
+        for u, v in px:
+            assert np.isfinite(u), "test point outside the camera"
+            b.append([u - 30, v - 40, u + 30, v])
+            cams.append(CAMERA_ORDER.index(CameraName(cam)))
+    n = len(b)
+    return VehicleBoxes(np.array(b), np.full(n, score), np.array(cams), parked=np.full(n, parked))
+
+
+def test_keypoints_are_ipm_of_bottom_mid():
+    pts, cams = vehicle_keypoints(boxes_at({"left": [[0.5, 3.0]]}), RIG, FittingConfig())
+    assert pts == pytest.approx(np.array([[0.5, 3.0]]), abs=1e-6)
+    assert cams.tolist() == [2]
+
+
+def test_multiview_association_25cm():
+    pts = np.array([[1.0, 3.0], [1.1, 3.1], [1.0, 3.0], [5.0, 3.0]])
+    cams = np.array([2, 0, 2, 2])
+    cars = associate_views(pts, cams, 0.25)
+    # 0 and 1 are different cameras within 25 cm -> merged; 2 is the same camera as 0 but within
+    # 25 cm of 1 (other camera) -> merged too; 3 is far
+    assert len(cars) == 2
+    far = associate_views(np.array([[1.0, 3.0], [1.0, 3.3]]), np.array([2, 0]), 0.25)
+    assert len(far) == 2
+    same_cam = associate_views(np.array([[1.0, 3.0], [1.0, 3.1]]), np.array([2, 2]), 0.25)
+    assert len(same_cam) == 2
+
+
+def test_boundary_through_nearest_cars_parallel_to_heading():
+    vb = boxes_at({"left": [[-2.0, 3.0], [1.0, 3.1], [3.0, 5.5]], "right": [[0.0, -2.5], [2.5, -2.6]]})
+    lines = fit_boundary(vb, RIG, SPEC, FittingConfig())
+    assert len(lines) == 2
+    from linemark.fitting.lines import to_detections
+    det = to_detections(lines, SPEC)
+    assert np.all(det.type == int(LandmarkType.VEHICLE_BOUNDARY))
+    assert np.allclose(det.heading_rad, 0)
+    left = det[det.lateral_m > 0]
+    right = det[det.lateral_m < 0]
+    assert left.lateral_m[0] == pytest.approx(3.05, abs=0.01)     # median of 3.0 and 3.1; 5.5 is farther out
+    assert left.extent_m[0, :, 0].min() == pytest.approx(-2.0, abs=0.01)
+    assert left.extent_m[0, :, 0].max() == pytest.approx(1.0, abs=0.01)
+    assert right.lateral_m[0] == pytest.approx(-2.55, abs=0.01)
+
+
+def test_moving_and_low_score_boxes_ignored():
+    assert fit_boundary(boxes_at({"left": [[0.0, 3.0]]}, parked=False), RIG, SPEC, FittingConfig()) == []
+    assert fit_boundary(boxes_at({"left": [[0.0, 3.0]]}, score=0.2), RIG, SPEC, FittingConfig()) == []
+    assert fit_boundary(VehicleBoxes.empty(), RIG, SPEC, FittingConfig()) == []

@@ -1,0 +1,49 @@
+"""One frame's fitting (linemark/fitting/fit.py)."""
+
+import numpy as np
+import pytest
+from _fitting_masks import labels_from
+
+from linemark.fitting import FittingConfig, fit_frame
+from linemark.geometry.bev import BevSpec
+from linemark.landmarks import LandmarkType
+from linemark.structures import BevMasks, VehicleBoxes
+
+SPEC = BevSpec()
+
+
+def test_all_painted_types():
+    lab = labels_from(SPEC.shape, c2=[((140, 0), (140, 599))], c3=[((330, 0), (330, 599))],
+                      c1=[((40, 0), (40, 599))] + [((0, v), (40, v)) for v in range(10, 600, 83)])
+    det = fit_frame(BevMasks.from_labels(lab), VehicleBoxes.empty(), None, SPEC)
+    assert sorted(det.type.tolist()) == [1, 2, 3]
+    lane = det.of_type(LandmarkType.LANE)
+    assert lane.lateral_m[0] == pytest.approx((SPEC.ego_u - 140) * SPEC.m_per_px, abs=0.01)
+    assert np.all(np.isnan(det.sigma)) and np.all(det.accepted)
+
+
+def test_short_lines_dropped():
+    lab = labels_from(SPEC.shape, c2=[((140, 300), (140, 320))])
+    assert len(fit_frame(BevMasks.from_labels(lab), VehicleBoxes.empty(), None, SPEC)) == 0
+
+
+def test_empty_mask_and_wrong_shape():
+    empty = BevMasks.from_labels(np.zeros(SPEC.shape, np.uint8))
+    assert len(fit_frame(empty, VehicleBoxes.empty(), None, SPEC)) == 0
+    with pytest.raises(ValueError):
+        fit_frame(BevMasks.from_labels(np.zeros((10, 10), np.uint8)), VehicleBoxes.empty(), None, SPEC)
+
+
+def test_nan_boxes_do_not_crash():
+    from linemark.geometry.synthetic_rig import synthetic_rig
+    vb = VehicleBoxes(np.array([[np.nan, 0, 10, 10]]), [1.0], [2])
+    det = fit_frame(BevMasks.from_labels(np.zeros(SPEC.shape, np.uint8)), vb, synthetic_rig((640, 480)), SPEC)
+    assert len(det) == 0
+
+
+def test_config_validation():
+    from linemark.errors import ConfigError
+    with pytest.raises(ConfigError, match="method"):
+        FittingConfig(method="hough")
+    with pytest.raises(ConfigError, match="scan_interval_px"):
+        FittingConfig(scan_interval_px=0)

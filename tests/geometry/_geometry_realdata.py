@@ -1,0 +1,70 @@
+"""Measurements on stitched real-data BEVs, shared by the real-data tests (and handy from a shell).
+
+* :func:`edge_positions`: sub-pixel position of a straight step edge (calibration cloth border) along
+  rows or columns of a grey image.
+* :func:`line_centres` + :func:`line_fit_rms`: centre line of a painted stripe (bright on dark) per row,
+  and the RMS residual of a straight-line fit through those centres.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _subpixel_peak(profile: np.ndarray) -> float:
+    i = int(np.argmax(profile))
+    if 0 < i < len(profile) - 1:
+        a, b, c = profile[i - 1], profile[i], profile[i + 1]
+        den = a - 2 * b + c
+        if den != 0:
+            return i + 0.5 * (a - c) / den
+    return float(i)
+
+
+def edge_positions(gray: np.ndarray, expected: float, along: str, span: tuple[int, int],
+                   search: int = 12) -> np.ndarray:
+    """Positions of the strongest step edge near ``expected`` for every row (``along='v'``, an edge
+    at constant u) or column (``along='u'``, an edge at constant v) in ``span``. A step between
+    pixel k-1 and k is reported as k - 0.5 (pixel-centre coordinates)."""
+    g = gray.astype(np.float64)
+    lo = int(round(expected)) - search
+    out = []
+    for k in range(*span):
+        prof = g[k, lo - 1: lo + 2 * search + 1] if along == "v" else g[lo - 1: lo + 2 * search + 1, k]
+        grad = np.abs(np.diff(prof))  # grad[i] = |p[i+1] - p[i]|: edge between lo-1+i and lo+i
+        out.append(lo + _subpixel_peak(grad) - 0.5)
+    return np.asarray(out)
+
+
+def line_centres(gray: np.ndarray, u_range: tuple[int, int], rows: range, min_contrast: float = 25.0
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Centre (u) of the brightest stripe within columns ``u_range`` for each row in ``rows``:
+    the intensity-weighted centroid of the pixels above the half-maximum around the peak. Rows where
+    the stripe is not ``min_contrast`` brighter than the median are skipped. Returns (v, u) arrays."""
+    vs, us = [], []
+    u0, u1 = u_range
+    for v in rows:
+        p = gray[v, u0:u1].astype(np.float64)
+        base = np.median(p)
+        i = int(np.argmax(p))
+        if p[i] - base < min_contrast:
+            continue
+        half = base + 0.5 * (p[i] - base)
+        a = i
+        while a > 0 and p[a - 1] > half:
+            a -= 1
+        b = i
+        while b < len(p) - 1 and p[b + 1] > half:
+            b += 1
+        wts = p[a:b + 1] - half
+        vs.append(v)
+        us.append(u0 + float(np.sum(np.arange(a, b + 1) * wts) / np.sum(wts)))
+    return np.asarray(vs, float), np.asarray(us, float)
+
+
+def line_fit_rms(v: np.ndarray, u: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares u = a v + b; returns (a, b, RMS residual in px)."""
+    A = np.c_[v, np.ones_like(v)]
+    coef, *_ = np.linalg.lstsq(A, u, rcond=None)
+    r = u - A @ coef
+    return float(coef[0]), float(coef[1]), float(np.sqrt(np.mean(r * r)))
