@@ -19,6 +19,8 @@ COMMANDS: dict[str, str] = {
     "profile": "linemark.commands.profile",
     "train": "linemark.commands.train",
     "export": "linemark.commands.export",
+    "run": "linemark.commands.run",
+    "eval": "linemark.commands.eval",
 }
 
 

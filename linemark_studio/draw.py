@@ -58,6 +58,12 @@ def draw_label_lines(img: np.ndarray, labels, schema, state, preview_pts=None) -
             cv2.circle(img, (int(round(p[0])), int(round(p[1]))), r, SELECT_COLOR if sel else col, -1, cv2.LINE_AA)
 
 
+def to_scene_image(img: np.ndarray) -> np.ndarray:
+    """viser lays scene images out with the image's rows along the node's +y (OpenCV-style, y down);
+    the board's +y is up, so rows are flipped once here and every pixel mapping stays row 0 = top."""
+    return np.ascontiguousarray(img[::-1])
+
+
 class BoardDrawer:
     """Owns one client's scene nodes and redraws them."""
 
@@ -158,7 +164,7 @@ class BoardDrawer:
         if st.drag and st.drag.get("stroke") is not None:
             pts = np.asarray(st.drag["stroke"], float)
             _poly(bev, pts, (255, 255, 255), max(1, int(2 * float(s.panels.annotate.brush_radius.value))))
-        self.handles["bev"].image = bev
+        self.handles["bev"].image = to_scene_image(bev)
         self.last_bev = bev
         if st.view == "compare":
             other = "B" if st.run == "A" else "A"
@@ -168,7 +174,7 @@ class BoardDrawer:
                                raw=rb.raw_lines if rb is not None else None,
                                filtered=rb.filtered_lines if rb is not None else None,
                                error=None if rb is not None else "run B: computing...")
-            self.handles["bev_b"].image = bev_b
+            self.handles["bev_b"].image = to_scene_image(bev_b)
             self.handles["label_a"].text = f"{st.run}: {app.worker.params(st.run).label()}"
             self.handles["label_b"].text = f"{other}: {app.worker.params(other).label()}"
         for k in ("bev_b", "label_a", "label_b"):
@@ -194,7 +200,7 @@ class BoardDrawer:
             if st.drag and st.drag.get("new_box") == cam.value and preview is not None:
                 x0, y0, x1, y1 = (np.asarray(preview) * scale).round().astype(int)
                 cv2.rectangle(img, (x0, y0), (x1, y1), SELECT_COLOR, 1)
-            self.handles[cam.value].image = img
+            self.handles[cam.value].image = to_scene_image(img)
             self.last_fisheye[cam.value] = img
         if full and self.scene3d is not None and st.view == "3d":
             lines = res.filtered_lines if res is not None else None

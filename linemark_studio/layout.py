@@ -88,6 +88,10 @@ class BoardLayout:
     def panels(self) -> list[Panel]:
         return [self.bev, *self.fisheye.values()]
 
+    def bounds_center(self, which: str = "board") -> tuple[float, float, float]:
+        x0, x1, y0, y1 = self.bounds(which)
+        return ((x0 + x1) / 2, (y0 + y1) / 2, 0.0)
+
     def bounds(self, which: str = "board") -> tuple[float, float, float, float]:
         ps = [self.bev] if which == "bev" else self.panels()
         b = np.array([p.bounds for p in ps])

@@ -10,9 +10,10 @@ from linemark_studio.annotate import TOOLS, AnnotatePanel, make_annotate_panel
 from linemark_studio.timeline import TimelinePanel, make_timeline
 from linemark_studio.views_bev import Overlays
 
+# viser's camera already owns W/A/S/D/Q/E and the arrow keys, so frames step with N/P and PageDown/PageUp.
 HOTKEYS = (
-    ("Next frame", "arrowright", None, ("step", 1)), ("Next frame (D)", "D", None, ("step", 1)),
-    ("Previous frame", "arrowleft", None, ("step", -1)), ("Previous frame (A)", "A", None, ("step", -1)),
+    ("Next frame", "N", None, ("step", 1)), ("Next frame (PageDown)", "pagedown", None, ("step", 1)),
+    ("Previous frame", "P", None, ("step", -1)), ("Previous frame (PageUp)", "pageup", None, ("step", -1)),
     ("Play / pause", "space", None, ("play",)),
     ("Undo", "Z", "cmd/ctrl", ("edit_cmd", "undo")), ("Redo", "Y", "cmd/ctrl", ("edit_cmd", "redo")),
     ("Redo (shift)", "Z", "cmd/ctrl+shift", ("edit_cmd", "redo")),
@@ -85,8 +86,11 @@ def build_panels(session) -> Panels:
     gui = session.client.gui
     app = session.app
     post = session.post
-    gui.configure_theme(control_layout="fixed", control_width="medium", show_logo=False, show_share_button=False,
-                        dark_mode=False)
+    gui.configure_theme(control_width="medium", show_logo=False, show_share_button=False, dark_mode=False)
+    try:
+        gui.main_panel.dock_right()
+    except AttributeError:  # older viser: the theme's control layout does it
+        pass
     tl = make_timeline(gui, len(app.source), order=0)
 
     @tl.slider.on_update
@@ -178,7 +182,7 @@ def build_panels(session) -> Panels:
         c.on_trigger(lambda ev, tid=t.id: post("class", tid))
         commands.append(c)
     for i, tool in enumerate(TOOLS):
-        c = gui.add_command(f"Tool: {tool}", hotkey="LEBXR"[i])
+        c = gui.add_command(f"Tool: {tool}", hotkey="LVBXR"[i])
         c.on_trigger(lambda ev, tool=tool: (setattr(ann.tool, "value", tool), post("tool", tool)))
         commands.append(c)
     return Panels(session, tl, ann, inspect, compare, profiler, sequences, commands)

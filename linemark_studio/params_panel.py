@@ -33,7 +33,7 @@ def make_params_panel(gui, app, run: str, title: str) -> ParamsPanel:
     p = app.worker.params(run)
     with gui.add_folder(title):
         filtering = gui.add_checkbox("Filtering (Kalman backend)", p.filtering)
-        sigma = gui.add_slider("Sigma threshold", min=0.05, max=5.0, step=0.05, initial_value=p.sigma_threshold)
+        sigma = gui.add_slider("Sigma threshold (px)", min=0.5, max=40.0, step=0.5, initial_value=p.sigma_threshold)
         lam = tuple(gui.add_number(f"lambda {i + 1}", initial_value=float(v), min=0.0, max=10.0, step=0.1)
                     for i, v in enumerate(p.lambdas))
         scan = gui.add_slider("Scan interval (px)", min=1, max=16, step=1, initial_value=p.scan_interval_px)

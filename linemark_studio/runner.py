@@ -24,16 +24,16 @@ log = logging.getLogger("linemark_studio.runner")
 class StudioParams:
     """The pipeline parameters the studio exposes (mapped onto ``PipelineConfig``).
 
-    ``sigma_threshold``: lines with inconsistency above it are rejected (paper eq. 10);
-    ``lambdas``: weights of the intercept, slope and heading terms of sigma (paper: 1, 1, 1);
+    ``sigma_threshold`` (BEV px): lines with inconsistency above it are rejected (paper eq. 10);
+    ``lambdas``: weights of the centre, intercept and slope terms of sigma (paper: 1, 1, 1);
     ``scan_interval_px``: rows between scan lines (Algorithm 1); ``score_threshold``: minimum vehicle
     box score; ``filtering``: the Kalman backend on/off; ``perception``: 'auto', 'net' or 'gt'.
     """
 
-    sigma_threshold: float = 1.0
+    sigma_threshold: float = 8.0
     lambdas: tuple[float, float, float] = (1.0, 1.0, 1.0)
     scan_interval_px: int = 4
-    score_threshold: float = 0.5
+    score_threshold: float = 0.3
     filtering: bool = True
     perception: str = "auto"
 
@@ -91,45 +91,32 @@ def _pipeline_module():
 
 
 def _net_available() -> bool:
+    """True when the shipped ONNX model file exists (then perception 'auto' means 'net')."""
     try:
-        rt = importlib.import_module("linemark.net.runtime")
-    except ImportError:
-        return False
-    for name in ("default_model_path", "shipped_model_path", "model_path"):
-        fn = getattr(rt, name, None)
-        if callable(fn):
-            try:
-                p = fn()
-                return p is not None and __import__("pathlib").Path(p).is_file()
-            except Exception:
-                return False
-    from importlib import resources
+        from linemark.net.runtime import resolve_model_path
 
-    try:
-        return any(p.name.endswith(".onnx") for p in resources.files("linemark").joinpath("models").iterdir())
-    except (FileNotFoundError, NotADirectoryError, ModuleNotFoundError):
+        return resolve_model_path(None).is_file()
+    except Exception:
         return False
 
 
 def resolve_perception(choice: str) -> str:
-    if choice in ("net", "gt"):
+    if choice in ("net", "gt", "gt-noisy"):
         return choice
     return "net" if _net_available() else "gt"
 
 
-def _make_config(mod, params: StudioParams):
-    """Map StudioParams onto the library's PipelineConfig, setting only the fields it has."""
-    cfg_cls = getattr(mod, "PipelineConfig", None)
-    if cfg_cls is None:
-        return None
-    names = {f.name for f in fields(cfg_cls)}
-    want = {
-        "sigma_threshold": params.sigma_threshold, "lambdas": tuple(params.lambdas),
-        "scan_interval_px": params.scan_interval_px, "score_threshold": params.score_threshold,
-        "filtering": params.filtering,
-    }
-    kw = {k: v for k, v in want.items() if k in names}
-    return cfg_cls(**kw)
+def make_pipeline_config(mod, params: StudioParams):
+    """StudioParams -> the library's ``PipelineConfig`` (fitting, backend, filtering, score threshold)."""
+    from linemark.backend import BackendConfig
+    from linemark.fitting import FittingConfig
+
+    l1, l2, l3 = params.lambdas
+    backend = BackendConfig(lambda_center=l1, lambda_intercept=l2, lambda_slope=l3,
+                            sigma_threshold=params.sigma_threshold)
+    return mod.PipelineConfig(fitting=FittingConfig(scan_interval_px=int(params.scan_interval_px)), backend=backend,
+                              filtering=params.filtering, score_threshold=params.score_threshold,
+                              stitch=False)
 
 
 class PipelineRunner:
@@ -142,9 +129,9 @@ class PipelineRunner:
         self._mod = _pipeline_module()
         self._pipe = None
         if self._mod is not None:
-            cfg = _make_config(self._mod, params)
-            kw = {"config": cfg} if cfg is not None else {}
-            self._pipe = self._mod.Pipeline(source.rig, source.bev_spec, perception=self.perception, **kw)
+            cfg = make_pipeline_config(self._mod, params)
+            perception = self._mod.make_perception(self.perception, score_threshold=params.score_threshold)
+            self._pipe = self._mod.Pipeline(source.rig, source.bev_spec, config=cfg, perception=perception)
         else:
             from linemark.fitting import FittingConfig
 
@@ -162,8 +149,8 @@ class PipelineRunner:
         if self._pipe is not None:
             from linemark.data.sequence import Frame
 
-            frame = Frame(fd.index, fd.timestamp_s, fd.images, fd.T_world_ego, fd.gt)
-            r = self._pipe.process(frame)
+            frame = Frame(fd.index, fd.timestamp_s, fd.images or {}, fd.T_world_ego, fd.gt)
+            r = self._pipe.process(frame, decode_ms=fd.decode_ms)
             masks = getattr(r, "masks", None)
             return StudioResult(
                 index=fd.index, bev=getattr(r, "bev", None),

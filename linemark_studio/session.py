@@ -66,6 +66,18 @@ class ClientSession:
         from linemark_studio.panels import build_panels
 
         self.panels = build_panels(self)
+        self._aspect = None
+        self.camera_target: tuple | None = None  # (position, look_at) last asked of the client
+
+        self.camera_reported: tuple | None = None  # (time, position, look_at) last reported by the client
+
+        @client.camera.on_update
+        def _(cam):
+            self.camera_reported = (time.time(), np.array(cam.position), np.array(cam.look_at))
+            a = cam.aspect
+            if a and (self._aspect is None or abs(a - self._aspect) > 0.01 * self._aspect):
+                self.post("camera")
+
         self._thread = threading.Thread(target=self._loop, name=f"studio-client-{self.cid}", daemon=True)
         self._thread.start()
         self.post("goto", 0)
@@ -250,15 +262,18 @@ class ClientSession:
         cam = self.client.camera
         fov = float(cam.fov) if cam.fov else 1.3
         aspect = float(cam.aspect) if cam.aspect else 1.4
+        self._aspect = aspect
         view = self.state.view
         if view == "3d":
             from linemark_studio.layout import SCENE3D_ORIGIN
 
             o = np.asarray(SCENE3D_ORIGIN)
+            pos = o + np.array([-9.0, 6.0, 9.0])
             with self.client.atomic():
                 cam.up_direction = (0.0, 0.0, 1.0)
-                cam.position = tuple(o + np.array([-9.0, 6.0, 9.0]))
+                cam.position = tuple(pos)
                 cam.look_at = tuple(o)
+            self.camera_target = (pos, o, time.time())
             return
         b = self.layout.bounds("bev") if view in ("bev",) else self.layout.bounds("board")
         if view == "compare":
@@ -269,6 +284,7 @@ class ClientSession:
             cam.up_direction = tuple(up)
             cam.position = tuple(pos)
             cam.look_at = tuple(look)
+        self.camera_target = (pos, look, time.time())
 
     # ------------------------------------------------------------- pointer -> pixels
     def board_pixel(self, panel, ray_origin, ray_direction) -> np.ndarray | None:

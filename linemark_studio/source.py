@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 import logging
 import threading
+import time
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -92,6 +93,7 @@ class FrameData:
     gt: object | None
     T_world_ego: np.ndarray | None
     error: str | None = None
+    decode_ms: float = 0.0
 
 
 def _open_sequence(path: Path):
@@ -186,6 +188,7 @@ class SequenceSource:
 
     def _decode(self, i: int) -> FrameData:
         dw, dh = self.display_size
+        t0 = time.perf_counter()
         try:
             f = self.seq[i]
         except LineMarkError as exc:
@@ -198,9 +201,10 @@ class SequenceSource:
                 pass
             return FrameData(i, float(self.seq.timestamps_s[i]), None, blank,
                              np.zeros(self.bev_spec.shape + (3,), np.uint8), gt, None, error=str(exc))
+        decode_ms = (time.perf_counter() - t0) * 1e3
         display = {c: cv2.resize(f.images[c], (dw, dh), interpolation=cv2.INTER_AREA) for c in CAMERA_ORDER}
         bev = self.stitcher.stitch(f.images)
-        return FrameData(i, f.timestamp_s, f.images, display, bev, f.gt, f.T_world_ego)
+        return FrameData(i, f.timestamp_s, f.images, display, bev, f.gt, f.T_world_ego, decode_ms=decode_ms)
 
     def display_scale(self) -> float:
         """Display pixels per full-image pixel."""

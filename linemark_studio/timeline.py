@@ -1,7 +1,7 @@
 """The timeline panel (frame slider, play/pause at a chosen fps, step, jump) and the pure
 "jump to the next / worst frame by ..." search over the cached per-frame results.
 
-Keys (viser commands): arrow right/left or D/A = next/previous frame, space = play/pause.
+Keys (viser commands): N / P (or PageDown / PageUp) = next / previous frame, space = play/pause.
 """
 
 from __future__ import annotations

@@ -9,13 +9,16 @@ Per frame (:meth:`LineTracker.step`):
 2. predict every track (EKF-style, :func:`~linemark.backend.kalman.predict_state`);
 3. associate detections of a type to tracks of that type by sigma, gated (``gate_sigma``);
 4. a matched detection with ``sigma <= sigma_threshold`` updates its track (accepted), otherwise it is
-   rejected and the track coasts; unmatched detections start *tentative* tracks; detections with
-   non-finite values (NaN from upstream) are ignored (rejected, sigma NaN);
+   rejected, the track coasts and the detection starts a tentative *challenger* track (so a landmark that
+   really moved, e.g. a boundary line when the nearest parked car changes, is taken over after
+   ``confirm_hits`` frames); unmatched detections start tentative tracks; detections with non-finite
+   values (NaN from upstream) are ignored (rejected, sigma NaN);
 5. lifecycle: tentative -> confirmed after ``confirm_hits`` updates (at once on the first frame after a
    reset: there is no history to be inconsistent with); a track dies after ``max_misses`` frames without
    an accepted update (a tentative one at its first miss);
 6. published (the filtered lines): confirmed tracks updated this frame or coasting for at most
-   ``publish_coast_frames`` frames, with the filter's posterior line.
+   ``publish_coast_frames`` frames (unless an updated track of the same type lies within the gate of
+   it: the same landmark, taken over), with the filter's posterior line.
 """
 
 from __future__ import annotations
@@ -80,9 +83,11 @@ class LineTracker:
         self._lambdas = (c.lambda_center, c.lambda_intercept, c.lambda_slope)
         self.reset()
 
-    def reset(self) -> None:
+    def reset(self, keep_ids: bool = False) -> None:
+        """Drop all tracks and the motion history (``keep_ids``: track ids keep counting, as on a gap)."""
         self.tracks: list[Track] = []
-        self._next_id = 1
+        if not keep_ids:
+            self._next_id = 1
         self._T_world_ref: np.ndarray | None = None    # pose the track states are expressed in
         self._t_prev: float | None = None
         self._last_motion = np.eye(4)                  # T_curr_prev of the last frame with odometry
@@ -94,7 +99,7 @@ class LineTracker:
         dt = self.config.reference_dt_s if self._t_prev is None else timestamp_s - self._t_prev
         if self._t_prev is not None and (not np.isfinite(dt) or dt < 0 or dt > self.config.max_gap_s):
             events.append(f"reset: time gap {dt:.3f} s")
-            self.reset()
+            self.reset(keep_ids=True)
             dt = self.config.reference_dt_s
         self._t_prev = timestamp_s
         scale = max(dt, 1e-3) / self.config.reference_dt_s
@@ -126,10 +131,11 @@ class LineTracker:
         valid = np.isfinite(detections.heading_rad) & np.all(np.isfinite(detections.center_m), axis=1) \
             & np.all(np.isfinite(detections.extent_m.reshape(n, 4)), axis=1)
         matched_tracks: set[int] = set()
+        challengers: list[int] = []
         for t in np.unique(detections.type[valid]) if n else []:
             det_idx = np.nonzero(valid & (detections.type == t))[0]
             trk_idx = [i for i, tr in enumerate(self.tracks) if int(tr.type) == int(t)]
-            cost = np.array([[inconsistency(self._z(detections, d, self.tracks[i].axis), self.tracks[i].kf.x, self._lambdas)
+            cost = np.array([[inconsistency(self._z(detections, d, self.tracks[i].axis), self.tracks[i].kf.x.reshape(4), self._lambdas)
                               for d in det_idx] for i in trk_idx]).reshape(len(trk_idx), len(det_idx))
             a = assign(cost, self.config.gate_sigma)
             for ti, di in a.pairs:
@@ -145,12 +151,18 @@ class LineTracker:
                     tr.accepted = False
                     tr.misses += 1
                     events.append(f"track {tr.track_id}: rejected detection, sigma {s:.1f}")
+                    challengers.append(d)
             for di in a.unmatched_detections:
                 d = det_idx[di]
                 tr = self._birth(detections, d)
                 track_id[d], accepted[d] = tr.track_id, True
                 matched_tracks.add(id(tr))
                 events.append(f"track {tr.track_id}: born ({LandmarkType(int(t)).slug})")
+            for d in challengers:   # a rejected detection starts a tentative challenger (not published yet)
+                tr = self._birth(detections, d, challenger=True)
+                matched_tracks.add(id(tr))
+                events.append(f"track {tr.track_id}: born as challenger ({LandmarkType(int(t)).slug})")
+            challengers = []
         for tr in self.tracks:
             if id(tr) not in matched_tracks:
                 tr.misses += 1
@@ -188,7 +200,7 @@ class LineTracker:
         tr.accepted = True
         tr.score = float(det.score[i])
 
-    def _birth(self, det: LineDetections, i: int) -> Track:
+    def _birth(self, det: LineDetections, i: int, challenger: bool = False) -> Track:
         axis = choose_axis(float(det.heading_rad[i]))
         kf = KalmanFilter(dim_x=4, dim_z=4)
         kf.x = self._z(det, i, axis).reshape(4, 1)
@@ -199,7 +211,7 @@ class LineTracker:
         kf.Q = self._Q.copy()
         tr = Track(self._next_id, LandmarkType(int(det.type[i])), axis, kf, det.extent_m[i].copy(),
                    score=float(det.score[i]))
-        if self._fresh or self.config.confirm_hits <= 1:
+        if (self._fresh and not challenger) or self.config.confirm_hits <= 1:
             tr.status = CONFIRMED
         self._next_id += 1
         self.tracks.append(tr)
@@ -222,6 +234,13 @@ class LineTracker:
     def published(self) -> LineDetections:
         """The filtered lines: confirmed tracks within ``publish_coast_frames`` of their last update."""
         pub = [tr for tr in self.tracks if tr.status == CONFIRMED and tr.misses <= self.config.publish_coast_frames]
+        # a coasting track is not published next to an updated track of its type that it overlaps
+        # (a challenger that took over its detections): that would be the same landmark twice
+        live = [tr for tr in pub if tr.misses == 0]
+        pub = [tr for tr in pub if tr.misses == 0 or not any(
+            o.type == tr.type and inconsistency(o.kf.x.reshape(4) if o.axis == tr.axis else switch_axis(
+                o.kf.x.reshape(4), o.kf.P, o.axis)[0], tr.kf.x.reshape(4), self._lambdas) <= self.config.gate_sigma
+            for o in live)]
         lines = []
         for tr in pub:
             point, d = state_to_line(tr.kf.x.reshape(4), tr.axis, self.spec)

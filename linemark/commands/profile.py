@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from linemark.errors import ConfigError, LineMarkError
+from linemark.errors import ConfigError
 
 DEFAULT_CONFIGS = "paper,small,nano"
 
@@ -35,6 +35,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="sequence folder to run on (default: the demo sequence)")
     p.add_argument("--json", type=Path, default=None, metavar="FILE",
                    help="write the profile as JSON (read by the studio's profiler panel; schema in docs/profiler.md)")
+    p.add_argument("--perception", default="net", choices=("net", "gt", "gt-noisy"),
+                   help="measured run: net = the ONNX model (default); gt / gt-noisy = ground truth, no network")
     p.add_argument("--no-measure", action="store_true", help="skip the measured run (simulation only)")
     p.add_argument("--sim", default=None, metavar="PLATFORM", help="also simulate on PLATFORM (820a)")
     p.add_argument("--unit", default="gpu-fp16", choices=("gpu-fp32", "gpu-fp16", "dsp-int8"),
@@ -81,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         from linemark.profile.run import measure_pipeline
 
         measured = measure_pipeline(args.model, frames=args.frames, sequence=args.sequence,
-                                    progress=not args.quiet)
+                                    perception=args.perception, progress=not args.quiet)
         print(report.measured_table(measured))
     simulated = None
     if args.sim:
@@ -111,14 +113,13 @@ def _simulate(args: argparse.Namespace, platform, measured) -> dict:
         for issue in gc.issues:
             print(f"warning: {issue}", file=sys.stderr)
         fish, bev = src.fisheye_size, src.bev_size
+        if "fisheye" in shapes and len(shapes["fisheye"]) == 4:
+            fish = (shapes["fisheye"][3], shapes["fisheye"][2])
+        if "bev" in shapes and len(shapes["bev"]) == 4:
+            bev = (shapes["bev"][2], shapes["bev"][3])
         if fish is None or bev is None:
-            if shapes:  # sizes from the user's fixed shapes
-                dims = list(shapes.values())
-                fish = fish or (dims[0][3], dims[0][2])
-                bev = bev or ((dims[1][2], dims[1][3]) if len(dims) > 1 else (600, 480))
-            else:
-                raise LineMarkError(f"{src.path}: graph inputs: cannot find a fixed-size [4,3,H,W] fisheye and "
-                                    "[1,3,H,W] BEV input; pass --input-shape")
+            print(f"warning: {src.path}: graph inputs: no fixed-size 'fisheye' [4,3,H,W] / 'bev' [1,3,H,W] input; "
+                  "the pre-process and stitch stages omit it (pass --input-shape)", file=sys.stderr)
         sims[src.name] = simulate_pipeline(gc, platform, args.unit, config=src.name, fisheye_size=fish,
                                            bev_size=bev, measured_cpu_ms=cpu_ms, block_depth=args.block_depth)
         counts[src.name] = gc

@@ -2,7 +2,7 @@
 
 The shipped ``small`` model comes from exactly::
 
-    linemark train --config small --out runs/small --minutes 50 --data-seed 1000
+    linemark train --config small --out runs/small --minutes 45 --data-seed 1000
 
 Torch is imported inside :func:`run` so that ``import linemark.cli`` stays torch-free.
 """
@@ -20,16 +20,16 @@ def add_parser(sub) -> argparse.ArgumentParser:
         description="Train LineMarkNet (paper §3.2) on synthetic sequences of all presets. Generates the data "
                     "into OUT/data if absent, caches the stitched BEVs, trains for a wall-clock budget with "
                     "validation and a checkpoint (OUT/ckpt/) per epoch. Re-running the same command resumes.",
-        epilog="example: linemark train --config small --out runs/small --minutes 50 --data-seed 1000")
+        epilog="example: linemark train --config small --out runs/small --minutes 45 --data-seed 1000")
     p.add_argument("--config", default="small", help="registry config: nano, small, paper (default small)")
     p.add_argument("--out", default="runs/small", help="run folder (data, checkpoints, log.jsonl)")
-    p.add_argument("--minutes", type=float, default=50.0, help="optimisation wall-clock budget (default 50)")
+    p.add_argument("--minutes", type=float, default=45.0, help="optimisation wall-clock budget (default 45)")
     p.add_argument("--data-seed", type=int, default=1000, help="base seed of the training sequences (default 1000)")
     p.add_argument("--tasks", default="seg,det", help="heads to train: seg, det or seg,det (ablation)")
     p.add_argument("--batch", type=int, default=2, help="frames per step (default 2)")
     p.add_argument("--lr", type=float, default=2e-3, help="peak AdamW learning rate (cosine over the budget)")
-    p.add_argument("--seqs-per-preset", type=int, default=6, help="training sequences per preset (default 6)")
-    p.add_argument("--frames", type=int, default=120, help="frames per training sequence (default 120)")
+    p.add_argument("--seqs-per-preset", type=int, default=4, help="training sequences per preset (default 4)")
+    p.add_argument("--frames", type=int, default=80, help="frames per training sequence (default 80)")
     p.add_argument("--data-root", default=None, help="share generated data between runs (default OUT/data)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")

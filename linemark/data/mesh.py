@@ -66,25 +66,36 @@ def _offset(faces: np.ndarray, dx: float = 0.0, dy: float = 0.0) -> np.ndarray:
     return faces + np.array([dx, dy, 0.0])
 
 
-def vehicle_parts(v: Vehicle, x: float, y: float, yaw: float) -> list[Part]:
-    """Body, bumper band, cabin (glass sides, roof), four tyres and lamps of a car at (x, y, yaw)."""
+def vehicle_parts(v: Vehicle, x: float, y: float, yaw: float, detail: bool = True) -> list[Part]:
+    """Body, bumper band, cabin (glass sides, roof), four tyres and lamps of a car at (x, y, yaw).
+
+    ``detail=False`` (small images): body, cabin and two axle blocks only (4 parts instead of 11).
+    """
     l, w, h = v.size_m
     col = np.asarray(v.colour, float)
     tid = v.track_id
     hood = {"sedan": 0.55, "hatch": 0.58, "suv": 0.6, "van": 0.5}.get(v.style, 0.55) * h
     clear = 0.16
     parts: list[tuple[np.ndarray, np.ndarray, float]] = []
-    # lower body: bumper band (dark plastic) under the painted body
-    band = _frustum(-l / 2, l / 2, -w / 2, w / 2, clear, -l / 2, l / 2, -w / 2, w / 2, clear + 0.2)
-    parts.append((band, np.tile(_PLASTIC, (6, 1)), 0.0))
-    body = _frustum(-l / 2, l / 2, -w / 2, w / 2, clear + 0.2, -l / 2 + 0.05, l / 2 - 0.08, -w / 2 + 0.04, w / 2 - 0.04, hood)
-    parts.append((body, np.tile(col, (6, 1)), 0.0))
-    # cabin: rearward for sedans, long for vans and hatches
     front = {"sedan": 0.18, "hatch": 0.2, "suv": 0.22, "van": 0.35}.get(v.style, 0.18) * l
     rear = {"sedan": -0.33, "hatch": -0.46, "suv": -0.46, "van": -0.48}.get(v.style, -0.33) * l
     cab = _frustum(rear, front, -w / 2 + 0.06, w / 2 - 0.06, hood,
                    rear + 0.12 * l * (v.style == "sedan") + 0.12, front - 0.5, -w / 2 + 0.2, w / 2 - 0.2, h)
     cab_alb = np.array([_GLASS, col * 0.95, _GLASS, _GLASS, _GLASS, _GLASS])
+    if not detail:
+        body = _frustum(-l / 2, l / 2, -w / 2, w / 2, clear, -l / 2 + 0.05, l / 2 - 0.08, -w / 2 + 0.04, w / 2 - 0.04, hood)
+        body_alb = np.tile(col, (6, 1))
+        body_alb[[3, 5]] = col * 0.6 + np.asarray(_PLASTIC) * 0.4  # darker bumpers
+        parts += [(body, body_alb, 0.0), (cab, cab_alb, -0.05)]
+        for sx in (1, -1):
+            axle = _offset(box_faces((0.66, w + 0.02, 0.66), z0=0.0), sx * (l / 2 - 0.85), 0.0)
+            parts.append((axle, np.tile(_TYRE, (6, 1)), 0.0))
+        return [Part(_place(f, x, y, yaw), a, tid, bias) for f, a, bias in parts]
+    # lower body: bumper band (dark plastic) under the painted body
+    band = _frustum(-l / 2, l / 2, -w / 2, w / 2, clear, -l / 2, l / 2, -w / 2, w / 2, clear + 0.2)
+    parts.append((band, np.tile(_PLASTIC, (6, 1)), 0.0))
+    body = _frustum(-l / 2, l / 2, -w / 2, w / 2, clear + 0.2, -l / 2 + 0.05, l / 2 - 0.08, -w / 2 + 0.04, w / 2 - 0.04, hood)
+    parts.append((body, np.tile(col, (6, 1)), 0.0))
     parts.append((cab, cab_alb, -0.05))
     # tyres (slightly proud of the body so the side view shows them)
     r = 0.33
@@ -100,8 +111,9 @@ def vehicle_parts(v: Vehicle, x: float, y: float, yaw: float) -> list[Part]:
     return [Part(_place(f, x, y, yaw), a, tid, bias) for f, a, bias in parts]
 
 
-def solid_parts(s: Solid, ceiling_h: float) -> list[Part]:
-    """Pillars (with a black/yellow hazard band) and walls (two-tone) as parts."""
+def solid_parts(s: Solid, ceiling_h: float, detail: bool = True) -> list[Part]:
+    """Pillars (with a black/yellow hazard band; one blended band when not ``detail``) and walls
+    (two-tone) as parts."""
     l, w, _ = s.size_m
     x, y = s.center_w
     col = np.asarray(s.colour, float)
@@ -111,7 +123,10 @@ def solid_parts(s: Solid, ceiling_h: float) -> list[Part]:
         return [Part(_place(low, x, y, s.yaw_rad), np.tile(col, (6, 1)), 0, 1e3),
                 Part(_place(high, x, y, s.yaw_rad), np.tile((0.80, 0.80, 0.78), (6, 1)), 0, 1e3)]
     parts = [Part(_place(box_faces((l, w, ceiling_h - 1.0), z0=1.0), x, y, s.yaw_rad), np.tile(col, (6, 1)))]
-    if s.stripe:
+    if s.stripe and not detail:
+        mix = (np.asarray(_HAZARD_YELLOW) + np.asarray(_HAZARD_BLACK)) / 2
+        parts.append(Part(_place(box_faces((l, w, 1.0)), x, y, s.yaw_rad), np.tile(mix, (6, 1))))
+    elif s.stripe:
         n = 4  # vertical bands per face on the lowest metre
         for k in range(n):
             a0, a1 = -l / 2 + k * l / n, -l / 2 + (k + 1) * l / n
@@ -124,6 +139,55 @@ def solid_parts(s: Solid, ceiling_h: float) -> list[Part]:
     else:
         parts.append(Part(_place(box_faces((l, w, 1.0)), x, y, s.yaw_rad), np.tile(col * 0.8, (6, 1))))
     return parts
+
+
+@dataclass(frozen=True)
+class FaceSet:
+    """Many parts flattened into face arrays for batched projection (F faces, P parts).
+
+    ``faces`` (F, 4, 3), ``albedo`` (F, 3), ``object_id`` (F,) int, ``part`` (F,) part index,
+    ``normals`` / ``centres`` (F, 3), ``boundary`` (F, 4 n, 3) subdivided edges, ``part_centroids``
+    (P, 3) and ``part_bias`` (P,) for the painter's order.
+    """
+
+    faces: np.ndarray
+    albedo: np.ndarray
+    object_id: np.ndarray
+    part: np.ndarray
+    normals: np.ndarray
+    centres: np.ndarray
+    boundary: np.ndarray
+    part_centroids: np.ndarray
+    part_bias: np.ndarray
+
+    @staticmethod
+    def from_parts(parts: list[Part], subdiv: int) -> FaceSet:
+        if not parts:
+            z3 = np.zeros((0, 3))
+            return FaceSet(np.zeros((0, 4, 3)), z3, np.zeros(0, int), np.zeros(0, int), z3, z3,
+                           np.zeros((0, 4 * subdiv, 3)), z3, np.zeros(0))
+        faces = np.concatenate([p.faces for p in parts])
+        return FaceSet(
+            faces, np.concatenate([p.albedo for p in parts]),
+            np.concatenate([np.full(len(p.faces), p.object_id) for p in parts]),
+            np.concatenate([np.full(len(p.faces), k) for k, p in enumerate(parts)]),
+            face_normals(faces), faces.mean(axis=1), subdivide_boundary(faces, subdiv),
+            np.array([p.centroid for p in parts]), np.array([p.bias for p in parts], float))
+
+    def select_parts(self, keep_part: np.ndarray) -> FaceSet:
+        """The faces of the parts where ``keep_part`` (P,) is True (part indices renumbered)."""
+        fk = keep_part[self.part]
+        new_index = np.cumsum(keep_part) - 1
+        return FaceSet(self.faces[fk], self.albedo[fk], self.object_id[fk], new_index[self.part[fk]],
+                       self.normals[fk], self.centres[fk], self.boundary[fk],
+                       self.part_centroids[keep_part], self.part_bias[keep_part])
+
+    @staticmethod
+    def concat(a: FaceSet, b: FaceSet) -> FaceSet:
+        n = len(a.part_centroids)
+        return FaceSet(*(np.concatenate([getattr(a, f), getattr(b, f) + (n if f == "part" else 0)])
+                         for f in ("faces", "albedo", "object_id", "part", "normals", "centres", "boundary",
+                                   "part_centroids", "part_bias")))
 
 
 def face_normals(faces: np.ndarray) -> np.ndarray:

@@ -1,13 +1,16 @@
 """Fisheye renderer of the synthetic world through the rig's own camera models.
 
 Because the rig is rigid on the ego and the floor and ceiling are horizontal planes, every pixel's
-ray meets them at a *fixed* ego-frame point. :class:`CameraLut` precomputes, once per camera, those
-points (floor, ceiling, and the ceiling point seen mirrored in the glossy floor), a mip level per
-floor pixel (from its ground footprint) and the ego body's own pixels. Per frame the points are moved
-into the world by ``T_world_ego`` and sampled from the world rasters with ``cv2.remap``.
+ray meets them at a *fixed* ego-frame point. So, once per camera, :func:`build_lut` computes those
+points (floor, ceiling, and the ceiling point seen mirrored in the glossy floor), a level of detail
+per pixel (from its floor footprint and distance) and the ego body's own pixels, and turns them into
+fixed remap tables into an *atlas*: a stack of ego-aligned windows of the world rasters, one per
+level (2, 4, 8 ... cm/px), which :func:`build_atlas` warps once per frame from ``T_world_ego``. A
+frame's floor and ceiling are then two fixed-point ``cv2.remap`` calls per camera.
+
 Solids (cars, pillars, walls) are convex parts of planar quads whose subdivided edges are projected
-through the camera model (so the fisheye bends them) and filled far to near (painter's algorithm),
-writing colours and an object-id buffer. Photometric effects are applied by ``photometric.py``.
+through the camera model (so the fisheye bends them) and filled far to near (painter's algorithm)
+into the image and an object-id buffer (see :func:`draw_faces`).
 """
 
 from __future__ import annotations
@@ -18,16 +21,42 @@ import cv2
 import numpy as np
 
 from linemark.data.ground import Raster
-from linemark.data.mesh import Part, face_normals, subdivide_boundary
+from linemark.data.mesh import FaceSet
 from linemark.geometry.camera import FisheyeCamera
-from linemark.geometry.rig import CAMERA_ORDER, Rig, RigCamera
-from linemark.geometry.transforms import inv_T
+from linemark.geometry.rig import RigCamera
 
 EGO_ID = 65535
 SCENERY_ID = 65534
-GLOSS = 0.22
-# ego body as two boxes (ego frame, metres): lower body and cabin; cameras sit just outside them
-EGO_BOXES = (((-2.25, -0.90, 0.20), (2.25, 0.90, 0.95)), ((-1.25, -0.76, 0.95), (1.0, 0.76, 1.45)))
+GLOSS = 0.16
+GROUND_LEVELS = 6
+CEIL_LEVELS = 3
+# ego body as two boxes (ego frame, metres): lower body and cabin; the cameras sit just outside them
+EGO_BOXES = (((-2.2, -0.86, 0.22), (2.08, 0.86, 0.92)), ((-1.25, -0.74, 0.92), (1.0, 0.74, 1.42)))
+
+
+# -------------------------------------------------------------------------------- camera helpers
+def unproject_fast(model, pixels: np.ndarray, iters: int = 8) -> np.ndarray:
+    """``model.unproject`` for many pixels; for the fisheye model a Newton solve started at
+    theta = theta_d, which converges to machine precision in a few iterations. (N, 2) -> (N, 3)."""
+    if not isinstance(model, FisheyeCamera):
+        return model.unproject(pixels)
+    yd = (pixels[:, 1] - model.cy) / model.fy
+    xd = (pixels[:, 0] - model.cx) / model.fx - model.skew * yd
+    theta_d = np.hypot(xd, yd)
+    k1, k2, k3, k4 = model.k
+    theta = np.minimum(theta_d, model.max_theta_rad)
+    for _ in range(iters):
+        t2 = theta * theta
+        f = theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))) - theta_d
+        df = 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * 9 * k4)))
+        theta = np.clip(theta - f / df, 0.0, model.max_theta_rad)
+    t2m = model.max_theta_rad ** 2
+    td_max = model.max_theta_rad * (1 + t2m * (k1 + t2m * (k2 + t2m * (k3 + t2m * k4))))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(theta_d > 1e-15, np.sin(theta) / np.where(theta_d > 1e-15, theta_d, 1.0), 1.0)
+    rays = np.stack([xd * s, yd * s, np.cos(theta)], axis=1)
+    rays[theta_d > td_max + 1e-12] = np.nan
+    return rays
 
 
 def project_clamped(model, points_in_cam: np.ndarray) -> np.ndarray:
@@ -50,39 +79,95 @@ def _ray_boxes(o: np.ndarray, d: np.ndarray, boxes) -> tuple[np.ndarray, np.ndar
     """Nearest hit distance (N,) (inf = miss) and the hit face normal (N, 3) of rays o + t d."""
     best = np.full(len(d), np.inf)
     normal = np.zeros((len(d), 3))
+    rows = np.arange(len(d))
     with np.errstate(divide="ignore", invalid="ignore"):
         for lo, hi in boxes:
             t1 = (np.asarray(lo) - o) / d
             t2 = (np.asarray(hi) - o) / d
-            tmin_ax = np.minimum(t1, t2)
-            tmin = np.nanmax(tmin_ax, axis=1)
-            tmax = np.nanmin(np.maximum(t1, t2), axis=1)
-            hit = (tmax >= np.maximum(tmin, 0)) & (tmin > 0) & (tmin < best)
-            ax = np.nanargmax(np.where(np.isfinite(tmin_ax), tmin_ax, -np.inf), axis=1)
-            best[hit] = tmin[hit]
+            tmin_ax = np.nan_to_num(np.minimum(t1, t2), nan=-np.inf)
+            tmin = tmin_ax.max(axis=1)
+            tmax = np.nan_to_num(np.maximum(t1, t2), nan=np.inf).min(axis=1)
+            hit = (tmax >= tmin) & (tmin > 0) & (tmin < best)
+            ax = tmin_ax.argmax(axis=1)
             n = np.zeros((len(d), 3))
-            n[np.arange(len(d)), ax] = -np.sign(d[np.arange(len(d)), ax])
+            n[rows, ax] = -np.sign(d[rows, ax])
+            best[hit] = tmin[hit]
             normal[hit] = n[hit]
     return best, normal
 
 
+# -------------------------------------------------------------------------------- atlas
+@dataclass(frozen=True)
+class AtlasSpec:
+    """Window size ``n_px`` and per-level metres per pixel; ground levels first, then ceiling levels."""
+
+    n_px: int
+    ground_m: tuple[float, ...]
+    ceil_m: tuple[float, ...]
+
+    @property
+    def levels(self) -> tuple[float, ...]:
+        return self.ground_m + self.ceil_m
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (len(self.levels) * self.n_px + 2, self.n_px)  # 2 black rows at the end
+
+    @property
+    def black_row(self) -> int:
+        return len(self.levels) * self.n_px
+
+    def half_m(self, k: int) -> float:
+        return 0.5 * self.n_px * self.levels[k] * 0.97
+
+    def to_atlas(self, xy_ego: np.ndarray, k: int) -> np.ndarray:
+        """(n, 2) ego xy -> (n, 2) atlas (col, row) on level k."""
+        c0 = self.n_px / 2 - 0.5
+        return np.stack([c0 + xy_ego[:, 0] / self.levels[k], c0 + xy_ego[:, 1] / self.levels[k] + k * self.n_px], 1)
+
+
+def atlas_spec(image_width: int, ground: Raster, ceiling: Raster) -> AtlasSpec:
+    n = int(2 ** np.clip(np.round(np.log2(image_width * 0.4)), 8, 10))
+    return AtlasSpec(n, tuple(ground.m_per_px * 2 ** k for k in range(GROUND_LEVELS)),
+                     tuple(ceiling.m_per_px * 2 ** k for k in range(CEIL_LEVELS)))
+
+
+def build_atlas(spec: AtlasSpec, ground: Raster, ceiling: Raster, T_world_ego: np.ndarray) -> np.ndarray:
+    """Warp the world rasters into the ego-aligned windows of ``spec``: (rows, n_px, 3) uint8."""
+    atlas = np.zeros((*spec.shape, 3), np.uint8)
+    R2, t2 = T_world_ego[:2, :2], T_world_ego[:2, 3]
+    n = spec.n_px
+    c0 = n / 2 - 0.5
+    for k, m_win in enumerate(spec.levels):
+        raster, lvl = (ground, k) if k < GROUND_LEVELS else (ceiling, k - GROUND_LEVELS)
+        lvl = min(lvl, len(raster.levels) - 1)
+        src = raster.levels[lvl]
+        s = raster.m_per_px * 2 ** lvl
+        # window px (c, r) -> ego (x, y) = ((c, r) - c0) m_win -> world R2 (x, y) + t2 -> raster level px
+        # (pyrDown keeps level-k pixel j at level-0 position j 2^k)
+        A = R2 * (m_win / s)
+        b = (R2 @ np.array([-c0 * m_win, -c0 * m_win]) + t2 - np.asarray(raster.origin_m)) / s
+        M = np.hstack([A, b[:, None]])
+        cv2.warpAffine(src, M, (n, n), dst=atlas[k * n : (k + 1) * n], flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                       borderMode=cv2.BORDER_REPLICATE)
+    return atlas
+
+
+# -------------------------------------------------------------------------------- per-camera LUT
 @dataclass
 class CameraLut:
-    """Per-camera precomputation (see the module docstring). Flat pixel indices are row-major."""
+    """Per-camera precomputation (see the module docstring)."""
 
     cam: RigCamera
-    valid: np.ndarray            # (H, W) bool inside the lens FOV
-    ego_idx: np.ndarray          # flat indices of ego-body pixels
-    ego_rgb: np.ndarray          # (n, 3) float32 shading x colour of those pixels (0..1)
-    floor_levels: list[tuple[np.ndarray, np.ndarray]]  # per mip level: (flat idx, (n, 2) ego xy)
-    floor_idx: np.ndarray        # all floor pixels
-    floor_xy: np.ndarray         # (n, 2) ego xy of all floor pixels (order of floor_idx)
-    floor_gain: np.ndarray       # (n,) float32 ego shadow / headlights on the floor
-    mirror_xy: np.ndarray        # (n, 2) ego xy on the ceiling seen in the glossy floor
-    mirror_w: np.ndarray         # (n,) float32 reflection weight (Fresnel-like, grazing = strong)
-    ceil_idx: np.ndarray
-    ceil_xy: np.ndarray
-    vignette: np.ndarray         # (H, W) float32
+    valid: np.ndarray          # (H, W) bool inside the lens FOV
+    maps: tuple                # fixed-point remap tables (floor + ceiling)
+    mirror_maps: tuple         # remap tables of the mirrored ceiling (black elsewhere)
+    floor_gain: np.ndarray     # (H, W, 3) uint8, gain x 128: ego contact shadow, headlights
+    mirror_gain: np.ndarray    # (H, W, 3) uint8, reflection weight x 255
+    ego_idx: np.ndarray        # flat indices of ego-body pixels
+    ego_rgb: np.ndarray        # (n, 3) float32 shaded ego body colour 0..1
+    vignette: np.ndarray       # (H, W) float32
+    floor_mask: np.ndarray     # (H, W) bool pixels that see the floor
     subdiv: int
 
     @property
@@ -90,190 +175,173 @@ class CameraLut:
         return self.cam.image_size
 
 
-def build_lut(cam: RigCamera, ceiling_h: float, ego_colour, lighting: str, max_level: int = 5,
-              ground_m_per_px: float = 0.02) -> CameraLut:
+def _levels(xy: np.ndarray, foot: np.ndarray, spec: AtlasSpec, first: int, count: int, bias: int = 0) -> np.ndarray:
+    """Per point the atlas level: fine enough for the footprint, coarse enough to hold the point."""
+    base = spec.levels[first]
+    lvl = np.clip(np.floor(np.log2(np.maximum(foot, 1e-9) / base) + 0.5).astype(int) + bias, 0, count - 1)
+    far = np.abs(xy).max(axis=1)
+    for k in range(count):
+        lvl = np.where((lvl == k) & (far > spec.half_m(first + k)), k + 1, lvl)
+    return np.minimum(lvl, count - 1) + first
+
+
+def _footprint(points: np.ndarray, h: int, w: int) -> np.ndarray:
+    grid = points.reshape(h, w, 2)
+    du = np.linalg.norm(np.diff(grid, axis=1, append=grid[:, -1:]), axis=2)
+    dv = np.linalg.norm(np.diff(grid, axis=0, append=grid[-1:]), axis=2)
+    return np.nan_to_num(np.maximum(du, dv), nan=1e3).ravel()
+
+
+def build_lut(cam: RigCamera, spec: AtlasSpec, ceiling_h: float, ego_colour, lighting: str) -> CameraLut:
     w, h = cam.image_size
     v, u = np.mgrid[0:h, 0:w]
     px = np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64)
-    o, d = cam.rays_in_ego(px)
+    rays_cam = unproject_fast(cam.model, px)
+    o, d = cam.T_ego_cam[:3, 3].copy(), rays_cam @ cam.T_ego_cam[:3, :3].T
     valid = np.all(np.isfinite(d), axis=1)
     d = np.where(valid[:, None], d, np.array([0.0, 0.0, 1.0]))
-    t_body, n_body = _ray_boxes(o, d, EGO_BOXES)
+    towards = np.flatnonzero(valid & (d @ (np.array([0.0, 0.0, 0.8]) - o) > 0))
+    t_body = np.full(len(d), np.inf)
+    n_body = np.zeros((len(d), 3))
+    t_body[towards], n_body[towards] = _ray_boxes(o, d[towards], EGO_BOXES)
     with np.errstate(divide="ignore", invalid="ignore"):
         t_floor = np.where(d[:, 2] < -1e-6, -o[2] / d[:, 2], np.inf)
         t_ceil = np.where(d[:, 2] > 1e-6, (ceiling_h - o[2]) / d[:, 2], np.inf)
     body = valid & (t_body < np.minimum(t_floor, t_ceil))
-    floor = valid & ~body & np.isfinite(t_floor) & (t_floor < 150.0)
-    ceil = valid & ~body & np.isfinite(t_ceil) & (t_ceil < 150.0)
-    p_floor = o + d * np.where(np.isfinite(t_floor), t_floor, 0.0)[:, None]
-    # mip level from the floor footprint of one pixel (finite differences on the image grid)
-    grid = p_floor[:, :2].reshape(h, w, 2)
-    du = np.linalg.norm(np.diff(grid, axis=1, append=grid[:, -1:]), axis=2)
-    dv = np.linalg.norm(np.diff(grid, axis=0, append=grid[-1:]), axis=2)
-    foot = np.maximum(du, dv).ravel()
-    level = np.clip(np.floor(np.log2(np.maximum(foot, 1e-9) / ground_m_per_px) + 0.5), 0, max_level).astype(int)
-    fidx = np.flatnonzero(floor)
-    levels = [(fidx[level[fidx] == k].astype(np.int64), p_floor[fidx[level[fidx] == k], :2].astype(np.float32))
-              for k in range(max_level + 1)]
-    # mirror of the ceiling: continue the reflected ray (dz -> -dz) up to the ceiling
-    df = d[fidx]
+    far = spec.half_m(GROUND_LEVELS - 1)
+    p_floor = o[:2] + d[:, :2] * np.where(np.isfinite(t_floor), t_floor, 0.0)[:, None]
+    p_ceil = o[:2] + d[:, :2] * np.where(np.isfinite(t_ceil), t_ceil, 0.0)[:, None]
+    floor = valid & ~body & np.isfinite(t_floor) & (np.abs(p_floor).max(axis=1) < far)
+    ceil = valid & ~body & ~floor & np.isfinite(t_ceil) & (np.abs(p_ceil).max(axis=1) < spec.half_m(len(spec.levels) - 1))
+    # atlas coordinates of floor and ceiling pixels
+    mx = np.full(len(d), 0.0, np.float32)
+    my = np.full(len(d), spec.black_row + 0.5, np.float32)
+    fi, ci = np.flatnonzero(floor), np.flatnonzero(ceil)
+    lf = _levels(p_floor[fi], _footprint(p_floor, h, w)[fi], spec, 0, GROUND_LEVELS)
+    lc = _levels(p_ceil[ci], _footprint(p_ceil, h, w)[ci], spec, GROUND_LEVELS, CEIL_LEVELS)
+    for idx, pts, lv in ((fi, p_floor, lf), (ci, p_ceil, lc)):
+        for k in np.unique(lv):
+            sel = idx[lv == k]
+            a = spec.to_atlas(pts[sel], int(k))
+            mx[sel], my[sel] = a[:, 0], a[:, 1]
+    maps = cv2.convertMaps(mx.reshape(h, w), my.reshape(h, w), cv2.CV_16SC2)
+    # mirror of the ceiling in the glossy floor: continue the reflected ray (dz -> -dz) to the ceiling
+    df = d[fi]
     t_m = ceiling_h / np.maximum(-df[:, 2], 1e-6)
-    mirror = p_floor[fidx, :2] + df[:, :2] * t_m[:, None]
+    mirror = p_floor[fi] + df[:, :2] * t_m[:, None]
+    inside = np.abs(mirror).max(axis=1) < spec.half_m(len(spec.levels) - 1)
+    mmx = np.zeros(len(d), np.float32)
+    mmy = np.full(len(d), spec.black_row + 0.5, np.float32)
+    # the reflection is blurry (glossy, not a mirror): sample one level coarser than the footprint
+    lm = _levels(mirror, _footprint(p_floor, h, w)[fi] * 4, spec, GROUND_LEVELS, CEIL_LEVELS, bias=1)
+    for k in np.unique(lm):
+        sel = np.flatnonzero((lm == k) & inside)
+        a = spec.to_atlas(mirror[sel], int(k))
+        mmx[fi[sel]], mmy[fi[sel]] = a[:, 0], a[:, 1]
+    mirror_maps = cv2.convertMaps(mmx.reshape(h, w), mmy.reshape(h, w), cv2.CV_16SC2)
     cos_i = np.clip(-df[:, 2], 0, 1)
-    mirror_w = (GLOSS * (0.25 + 0.75 * (1 - cos_i) ** 3)).astype(np.float32)
+    mw = np.zeros(len(d), np.float32)
+    mw[fi] = GLOSS * (0.2 + 0.8 * (1 - cos_i) ** 3)
     # ego contact shadow (ambient occlusion) and, at night, headlight / reversing-light pools
-    fx, fy = p_floor[fidx, 0], p_floor[fidx, 1]
-    dx = np.maximum(np.abs(fx) - 2.35, 0)
-    dy = np.maximum(np.abs(fy) - 0.95, 0)
-    dist = np.hypot(dx, dy)
+    fx, fy = p_floor[fi, 0], p_floor[fi, 1]
+    dist = np.hypot(np.maximum(np.abs(fx) - 2.3, 0), np.maximum(np.abs(fy) - 0.95, 0))
     gain = 1.0 - 0.45 * np.exp(-dist / 0.35)
     if lighting == "night":
         head = np.exp(-(((fx - 6.0) / 4.5) ** 2) - (fy / (1.2 + 0.35 * np.maximum(fx - 2.3, 0))) ** 2) * (fx > 2.2)
         rev = 0.4 * np.exp(-(((fx + 3.5) / 1.8) ** 2) - (fy / 1.4) ** 2) * (fx < -2.2)
-        gain = gain * (1.0 + 3.5 * head + rev)
-    cidx = np.flatnonzero(ceil)
-    p_ceil = o + d * np.where(np.isfinite(t_ceil), t_ceil, 0.0)[:, None]
-    # ego body shading: colour x (ambient + top light), darker towards grazing views
-    bidx = np.flatnonzero(body)
-    nb = n_body[bidx]
-    shade = 0.45 + 0.45 * np.clip(nb[:, 2], 0, 1) + 0.15 * np.abs(nb[:, 1]) + 0.1 * (-d[bidx, 2])
-    col = np.asarray(ego_colour, np.float32)
-    ego_rgb = np.clip(col[None] * shade[:, None] + 0.08, 0, 1.2).astype(np.float32)
-    # vignette: natural cos^4-like falloff towards the rim
-    rays_cam = cam.model.unproject(px)
-    theta = np.arccos(np.clip(rays_cam[:, 2], -1, 1))
+        gain = gain * (1.0 + 2.5 * head + rev)
+    fg = np.full(len(d), 1.0, np.float32)
+    fg[fi] = gain
+    floor_gain = np.repeat(np.clip(fg * 128, 0, 255).astype(np.uint8).reshape(h, w, 1), 3, axis=2)
+    mirror_gain = np.repeat(np.clip(mw * 255, 0, 255).astype(np.uint8).reshape(h, w, 1), 3, axis=2)
+    # ego body shading: colour x (ambient + top light + a sky-like gradient)
+    bi = np.flatnonzero(body)
+    nb = n_body[bi]
+    shade = 0.5 + 0.4 * np.clip(nb[:, 2], 0, 1) + 0.15 * np.abs(nb[:, 1]) + 0.25 * np.clip(-d[bi, 2], 0, 1)
+    ego_rgb = np.clip(np.asarray(ego_colour, np.float32)[None] * shade[:, None] + 0.05, 0, 1).astype(np.float32)
+    theta = np.arccos(np.clip(np.nan_to_num(rays_cam[:, 2], nan=-1.0), -1, 1))
     tmax = getattr(cam.model, "max_theta_rad", np.deg2rad(95))
-    vig = (1.0 - 0.45 * np.clip(np.nan_to_num(theta / tmax, nan=1.0), 0, 1) ** 2.2).reshape(h, w).astype(np.float32)
-    return CameraLut(cam, valid.reshape(h, w), bidx.astype(np.int64), ego_rgb, levels, fidx.astype(np.int64),
-                     p_floor[fidx, :2].astype(np.float32), gain.astype(np.float32), mirror.astype(np.float32),
-                     mirror_w, cidx.astype(np.int64), p_ceil[cidx, :2].astype(np.float32), vig,
-                     subdiv=max(4, int(round(w / 110))))
+    vig = (1.0 - 0.45 * np.clip(theta / tmax, 0, 1) ** 2.2).reshape(h, w).astype(np.float32)
+    return CameraLut(cam, valid.reshape(h, w), maps, mirror_maps, floor_gain, mirror_gain, bi.astype(np.int64),
+                     ego_rgb, vig, floor.reshape(h, w), subdiv=max(4, int(round(w / 110))))
 
 
-def _sample(raster: Raster, level: int, xy_ego: np.ndarray, R2: np.ndarray, t2: np.ndarray) -> np.ndarray:
-    """Sample ``raster`` level at ego points moved into the world: (n, 2) -> (n, 3) uint8."""
-    if len(xy_ego) == 0:
-        return np.zeros((0, 3), np.uint8)
-    lvl = min(level, len(raster.levels) - 1)
-    s = raster.m_per_px * (2 ** lvl)
-    A = (R2 / s).astype(np.float32)
-    b = ((t2 - np.asarray(raster.origin_m)) / s + (0.5 / 2 ** lvl - 0.5)).astype(np.float32)
-    uv = xy_ego @ A.T + b
-    mx = np.ascontiguousarray(uv[:, 0]).reshape(1, -1)
-    my = np.ascontiguousarray(uv[:, 1]).reshape(1, -1)
-    out = cv2.remap(raster.levels[lvl], mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return out.reshape(-1, 3)
+def render_static(lut: CameraLut, atlas: np.ndarray) -> np.ndarray:
+    """Floor (with the ceiling mirrored in it and the ego shadow) and ceiling: (H, W, 3) uint8."""
+    base = cv2.remap(atlas, lut.maps[0], lut.maps[1], cv2.INTER_LINEAR)
+    mir = cv2.remap(atlas, lut.mirror_maps[0], lut.mirror_maps[1], cv2.INTER_LINEAR)
+    out = cv2.multiply(base, lut.floor_gain, scale=1.0 / 128)
+    return cv2.add(out, cv2.multiply(mir, lut.mirror_gain, scale=1.0 / 255))
 
 
-@dataclass(frozen=True)
-class CameraRender:
-    """One rendered view before photometric effects: ``radiance`` (H, W, 3) float32 (0..1 nominal),
-    ``ids`` (H, W) uint16 object ids (vehicle track id, SCENERY_ID, EGO_ID, 0 = floor/ceiling)."""
-
-    radiance: np.ndarray
-    ids: np.ndarray
-
-
-def render_static(lut: CameraLut, ground: Raster, ceiling: Raster, T_world_ego: np.ndarray) -> np.ndarray:
-    """Floor + ceiling + mirror + ego body: (H, W, 3) float32 radiance."""
-    w, h = lut.size
-    R2 = T_world_ego[:2, :2]
-    t2 = T_world_ego[:2, 3]
-    out = np.zeros((h * w, 3), np.float32)
-    for k, (idx, xy) in enumerate(lut.floor_levels):
-        if len(idx):
-            out[idx] = _sample(ground, k, xy, R2, t2)
-    if len(lut.floor_idx):
-        fl = out[lut.floor_idx]
-        mir = _sample(ceiling, 2, lut.mirror_xy, R2, t2).astype(np.float32)
-        out[lut.floor_idx] = fl * lut.floor_gain[:, None] + mir * lut.mirror_w[:, None]
-    if len(lut.ceil_idx):
-        out[lut.ceil_idx] = _sample(ceiling, 0, lut.ceil_xy, R2, t2)
-    out *= 1.0 / 255.0
-    return out.reshape(h, w, 3)
-
-
-def draw_parts(lut: CameraLut, parts: list[Part], T_world_ego: np.ndarray, image: np.ndarray, ids: np.ndarray,
-               light_at) -> None:
-    """Fill the front faces of ``parts`` far to near into ``image`` (float32) and ``ids`` (uint16)."""
-    if not parts:
-        return
+# -------------------------------------------------------------------------------- solids
+def _project_faces(lut: CameraLut, fs: FaceSet, T_world_ego: np.ndarray):
+    """Front-facing faces inside the FOV: (face indices (m,), pixel polygons (m, 4n, 2))."""
     cam = lut.cam
-    T_cam_world = inv_T(T_world_ego @ cam.T_ego_cam)
-    cam_w = (T_world_ego @ cam.T_ego_cam)[:3, 3]
-    order = sorted(range(len(parts)), key=lambda i: -(np.linalg.norm(parts[i].centroid - cam_w) + parts[i].bias))
-    n = lut.subdiv
-    for i in order:
-        p = parts[i]
-        normals = face_normals(p.faces)
-        centres = p.faces.mean(axis=1)
-        front = np.einsum("ij,ij->i", normals, cam_w - centres) > 1e-9
-        if not front.any():
-            continue
-        faces = p.faces[front]
-        pts = subdivide_boundary(faces, n).reshape(-1, 3)
-        pc = pts @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-        if isinstance(cam.model, FisheyeCamera):
-            theta = np.arctan2(np.hypot(pc[:, 0], pc[:, 1]), pc[:, 2]).reshape(len(faces), -1)
-            inside = (theta <= cam.model.max_theta_rad + 0.02).any(axis=1)
-        else:
-            inside = np.ones(len(faces), bool)
-        uv = project_clamped(cam.model, pc).reshape(len(faces), -1, 2)
-        light = light_at(centres[front])
-        shade = 0.55 + 0.5 * np.clip(normals[front][:, 2], 0, 1) + 0.12 * normals[front][:, 0]
-        cols = p.albedo[front] * (shade * light)[:, None]
-        for f in np.flatnonzero(inside & np.all(np.isfinite(uv), axis=(1, 2))):
-            poly = [np.round(uv[f] * 16).astype(np.int32)]
-            cv2.fillPoly(image, poly, tuple(float(c) for c in cols[f]), lineType=cv2.LINE_8, shift=4)
-            cv2.fillPoly(ids, poly, int(p.object_id) if p.object_id else SCENERY_ID, lineType=cv2.LINE_8, shift=4)
+    T_world_cam = T_world_ego @ cam.T_ego_cam
+    cam_w = T_world_cam[:3, 3]
+    front = np.einsum("ij,ij->i", fs.normals, cam_w - fs.centres) > 1e-9
+    idx = np.flatnonzero(front)
+    if not len(idx):
+        return idx, np.zeros((0, 4 * lut.subdiv, 2))
+    R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
+    pts = fs.boundary[idx].reshape(-1, 3)
+    pc = (pts - t) @ R
+    if isinstance(cam.model, FisheyeCamera):
+        theta = np.arctan2(np.hypot(pc[:, 0], pc[:, 1]), pc[:, 2]).reshape(len(idx), -1)
+        keep = (theta <= cam.model.max_theta_rad + 0.02).any(axis=1)
+    else:
+        keep = np.ones(len(idx), bool)
+    uv = project_clamped(cam.model, pc).reshape(len(idx), -1, 2)
+    keep &= np.all(np.isfinite(uv), axis=(1, 2))
+    return idx[keep], uv[keep]
 
 
-def amodal_silhouette(lut: CameraLut, parts: list[Part], T_world_ego: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """The full (unoccluded) silhouette of one object's parts: (box_xyxy (4,) in pixels, its pixel
-    count) or None when it misses the image. The box is the extent of the *projected geometry*
-    (subdivided edges), clipped to the image; the count comes from rasterising it alone."""
-    cam = lut.cam
-    T_cam_world = inv_T(T_world_ego @ cam.T_ego_cam)
-    cam_w = (T_world_ego @ cam.T_ego_cam)[:3, 3]
+def draw_faces(lut: CameraLut, fs: FaceSet, T_world_ego: np.ndarray, image: np.ndarray, ids: np.ndarray,
+               colours: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fill the visible faces of ``fs`` far to near (by part) into ``image`` ((H, W, 3) uint8;
+    ``colours`` (F, 3) uint8) and ``ids`` ((H, W) uint16 object ids). One fill per face, into a
+    face-index buffer; colours and ids are then gathered from it.
+    Returns the drawn face indices (m,) and their pixel polygons (m, 4n, 2)."""
+    idx, uv = _project_faces(lut, fs, T_world_ego)
+    if not len(idx):
+        return idx, uv
+    cam_w = (T_world_ego @ lut.cam.T_ego_cam)[:3, 3]
+    part_d = np.linalg.norm(fs.part_centroids - cam_w, axis=1) + fs.part_bias
+    order = np.lexsort((idx, -part_d[fs.part[idx]]))
+    polys = np.round(uv * 16).astype(np.int32)
     w, h = lut.size
-    polys = []
-    allpts = []
-    for p in parts:
-        normals = face_normals(p.faces)
-        front = np.einsum("ij,ij->i", normals, cam_w - p.faces.mean(axis=1)) > 1e-9
-        if not front.any():
-            continue
-        pc = subdivide_boundary(p.faces[front], lut.subdiv).reshape(-1, 3) @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-        if isinstance(cam.model, FisheyeCamera):
-            theta = np.arctan2(np.hypot(pc[:, 0], pc[:, 1]), pc[:, 2]).reshape(front.sum(), -1)
-            keep = (theta <= cam.model.max_theta_rad + 0.02).any(axis=1)
-        else:
-            keep = np.ones(front.sum(), bool)
-        uv = project_clamped(cam.model, pc).reshape(front.sum(), -1, 2)[keep]
-        uv = uv[np.all(np.isfinite(uv), axis=(1, 2))]
-        polys.extend(uv)
-        if len(uv):
-            allpts.append(uv.reshape(-1, 2))
-    if not allpts:
+    fbuf = np.full((h, w), -1, np.int32)
+    for j in order:
+        cv2.fillPoly(fbuf, [polys[j]], int(j), lineType=cv2.LINE_8, shift=4)
+    hit = fbuf >= 0
+    face = idx[fbuf[hit]]
+    image[hit] = colours[face]
+    oid = fs.object_id[face]
+    ids[hit] = np.where(oid > 0, oid, SCENERY_ID)
+    return idx, uv
+
+
+def silhouette_box(lut: CameraLut, uv_faces: np.ndarray, part_of_face: np.ndarray) -> tuple[np.ndarray, int] | None:
+    """An object's full (unoccluded) silhouette from its projected front faces (m, 4n, 2):
+    (box XYXY (4,) float32 = extent of the projected geometry clipped to the image, pixel count of
+    the object alone inside the lens FOV -- each convex part filled as the hull of its projection),
+    or None when it misses the image."""
+    if not len(uv_faces):
         return None
-    pts = np.concatenate(allpts)
+    w, h = lut.size
+    pts = uv_faces.reshape(-1, 2)
     x0, y0 = np.clip(pts.min(axis=0), -0.5, [w - 0.5, h - 0.5])
     x1, y1 = np.clip(pts.max(axis=0), -0.5, [w - 0.5, h - 0.5])
     if x1 - x0 < 1 or y1 - y0 < 1:
         return None
-    c0, r0 = int(np.floor(x0)), int(np.floor(y0))
-    c1, r1 = int(np.ceil(x1)) + 1, int(np.ceil(y1)) + 1
+    c0, r0 = max(int(np.floor(x0)), 0), max(int(np.floor(y0)), 0)
+    c1, r1 = min(int(np.ceil(x1)), w - 1), min(int(np.ceil(y1)), h - 1)
     mask = np.zeros((r1 - r0 + 1, c1 - c0 + 1), np.uint8)
-    off = np.array([c0, r0])
-    for q in polys:  # one call per face: a multi-polygon fillPoly uses the even-odd rule
-        cv2.fillPoly(mask, [np.round((q - off) * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
-    # silhouette pixels outside the lens FOV do not count (they are never rendered)
-    vr0, vc0 = max(r0, 0), max(c0, 0)
-    sub_valid = lut.valid[vr0 : min(r1 + 1, h), vc0 : min(c1 + 1, w)]
-    sub = mask[vr0 - r0 : vr0 - r0 + sub_valid.shape[0], vc0 - c0 : vc0 - c0 + sub_valid.shape[1]]
-    count = int(np.count_nonzero(sub & sub_valid))
-    return np.array([x0, y0, x1, y1], np.float32), np.array(count)
-
-
-def build_luts(rig: Rig, ceiling_h: float, ego_colour, lighting: str) -> dict:
-    return {c: build_lut(rig[c], ceiling_h, ego_colour, lighting) for c in CAMERA_ORDER}
+    off = np.array([c0, r0], np.float32)
+    for part in np.unique(part_of_face):
+        q = (uv_faces[part_of_face == part].reshape(-1, 2) - off).astype(np.float32)
+        hull = cv2.convexHull(q)
+        cv2.fillConvexPoly(mask, np.round(hull * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+    mask &= lut.valid[r0 : r1 + 1, c0 : c1 + 1].astype(np.uint8)
+    return np.array([x0, y0, x1, y1], np.float32), int(np.count_nonzero(mask))

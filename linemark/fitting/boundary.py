@@ -5,10 +5,11 @@
    (:func:`linemark.geometry.ipm.pixel_to_ground`);
 2. multi-view association: two key points from *different* cameras are the same car when they are
    within ``boundary_assoc_m`` (25 cm, paper §3.3.1); associated points are averaged;
-3. per side (left y > 0, right y < 0): the cars closest to the ego laterally (within
-   ``boundary_lateral_tol_m`` of the nearest one);
-4. the boundary is the line through them parallel to the ego heading (heading 0, lateral = the median
-   y of those cars), visible from the first to the last of them.
+3. per side (left y > 0, right y < 0), among the cars outside the ego's width and inside the BEV: the
+   cars closest to the ego laterally (within ``boundary_lateral_tol_m`` of the nearest one);
+4. the boundary is the line through them parallel to the ego heading (heading 0, lateral = the mean
+   y of those cars), from the first to the last of them, padded by ``boundary_extent_pad_m`` (half a
+   car's facing edge: the key point is the edge's middle) and clipped to the BEV.
 """
 
 from __future__ import annotations
@@ -73,9 +74,11 @@ def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingCo
     if len(pts) == 0:
         return []
     cars = associate_views(pts, cams, cfg.boundary_assoc_m)
-    near = (np.abs(cars[:, 1]) <= cfg.boundary_max_lateral_m) & (np.abs(cars[:, 0]) <= cfg.boundary_max_longitudinal_m)
+    x_min, x_max, y_min, y_max = spec.extent_m
     half_width = rig.footprint.width_m / 2
-    near &= np.abs(cars[:, 1]) > half_width   # a key point inside the ego's own lane width is no boundary
+    lat_abs = np.abs(cars[:, 1])
+    near = (lat_abs <= min(cfg.boundary_max_lateral_m, max(-y_min, y_max))) & (lat_abs > half_width)
+    near &= (cars[:, 0] >= x_min - cfg.boundary_extent_pad_m) & (cars[:, 0] <= x_max + cfg.boundary_extent_pad_m)
     lines = []
     for side in (1.0, -1.0):
         c = cars[near & (np.sign(cars[:, 1]) == side)]
@@ -83,8 +86,11 @@ def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingCo
             continue
         lat = np.abs(c[:, 1])
         sel = c[lat <= lat.min() + cfg.boundary_lateral_tol_m]
-        y = float(np.median(sel[:, 1]))
-        x0, x1 = float(sel[:, 0].min()), float(sel[:, 0].max())
+        y = float(np.mean(sel[:, 1]))
+        x0 = max(float(sel[:, 0].min()) - cfg.boundary_extent_pad_m, x_min)
+        x1 = min(float(sel[:, 0].max()) + cfg.boundary_extent_pad_m, x_max)
+        if x1 <= x0:
+            continue
         p = spec.ego_to_bev_px(np.array([[(x0 + x1) / 2, y]]))[0]
         half = (x1 - x0) / 2 / spec.m_per_px
         lines.append(FittedLine(LandmarkType.VEHICLE_BOUNDARY, p, np.array([0.0, -1.0]), -half, half, len(sel)))

@@ -134,11 +134,13 @@ def _bev_to_ground(spec: BevSpec) -> np.ndarray:
 
 
 def _pose_from_h(G: np.ndarray, K_new: np.ndarray, spec: BevSpec, undist_size: tuple[int, int],
-                 region_bev: np.ndarray) -> tuple[np.ndarray, float]:
-    """Recover T_cam_ego from G (ego ground metres -> undistorted pixels with K_new).
+                 region_bev: np.ndarray, model: FisheyeCamera) -> tuple[FisheyeCamera, np.ndarray, float]:
+    """Recover (model, T_cam_ego) from G (ego ground metres -> undistorted pixels with K_new).
 
     ``region_bev`` (N, 2) BEV pixels the camera covers; those that land inside the undistorted image
-    and in front of the camera fit the pose. Returns (T_cam_ego, RMS residual in BEV px)."""
+    and in front of the camera fit the pose: first H ~ K [r1 r2 t] and a 6-DoF refinement, then a
+    joint refinement with fx, fy, cx, cy against the raw pixels the source's own pipeline
+    (homography + fisheye undistortion) samples. Returns (model, T_cam_ego, RMS ground error in BEV px)."""
     B = _bev_to_ground(spec)
     ground = (np.linalg.inv(B) @ np.c_[region_bev, np.ones(len(region_bev))].T).T[:, :2]
     img = (G @ np.c_[ground, np.ones(len(ground))].T).T
@@ -153,8 +155,69 @@ def _pose_from_h(G: np.ndarray, K_new: np.ndarray, spec: BevSpec, undist_size: t
         raise CalibrationError("homography maps (almost) none of the camera's BEV region into its image")
     M = np.linalg.inv(K_new) @ G
     T0 = pose_from_ground_homography(M, ground[ok])
-    T, rms_m = refine_pose_to_homography(T0, M, ground[ok])
-    return T, rms_m / spec.m_per_px
+    T, _ = refine_pose_to_homography(T0, M, ground[ok])
+    g = ground[ok]
+    n = (M @ np.c_[g, np.ones(len(g))].T).T
+    target = model.project(n / n[:, 2:3])
+    fin = np.all(np.isfinite(target), axis=1)
+    model2, T2, _ = _refine_fisheye(model, T, g[fin], target[fin])
+    # residual on the ground: where the source's pipeline would put the raw pixels we sample
+    px = model2.project(np.c_[g, np.zeros(len(g))] @ T2[:3, :3].T + T2[:3, 3])
+    rays = model.unproject(px)
+    back = (np.linalg.inv(M) @ (rays / rays[:, 2:3]).T).T
+    back = back[:, :2] / back[:, 2:3]
+    rms = float(np.sqrt(np.nanmean(np.sum((back - g) ** 2, axis=1)))) / spec.m_per_px
+    return model2, T2, rms
+
+
+def _refine_fisheye(model: FisheyeCamera, T_cam_ego: np.ndarray, ground: np.ndarray, target_px: np.ndarray,
+                    iters: int = 30) -> tuple[FisheyeCamera, np.ndarray, float]:
+    """Levenberg-Marquardt on (pose, fx, fy, cx, cy) so that ``model`` at ``T_cam_ego`` projects the
+    (N, 2) ego ground points onto ``target_px`` (N, 2) raw fisheye pixels. Distortion k1..k4 stays.
+
+    A homography fitted to clicked points carries 8 DoF; a rigid pose with fixed intrinsics only 6,
+    and the rest (small focal/aspect errors of the intrinsic calibration) shows up as metres of
+    error near the car. Letting the four pinhole intrinsics move absorbs it. Returns (model,
+    T_cam_ego, RMS residual in raw pixels)."""
+    g3 = np.c_[ground, np.zeros(len(ground))]
+    base = np.array([model.fx, model.fy, model.cx, model.cy])
+    R0, t0 = T_cam_ego[:3, :3], T_cam_ego[:3, 3]
+
+    def build(p: np.ndarray) -> tuple[FisheyeCamera, np.ndarray]:
+        from linemark.geometry.homography import _rodrigues
+        m = FisheyeCamera(fx=base[0] * (1 + p[6]), fy=base[1] * (1 + p[7]), cx=base[2] + p[8], cy=base[3] + p[9],
+                          k=model.k, image_size=model.image_size, skew=model.skew, name=model.name,
+                          max_theta_rad=model.max_theta_rad)
+        return m, make_T(_rodrigues(p[:3]) @ R0, t0 + p[3:6])
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        m, T = build(p)
+        return (m.project(g3 @ T[:3, :3].T + T[:3, 3]) - target_px).reshape(-1)
+
+    p = np.zeros(10)
+    r = resid(p)
+    if not np.all(np.isfinite(r)):
+        return model, T_cam_ego, float("nan")
+    mu = 1e-3
+    for _ in range(iters):
+        J = np.empty((r.size, 10))
+        for k in range(10):
+            dp = np.zeros(10)
+            dp[k] = 1e-7
+            J[:, k] = (resid(p + dp) - r) / 1e-7
+        JtJ = J.T @ J
+        step = np.linalg.solve(JtJ + mu * np.diag(np.diag(JtJ) + 1e-12), -J.T @ r)
+        r_new = resid(p + step)
+        if np.all(np.isfinite(r_new)) and r_new @ r_new < r @ r:
+            p, r, mu = p + step, r_new, mu * 0.3
+            if np.abs(step).max() < 1e-10:
+                break
+        else:
+            mu *= 10
+            if mu > 1e8:
+                break
+    m, T = build(p)
+    return m, T, float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
 
 
 def _grid(x0: float, x1: float, y0: float, y1: float, n: int = 40) -> np.ndarray:
@@ -238,12 +301,12 @@ def _import_neozhaoliang(src: Path) -> ImportedRig:
         # fit where the homography was clicked: the calibration cloth (outer minus inner rectangle)
         region = region[_on_cloth(region, params)]
         G = np.linalg.inv(P) @ F @ B
+        model = FisheyeCamera.from_K_D(K, D, (int(res[0]), int(res[1])), name=name.value)
         try:
-            T, r = _pose_from_h(G, K_new, spec, (int(res[0]), int(res[1])), region)
+            models[name], poses[name], resid[name.value] = _pose_from_h(
+                G, K_new, spec, (int(res[0]), int(res[1])), region, model)
         except CalibrationError as exc:
             raise CalibrationError(f"{path}: field 'project_matrix': {exc}") from None
-        models[name] = FisheyeCamera.from_K_D(K, D, (int(res[0]), int(res[1])), name=name.value)
-        poses[name], resid[name.value] = T, r
         images[name] = src / "images" / f"{up}.png"
     fp = EgoFootprint((car["yb"] - car["yt"]) * spec.m_per_px, (car["xr"] - car["xl"]) * spec.m_per_px)
     source = {"kind": "neozhaoliang_svs", "folder": src.name, "pose": "recovered from project_matrix",
@@ -285,12 +348,12 @@ def _import_dyfcalid(src: Path) -> ImportedRig:
         box = {"front": (0, 999, 0, c[1] - half[1]), "back": (0, 999, c[1] + half[1], 999),
                "left": (0, c[0] - half[0], 0, 999), "right": (c[0] + half[0], 999, 0, 999)}[up]
         G = np.linalg.inv(H) @ B
+        model = FisheyeCamera.from_K_D(K, D, size, name=name.value)
         try:
-            T, r = _pose_from_h(G, K_new, spec, (2 * size[0], 2 * size[1]), _grid(*box))
+            models[name], poses[name], resid[name.value] = _pose_from_h(
+                G, K_new, spec, (2 * size[0], 2 * size[1]), _grid(*box), model)
         except CalibrationError as exc:
             raise CalibrationError(f"{data / up}/camera_{up}_H.npy: field 'H': {exc}") from None
-        models[name] = FisheyeCamera.from_K_D(K, D, size, name=name.value)
-        poses[name], resid[name.value] = T, r
         images[name] = img_path
     fp = EgoFootprint(car_h * spec.m_per_px, car_w * spec.m_per_px)
     source = {"kind": "dyfcalid_garage", "folder": src.name, "pose": "recovered from H",
@@ -377,8 +440,8 @@ def _import_pjlab_ocam(src: Path, unit_m: float = 0.5) -> ImportedRig:
 
 
 def _spec_dict(spec: BevSpec) -> dict[str, Any]:
-    return {"height_px": spec.height_px, "width_px": spec.width_px, "m_per_px": spec.m_per_px,
-            "ego_u": spec.ego_u, "ego_v": spec.ego_v}
+    return {"height_px": spec.height_px, "width_px": spec.width_px, "m_per_px": float(spec.m_per_px),
+            "ego_u": float(spec.ego_u), "ego_v": float(spec.ego_v)}
 
 
 def native_bev(rig: Rig) -> BevSpec | None:

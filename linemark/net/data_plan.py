@@ -32,9 +32,9 @@ class DataPlan:
     """Training/validation data of one run. ``seqs_per_preset`` x ``frames`` per preset for training."""
 
     data_seed: int = 1000
-    seqs_per_preset: int = 6
-    frames: int = 120
-    val_frames: int = 30
+    seqs_per_preset: int = 4
+    frames: int = 80
+    val_frames: int = 20
     presets: tuple[str, ...] = PRESET_NAMES
 
     def train(self) -> list[SeqSpec]:

@@ -8,6 +8,7 @@ returns ``seg_probs [1, C, Hb, Wb]`` (softmax), ``heatmap [4, 1, h, w]`` (sigmoi
 from __future__ import annotations
 
 import os
+import pickle
 import platform
 import warnings
 from pathlib import Path
@@ -52,7 +53,7 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[LineMarkNet, dict]:
         model.load_state_dict(ck["model"])
     except FileNotFoundError:
         raise ModelError(f"{p}: checkpoint not found") from None
-    except (KeyError, RuntimeError, EOFError, ValueError) as exc:
+    except (KeyError, RuntimeError, EOFError, ValueError, TypeError, pickle.UnpicklingError) as exc:
         raise ModelError(f"{p}: not a LineMarkNet checkpoint ({str(exc).splitlines()[0]})") from None
     return model.eval(), ck
 

@@ -101,7 +101,7 @@ REGISTRY: dict[str, NetConfig] = {
     ),
     "small": NetConfig(
         name="small", fisheye_size=(256, 192), bev_size=(240, 192),
-        dla_channels=(16, 16, 24, 48, 96, 144), dla_levels=(1, 1, 1, 2, 2, 1), stem_kernel=3, stem_stride=2,
+        dla_channels=(16, 16, 24, 48, 96, 144), dla_levels=(0, 1, 1, 2, 2, 1), stem_kernel=3, stem_stride=2,
         gt_dim=32, gt_depths=(1, 1, 2, 1), head_ch=24,
     ),
     "nano": NetConfig(

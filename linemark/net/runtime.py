@@ -27,7 +27,8 @@ from linemark.structures import BevMasks, VehicleBoxes
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 DEFAULT_MODEL = "small"
-ASPECT_TOLERANCE = 0.02
+ASPECT_TOLERANCE = 0.02  # BEV: same ground extent required
+FISHEYE_ASPECT_TOLERANCE = 0.25  # fisheye views are stretched to the input size (real rigs: 1.19..1.5)
 
 
 @dataclass(frozen=True)
@@ -113,9 +114,10 @@ class LineMarkRuntime:
 
     def check_compatible(self, image_size: tuple[int, int], bev_shape: tuple[int, int], source: str = "rig") -> None:
         """ModelError unless fisheye images of ``image_size`` (W, H) and a BEV of ``bev_shape`` (H, W) fit
-        the model's input aspect ratios (sizes themselves are resized)."""
+        the model's inputs. Sizes are resized; the BEV aspect must match within 2 % (another aspect is
+        another ground extent), the fisheye aspect within 25 % (views are stretched)."""
         W, H = self.input_size
-        if abs(image_size[0] / image_size[1] - W / H) > ASPECT_TOLERANCE * W / H:
+        if abs(image_size[0] / image_size[1] - W / H) > FISHEYE_ASPECT_TOLERANCE * W / H:
             raise ModelError(f"{source}: fisheye image size {image_size[0]}x{image_size[1]} does not match the "
                              f"model input aspect {W}x{H} ({self.path.name})")
         bh, bw = self.bev_shape

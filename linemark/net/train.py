@@ -44,9 +44,9 @@ class TrainOptions:
     lr: float = 2e-3
     weight_decay: float = 1e-4
     tasks: tuple[str, ...] = ("seg", "det")
-    seqs_per_preset: int = 6
-    frames: int = 120
-    val_frames: int = 30
+    seqs_per_preset: int = 4
+    frames: int = 80
+    val_frames: int = 20
     threads: int = 2
     seed: int = 0
     save_every_s: float = 300.0

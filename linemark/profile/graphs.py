@@ -1,8 +1,9 @@
 """Find the ONNX graph of a network configuration for counting: a file, the shipped model, or an export.
 
 ``resolve_graph("small")`` returns the shipped ``linemark/models/small.onnx``; a registry name without a
-shipped file (``paper``, ``nano``) is exported once with torch (the TorchScript exporter, opset 17, random
-weights) into the cache and its weights are then dropped: counting needs shapes only, so the cached graph
+shipped file (``paper``, ``nano``) is exported once with torch through ``linemark.net.export.export_onnx``
+(the shipped export path: TorchScript exporter, opset 17; random weights) into the cache and its weights
+are then dropped: counting needs shapes only, so the cached graph
 of the 555-GMAC ``paper`` configuration is about 1 MB instead of 190 MB. Exporting needs torch; counting
 does not.
 """
@@ -79,25 +80,25 @@ def export_config(name: str, out_dir: Path | None = None, progress: bool = True)
     try:
         import torch
 
-        from linemark.net.model.linemarknet import build_model
+        from linemark.net.export import export_onnx
+        from linemark.net.model import build_model
     except ImportError as exc:
         raise ModelError(f"config '{name}': exporting it for counting needs torch ({exc}); "
                          "pass an .onnx file with --model instead") from None
     if progress:
         print(f"exporting config '{name}' to ONNX for counting (once; cached in {out_dir}) ...", flush=True)
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / f".{path.name}.{os.getpid()}.tmp.onnx"
-    W, H = cfg.fisheye_size
-    bh, bw = cfg.bev_size
-    model = build_model(cfg).eval()
+    tmp = out_dir / f".{path.stem}.{os.getpid()}.onnx"
+    torch.manual_seed(0)
     try:
-        with torch.no_grad():
-            torch.onnx.export(model, (torch.zeros(4, 3, H, W), torch.zeros(1, 3, bh, bw)), str(tmp),
-                              dynamo=False, opset_version=17, input_names=["fisheye", "bev"])
+        # the shipped export path (same wrapper, opset and exporter), without the onnxruntime parity run
+        export_onnx(build_model(cfg), tmp, check=False,
+                    training={"note": "untrained (random weights), exported by linemark.profile for counting"})
         _strip_weights(tmp)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+        tmp.with_suffix(".json").unlink(missing_ok=True)
     return path
 
 

@@ -443,6 +443,17 @@ def _fold_shape_math(m: onnx.ModelProto) -> bool:
     return True
 
 
+def _strip_common_scope(nodes: tuple[NodeCount, ...]) -> tuple[NodeCount, ...]:
+    """Drop a module-path level that every scoped node shares (an export wrapper such as ``model``)."""
+    from dataclasses import replace
+
+    while True:
+        heads = {n.scope[0] for n in nodes if n.scope}
+        if len(heads) != 1 or not any(len(n.scope) > 1 for n in nodes):
+            return nodes
+        nodes = tuple(replace(n, scope=n.scope[1:]) if n.scope else n for n in nodes)
+
+
 def count_model(model: onnx.ModelProto | str | os.PathLike,
                 input_shapes: Mapping[str, Sequence[int]] | None = None) -> GraphCount:
     """Count every node of a model (a path or a loaded ``ModelProto``).
@@ -477,5 +488,5 @@ def count_model(model: onnx.ModelProto | str | os.PathLike,
         if not table[name].known:
             graph_issues.append(f"{src}: graph input '{name}' has dynamic shape {table[name].describe()}; "
                                 "pass input_shapes (CLI: --input-shape NAME=DxDxD) to fix it")
-    nodes = tuple(count_node(n, table, weights) for n in m.graph.node)
+    nodes = _strip_common_scope(tuple(count_node(n, table, weights) for n in m.graph.node))
     return GraphCount(source=src, nodes=nodes, inputs=inputs, graph_issues=tuple(graph_issues))

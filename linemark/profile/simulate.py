@@ -75,7 +75,7 @@ def _mem_ms(nbytes: float, p: Platform) -> float:
 
 
 def simulate_pipeline(gc: GraphCount, platform: Platform, unit: str, *, config: str,
-                      fisheye_size: tuple[int, int], bev_size: tuple[int, int],
+                      fisheye_size: tuple[int, int] | None, bev_size: tuple[int, int] | None,
                       camera_size: tuple[int, int] = (1280, 960),
                       measured_cpu_ms: Mapping[str, float] | None = None,
                       block_depth: int = 1) -> PipelineSim:
@@ -88,8 +88,8 @@ def simulate_pipeline(gc: GraphCount, platform: Platform, unit: str, *, config: 
     u = units[unit]
     graph = simulate_graph(gc, u, block_depth)
     cw, ch = camera_size
-    fw, fh = fisheye_size
-    bh, bw = bev_size
+    fw, fh = fisheye_size or (0, 0)  # unknown input size (dynamic graph): that part of the traffic is omitted
+    bh, bw = bev_size or (0, 0)
     cam_px = NUM_VIEWS * cw * ch
     stages: list[StageSim] = []
     dec_bytes = cam_px * (platform["camera_bytes_per_px_in"] + 3)
@@ -114,7 +114,7 @@ def simulate_pipeline(gc: GraphCount, platform: Platform, unit: str, *, config: 
             stages.append(StageSim(name, host * slow, f"CPU: host median {host:.2f} ms x {slow:g} (Kryo 2.15 GHz)"))
     by_unit = {k: simulate_graph(gc, v, block_depth).total_s * 1e3 for k, v in units.items()}
     sim = PipelineSim(config=config, unit=unit, macs=gc.total_macs, weight_bytes=gc.total_weight_bytes,
-                      fisheye_size=tuple(fisheye_size), bev_size=tuple(bev_size), stages=tuple(stages),
+                      fisheye_size=(fw, fh), bev_size=(bh, bw), stages=tuple(stages),
                       graph=graph, inference_ms_by_unit=by_unit)
     return PipelineSim(**{**sim.__dict__, "notes": tuple(explain(sim, platform))})
 

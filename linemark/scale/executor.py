@@ -139,8 +139,13 @@ class Executor(abc.ABC):
 
     @abc.abstractmethod
     def map(self, fn: Callable[..., Any], tasks: Sequence[ShardTask], *, progress: bool = True,
-            desc: str = "shards") -> RunReport:
-        """Run all tasks; never raises for a failing shard (see :class:`RunReport`)."""
+            desc: str = "shards", on_result: Callable[[int, ShardOutcome], None] | None = None) -> RunReport:
+        """Run all tasks; never raises for a failing shard (see :class:`RunReport`).
+
+        ``on_result(i, outcome)`` is called in this process as soon as task ``i`` has settled (done,
+        or failed for good), in completion order; with it the report keeps no values (the callback
+        consumed them), so a driver can stream results of any size to disk.
+        """
 
     def close(self) -> None:
         """Release workers / the cluster connection this executor started."""
@@ -181,6 +186,29 @@ class _Bars:
     def close(self) -> None:
         self.frames.close()
         self.shards.close()
+
+
+class _Results:
+    """Outcome slots of one map; hands each outcome to ``on_result`` (then keeps it without its value)."""
+
+    def __init__(self, n: int, on_result) -> None:
+        self._slots: list[ShardOutcome | None] = [None] * n
+        self._on_result = on_result
+
+    def __getitem__(self, i: int) -> ShardOutcome | None:
+        return self._slots[i]
+
+    def __setitem__(self, i: int, outcome: ShardOutcome) -> None:
+        if self._on_result is not None:
+            self._on_result(i, outcome)
+            outcome = ShardOutcome(outcome.name, None, outcome.error, outcome.attempts)
+        self._slots[i] = outcome
+
+    def outcomes(self) -> tuple[ShardOutcome, ...]:
+        missing = [i for i, o in enumerate(self._slots) if o is None]
+        if missing:  # pragma: no cover - a bug in an executor loop
+            raise RuntimeError(f"executor finished without an outcome for task(s) {missing}")
+        return tuple(self._slots)  # type: ignore[arg-type]
 
 
 # --- local process pool --------------------------------------------------------------------------------
@@ -250,10 +278,10 @@ class LocalExecutor(Executor):
         method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         self._ctx = mp.get_context(method)
 
-    def map(self, fn, tasks, *, progress=True, desc="shards") -> RunReport:
+    def map(self, fn, tasks, *, progress=True, desc="shards", on_result=None) -> RunReport:
         t0 = time.perf_counter()
         tasks = list(tasks)
-        results: list[ShardOutcome | None] = [None] * len(tasks)
+        results = _Results(len(tasks), on_result)
         attempts = [0] * len(tasks)
         queue: deque[int] = deque(range(len(tasks)))
         bars = _Bars(tasks, progress, desc)
@@ -324,7 +352,7 @@ class LocalExecutor(Executor):
             for w in pool:
                 w.stop()
             bars.close()
-        return RunReport(tuple(results), self.name, time.perf_counter() - t0)  # type: ignore[arg-type]
+        return RunReport(results.outcomes(), self.name, time.perf_counter() - t0)
 
     def _settle(self, i, tasks, status, payload, attempts, results, queue, bars) -> None:
         task = tasks[i]
@@ -429,7 +457,7 @@ class RayExecutor(Executor):
         self.address = address
         self._owns = connect_ray(address, num_cpus, connect_timeout_s)
 
-    def map(self, fn, tasks, *, progress=True, desc="shards") -> RunReport:
+    def map(self, fn, tasks, *, progress=True, desc="shards", on_result=None) -> RunReport:
         import ray
         from ray.exceptions import RayError, RayTaskError
 
@@ -438,7 +466,7 @@ class RayExecutor(Executor):
         remote = ray.remote(num_cpus=1, max_retries=self.max_retries, retry_exceptions=True)(_ray_call)
         fn_ref = ray.put(fn)
         refs = {remote.options(name=t.name).remote(fn_ref, t.args): i for i, t in enumerate(tasks)}
-        results: list[ShardOutcome | None] = [None] * len(tasks)
+        results = _Results(len(tasks), on_result)
         bars = _Bars(tasks, progress, desc)
         pending = list(refs)
         try:
@@ -463,7 +491,7 @@ class RayExecutor(Executor):
                     bars.finished(i, task, ok=results[i].ok)  # type: ignore[union-attr]
         finally:
             bars.close()
-        return RunReport(tuple(results), self.name, time.perf_counter() - t0)  # type: ignore[arg-type]
+        return RunReport(results.outcomes(), self.name, time.perf_counter() - t0)
 
     def close(self) -> None:
         if self._owns:

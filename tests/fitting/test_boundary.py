@@ -49,7 +49,7 @@ def test_multiview_association_25cm():
 
 
 def test_boundary_through_nearest_cars_parallel_to_heading():
-    vb = boxes_at({"left": [[-2.0, 3.0], [1.0, 3.1], [3.0, 5.5]], "right": [[0.0, -2.5], [2.5, -2.6]]})
+    vb = boxes_at({"left": [[-2.0, 3.0], [1.0, 3.1], [3.0, 4.5]], "right": [[0.0, -2.5], [2.5, -2.6]]})
     lines = fit_boundary(vb, RIG, SPEC, FittingConfig())
     assert len(lines) == 2
     from linemark.fitting.lines import to_detections
@@ -58,9 +58,10 @@ def test_boundary_through_nearest_cars_parallel_to_heading():
     assert np.allclose(det.heading_rad, 0)
     left = det[det.lateral_m > 0]
     right = det[det.lateral_m < 0]
-    assert left.lateral_m[0] == pytest.approx(3.05, abs=0.01)     # median of 3.0 and 3.1; 5.5 is farther out
-    assert left.extent_m[0, :, 0].min() == pytest.approx(-2.0, abs=0.01)
-    assert left.extent_m[0, :, 0].max() == pytest.approx(1.0, abs=0.01)
+    assert left.lateral_m[0] == pytest.approx(3.05, abs=0.01)     # mean of 3.0 and 3.1; 5.5 is > 1 m farther out
+    pad = FittingConfig().boundary_extent_pad_m
+    assert left.extent_m[0, :, 0].min() == pytest.approx(-2.0 - pad, abs=0.01)
+    assert left.extent_m[0, :, 0].max() == pytest.approx(1.0 + pad, abs=0.01)
     assert right.lateral_m[0] == pytest.approx(-2.55, abs=0.01)
 
 

@@ -22,17 +22,19 @@ def _subpixel_peak(profile: np.ndarray) -> float:
 
 
 def edge_positions(gray: np.ndarray, expected: float, along: str, span: tuple[int, int],
-                   search: int = 12) -> np.ndarray:
+                   bright_side: int, search: int = 6) -> np.ndarray:
     """Positions of the strongest step edge near ``expected`` for every row (``along='v'``, an edge
-    at constant u) or column (``along='u'``, an edge at constant v) in ``span``. A step between
-    pixel k-1 and k is reported as k - 0.5 (pixel-centre coordinates)."""
+    at constant u) or column (``along='u'``, an edge at constant v) in ``span``; the brighter side is
+    towards lower (``bright_side=-1``) or higher (+1) coordinates, or either (0). A step between pixel k-1 and k is
+    reported as k - 0.5 (pixel-centre coordinates)."""
     g = gray.astype(np.float64)
-    lo = int(round(expected)) - search
+    c = int(np.floor(expected + 0.5))  # the first pixel after the nominal edge
     out = []
     for k in range(*span):
-        prof = g[k, lo - 1: lo + 2 * search + 1] if along == "v" else g[lo - 1: lo + 2 * search + 1, k]
-        grad = np.abs(np.diff(prof))  # grad[i] = |p[i+1] - p[i]|: edge between lo-1+i and lo+i
-        out.append(lo + _subpixel_peak(grad) - 0.5)
+        prof = g[k, c - search - 1: c + search + 1] if along == "v" else g[c - search - 1: c + search + 1, k]
+        d = np.diff(prof)  # d[i]: step between pixel c-search-1+i and c-search+i
+        grad = bright_side * d if bright_side else np.abs(d)
+        out.append(c - search + _subpixel_peak(grad) - 0.5)
     return np.asarray(out)
 
 
@@ -62,9 +64,12 @@ def line_centres(gray: np.ndarray, u_range: tuple[int, int], rows: range, min_co
     return np.asarray(vs, float), np.asarray(us, float)
 
 
-def line_fit_rms(v: np.ndarray, u: np.ndarray) -> tuple[float, float, float]:
-    """Least-squares u = a v + b; returns (a, b, RMS residual in px)."""
+def line_fit_rms(v: np.ndarray, u: np.ndarray, reject_px: float = 5.0) -> tuple[float, float, float, float]:
+    """Least-squares u = a v + b, refitted once without the samples more than ``reject_px`` off the
+    first fit (stray bright blobs near the stripe). Returns (a, b, RMS residual px, inlier fraction)."""
     A = np.c_[v, np.ones_like(v)]
     coef, *_ = np.linalg.lstsq(A, u, rcond=None)
-    r = u - A @ coef
-    return float(coef[0]), float(coef[1]), float(np.sqrt(np.mean(r * r)))
+    keep = np.abs(u - A @ coef) <= reject_px
+    coef, *_ = np.linalg.lstsq(A[keep], u[keep], rcond=None)
+    r = u[keep] - A[keep] @ coef
+    return float(coef[0]), float(coef[1]), float(np.sqrt(np.mean(r * r))), float(keep.mean())

@@ -38,13 +38,15 @@ class Mixed(nn.Module):
         self.dw = nn.Conv2d(16, 16, 3, 1, 1, groups=16)
         self.up = nn.ConvTranspose2d(16, 8, 2, 2)
         self.fc = nn.Linear(8, 12)
-        self.attn = nn.MultiheadAttention(12, 3, batch_first=True)
+        self.qkv = nn.Linear(12, 36)
 
     def forward(self, x):
         y = torch.relu(self.dw(self.c1(x)))
         y = nn.functional.max_pool2d(self.up(y), 2)
         t = self.fc(y.flatten(2).transpose(1, 2))  # (B, N, 12)
-        a, _ = self.attn(t, t, t, need_weights=False)
+        q, k, v = self.qkv(t).reshape(t.shape[0], -1, 3, 3, 4).permute(2, 0, 3, 1, 4)  # 3 heads of 4
+        # explicit attention: FlopCounterMode does not see the CPU fused SDPA / MHA fast-path kernels
+        a = (torch.softmax(q @ k.transpose(-1, -2) * 0.5, -1) @ v).transpose(1, 2).reshape(t.shape)
         g = t.transpose(1, 2) @ a  # (B, 12, 12)
         return nn.functional.interpolate(y, scale_factor=2.0, mode="bilinear"), g
 

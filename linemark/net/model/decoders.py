@@ -59,19 +59,18 @@ class SegmentationDecoder(nn.Module):
 class CenterNetHead(nn.Module):
     """Fused per-view features ``[N, Cin, h, w]`` -> (heatmap logits ``[N,1,h,w]``, offset ``[N,2,h,w]``, wh ``[N,2,h,w]``).
 
+    CenterNet's three heads; here they share their first 3x3 conv (a third of the head cost on CPU).
     ``wh`` is in units of output-stride pixels (CenterNet convention).
     """
 
     def __init__(self, cin: int, ch: int) -> None:
         super().__init__()
-
-        def head(cout: int) -> nn.Sequential:
-            return nn.Sequential(nn.Conv2d(cin, ch, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(ch, cout, 1))
-
-        self.heatmap = head(1)
-        self.offset = head(2)
-        self.wh = head(2)
-        nn.init.constant_(self.heatmap[-1].bias, -2.19)  # CenterNet prior ~0.1
+        self.shared = nn.Sequential(nn.Conv2d(cin, ch, 3, padding=1), nn.ReLU(inplace=True))
+        self.heatmap = nn.Conv2d(ch, 1, 1)
+        self.offset = nn.Conv2d(ch, 2, 1)
+        self.wh = nn.Conv2d(ch, 2, 1)
+        nn.init.constant_(self.heatmap.bias, -2.19)  # CenterNet prior ~0.1
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        return self.heatmap(x), self.offset(x), self.wh(x)
+        y = self.shared(x)
+        return self.heatmap(y), self.offset(y), self.wh(y)

@@ -1,0 +1,64 @@
+"""``linemark eval``: score sequences with ground truth the way the paper does.
+
+Prints Table 1 (FD and MD per landmark type), the Fig. 11 numbers (slope error dC0 and intercept
+error dC1 without and with filtering: mean, 95th percentile, max), vehicle AP/AR at IoU 0.7 and the
+segmentation IoU. Matching rule and JSON layout: docs/metrics.md. Sequences without ground truth are
+reported as not scorable (exit 2 if none can be scored).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from linemark.commands.run import add_common, config_from_args
+from linemark.fileio import atomic_write_text
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("eval", help="FD/MD per landmark type, dC0/dC1 with and without filtering, AP/AR, IoU",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                              epilog="examples:\n  linemark eval seqs/default_s101 seqs/default_s102 --perception gt --json out/eval.json\n"
+                                     "  linemark eval seqs/occluded_s103 --perception gt-noisy --plot out/fig11.png")
+    p.add_argument("sequences", type=Path, nargs="+", metavar="SEQ", help="sequence folder(s) with ground truth")
+    p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the report as JSON")
+    p.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="write the dC0/dC1 curves (Fig. 11)")
+    add_common(p)
+    return p
+
+
+def run(args) -> int:
+    from linemark.data.sequence import Sequence
+    from linemark.eval import NoGroundTruthError, evaluate_sequence, format_report, merge, report_json
+    from linemark.eval.report import save_plot
+
+    config = config_from_args(args)
+    runtime = None
+    if args.perception == "net":
+        from linemark.net.runtime import LineMarkRuntime
+        runtime = LineMarkRuntime.load(None)
+    evals, unscored = [], []
+    for path in args.sequences:
+        seq = Sequence.open(path)
+        try:
+            frames = None if args.frames is None else list(range(min(args.frames, len(seq))))
+            evals.append(evaluate_sequence(seq, config, args.perception, args.seed, frames,
+                                           progress=not args.no_progress, runtime=runtime))
+        except NoGroundTruthError as exc:
+            unscored.append(str(exc))
+            print(f"cannot score: {exc}", file=sys.stderr)
+    if not evals:
+        raise NoGroundTruthError(f"{args.sequences[0]}: no sequence with ground truth to score")
+    ev = merge(evals) if len(evals) > 1 else evals[0]
+    d = report_json(ev)
+    d["unscored"] = unscored
+    print(format_report(d))
+    if args.json is not None:
+        atomic_write_text(args.json, json.dumps(d, indent=1))
+        print(f"json: {args.json}")
+    if args.plot is not None:
+        save_plot(ev, args.plot)
+        print(f"plot: {args.plot}")
+    return 0

@@ -1,0 +1,117 @@
+"""``linemark run``: the full pipeline over a sequence, writing per-frame results and, optionally, a
+Rerun recording.
+
+Writes ``DIR/frames/<index:06d>.json`` (one frame result each, format in docs/results_format.md) and
+``DIR/summary.json`` (frames, configuration, mean stage times). With ``--rerun FILE.rrd``: images,
+masks, boxes and lines per frame on the ``frame`` timeline, sigma / accepted per track and, where the
+sequence has ground truth, the slope/intercept errors with and without filtering.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from linemark.errors import ConfigError, LineMarkError
+from linemark.fileio import atomic_write_text
+from linemark.results import STAGES, write_result
+
+
+def add_common(p: argparse.ArgumentParser) -> None:
+    """Options shared by run and eval (they map onto PipelineConfig)."""
+    p.add_argument("--no-filter", action="store_true", help="publish the raw fits (no Kalman backend)")
+    p.add_argument("--perception", default="net", choices=("net", "gt", "gt-noisy"),
+                   help="net: the shipped ONNX model; gt: the frame's ground-truth mask and boxes; "
+                        "gt-noisy: ground truth with seeded noise (docs/backend.md) (default: net)")
+    p.add_argument("--fitting", default="oriented", choices=("oriented", "paper"),
+                   help="oriented: orientation-robust Algorithm 1; paper: Algorithm 1 exactly (default: oriented)")
+    p.add_argument("--scan-interval", type=int, default=None, metavar="PX", help="rows between scan lines (default 4)")
+    p.add_argument("--sigma-threshold", type=float, default=None, metavar="PX",
+                   help="reject detections whose inconsistency sigma exceeds this (default 8 px)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the gt-noisy perception (default 0)")
+    p.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def config_from_args(args):
+    from linemark.backend import BackendConfig
+    from linemark.fitting import FittingConfig
+    from linemark.pipeline import PipelineConfig
+
+    fit = FittingConfig(method=args.fitting) if args.scan_interval is None else \
+        FittingConfig(method=args.fitting, scan_interval_px=args.scan_interval)
+    be = BackendConfig() if args.sigma_threshold is None else \
+        BackendConfig(sigma_threshold=args.sigma_threshold, gate_sigma=max(30.0, 3 * args.sigma_threshold))
+    return PipelineConfig(fitting=fit, backend=be, filtering=not args.no_filter)
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("run", help="run the pipeline over a sequence: per-frame JSON results, optional Rerun recording",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                              epilog="examples:\n  linemark run seqs/default_s101 --out out/run --perception gt --rerun out/run.rrd\n"
+                                     "  linemark run seqs/night_s7 --out out/night --no-filter")
+    p.add_argument("sequence", type=Path, metavar="SEQ", help="sequence folder")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder for the frame results")
+    p.add_argument("--rerun", type=Path, default=None, metavar="FILE.rrd", help="also write a Rerun recording")
+    p.add_argument("--no-images", action="store_true", help="Rerun: do not log the fisheye images (smaller file)")
+    add_common(p)
+    return p
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from linemark.data.sequence import Sequence
+    from linemark.pipeline import Pipeline, make_perception
+
+    seq = Sequence.open(args.sequence)
+    if args.perception.startswith("gt") and not seq.has_ground_truth:
+        raise ConfigError(f"{args.sequence}: perception '{args.perception}' needs ground truth and this sequence has none "
+                          f"(sequence.json field 'has_ground_truth'); use --perception net")
+    config = config_from_args(args)
+    pipe = Pipeline(seq.rig, seq.bev_spec, config, make_perception(args.perception, args.seed, config.score_threshold))
+    sink = None
+    if args.rerun is not None:
+        from linemark.log.rerun_sink import RerunSink
+        sink = RerunSink(args.rerun, seq.rig, seq.bev_spec, application_id="linemark_run", log_images=not args.no_images)
+    n = len(seq) if args.frames is None else min(args.frames, len(seq))
+    stage: dict[str, list[float]] = {k: [] for k in STAGES}
+    done, skipped = 0, []
+    try:
+        for i in tqdm(range(n), desc=f"run {seq.name}", unit="frame", disable=args.no_progress):
+            t = time.perf_counter()
+            try:
+                frame = seq[i]
+            except LineMarkError as exc:
+                skipped.append(f"frame {i}: {exc}")
+                continue
+            res = pipe.process(frame, decode_ms=(time.perf_counter() - t) * 1e3)
+            write_result(args.out, res)
+            if sink is not None:
+                sink.log_frame(res, frame.images_list())
+            for k in STAGES:
+                stage[k].append(res.stage_ms.get(k, 0.0))
+            done += 1
+    finally:
+        if sink is not None:
+            sink.close()
+    summary = {
+        "format": "linemark.run_summary", "version": 1, "sequence": seq.name, "frames": done,
+        "skipped": skipped, "perception": args.perception, "filtering": config.filtering,
+        "config": dataclasses.asdict(config),
+        "stage_ms_mean": {k: float(np.mean(v)) if v else 0.0 for k, v in stage.items()},
+    }
+    atomic_write_text(Path(args.out) / "summary.json", json.dumps(summary, indent=1))
+    total = sum(summary["stage_ms_mean"].values())
+    print(f"{done} frames -> {args.out}/frames/ ({total:.1f} ms/frame: "
+          + ", ".join(f"{k} {v:.1f}" for k, v in summary["stage_ms_mean"].items()) + ")")
+    if skipped:
+        print(f"skipped {len(skipped)} unreadable frame(s); see summary.json")
+    if args.rerun is not None:
+        print(f"rerun recording: {args.rerun}")
+    return 0

@@ -1,0 +1,182 @@
+"""Ground truth of a frame from the world: landmark polylines in ego, the BEV mask, vehicle boxes.
+
+* Painted lines: every :class:`~linemark.data.world.PaintStroke` whose polyline meets the BEV extent,
+  moved into the ego frame and clipped to that extent (the designed marking: worn gaps included).
+* BEV mask, anti-aliasing free: a BEV pixel gets a line class exactly when its centre falls inside a
+  painted piece (the stroke's rectangle, per dash). Later classes win overlaps (median > lane > parking).
+* The stationary-vehicle boundary line (paper §3.1): per side of the ego, among the parked cars on that
+  side, take the mid-point of each car's lane-facing footprint edge; the cars closest to the ego
+  laterally (within ``ROW_TOL_M`` of the closest) define one line parallel to the ego heading through
+  the mean lateral position of their mid-points, spanning their longitudinal extent.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from linemark.data.ground import stroke_quad
+from linemark.data.ground_truth import GtLine, GtVehicle
+from linemark.data.world import PaintStroke, Vehicle
+from linemark.geometry.bev import BevSpec
+from linemark.geometry.rig import EgoFootprint
+from linemark.geometry.transforms import inv_T
+from linemark.landmarks import LandmarkType, MaskClass
+
+VB_LEFT_ID = 1_000_001
+VB_RIGHT_ID = 1_000_002
+ROW_TOL_M = 1.0
+
+
+def _to_ego(T_ego_world: np.ndarray, pts_w: np.ndarray) -> np.ndarray:
+    return np.asarray(pts_w, float) @ T_ego_world[:2, :2].T + T_ego_world[:2, 3]
+
+
+def _clip_segment(p0: np.ndarray, p1: np.ndarray, box: tuple[float, float, float, float]):
+    """Liang-Barsky clip of segment p0-p1 to box (x_min, x_max, y_min, y_max); None if outside."""
+    x_min, x_max, y_min, y_max = box
+    d = p1 - p0
+    t0, t1 = 0.0, 1.0
+    for p, q in ((-d[0], p0[0] - x_min), (d[0], x_max - p0[0]), (-d[1], p0[1] - y_min), (d[1], y_max - p0[1])):
+        if abs(p) < 1e-12:
+            if q < 0:
+                return None
+            continue
+        r = q / p
+        if p < 0:
+            t0 = max(t0, r)
+        else:
+            t1 = min(t1, r)
+        if t0 > t1:
+            return None
+    return p0 + d * t0, p0 + d * t1
+
+
+def clip_polyline(pts: np.ndarray, box) -> np.ndarray | None:
+    """Clip a polyline (K, 2) to a box; returns the (first) inside part, or None."""
+    out: list[np.ndarray] = []
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        c = _clip_segment(a, b, box)
+        if c is None:
+            if out:
+                break
+            continue
+        if not out:
+            out.append(c[0])
+        elif np.linalg.norm(out[-1] - c[0]) > 1e-9:
+            break
+        out.append(c[1])
+    if len(out) < 2 or np.linalg.norm(out[-1] - out[0]) < 1e-6:
+        return None
+    return np.array(out)
+
+
+def painted_lines(strokes: list[PaintStroke], T_world_ego: np.ndarray, spec: BevSpec) -> list[GtLine]:
+    """GtLines of every stroke meeting the BEV extent, in ego metres, clipped to it."""
+    T_ego_world = inv_T(T_world_ego)
+    box = spec.extent_m
+    out = []
+    for s in strokes:
+        pe = _to_ego(T_ego_world, s.points_w)
+        clipped = clip_polyline(pe, box)
+        if clipped is not None:
+            out.append(GtLine(s.instance_id, s.type, clipped, s.dashed, s.colour, s.width_m, s.role))
+    return out
+
+
+def bev_mask(strokes: list[PaintStroke], T_world_ego: np.ndarray, spec: BevSpec) -> np.ndarray:
+    """(H, W) uint8 MaskClass ids: a pixel is a line class iff its centre lies inside a painted piece."""
+    T_ego_world = inv_T(T_world_ego)
+    mask = np.zeros(spec.shape, np.uint8)
+    x_min, x_max, y_min, y_max = spec.extent_m
+    pad = 0.5
+    order = {LandmarkType.PARKING: 0, LandmarkType.LANE: 1, LandmarkType.MEDIAN: 2}
+    for s in sorted(strokes, key=lambda s: order.get(s.type, -1)):
+        cls = s.type.mask_class
+        if cls is None:
+            continue
+        pe = _to_ego(T_ego_world, s.points_w)
+        lo, hi = pe.min(axis=0) - s.width_m, pe.max(axis=0) + s.width_m
+        if hi[0] < x_min - pad or lo[0] > x_max + pad or hi[1] < y_min - pad or lo[1] > y_max + pad:
+            continue
+        for p0, p1 in s.pieces():
+            quad = stroke_quad(_to_ego(T_ego_world, p0[None])[0], _to_ego(T_ego_world, p1[None])[0], s.width_m)
+            fill_convex_exact(mask, spec.ego_to_bev_px(quad), int(cls))
+    return mask
+
+
+def fill_convex_exact(mask: np.ndarray, poly_px: np.ndarray, value: int) -> None:
+    """Set ``mask`` pixels whose centre (integer u, v) lies inside the convex polygon (K, 2) (u, v)."""
+    h, w = mask.shape
+    u0 = max(int(np.ceil(poly_px[:, 0].min())), 0)
+    u1 = min(int(np.floor(poly_px[:, 0].max())), w - 1)
+    v0 = max(int(np.ceil(poly_px[:, 1].min())), 0)
+    v1 = min(int(np.floor(poly_px[:, 1].max())), h - 1)
+    if u1 < u0 or v1 < v0:
+        return
+    vv, uu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1]
+    inside = np.ones(uu.shape, bool)
+    nxt = np.roll(poly_px, -1, axis=0)
+    # orientation-independent half-plane test
+    area = np.sum(poly_px[:, 0] * nxt[:, 1] - nxt[:, 0] * poly_px[:, 1])
+    sgn = 1.0 if area > 0 else -1.0
+    for a, b in zip(poly_px, nxt, strict=True):
+        cross = (b[0] - a[0]) * (vv - a[1]) - (b[1] - a[1]) * (uu - a[0])
+        inside &= sgn * cross >= 0
+    mask[v0 : v1 + 1, u0 : u1 + 1][inside] = value
+
+
+def vehicles_in_ego(vehicles: list[tuple[Vehicle, tuple[float, float, float]]], T_world_ego: np.ndarray,
+                    max_range_m: float) -> list[GtVehicle]:
+    """3D boxes in the ego frame of the vehicles within ``max_range_m`` of the ego origin."""
+    T_ego_world = inv_T(T_world_ego)
+    yaw_ego = np.arctan2(T_world_ego[1, 0], T_world_ego[0, 0])
+    out = []
+    for v, (x, y, yaw) in vehicles:
+        c = _to_ego(T_ego_world, np.array([[x, y]]))[0]
+        if np.hypot(*c) > max_range_m:
+            continue
+        l, w, h = v.size_m
+        out.append(GtVehicle(v.track_id, [c[0], c[1], h / 2], [l, w, h],
+                             float(np.angle(np.exp(1j * (yaw - yaw_ego)))), v.parked))
+    return out
+
+
+def vehicle_boundary_lines(vehicles: list[GtVehicle], x_range_m: tuple[float, float],
+                           max_lateral_m: float = 12.0, footprint: EgoFootprint = EgoFootprint()) -> list[GtLine]:
+    """The stationary-vehicle boundary lines (one per side with parked cars), in ego metres."""
+    out = []
+    for side, vid in ((+1, VB_LEFT_ID), (-1, VB_RIGHT_ID)):
+        cands = []
+        for v in vehicles:
+            if not v.parked:
+                continue
+            fp = v.footprint_m()
+            lat = side * fp[:, 1]
+            if lat.min() <= footprint.width_m / 2 or lat.min() > max_lateral_m:
+                continue
+            if fp[:, 0].max() < x_range_m[0] or fp[:, 0].min() > x_range_m[1]:
+                continue
+            edges = [(fp[k], fp[(k + 1) % 4]) for k in range(4)]
+            centre = fp.mean(axis=0)
+            # lane-facing edge: the one whose outward normal points most towards the ego (-side in y)
+            def facing(e):
+                mid = (e[0] + e[1]) / 2
+                n = mid - centre
+                return side * n[1] / max(np.linalg.norm(n), 1e-9)
+            e = min(edges, key=facing)
+            mid = (e[0] + e[1]) / 2
+            cands.append((side * mid[1], mid, e))
+        if not cands:
+            continue
+        d_min = min(c[0] for c in cands)
+        row = [c for c in cands if c[0] <= d_min + ROW_TOL_M]
+        y_line = float(np.mean([c[1][1] for c in row]))
+        xs = np.concatenate([[c[2][0][0], c[2][1][0]] for c in row])
+        x0, x1 = max(float(xs.min()), x_range_m[0]), min(float(xs.max()), x_range_m[1])
+        if x1 - x0 < 0.2:
+            continue
+        out.append(GtLine(vid, LandmarkType.VEHICLE_BOUNDARY, [[x0, y_line], [x1, y_line]], False, "white", 0.0, "boundary"))
+    return out
+
+
+__all__ = ["MaskClass", "bev_mask", "painted_lines", "vehicle_boundary_lines", "vehicles_in_ego", "fill_convex_exact"]

@@ -1,0 +1,110 @@
+"""``generate_sequence``: render a synthetic parking-lot sequence into the LineMark sequence format.
+
+Same (frames, seed, preset, image size, BEV spec) -> the same bytes on disk. The sequence's
+``meta`` records all of them (plus the preset's full configuration) so that a folder can be
+recognised as "the same sequence" and reused (see :mod:`linemark.data.demo`).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from linemark.data.presets import get_preset
+from linemark.data.scene import SyntheticScene
+from linemark.data.sequence_writer import SequenceWriter, bev_spec_to_dict
+from linemark.errors import ConfigError
+from linemark.geometry.bev import BevSpec
+from linemark.geometry.synthetic_rig import synthetic_rig
+
+GENERATOR_VERSION = 1
+
+
+@dataclass(frozen=True)
+class GenerateSummary:
+    """What :func:`generate_sequence_with_summary` did: counts and seconds."""
+
+    path: Path
+    frames: int
+    build_s: float
+    render_s: float
+    write_s: float
+    lines: int
+    boxes: int
+
+    @property
+    def fps(self) -> float:
+        return self.frames / max(self.render_s + self.write_s, 1e-9)
+
+
+def _check_args(frames: int, seed: int, image_size) -> tuple[int, int]:
+    if not isinstance(frames, int) or isinstance(frames, bool) or frames <= 0:
+        raise ConfigError(f"generate: field 'frames' must be a positive integer, got {frames!r}")
+    if not isinstance(seed, int) or seed < 0:
+        raise ConfigError(f"generate: field 'seed' must be an integer >= 0, got {seed!r}")
+    try:
+        w, h = (int(image_size[0]), int(image_size[1]))
+    except (TypeError, ValueError, IndexError):
+        raise ConfigError(f"generate: field 'image_size' must be (width, height), got {image_size!r}") from None
+    if not (64 <= w <= 1280 and 48 <= h <= 960):
+        raise ConfigError(f"generate: field 'image_size' must be between 64x48 and 1280x960, got {w}x{h}")
+    return w, h
+
+
+def sequence_meta(frames: int, seed: int, preset: str, image_size, bev_spec: BevSpec) -> dict:
+    cfg = get_preset(preset)
+    return {"generator": "linemark.synth", "generator_version": GENERATOR_VERSION, "preset": preset, "seed": seed,
+            "frames": frames, "image_size": list(image_size), "bev_spec": bev_spec_to_dict(bev_spec),
+            "fps": cfg.fps, "config": cfg.to_dict()}
+
+
+def generate_sequence_with_summary(out_dir: str | os.PathLike, frames: int, seed: int, preset: str = "default",
+                                   image_size=(1280, 960), bev_spec: BevSpec | None = None, force: bool = False,
+                                   progress: bool = True) -> GenerateSummary:
+    """Like :func:`generate_sequence` and returns a :class:`GenerateSummary`."""
+    cfg = get_preset(preset)  # ConfigError for an unknown preset before touching the disk
+    size = _check_args(frames, seed, image_size)
+    spec = bev_spec if bev_spec is not None else BevSpec()
+    meta = sequence_meta(frames, seed, preset, size, spec)
+    t0 = time.perf_counter()
+    # the writer first: a folder holding another sequence is refused before any work
+    writer = SequenceWriter(out_dir, synthetic_rig(size), spec, meta, force=force, name=f"synth-{preset}-{seed}")
+    scene = SyntheticScene(cfg, seed, frames, size, spec)
+    build_s = time.perf_counter() - t0
+    render_s = write_s = 0.0
+    n_lines = n_boxes = 0
+    it = range(frames)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(it, desc=f"generate {preset} seed {seed} {size[0]}x{size[1]}", unit="frame")
+        it = bar
+    with writer:
+        for i in it:
+            t1 = time.perf_counter()
+            f = scene.render(i)
+            t2 = time.perf_counter()
+            writer.write_frame(f.images, f.timestamp_s, f.T_world_ego, f.gt)
+            t3 = time.perf_counter()
+            render_s += t2 - t1
+            write_s += t3 - t2
+            n_lines += len(f.gt.lines)
+            n_boxes += len(f.gt.vehicles_2d)
+    if bar is not None:
+        bar.close()
+    return GenerateSummary(Path(out_dir), frames, build_s, render_s, write_s, n_lines, n_boxes)
+
+
+def generate_sequence(out_dir: str | os.PathLike, frames: int, seed: int, preset: str = "default",
+                      image_size=(1280, 960), bev_spec: BevSpec | None = None, force: bool = False,
+                      progress: bool = True) -> Path:
+    """Render ``frames`` frames of preset ``preset`` (seeded) into the sequence folder ``out_dir``.
+
+    ``image_size`` (width, height) is the size of every camera image (4:3, up to 1280x960; the
+    network trains on 256x192 directly); the GT masks are rendered at ``bev_spec`` (default
+    ``BevSpec()``). Refuses a folder holding a different sequence unless ``force``. Returns the path.
+    """
+    return generate_sequence_with_summary(out_dir, frames, seed, preset, image_size, bev_spec, force, progress).path

@@ -1,0 +1,157 @@
+"""Matching detected lines to ground-truth lines (the FD/MD rule, see ``docs/metrics.md``).
+
+A detected line is **correct** when it is matched, one to one, to a ground-truth line of its type with
+
+* mean lateral distance <= ``max_mean_dist_m`` (0.15 m) over their common extent: the distance from
+  the ground-truth line to the detected (infinite) line, averaged over points sampled along the part of
+  the ground-truth line that lies between the detection's two ends (projected on the ground truth), and
+* angle difference <= ``max_angle_deg`` (3 deg),
+
+and the common extent is at least ``min_overlap_m`` long. Among the candidates the assignment minimises
+the summed mean distance. A ground-truth line is **eligible** (counts for MD) when at least
+``min_visible_m`` (2 m) of it is visible in the BEV: inside the BEV rectangle and, for painted lines,
+on pixels of its class in the ground-truth mask (so dash gaps and paint hidden under cars do not count).
+Parking dividers (``role == "divider"``) are labelled but not landmarks: they are left out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from linemark.geometry.bev import BevSpec
+from linemark.landmarks import LandmarkType
+from linemark.structures import LineDetections
+
+
+@dataclass(frozen=True)
+class MatchRule:
+    max_mean_dist_m: float = 0.15
+    max_angle_deg: float = 3.0
+    min_overlap_m: float = 0.5
+    min_visible_m: float = 2.0
+    sample_step_m: float = 0.1
+    mask_radius_px: int = 2
+
+
+@dataclass(frozen=True)
+class GtSegment:
+    """A ground-truth line reduced to the straight segment of its part inside the BEV (ego metres)."""
+
+    instance_id: int
+    type: LandmarkType
+    p0: np.ndarray          # (2,) start (x, y)
+    p1: np.ndarray          # (2,) end
+    visible_m: float        # visible length (see module docstring)
+
+    @property
+    def direction(self) -> np.ndarray:
+        d = self.p1 - self.p0
+        return d / max(np.linalg.norm(d), 1e-12)
+
+    @property
+    def length_m(self) -> float:
+        return float(np.linalg.norm(self.p1 - self.p0))
+
+
+def clip_polyline(points_m: np.ndarray, spec: BevSpec, step_m: float) -> np.ndarray:
+    """(K, 2) polyline -> (S, 2) points sampled every ``step_m`` that lie inside the BEV rectangle."""
+    pts = np.asarray(points_m, np.float64)
+    seg = np.diff(pts, axis=0)
+    lens = np.linalg.norm(seg, axis=1)
+    samples = [pts[:1]]
+    for a, d, l in zip(pts[:-1], seg, lens):
+        n = max(int(np.ceil(l / step_m)), 1)
+        samples.append(a + d * (np.arange(1, n + 1) / n)[:, None])
+    s = np.concatenate(samples)
+    x0, x1, y0, y1 = spec.extent_m
+    inside = (s[:, 0] >= x0) & (s[:, 0] <= x1) & (s[:, 1] >= y0) & (s[:, 1] <= y1)
+    return s[inside]
+
+
+def gt_segments(gt_lines, bev_mask: np.ndarray | None, spec: BevSpec, rule: MatchRule = MatchRule()) -> list[GtSegment]:
+    """Ground-truth lines (``GtLine``) of a frame -> their visible straight segments (dividers left out)."""
+    out = []
+    for ln in gt_lines:
+        if getattr(ln, "role", "") == "divider":
+            continue
+        s = clip_polyline(ln.points_m, spec, rule.sample_step_m)
+        if len(s) < 2:
+            continue
+        visible = len(s) * rule.sample_step_m
+        mc = ln.type.mask_class
+        if mc is not None and bev_mask is not None:
+            uv = np.rint(spec.ego_to_bev_px(s)).astype(int)
+            r = rule.mask_radius_px
+            h, w = bev_mask.shape
+            hit = np.zeros(len(s), bool)
+            for dv in range(-r, r + 1):
+                for du in range(-r, r + 1):
+                    u = np.clip(uv[:, 0] + du, 0, w - 1)
+                    v = np.clip(uv[:, 1] + dv, 0, h - 1)
+                    hit |= bev_mask[v, u] == int(mc)
+            visible = float(hit.sum()) * rule.sample_step_m
+        out.append(GtSegment(ln.instance_id, ln.type, s[0].copy(), s[-1].copy(), visible))
+    return out
+
+
+def pair_errors(det_ends: np.ndarray, det_heading: float, gt: GtSegment, step_m: float) -> tuple[float, float, float]:
+    """(mean lateral distance m, angle difference rad, common extent m) of one detection vs one GT segment."""
+    g = gt.direction
+    t_det = (det_ends - gt.p0) @ g
+    lo, hi = max(t_det.min(), 0.0), min(t_det.max(), gt.length_m)
+    overlap = hi - lo
+    d_dir = np.array([np.cos(det_heading), np.sin(det_heading)])
+    ang = abs(np.arctan2(g[0] * d_dir[1] - g[1] * d_dir[0], g @ d_dir))
+    ang = min(ang, np.pi - ang)
+    if overlap <= 0:
+        return np.inf, ang, overlap
+    t = np.linspace(lo, hi, max(int(overlap / step_m), 2))
+    p = gt.p0 + t[:, None] * g
+    rel = p - det_ends[0]
+    dist = np.abs(rel[:, 0] * d_dir[1] - rel[:, 1] * d_dir[0])
+    return float(dist.mean()), float(ang), float(overlap)
+
+
+@dataclass(frozen=True)
+class FrameMatch:
+    """``det_gt`` (N,) index into ``gts`` of each detection's match (-1 = false detection);
+    ``gt_det`` (G,) the reverse (-1 = missed); ``mean_dist_m`` / ``angle_rad`` (N,) of the matched pair."""
+
+    gts: list[GtSegment]
+    det_gt: np.ndarray
+    gt_det: np.ndarray
+    mean_dist_m: np.ndarray
+    angle_rad: np.ndarray
+
+    def eligible(self, rule: MatchRule = MatchRule()) -> np.ndarray:
+        return np.array([g.visible_m >= rule.min_visible_m for g in self.gts], bool)
+
+
+def match_frame(dets: LineDetections, gts: list[GtSegment], rule: MatchRule = MatchRule()) -> FrameMatch:
+    """One-to-one matching of a frame's detections to its ground-truth segments."""
+    n, g = len(dets), len(gts)
+    dist = np.full((n, g), np.inf)
+    ang = np.full((n, g), np.inf)
+    for i in range(n):
+        if not (np.isfinite(dets.heading_rad[i]) and np.all(np.isfinite(dets.extent_m[i]))):
+            continue
+        for j, gt in enumerate(gts):
+            if int(gt.type) != int(dets.type[i]):
+                continue
+            d, a, ov = pair_errors(dets.extent_m[i], float(dets.heading_rad[i]), gt, rule.sample_step_m)
+            if ov >= rule.min_overlap_m:
+                dist[i, j], ang[i, j] = d, a
+    ok = (dist <= rule.max_mean_dist_m) & (ang <= np.deg2rad(rule.max_angle_deg))
+    det_gt = np.full(n, -1, np.int64)
+    gt_det = np.full(g, -1, np.int64)
+    md = np.full(n, np.nan)
+    ma = np.full(n, np.nan)
+    if ok.any():
+        rows, cols = linear_sum_assignment(np.where(ok, dist, 1e9))
+        for i, j in zip(rows, cols):
+            if ok[i, j]:
+                det_gt[i], gt_det[j], md[i], ma[i] = j, i, dist[i, j], ang[i, j]
+    return FrameMatch(gts, det_gt, gt_det, md, ma)

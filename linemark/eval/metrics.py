@@ -1,0 +1,169 @@
+"""Accumulated metrics over frames (paper §4.2, §4.4): FD/MD per landmark type, slope/intercept errors,
+vehicle AP/AR at IoU 0.7, segmentation IoU. See ``docs/metrics.md``.
+
+* ``fd_pct`` = 100 * false detections / detections (a detection is false when it matches no
+  ground-truth line of its type, :mod:`linemark.eval.matching`);
+* ``md_pct`` = 100 * missed eligible ground-truth lines / eligible ground-truth lines;
+* ``dC0`` = |slope - slope_gt| (px/px), ``dC1`` = |intercept - intercept_gt| (BEV px) of each matched
+  pair, in the parametrisation of :mod:`linemark.backend.kalman` chosen by the ground-truth heading
+  (for lines along the heading: ``u = slope (v - ego_v) + intercept``, the paper's C0 and C1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from linemark.backend.kalman import choose_axis, measurement
+from linemark.eval.matching import FrameMatch, GtSegment, MatchRule
+from linemark.geometry.bev import BevSpec
+from linemark.landmarks import NUM_MASK_CLASSES, LandmarkType, MaskClass
+from linemark.structures import LineDetections, VehicleBoxes
+
+
+@dataclass
+class TypeCounts:
+    detections: int = 0
+    false_detections: int = 0
+    gt_lines: int = 0
+    missed: int = 0
+
+    @property
+    def fd_pct(self) -> float | None:
+        return 100.0 * self.false_detections / self.detections if self.detections else None
+
+    @property
+    def md_pct(self) -> float | None:
+        return 100.0 * self.missed / self.gt_lines if self.gt_lines else None
+
+    def to_json(self) -> dict:
+        r = lambda x: None if x is None else round(x, 4)
+        return {"fd_pct": r(self.fd_pct), "md_pct": r(self.md_pct), "detections": self.detections,
+                "false_detections": self.false_detections, "gt_lines": self.gt_lines, "missed": self.missed}
+
+
+def _gt_params(gt: GtSegment, spec: BevSpec) -> tuple[str, np.ndarray]:
+    d = gt.direction
+    heading = float(np.arctan2(d[1], d[0]))
+    heading = (heading + np.pi / 2) % np.pi - np.pi / 2
+    axis = choose_axis(heading)
+    return axis, measurement((gt.p0 + gt.p1) / 2, heading, axis, spec)
+
+
+def pair_param_errors(dets: LineDetections, match: FrameMatch, spec: BevSpec,
+                      rule: MatchRule = MatchRule()) -> list[tuple[int, int, float, float]]:
+    """(type, gt instance id, dC0, dC1) of every detection matched to an eligible ground-truth line."""
+    eligible = match.eligible(rule)
+    out = []
+    for i in np.nonzero(match.det_gt >= 0)[0]:
+        j = int(match.det_gt[i])
+        if not eligible[j]:
+            continue
+        gt = match.gts[j]
+        axis, z_gt = _gt_params(gt, spec)
+        z = measurement(dets.center_m[i], float(dets.heading_rad[i]), axis, spec)
+        out.append((int(gt.type), gt.instance_id, float(abs(z[3] - z_gt[3])), float(abs(z[2] - z_gt[2]))))
+    return out
+
+
+@dataclass
+class LineScorer:
+    """Accumulates FD/MD counts and per-pair slope/intercept errors over frames."""
+
+    spec: BevSpec
+    rule: MatchRule = field(default_factory=MatchRule)
+    counts: dict[LandmarkType, TypeCounts] = field(default_factory=lambda: {t: TypeCounts() for t in LandmarkType})
+    errors: list[tuple[int, int, int, float, float]] = field(default_factory=list)   # frame, type, gt id, dC0, dC1
+
+    def add(self, frame_index: int, dets: LineDetections, match: FrameMatch) -> None:
+        eligible = match.eligible(self.rule)
+        for t in LandmarkType:
+            c = self.counts[t]
+            is_t = dets.type == int(t)
+            c.detections += int(is_t.sum())
+            c.false_detections += int((is_t & (match.det_gt < 0)).sum())
+            g_t = np.array([int(g.type) == int(t) for g in match.gts], bool)
+            c.gt_lines += int((g_t & eligible).sum())
+            c.missed += int((g_t & eligible & (match.gt_det < 0)).sum())
+        for t, gid, d0, d1 in pair_param_errors(dets, match, self.spec, self.rule):
+            self.errors.append((frame_index, t, gid, d0, d1))
+
+    def error_array(self) -> np.ndarray:
+        """(E, 5) rows (frame, type, gt instance id, dC0, dC1)."""
+        return np.array(self.errors, np.float64).reshape(-1, 5)
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, 4), (M, 4) XYXY -> (N, M) IoU."""
+    a, b = np.asarray(a, np.float64).reshape(-1, 4), np.asarray(b, np.float64).reshape(-1, 4)
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.prod(np.clip(rb - lt, 0, None), axis=2)
+    area = lambda x: np.prod(np.clip(x[:, 2:] - x[:, :2], 0, None), axis=1)
+    union = area(a)[:, None] + area(b)[None] - inter
+    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+
+
+@dataclass
+class BoxScorer:
+    """Vehicle detection AP / AR at one IoU threshold (per camera image, greedy by score)."""
+
+    iou_threshold: float = 0.7
+    scores: list[float] = field(default_factory=list)
+    tp: list[bool] = field(default_factory=list)
+    n_gt: int = 0
+
+    def add(self, det: VehicleBoxes, gt: VehicleBoxes) -> None:
+        self.n_gt += len(gt)
+        for cam in np.unique(np.concatenate([det.camera, gt.camera])).astype(int):
+            d, g = det[det.camera == cam], gt[gt.camera == cam]
+            order = np.argsort(-d.scores)
+            iou = box_iou(d.boxes_xyxy[order], g.boxes_xyxy)
+            used = np.zeros(len(g), bool)
+            for k, i in enumerate(order):
+                j = int(np.argmax(np.where(used, -1, iou[k]))) if len(g) else -1
+                hit = j >= 0 and not used[j] and iou[k, j] >= self.iou_threshold
+                if hit:
+                    used[j] = True
+                self.scores.append(float(d.scores[i]))
+                self.tp.append(bool(hit))
+
+    def ap_ar(self) -> tuple[float | None, float | None]:
+        """(AP, AR) at the IoU threshold: all-point interpolated area under precision-recall; max recall."""
+        if self.n_gt == 0:
+            return None, None
+        if not self.scores:
+            return 0.0, 0.0
+        order = np.argsort(-np.array(self.scores), kind="stable")
+        tp = np.array(self.tp)[order]
+        ctp = np.cumsum(tp)
+        recall = ctp / self.n_gt
+        precision = ctp / np.arange(1, len(tp) + 1)
+        mrec = np.concatenate([[0.0], recall, [recall[-1]]])
+        mpre = np.concatenate([[1.0], precision, [0.0]])
+        mpre = np.maximum.accumulate(mpre[::-1])[::-1]
+        ap = float(np.sum((mrec[1:] - mrec[:-1]) * mpre[1:]))
+        return ap, float(recall[-1])
+
+
+@dataclass
+class SegScorer:
+    """Confusion matrix over BEV pixels -> per-class IoU and mean IoU of the painted classes."""
+
+    confusion: np.ndarray = field(default_factory=lambda: np.zeros((NUM_MASK_CLASSES, NUM_MASK_CLASSES), np.int64))
+
+    def add(self, pred: np.ndarray, gt: np.ndarray) -> None:
+        k = NUM_MASK_CLASSES
+        idx = gt.astype(np.int64).reshape(-1) * k + np.clip(pred.astype(np.int64).reshape(-1), 0, k - 1)
+        self.confusion += np.bincount(idx, minlength=k * k).reshape(k, k)
+
+    def iou(self) -> dict[str, float | None]:
+        c = self.confusion
+        out: dict[str, float | None] = {}
+        for m in MaskClass:
+            union = c[m, :].sum() + c[:, m].sum() - c[m, m]
+            out[m.name.lower()] = float(c[m, m] / union) if union else None
+        painted = [out[m.name.lower()] for m in MaskClass if m != MaskClass.BACKGROUND and out[m.name.lower()] is not None]
+        out["mean_painted"] = float(np.mean(painted)) if painted else None
+        return out

@@ -1,0 +1,186 @@
+"""Evaluate sequences end to end and report like the paper: Table 1 (FD/MD per landmark type), the
+Fig. 11 comparison (dC0/dC1 with and without filtering), vehicle AP/AR at IoU 0.7 and segmentation IoU.
+
+One pipeline pass gives both the raw fits and the filtered lines (filtering does not feed back into
+fitting), so the with/without-filtering comparison is made on identical perception outputs.
+JSON layout: ``docs/metrics.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from linemark.errors import LineMarkError
+from linemark.eval.curves import error_stats
+from linemark.eval.matching import MatchRule, gt_segments, match_frame
+from linemark.eval.metrics import BoxScorer, LineScorer, SegScorer
+from linemark.landmarks import LandmarkType
+from linemark.results import STAGES
+
+EVAL_FORMAT = "linemark.eval"
+EVAL_VERSION = 1
+
+
+class NoGroundTruthError(LineMarkError):
+    """The sequence has no ground truth, so it cannot be scored."""
+
+
+@dataclass
+class SequenceEval:
+    """Accumulated scores of one sequence (or several, merged)."""
+
+    names: list[str]
+    perception: str
+    filtering: bool
+    frames: int = 0
+    raw: LineScorer | None = None
+    filtered: LineScorer | None = None
+    boxes: BoxScorer = field(default_factory=BoxScorer)
+    seg: SegScorer = field(default_factory=SegScorer)
+    stage_ms: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in STAGES})
+
+
+def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, frames: list[int] | None = None,
+                      progress: bool = True, rule: MatchRule = MatchRule(), runtime=None) -> SequenceEval:
+    """Run the pipeline over an opened ``Sequence`` (or a path) and score every frame."""
+    from linemark.data.sequence import Sequence
+    from linemark.pipeline import NetPerception, Pipeline, PipelineConfig, make_perception, run_sequence
+
+    if not hasattr(seq, "rig"):
+        seq = Sequence.open(seq)
+    if not seq.has_ground_truth:
+        raise NoGroundTruthError(f"{seq.root}: no ground truth (sequence.json field 'has_ground_truth' is false), "
+                                 f"cannot score it; 'linemark run' still processes it")
+    config = config or PipelineConfig()
+    if perception != "net":
+        config = dataclasses.replace(config, stitch=False)
+    perc = NetPerception(runtime, config.score_threshold) if (perception == "net" and runtime is not None) \
+        else make_perception(perception, seed=seed, score_threshold=config.score_threshold)
+    pipe = Pipeline(seq.rig, seq.bev_spec, config, perc)
+    ev = SequenceEval([seq.name], perception, config.filtering)
+    ev.raw = LineScorer(seq.bev_spec, rule)
+    ev.filtered = LineScorer(seq.bev_spec, rule) if config.filtering else None
+    for res in run_sequence(pipe, seq, frames, progress=progress, desc=f"eval {seq.name}"):
+        gt = res.gt
+        if gt is None:
+            continue
+        segs = gt_segments(gt.lines, gt.bev_mask, seq.bev_spec, rule)
+        ev.raw.add(res.index, res.raw_lines, match_frame(res.raw_lines, segs, rule))
+        if ev.filtered is not None:
+            ev.filtered.add(res.index, res.filtered_lines, match_frame(res.filtered_lines, segs, rule))
+        ev.boxes.add(res.vehicles, gt.vehicles_2d)
+        ev.seg.add(res.masks.labels, gt.bev_mask)
+        for k in STAGES:
+            ev.stage_ms[k].append(res.stage_ms.get(k, 0.0))
+        ev.frames += 1
+    return ev
+
+
+def merge(evals: list[SequenceEval]) -> SequenceEval:
+    """Merge several sequences' scores (counts add; error rows get frame offsets so they stay apart)."""
+    first = evals[0]
+    out = SequenceEval(sum((e.names for e in evals), []), first.perception, first.filtering)
+    out.raw = LineScorer(first.raw.spec, first.raw.rule)
+    out.filtered = LineScorer(first.raw.spec, first.raw.rule) if first.filtered is not None else None
+    offset = 0
+    for e in evals:
+        for dst, src in ((out.raw, e.raw), (out.filtered, e.filtered)):
+            if dst is None or src is None:
+                continue
+            for t in LandmarkType:
+                for f in dataclasses.fields(src.counts[t]):
+                    setattr(dst.counts[t], f.name, getattr(dst.counts[t], f.name) + getattr(src.counts[t], f.name))
+            dst.errors += [(fr + offset, *rest) for fr, *rest in src.errors]
+        out.boxes.scores += e.boxes.scores
+        out.boxes.tp += e.boxes.tp
+        out.boxes.n_gt += e.boxes.n_gt
+        out.seg.confusion += e.seg.confusion
+        for k in STAGES:
+            out.stage_ms[k] += e.stage_ms[k]
+        out.frames += e.frames
+        offset += max(e.frames, int(max((r[0] for r in e.raw.errors), default=-1)) + 1)
+    return out
+
+
+def _errors_json(scorer: LineScorer) -> dict:
+    e = scorer.error_array()
+    out = {"all": {"dC0": error_stats(e[:, 3]), "dC1": error_stats(e[:, 4])}}
+    for t in LandmarkType:
+        sel = e[:, 1] == int(t)
+        out[t.slug] = {"dC0": error_stats(e[sel, 3]), "dC1": error_stats(e[sel, 4])}
+    return out
+
+
+def _reduction(raw: dict, filt: dict) -> dict:
+    def red(a, b):
+        return None if a is None or b is None or a == 0 else round(100.0 * (a - b) / a, 2)
+    return {k: red(raw["all"][k]["p95"], filt["all"][k]["p95"]) for k in ("dC0", "dC1")}
+
+
+def report_json(ev: SequenceEval) -> dict:
+    """The evaluation as a JSON-ready dict (``lines`` = the primary result: filtered unless --no-filter)."""
+    primary = ev.filtered if ev.filtered is not None else ev.raw
+    ap, ar = ev.boxes.ap_ar()
+    d = {
+        "format": EVAL_FORMAT, "version": EVAL_VERSION,
+        "sequences": ev.names, "frames": ev.frames, "perception": ev.perception, "filtering": ev.filtering,
+        "match_rule": dataclasses.asdict(primary.rule),
+        "lines": {t.slug: primary.counts[t].to_json() for t in LandmarkType},
+        "lines_raw": {t.slug: ev.raw.counts[t].to_json() for t in LandmarkType},
+        "errors_raw": _errors_json(ev.raw),
+        "vehicles": {"ap_iou0.7": ap, "ar_iou0.7": ar, "gt_boxes": ev.boxes.n_gt, "detections": len(ev.boxes.scores)},
+        "segmentation_iou": ev.seg.iou(),
+        "stage_ms_mean": {k: float(np.mean(v)) if v else 0.0 for k, v in ev.stage_ms.items()},
+    }
+    if ev.filtered is not None:
+        d["lines_filtered"] = {t.slug: ev.filtered.counts[t].to_json() for t in LandmarkType}
+        d["errors_filtered"] = _errors_json(ev.filtered)
+        d["p95_reduction_pct"] = _reduction(d["errors_raw"], d["errors_filtered"])
+    return d
+
+
+def _pct(x) -> str:
+    return "   -  " if x is None else f"{x:6.2f}"
+
+
+def format_report(d: dict) -> str:
+    """Human-readable tables of :func:`report_json`'s dict."""
+    lines = [f"sequences: {', '.join(d['sequences'])}  frames: {d['frames']}  perception: {d['perception']}  "
+             f"filtering: {'on' if d['filtering'] else 'off'}", "",
+             "Table 1  line landmarks" + ("  (raw fits | filtered)" if "lines_filtered" in d else ""),
+             f"  {'type':18s} {'FD %':>6s} {'MD %':>6s}  {'det':>6s} {'false':>6s} {'gt':>6s} {'missed':>6s}"]
+    for t in LandmarkType:
+        for label, key in (("raw", "lines_raw"), ("filtered", "lines_filtered")):
+            if key not in d:
+                continue
+            c = d[key][t.slug]
+            lines.append(f"  {t.slug + ' ' + label:18s} {_pct(c['fd_pct'])} {_pct(c['md_pct'])}  {c['detections']:6d} "
+                         f"{c['false_detections']:6d} {c['gt_lines']:6d} {c['missed']:6d}")
+    lines += ["", "Fig. 11  slope error dC0 (px/px) and intercept error dC1 (px), all matched lines"]
+    for label, key in (("raw", "errors_raw"), ("filtered", "errors_filtered")):
+        if key in d:
+            for k in ("dC0", "dC1"):
+                s = d[key]["all"][k]
+                if s["n"]:
+                    lines.append(f"  {label:9s} {k}: mean {s['mean']:.4f}  p95 {s['p95']:.4f}  max {s['max']:.4f}  (n={s['n']})")
+    if "p95_reduction_pct" in d:
+        r = d["p95_reduction_pct"]
+        lines.append(f"  p95 reduction with filtering: dC0 {r['dC0']}%  dC1 {r['dC1']}%")
+    v = d["vehicles"]
+    fmt = lambda x: "-" if x is None else f"{x:.4f}"
+    lines += ["", f"vehicles: AP@0.7 {fmt(v['ap_iou0.7'])}  AR@0.7 {fmt(v['ar_iou0.7'])}  ({v['gt_boxes']} gt boxes)",
+              "segmentation IoU: " + "  ".join(f"{k} {fmt(x)}" for k, x in d["segmentation_iou"].items()),
+              "stage ms (mean): " + "  ".join(f"{k} {x:.2f}" for k, x in d["stage_ms_mean"].items())]
+    return "\n".join(lines)
+
+
+def save_plot(ev: SequenceEval, path: str | Path) -> None:
+    from linemark.eval.curves import plot_curves
+    curves = {"without filtering": ev.raw.error_array()}
+    if ev.filtered is not None:
+        curves["with filtering"] = ev.filtered.error_array()
+    plot_curves(path, curves, title=f"{', '.join(ev.names)} ({ev.perception})")

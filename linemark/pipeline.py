@@ -1,0 +1,261 @@
+"""The thin pipeline: frame -> stitch -> perception -> line fitting -> filtering backend -> FrameResult.
+
+    pipe = Pipeline(rig, bev_spec, config=PipelineConfig(), perception=GtPerception())
+    res = pipe.process(frame)          # stateful over time (the Kalman backend); pipe.reset()
+
+The perception stage is pluggable (:class:`Perception`): the ONNX network (:class:`NetPerception`),
+an oracle returning the frame's ground-truth mask and boxes (:class:`GtPerception`), or that oracle
+with documented, seeded noise (:class:`NoisyGtPerception`, for measuring what filtering does).
+The pipeline never imports a UI or the Rerun SDK; sinks consume :class:`~linemark.results.FrameResult`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import cv2
+import numpy as np
+
+from linemark.backend import BackendConfig, LineTracker
+from linemark.errors import ConfigError, SequenceError
+from linemark.fitting import FittingConfig, fit_frame
+from linemark.geometry.bev import BevSpec
+from linemark.geometry.rig import Rig
+from linemark.landmarks import MaskClass
+from linemark.results import FrameResult
+from linemark.structures import BevMasks, VehicleBoxes
+
+__all__ = ["FrameResult", "GtPerception", "NetPerception", "NoisyGtPerception", "Perception", "Pipeline",
+           "PipelineConfig", "make_perception", "run_sequence"]
+
+PERCEPTIONS = ("net", "gt", "gt-noisy")
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """One typed config for the whole pipeline. ``fitting`` holds the scan interval
+    (``fitting.scan_interval_px``); ``backend`` the lambdas, sigma threshold, noise and gating;
+    ``filtering`` False publishes the raw fits; ``score_threshold`` for the network's vehicle boxes;
+    ``stitch`` False skips the BEV image when the perception does not need it (faster evaluation)."""
+
+    fitting: FittingConfig = field(default_factory=FittingConfig)
+    backend: BackendConfig = field(default_factory=BackendConfig)
+    filtering: bool = True
+    score_threshold: float = 0.3
+    stitch: bool = True
+
+    @property
+    def scan_interval_px(self) -> int:
+        return self.fitting.scan_interval_px
+
+
+class Perception(Protocol):
+    """Frame (+ BEV image) -> (BevMasks at ``spec``, VehicleBoxes in fisheye pixels, timings_ms)."""
+
+    name: str
+    needs_images: bool
+
+    def __call__(self, frame, bev: np.ndarray | None, spec: BevSpec) -> tuple[BevMasks, VehicleBoxes, dict[str, float]]: ...
+
+
+def _gt_of(frame):
+    if frame.gt is None:
+        raise SequenceError(f"frame {frame.index}: no ground truth, perception 'gt' cannot run (use --perception net)")
+    return frame.gt
+
+
+class GtPerception:
+    """Oracle: the frame's ground-truth BEV mask and vehicle boxes (a perfect network)."""
+
+    name = "gt"
+    needs_images = False
+
+    def __call__(self, frame, bev, spec):
+        gt = _gt_of(frame)
+        if gt.bev_mask.shape != spec.shape:
+            raise ConfigError(f"frame {frame.index}: ground-truth mask {gt.bev_mask.shape} differs from the BEV spec {spec.shape}")
+        return BevMasks.from_labels(gt.bev_mask), gt.vehicles_2d, {}
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """Seeded perception noise on ground truth (see ``docs/backend.md``), per frame and independent:
+
+    * the whole mask is shifted by N(0, ``shift_std_px``) px and rotated by N(0, ``rot_std_deg``) about the
+      ego (vehicle pitch/roll and calibration error moving the BEV);
+    * with probability ``outlier_p`` the shift is ``outlier_shift_px`` in a random direction (a bad frame);
+    * with probability ``ghost_p`` a ghost stripe (a false painted line, 2-4 m) of a random class appears;
+    * ``blobs`` false-positive blobs on average; each painted pixel row is thinned/thickened at random;
+    * vehicle boxes: edges jitter by N(0, ``box_std_px``), each box is dropped with ``box_drop_p``.
+    """
+
+    shift_std_px: float = 1.5
+    rot_std_deg: float = 0.4
+    outlier_p: float = 0.04
+    outlier_shift_px: float = 10.0
+    ghost_p: float = 0.05
+    blobs: float = 2.0
+    box_std_px: float = 3.0
+    box_drop_p: float = 0.05
+
+
+class NoisyGtPerception:
+    """Ground truth passed through :class:`NoiseModel`, seeded by (seed, frame index): reproducible."""
+
+    name = "gt-noisy"
+    needs_images = False
+
+    def __init__(self, seed: int = 0, noise: NoiseModel = NoiseModel()) -> None:
+        self.seed = int(seed)
+        self.noise = noise
+
+    def __call__(self, frame, bev, spec):
+        gt = _gt_of(frame)
+        rng = np.random.default_rng([self.seed, int(frame.index)])
+        nz = self.noise
+        lab = gt.bev_mask
+        shift = rng.normal(0, nz.shift_std_px, 2)
+        if rng.random() < nz.outlier_p:
+            a = rng.uniform(0, 2 * np.pi)
+            shift = nz.outlier_shift_px * np.array([np.cos(a), np.sin(a)])
+        M = cv2.getRotationMatrix2D((float(spec.ego_u), float(spec.ego_v)), float(rng.normal(0, nz.rot_std_deg)), 1.0)
+        M[:, 2] += shift
+        lab = cv2.warpAffine(lab, M, spec.size_wh, flags=cv2.INTER_NEAREST, borderValue=0)
+        k, kernel = rng.integers(-1, 2), np.ones((1, 2), np.uint8)
+        if k > 0:      # thicker paint
+            lab = cv2.dilate(lab, kernel)
+        elif k < 0:    # thinner paint
+            lab = np.where(cv2.erode((lab > 0).astype(np.uint8), kernel) > 0, lab, 0).astype(np.uint8)
+        h, w = spec.shape
+        for _ in range(rng.poisson(nz.blobs)):
+            c = (int(rng.integers(0, w)), int(rng.integers(0, h)))
+            cv2.ellipse(lab, c, (int(rng.integers(2, 7)), int(rng.integers(2, 7))), 0, 0, 360, int(rng.integers(1, 4)), -1)
+        if rng.random() < nz.ghost_p:
+            length = rng.uniform(2, 4) / spec.m_per_px
+            a = rng.uniform(0, np.pi)
+            c = np.array([rng.uniform(0, w), rng.uniform(0, h)])
+            d = 0.5 * length * np.array([np.cos(a), np.sin(a)])
+            p0, p1 = (c - d).astype(int), (c + d).astype(int)
+            cv2.line(lab, (int(p0[0]), int(p0[1])), (int(p1[0]), int(p1[1])), int(rng.integers(1, 4)),
+                     max(int(round(0.15 / spec.m_per_px)), 1))
+        vb = gt.vehicles_2d
+        keep = rng.random(len(vb)) >= nz.box_drop_p
+        boxes = vb.boxes_xyxy[keep] + rng.normal(0, nz.box_std_px, (int(keep.sum()), 4)).astype(np.float32)
+        vb2 = VehicleBoxes(boxes, vb.scores[keep], vb.camera[keep], vb.track_id[keep], vb.parked[keep])
+        return BevMasks.from_labels(lab.astype(np.uint8)), vb2, {}
+
+
+class NetPerception:
+    """The shipped LineMarkNet through onnxruntime (:class:`linemark.net.runtime.LineMarkRuntime`)."""
+
+    name = "net"
+    needs_images = True
+
+    def __init__(self, runtime=None, score_threshold: float = 0.3) -> None:
+        if runtime is None:
+            from linemark.net.runtime import LineMarkRuntime
+            runtime = LineMarkRuntime.load(None)
+        self.runtime = runtime
+        self.score_threshold = score_threshold
+
+    def __call__(self, frame, bev, spec):
+        if bev is None:
+            raise ConfigError(f"frame {frame.index}: perception 'net' needs the stitched BEV (images missing)")
+        out = self.runtime.infer(frame.images_list(), bev, score_threshold=self.score_threshold)
+        return out.masks, out.vehicles, dict(out.timings_ms)
+
+
+def make_perception(name: str, seed: int = 0, score_threshold: float = 0.3) -> Perception:
+    """'net' | 'gt' | 'gt-noisy' -> a perception stage."""
+    if name == "gt":
+        return GtPerception()
+    if name == "gt-noisy":
+        return NoisyGtPerception(seed)
+    if name == "net":
+        return NetPerception(score_threshold=score_threshold)
+    raise ConfigError(f"perception: field 'perception' is {name!r}, expected one of {', '.join(PERCEPTIONS)}")
+
+
+class Pipeline:
+    """Stateful per-sequence pipeline (the backend remembers tracks across :meth:`process` calls)."""
+
+    def __init__(self, rig: Rig, bev_spec: BevSpec, config: PipelineConfig = PipelineConfig(),
+                 perception: Perception | None = None) -> None:
+        self.rig = rig
+        self.bev_spec = bev_spec
+        self.config = config
+        self.perception = perception if perception is not None else NetPerception(score_threshold=config.score_threshold)
+        self.tracker = LineTracker(bev_spec, config.backend)
+        self._stitcher = None
+
+    def reset(self) -> None:
+        """Forget the backend's tracks (start of a new sequence)."""
+        self.tracker.reset()
+
+    @property
+    def stitcher(self):
+        if self._stitcher is None:
+            from linemark.geometry.stitch import Stitcher
+            self._stitcher = Stitcher(self.rig, self.bev_spec)
+        return self._stitcher
+
+    def process(self, frame, decode_ms: float = 0.0) -> FrameResult:
+        """One frame (``linemark.data.sequence.Frame``) -> :class:`FrameResult` with per-stage times."""
+        ms = {"decode": float(decode_ms)}
+        t = time.perf_counter()
+        bev = None
+        want_bev = self.perception.needs_images or self.config.stitch
+        if want_bev and frame.images:
+            bev = self.stitcher.stitch(frame.images_list())
+        ms["stitch"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        masks, vehicles, pt = self.perception(frame, bev, self.bev_spec)
+        total = (time.perf_counter() - t) * 1e3
+        for k in ("preprocess", "inference", "postprocess"):
+            ms[k] = float(pt.get(k, 0.0))
+        if not pt:
+            ms["inference"] = total
+        t = time.perf_counter()
+        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting)
+        ms["fitting"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        events: tuple[str, ...] = ()
+        if self.config.filtering:
+            out = self.tracker.step(raw, frame.T_world_ego, frame.timestamp_s)
+            raw, filtered, events = out.raw, out.filtered, out.events
+        else:
+            filtered = raw
+        ms["backend"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        res = FrameResult(frame.index, frame.timestamp_s, bev, masks, vehicles, raw, filtered, ms,
+                          frame.T_world_ego, events, self.config.filtering, frame.gt)
+        ms["publish"] = (time.perf_counter() - t) * 1e3
+        return res
+
+
+def _frame_without_images(seq, i: int):
+    from linemark.data.sequence import Frame
+    return Frame(i, float(seq.timestamps_s[i]), {}, seq.pose(i), seq.ground_truth(i))
+
+
+def run_sequence(pipe: Pipeline, seq, frames: list[int] | None = None, progress: bool = True,
+                 desc: str = "frames") -> Iterator[FrameResult]:
+    """Process ``frames`` (default: all) of an opened ``Sequence`` in order, timing the decode stage.
+    Frames whose images cannot be read are skipped (the backend sees a time gap). Images are not
+    decoded when neither the perception nor the config needs them."""
+    from tqdm import tqdm
+
+    from linemark.errors import LineMarkError
+
+    idx = list(range(len(seq))) if frames is None else list(frames)
+    need_images = pipe.perception.needs_images or pipe.config.stitch
+    for i in tqdm(idx, desc=desc, unit="frame", disable=not progress, leave=False):
+        t = time.perf_counter()
+        try:
+            frame = seq[i] if need_images else _frame_without_images(seq, i)
+        except LineMarkError:
+            continue
+        yield pipe.process(frame, decode_ms=(time.perf_counter() - t) * 1e3)

@@ -1,0 +1,118 @@
+"""Sharded drivers of ``linemark eval`` and ``linemark run``: plan, map on an executor, merge in order.
+
+    with make_executor("ray") as ex:
+        res = eval_sequences(paths, config, "gt", executor=ex)
+    report_json(merge(res.evals))     # the same numbers as the serial command
+
+Failures: a shard that fails for good is listed in ``failed`` (one line each, with its name and
+error); its frames are missing from the results, all other shards' results are still merged and
+written. Unreadable frames inside a shard are listed per shard in ``notes`` (``lot_3[500:1000]: 6
+unreadable frame(s): 620-625``) and skipped exactly as the serial commands skip them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from linemark.scale.executor import Executor, ShardTask
+from linemark.scale.jobs import JobSpec, perceive_frames, shard_key
+from linemark.scale.merge import EvalAssembler, RunAssembler, skipped_ranges
+from linemark.scale.shards import DEFAULT_SHARD_FRAMES, split_frames
+
+
+@dataclass
+class BatchResult:
+    """``evals``: one SequenceEval per scored sequence (eval); ``summary``: the run summary (run);
+    ``unscored``: sequences without ground truth; ``failed``: one line per failed shard;
+    ``notes``: one line per shard with unreadable frames."""
+
+    evals: list = field(default_factory=list)
+    summary: dict | None = None
+    unscored: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    shards: int = 0
+    wall_s: float = 0.0
+
+    @property
+    def frames(self) -> int:
+        return sum(e.frames for e in self.evals) if self.summary is None else int(self.summary["frames"])
+
+
+def _tasks(seq_path: str, n: int, job: JobSpec, shard_frames: int) -> list[ShardTask]:
+    return [ShardTask(shard_key(seq_path, a, b, job), (seq_path, a, b, job), frames=b - a)
+            for _, a, b in split_frames(n, shard_frames, 0)]
+
+
+def _map(executor: Executor, shard_fn, tasks, owners, progress: bool, desc: str, result: BatchResult) -> None:
+    """Map ``shard_fn`` over ``tasks``; ``owners[i] = (assembler, shard index within its sequence)``."""
+
+    def on_result(i, outcome):
+        asm, k = owners[i]
+        if outcome.ok and outcome.value.skipped:
+            result.notes.append(f"{tasks[i].name}: {len(outcome.value.skipped)} unreadable frame(s): "
+                                f"{skipped_ranges(outcome.value.skipped)}")
+        asm.add(k, outcome.value if outcome.ok else None)
+
+    rep = executor.map(shard_fn, tasks, progress=progress, desc=desc, on_result=on_result)
+    result.failed += rep.failure_summary().splitlines() if not rep.ok else []
+    result.shards += len(tasks)
+    result.wall_s += rep.wall_s
+
+
+def eval_sequences(paths: list[str | Path], config, perception: str = "gt", seed: int = 0, *,
+                   executor: Executor, frames: int | None = None, rule=None,
+                   shard_frames: int = DEFAULT_SHARD_FRAMES, progress: bool = True,
+                   shard_fn: Callable = perceive_frames) -> BatchResult:
+    """Evaluate sequences like ``evaluate_sequence`` + ``merge``, sharded on ``executor``.
+
+    ``frames``: only the first N frames of each sequence. ``shard_fn`` replaces the perceive shard
+    function (fault injection in tests).
+    """
+    from linemark.data.sequence import Sequence
+    from linemark.eval.matching import MatchRule
+
+    rule = rule or MatchRule()
+    if perception != "net":
+        config = dataclasses.replace(config, stitch=False)  # as evaluate_sequence
+    job = JobSpec(config, perception, seed, decode_images=perception == "net" or config.stitch, score=True, rule=rule)
+    result = BatchResult()
+    tasks, owners, asms = [], [], []
+    for path in paths:
+        seq = Sequence.open(path)
+        if not seq.has_ground_truth:
+            result.unscored.append(f"{seq.root}: no ground truth (sequence.json field 'has_ground_truth' is false), "
+                                   f"cannot score it; 'linemark run' still processes it")
+            continue
+        n = len(seq) if frames is None else min(frames, len(seq))
+        ts = _tasks(str(path), n, job, shard_frames)
+        asm = EvalAssembler(seq.name, seq.bev_spec, config, perception, rule, len(ts))
+        asms.append(asm)
+        tasks += ts
+        owners += [(asm, k) for k in range(len(ts))]
+    _map(executor, shard_fn, tasks, owners, progress, "eval shards", result)
+    result.evals = [a.finish() for a in asms]
+    return result
+
+
+def run_sequence_sharded(path: str | Path, out_dir: str | Path, config, perception: str = "net", seed: int = 0, *,
+                         executor: Executor, frames: int | None = None, shard_frames: int = DEFAULT_SHARD_FRAMES,
+                         progress: bool = True, shard_fn: Callable = perceive_frames) -> BatchResult:
+    """``linemark run`` sharded on ``executor``: writes ``out_dir/frames/*.json`` and ``summary.json``.
+
+    The summary is written even when shards failed (their names and errors in ``failed_shards``).
+    """
+    from linemark.data.sequence import Sequence
+
+    seq = Sequence.open(path)
+    job = JobSpec(config, perception, seed, decode_images=True, score=False)  # `run` always decodes
+    n = len(seq) if frames is None else min(frames, len(seq))
+    tasks = _tasks(str(path), n, job, shard_frames)
+    asm = RunAssembler(seq.name, seq.bev_spec, config, perception, Path(out_dir), len(tasks))
+    result = BatchResult()
+    _map(executor, shard_fn, tasks, [(asm, k) for k in range(len(tasks))], progress, f"run {seq.name}", result)
+    result.summary = asm.write_summary(result.failed)
+    return result

@@ -1,0 +1,176 @@
+"""The shard functions of ``linemark run`` / ``eval`` and the ordered filtering that follows them.
+
+The pipeline splits into a stateless part and a stateful part:
+
+1. **perceive** (in the workers, sharded by frame range): decode, stitch, perception (network or
+   ground-truth oracle), line fitting, and for ``eval`` the scores that do not depend on filtering
+   (vehicle boxes, segmentation confusion, the frame's ground-truth segments). Every frame's output
+   depends on that frame alone, so shards can be cut anywhere and run anywhere.
+2. **filter** (in the driver, streaming): the Kalman backend runs over the fitted lines of each
+   sequence in frame order, as shard results arrive in order, followed by the line scoring (eval)
+   or the frame-result files (run). The filter sees exactly the frames, in exactly the order, that
+   one serial ``Pipeline`` would, so its output does not depend on the sharding at all: the warm-up
+   at every shard boundary is the whole history before it. (A cold start with a fixed warm-up would
+   only approximate this: track ids, births and sub-pixel states would change with the shard size.)
+
+Records carry only what the filter needs (lines, boxes, pose, timings), a few kB per frame; masks and
+images stay in the workers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from linemark.errors import LineMarkError
+from linemark.scale.executor import report_frames
+from linemark.structures import LineDetections, VehicleBoxes
+
+
+@dataclass(frozen=True)
+class JobSpec:
+    """What every perceive shard of one command needs (picklable, hashable).
+
+    ``config`` is the command's ``PipelineConfig``; ``decode_images`` False skips image decoding when
+    neither perception nor stitching needs pixels (as ``linemark.pipeline.run_sequence`` does);
+    ``score`` True also prepares the evaluation (ground-truth segments, box and segmentation scores).
+    """
+
+    config: object
+    perception: str = "gt"
+    seed: int = 0
+    decode_images: bool = True
+    score: bool = False
+    rule: object = None
+
+
+@dataclass
+class FrameRecord:
+    """One perceived frame: fitted lines in ego metres, boxes in fisheye px, pose, stage ms."""
+
+    index: int
+    timestamp_s: float
+    T_world_ego: np.ndarray | None
+    vehicles: VehicleBoxes
+    raw_lines: LineDetections
+    stage_ms: dict[str, float]
+    gt_segments: list | None = None   # eval only: linemark.eval.matching.GtSegment of this frame
+
+
+@dataclass
+class PerceiveOutput:
+    """Result of one perceive shard: its records in frame order, frames it could not read, and (eval)
+    the box and segmentation scorers over its frames."""
+
+    start: int
+    stop: int
+    records: list[FrameRecord] = field(default_factory=list)
+    skipped: list[tuple[int, str]] = field(default_factory=list)
+    boxes: object = None
+    seg: object = None
+
+
+_CACHE: dict[tuple, tuple] = {}
+
+
+def _open(seq_path: str, job: JobSpec):
+    """(sequence, pipeline) for this process, built once per sequence and job (the stitch LUT is costly)."""
+    key = (seq_path, job)
+    if key not in _CACHE:
+        from linemark.data.sequence import Sequence
+        from linemark.pipeline import Pipeline, make_perception
+
+        seq = Sequence.open(seq_path)
+        cfg = dataclasses.replace(job.config, filtering=False)  # the filter runs later, in order
+        pipe = Pipeline(seq.rig, seq.bev_spec, cfg, make_perception(job.perception, job.seed, cfg.score_threshold))
+        _CACHE.clear()  # one sequence at a time per worker keeps memory flat
+        _CACHE[key] = (seq, pipe)
+    return _CACHE[key]
+
+
+def shard_key(seq_path: str, start: int, stop: int, job: JobSpec) -> str:
+    """The shard's report name, ``<sequence folder>[start:stop]`` (for :class:`~linemark.scale.chaos.FailFirst`)."""
+    return f"{Path(seq_path).name}[{start}:{stop}]"
+
+
+def perceive_frames(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOutput:
+    """Shard function: frames ``start .. stop-1`` through everything but the filter (see module doc)."""
+    from linemark.data.sequence import Frame
+
+    seq, pipe = _open(seq_path, job)
+    out = PerceiveOutput(start, stop)
+    if job.score:
+        from linemark.eval.matching import gt_segments
+        from linemark.eval.metrics import BoxScorer, SegScorer
+        out.boxes, out.seg = BoxScorer(), SegScorer()
+    for i in range(start, stop):
+        t = time.perf_counter()
+        try:
+            frame = seq[i] if job.decode_images else Frame(i, float(seq.timestamps_s[i]), {}, seq.pose(i),
+                                                           seq.ground_truth(i))
+        except LineMarkError as exc:
+            out.skipped.append((i, str(exc)))
+            report_frames(1)
+            continue
+        res = pipe.process(frame, decode_ms=(time.perf_counter() - t) * 1e3)
+        rec = FrameRecord(res.index, res.timestamp_s, res.T_world_ego, res.vehicles, res.raw_lines, dict(res.stage_ms))
+        if job.score and frame.gt is not None:
+            gt = frame.gt
+            rec.gt_segments = gt_segments(gt.lines, gt.bev_mask, seq.bev_spec, job.rule)
+            out.boxes.add(res.vehicles, gt.vehicles_2d)
+            out.seg.add(res.masks.labels, gt.bev_mask)
+        out.records.append(rec)
+        report_frames(1)
+    return out
+
+
+class OrderedFilter:
+    """Driver side of one sequence: takes shard outputs in any order, runs the backend over them in
+    frame order, and calls ``on_frame(FrameResult, record)`` for every frame.
+
+    A shard that failed for good is passed as ``None``: its frames are missing, exactly as unreadable
+    frames are in a serial run (the backend sees a time gap).
+    """
+
+    def __init__(self, bev_spec, config, num_shards: int, on_frame: Callable) -> None:
+        from linemark.backend import LineTracker
+
+        self.config = config
+        self.tracker = LineTracker(bev_spec, config.backend)
+        self._pending: dict[int, PerceiveOutput | None] = {}
+        self._next = 0
+        self.num_shards = num_shards
+        self.on_frame = on_frame
+
+    @property
+    def done(self) -> bool:
+        return self._next >= self.num_shards
+
+    def add(self, shard_index: int, output: PerceiveOutput | None) -> None:
+        self._pending[shard_index] = output
+        while self._next in self._pending:
+            out = self._pending.pop(self._next)
+            self._next += 1
+            if out is not None:
+                for rec in out.records:
+                    self._filter(rec)
+
+    def _filter(self, rec: FrameRecord) -> None:
+        from linemark.results import FrameResult
+
+        t = time.perf_counter()
+        raw, filtered, events = rec.raw_lines, rec.raw_lines, ()
+        if self.config.filtering:
+            o = self.tracker.step(rec.raw_lines, rec.T_world_ego, rec.timestamp_s)
+            raw, filtered, events = o.raw, o.filtered, o.events
+        ms = dict(rec.stage_ms)
+        ms["backend"] = (time.perf_counter() - t) * 1e3
+        # masks / bev / gt stay in the worker; the JSON writer and scorers do not need them.
+        res = FrameResult(rec.index, rec.timestamp_s, None, None, rec.vehicles, raw, filtered, ms,  # type: ignore[arg-type]
+                          rec.T_world_ego, tuple(events), self.config.filtering)
+        self.on_frame(res, rec)

@@ -1,0 +1,66 @@
+"""Per-frame scores the timeline jumps by and the Compare curves plot.
+
+For every frame of a run: the largest sigma of its filtered lines, the number of rejected lines,
+and the error against ground truth in the fit's own parameters (``docs/fitting.md``): each accepted
+painted line is matched to the ground-truth line of its type with the nearest intercept, and
+``dC0`` = |intercept error| (px), ``dC1`` = |slope error| (px/px), averaged over the matched lines.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from linemark.geometry.bev import BevSpec
+
+MAX_GT_SLOPE = 3.0  # GT lines steeper than this in u(v) (i.e. across the car) are not matched
+
+
+def gt_line_params(points_m: np.ndarray, spec: BevSpec) -> tuple[float, float] | None:
+    """(slope_px_per_px, intercept_px) of a GT polyline in the fit's u = a (v - ego_v) + c form."""
+    px = spec.ego_to_bev_px(np.asarray(points_m, float))
+    u, v = px[:, 0], px[:, 1]
+    if np.ptp(v) < 1e-6:
+        return None
+    A = np.stack([v - spec.ego_v, np.ones_like(v)], axis=1)
+    (a, c), *_ = np.linalg.lstsq(A, u, rcond=None)
+    if abs(a) > MAX_GT_SLOPE:
+        return None
+    return float(a), float(c)
+
+
+def frame_errors(filtered, gt, spec: BevSpec) -> tuple[float, float]:
+    """(mean dC0 px, mean dC1) of ``filtered`` against ``gt`` (NaN, NaN if nothing matches)."""
+    if gt is None or filtered is None or not len(filtered):
+        return float("nan"), float("nan")
+    gts: dict[int, list[tuple[float, float]]] = {}
+    for ln in getattr(gt, "lines", []) or []:
+        p = gt_line_params(ln.points_m, spec)
+        if p is not None:
+            gts.setdefault(int(ln.type), []).append(p)
+    d0, d1 = [], []
+    for k in range(len(filtered)):
+        if not filtered.accepted[k]:
+            continue
+        cands = gts.get(int(filtered.type[k]))
+        if not cands:
+            continue
+        a, c = float(filtered.slope_px_per_px[k]), float(filtered.intercept_px[k])
+        ga, gc = min(cands, key=lambda g: abs(g[1] - c))
+        d0.append(abs(gc - c))
+        d1.append(abs(ga - a))
+    if not d0:
+        return float("nan"), float("nan")
+    return float(np.mean(d0)), float(np.mean(d1))
+
+
+def run_metrics(results, gts, spec: BevSpec, n: int) -> dict[str, np.ndarray]:
+    """Arrays of length ``n`` (NaN where not computed): sigma, rejected, gt_error (= dC0), dC0, dC1."""
+    out = {k: np.full(n, np.nan) for k in ("sigma", "rejected", "gt_error", "dC0", "dC1")}
+    for r in results:
+        i = r.index
+        out["sigma"][i] = r.max_sigma
+        out["rejected"][i] = r.num_rejected
+        e0, e1 = frame_errors(r.filtered_lines, gts(i), spec)
+        out["dC0"][i], out["dC1"][i] = e0, e1
+        out["gt_error"][i] = e0
+    return out

@@ -1,0 +1,58 @@
+"""`linemark eval` and evaluate_sequence (linemark/eval/report.py) on the toy sequence."""
+
+import json
+
+import pytest
+from _linemark_toy import write_toy_sequence
+
+from linemark.cli import main
+from linemark.data.sequence import Sequence
+from linemark.eval import NoGroundTruthError, evaluate_sequence, report_json
+
+
+@pytest.fixture(scope="module")
+def seqs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ev")
+    return write_toy_sequence(root / "toy", frames=15), write_toy_sequence(root / "nogt", frames=3, has_gt=False)
+
+
+def test_gt_perception_scores_perfectly_on_painted_lines(seqs):
+    d = report_json(evaluate_sequence(Sequence.open(seqs[0]), perception="gt", progress=False))
+    for t in ("parking", "lane", "median"):
+        c = d["lines"][t]
+        assert c["gt_lines"] > 0 and c["fd_pct"] == 0.0 and c["md_pct"] == 0.0, (t, c)
+    assert d["vehicles"]["ap_iou0.7"] == pytest.approx(1.0) and d["vehicles"]["ar_iou0.7"] == pytest.approx(1.0)
+    assert d["segmentation_iou"]["lane"] == pytest.approx(1.0)
+    assert d["errors_filtered"]["all"]["dC0"]["n"] > 0 and "p95_reduction_pct" in d
+
+
+def test_cli_json_plot_and_unscorable(seqs, tmp_path, capsys):
+    j, p = tmp_path / "e.json", tmp_path / "f.png"
+    rc = main(["eval", str(seqs[0]), str(seqs[1]), "--perception", "gt-noisy", "--json", str(j), "--plot", str(p),
+               "--no-progress"])
+    assert rc == 0
+    d = json.loads(j.read_text())
+    assert set(d["lines"]["lane"]) >= {"fd_pct", "md_pct", "detections", "false_detections", "gt_lines", "missed"}
+    assert len(d["unscored"]) == 1 and "no ground truth" in d["unscored"][0]
+    assert p.read_bytes()[:4] == b"\x89PNG"
+    out = capsys.readouterr()
+    assert "Table 1" in out.out and "cannot score" in out.err
+
+
+def test_no_filter_reports_raw_only(seqs, tmp_path):
+    j = tmp_path / "e.json"
+    assert main(["eval", str(seqs[0]), "--perception", "gt", "--no-filter", "--json", str(j), "--no-progress"]) == 0
+    d = json.loads(j.read_text())
+    assert d["filtering"] is False and "lines_filtered" not in d and d["lines"] == d["lines_raw"]
+
+
+def test_only_unscorable_exits_2(seqs, capsys):
+    assert main(["eval", str(seqs[1]), "--perception", "gt", "--no-progress"]) == 2
+    assert "no ground truth" in capsys.readouterr().err
+    with pytest.raises(NoGroundTruthError):
+        evaluate_sequence(Sequence.open(seqs[1]), perception="gt", progress=False)
+
+
+def test_run_without_gt_works_with_gt_perception_refused(seqs, tmp_path, capsys):
+    assert main(["run", str(seqs[1]), "--out", str(tmp_path / "o"), "--perception", "gt", "--no-progress"]) == 2
+    assert "needs ground truth" in capsys.readouterr().err

@@ -1,0 +1,45 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from linemark.net.metrics import DetMeter, SegMeter, pairwise_iou
+
+
+def test_pairwise_iou_hand_computed():
+    a = np.array([[0, 0, 10, 10]])
+    b = np.array([[0, 0, 10, 10], [5, 0, 15, 10], [20, 20, 30, 30]])
+    np.testing.assert_allclose(pairwise_iou(a, b)[0], [1.0, 50 / 150, 0.0])
+
+
+def test_seg_iou_per_class():
+    m = SegMeter()
+    gt = np.zeros((4, 4), np.uint8)
+    gt[0] = 1
+    pred = gt.copy()
+    pred[1, :2] = 1
+    m.add(pred, gt)
+    iou = m.iou()
+    assert iou[1] == pytest.approx(4 / 6) and np.isnan(iou[2])
+
+
+def test_ap_ar_perfect_and_half():
+    gt = np.array([[0, 0, 10, 10], [20, 20, 40, 40]], np.float32)
+    m = DetMeter()
+    m.add(gt, np.array([0.9, 0.8]), np.array([0, 0]), gt, np.array([0, 0]))
+    assert m.ap_ar() == (1.0, 1.0)
+    m = DetMeter()
+    # one good box, one box at IoU < 0.7, one box on the wrong camera
+    m.add(np.array([[0, 0, 10, 10], [20, 20, 32, 32], [20, 20, 40, 40]]), np.array([0.9, 0.8, 0.7]),
+          np.array([0, 0, 1]), gt, np.array([0, 0]))
+    ap, ar = m.ap_ar()
+    assert ar == 0.5 and ap == pytest.approx(0.5)
+
+
+def test_occluded_ground_truth_is_ignored():
+    gt = np.array([[0, 0, 10, 10], [20, 20, 40, 40]], np.float32)
+    m = DetMeter(max_occlusion=0.9)
+    m.add(gt[:1], np.array([0.9]), np.array([0]), gt, np.array([0, 0]), np.array([0.0, 0.95]))
+    assert m.ap_ar() == (1.0, 1.0)
+    m.add(gt[1:], np.array([0.8]), np.array([0]), gt, np.array([0, 0]), np.array([0.0, 0.95]))
+    assert m.ap_ar()[0] == pytest.approx(0.5)  # second frame: the one visible car missed; hidden match is no FP

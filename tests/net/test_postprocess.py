@@ -1,0 +1,46 @@
+from __future__ import annotations
+
+import numpy as np
+
+from linemark.net.postprocess import bev_masks, decode_centernet, max_pool3x3
+from linemark.net.targets import centernet_targets
+
+
+def test_max_pool_matches_definition():
+    rng = np.random.default_rng(0)
+    h = rng.random((7, 9)).astype(np.float32)
+    pad = np.pad(h, 1, constant_values=-np.inf)
+    ref = np.max([pad[dy:dy + 7, dx:dx + 9] for dy in range(3) for dx in range(3)], axis=0)
+    np.testing.assert_array_equal(max_pool3x3(h), ref)
+
+
+def test_decode_inverts_targets():
+    boxes = np.array([[40.0, 20.0, 84.0, 62.0], [4.0, 50.0, 30.0, 90.0]], np.float32)
+    cams = np.array([1, 3])
+    t = centernet_targets(boxes, cams, (24, 32), 4)
+    d = decode_centernet(t["hm"], t["off"], t["wh"], stride=4, score_threshold=0.5)
+    assert len(d) == 2
+    np.testing.assert_array_equal(d.camera, [1, 3])
+    np.testing.assert_allclose(d.boxes_xyxy, boxes, atol=1e-4)
+
+
+def test_threshold_topk_and_scale():
+    hm = np.zeros((1, 1, 10, 10), np.float32)
+    hm[0, 0, 2, 2], hm[0, 0, 7, 7], hm[0, 0, 2, 3] = 0.9, 0.4, 0.8  # (2,3) is not a peak (next to 0.9)
+    off = np.zeros((1, 2, 10, 10), np.float32)
+    wh = np.ones((1, 2, 10, 10), np.float32)
+    d = decode_centernet(hm, off, wh, stride=4, score_threshold=0.3)
+    np.testing.assert_allclose(d.scores, [0.9, 0.4])
+    d = decode_centernet(hm, off, wh, stride=4, score_threshold=0.3, top_k=1, scale_xy=(2.0, 0.5))
+    assert len(d) == 1
+    np.testing.assert_allclose(d.boxes_xyxy[0], [(8 - 2) * 2, (8 - 2) * 0.5, (8 + 2) * 2, (8 + 2) * 0.5])
+
+
+def test_bev_masks_resize_and_argmax():
+    p = np.zeros((4, 6, 4), np.float32)
+    p[0] = 1
+    p[:, :, 3] = 0
+    p[2, :, 3] = 1
+    m = bev_masks(p, (12, 8))
+    assert m.probs.shape == (4, 12, 8) and m.labels.shape == (12, 8)
+    assert (m.labels[:, 0] == 0).all() and (m.labels[:, -1] == 2).all()

@@ -1,0 +1,43 @@
+from __future__ import annotations
+
+import pytest
+
+from linemark.errors import ConfigError
+from linemark.net.registry import REGISTRY, NetConfig, get_config
+
+
+def test_named_configs_exist():
+    assert {"paper", "small", "nano"} <= set(REGISTRY)
+    p = get_config("paper")
+    assert p.fisheye_size == (1280, 960) and p.bev_size == (600, 480)
+    assert p.dla_channels == (16, 32, 64, 128, 256, 512) and p.dla_levels == (1, 1, 1, 2, 2, 1)
+    assert p.gt_dim == 96 and p.gt_depths == (2, 2, 6, 2) and p.window == 7  # Swin-T sized
+    assert get_config("small").fisheye_size == (256, 192) and get_config("small").bev_size == (240, 192)
+
+
+def test_unknown_config_names_choices():
+    with pytest.raises(ConfigError, match="nano"):
+        get_config("huge")
+
+
+def test_dict_round_trip():
+    c = get_config("small").with_tasks(("seg",))
+    assert NetConfig.from_dict(c.to_dict()) == c
+
+
+@pytest.mark.parametrize("kw, field", [
+    (dict(fisheye_size=(250, 192)), "fisheye_size"), (dict(bev_size=(241, 192)), "bev_size"),
+    (dict(fusion="magic"), "fusion"), (dict(tasks=("seg", "depth")), "tasks"), (dict(gt_depths=(1, 1)), "gt_depths"),
+])
+def test_invalid_fields_raise(kw, field):
+    base = get_config("nano").to_dict()
+    base.update(kw)
+    with pytest.raises(ConfigError, match=field):
+        NetConfig(**base)
+
+
+def test_registry_module_is_torch_free():
+    import subprocess
+    import sys
+    code = "import sys; sys.modules['torch'] = None; import linemark.net.registry, linemark.net.runtime, linemark.cli"
+    subprocess.run([sys.executable, "-c", code], check=True)

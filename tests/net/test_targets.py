@@ -1,0 +1,34 @@
+from __future__ import annotations
+
+import numpy as np
+
+from linemark.net.targets import centernet_targets, draw_gaussian, gaussian_radius
+
+
+def test_peak_offset_and_size_at_centre():
+    t = centernet_targets(np.array([[40.0, 20.0, 80.0, 60.0]]), np.array([2]), (24, 32), stride=4)
+    hm = t["hm"][2, 0]
+    cy, cx = np.unravel_index(hm.argmax(), hm.shape)
+    assert (cx, cy) == (15, 10) and hm[cy, cx] == 1.0
+    assert t["reg_mask"][2, 0, 10, 15] == 1 and t["reg_mask"].sum() == 1
+    np.testing.assert_allclose(t["off"][2, :, 10, 15], [0.0, 0.0])
+    np.testing.assert_allclose(t["wh"][2, :, 10, 15], [10.0, 10.0])
+    assert t["hm"][[0, 1, 3]].max() == 0
+
+
+def test_subpixel_offset():
+    t = centernet_targets(np.array([[41.0, 21.0, 83.0, 63.0]]), np.array([0]), (24, 32), stride=4)
+    ys, xs = np.nonzero(t["reg_mask"][0, 0])
+    np.testing.assert_allclose(t["off"][0, :, ys[0], xs[0]], [(41 + 83) / 8 - xs[0], (21 + 63) / 8 - ys[0]])
+
+
+def test_boxes_outside_or_degenerate_are_skipped():
+    t = centernet_targets(np.array([[-50.0, -50, -10, -10], [5, 5, 5.2, 9]]), np.array([0, 1]), (24, 32), 4)
+    assert t["hm"].max() == 0 and t["reg_mask"].sum() == 0
+
+
+def test_gaussian_radius_grows_with_size_and_clips_at_border():
+    assert gaussian_radius(10, 10) < gaussian_radius(20, 20)
+    hm = np.zeros((5, 5), np.float32)
+    draw_gaussian(hm, 0, 0, 3)
+    assert hm[0, 0] == 1.0 and 0 < hm[0, 2] < 1

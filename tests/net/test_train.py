@@ -1,0 +1,66 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from linemark.net.dataset import LineMarkDataset, collate  # noqa: E402
+from linemark.net.losses import dice_loss, focal_loss, linemark_loss  # noqa: E402
+from linemark.net.registry import get_config  # noqa: E402
+from linemark.net.train import TrainOptions, _lr_at, fit  # noqa: E402
+
+
+def test_dataset_sample_layout(fake_cache):
+    cfg = get_config("nano")
+    ds = LineMarkDataset([fake_cache], cfg, augment=True, seed=0)
+    b = collate([ds[0], ds[1]])
+    W, H = cfg.fisheye_size
+    assert b["fisheye"].shape == (8, 3, H, W) and b["bev"].shape == (2, 3, *cfg.bev_size)
+    assert b["mask"].shape == (2, *cfg.bev_size) and b["mask"].dtype == torch.int64
+    assert b["hm"].shape == (8, 1, H // 4, W // 4) and b["reg_mask"].sum() == 8  # one car per view
+
+
+def test_losses_prefer_the_truth():
+    t = torch.zeros(1, 1, 8, 8)
+    t[0, 0, 4, 4] = 1
+    good, bad = torch.full_like(t, -6.0), torch.full_like(t, -6.0)
+    good[0, 0, 4, 4] = 6.0
+    bad[0, 0, 1, 1] = 6.0
+    assert focal_loss(good, t) < focal_loss(bad, t)
+    lab = torch.zeros(1, 8, 8, dtype=torch.long)
+    lab[0, :, 3] = 1
+    perfect = torch.nn.functional.one_hot(lab, 4).permute(0, 3, 1, 2).float() * 20
+    assert dice_loss(perfect, lab, (1,)) < 0.05 < dice_loss(-perfect, lab, (1,))
+
+
+def test_single_task_loss_has_only_its_parts(fake_cache):
+    cfg = get_config("nano")
+    b = collate([LineMarkDataset([fake_cache], cfg)[0]])
+    out = {"seg": torch.zeros(1, 4, *cfg.bev_size, requires_grad=True)}
+    loss, parts = linemark_loss(out, b)
+    assert set(parts) == {"ce", "dice"} and loss.requires_grad
+
+
+def test_lr_schedule_warms_up_and_decays():
+    assert _lr_at(0.0, 1.0) < _lr_at(0.03, 1.0) == pytest.approx(1.0)
+    assert _lr_at(0.5, 1.0) > _lr_at(0.99, 1.0) > 0
+
+
+@pytest.mark.slow
+def test_fit_learns_checkpoints_and_resumes(fake_cache, tmp_path):
+    cfg = get_config("nano")
+    tr = LineMarkDataset([fake_cache], cfg, augment=False)
+    va = LineMarkDataset([fake_cache], cfg)
+    opts = TrainOptions(config="nano", out=str(tmp_path / "run"), minutes=0.25, log_every=5, lr=3e-3)
+    fit(opts, cfg, tr, va, progress=False)
+    ck = tmp_path / "run" / "ckpt"
+    assert (ck / "last.pt").is_file() and (ck / "best.pt").is_file() and (ck / "epoch_001.pt").is_file()
+    log = [json.loads(x) for x in (tmp_path / "run" / "log.jsonl").read_text().splitlines()]
+    losses = [x["loss"] for x in log if x["event"] == "train"]
+    assert len(losses) >= 2 and losses[-1] < losses[0]
+    step1 = torch.load(ck / "last.pt", weights_only=False)["state"]["step"]
+    fit(TrainOptions(config="nano", out=str(tmp_path / "run"), minutes=0.35, log_every=5), cfg, tr, va, progress=False)
+    state = torch.load(ck / "last.pt", weights_only=False)["state"]
+    assert state["step"] > step1 and state["elapsed_s"] >= 0.35 * 60

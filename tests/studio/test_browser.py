@@ -1,0 +1,153 @@
+"""The studio in a real headless Chromium (issue 8, "Must show" 1). Screenshots go to the artefacts
+folder (tests/studio/artifacts or $LINEMARK_TEST_ARTIFACTS)."""
+from __future__ import annotations
+
+import json
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from browser import Browser, bev_screen, fisheye_screen, shot, wait_camera, wait_until
+from linemark_studio.app import StudioApp
+from linemark_studio.source import SequenceSource
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def app(demo_or_tiny, tmp_path_factory):
+    a = StudioApp(SequenceSource.open(demo_or_tiny), annotations_root=tmp_path_factory.mktemp("labels"),
+                  roots=[demo_or_tiny], port=0)
+    yield a
+    a.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    b = Browser()
+    yield b
+    b.close()
+
+
+def test_loads_on_demo_shows_panels_and_stepping_changes_bev(app, browser):
+    page, s = browser.page(app)
+    wait_until(lambda: app.worker.result("A", 0) is not None, 60, "pipeline result of frame 0")
+    for text in ("Timeline", "Inspect", "Annotate", "Compare", "Profile", "Frame"):
+        assert page.get_by_text(text, exact=True).first.is_visible(), text
+    time.sleep(1.0)
+    shot(page, "01_loaded")
+    bev0 = s.drawer.last_bev.copy()
+    page.keyboard.press("n")
+    wait_until(lambda: s.state.frame == 1, 20, "frame 1 after the hotkey")
+    wait_until(lambda: s.drawer.last_bev is not None and not np.array_equal(s.drawer.last_bev, bev0), 20, "new BEV")
+    time.sleep(1.0)
+    shot(page, "02_stepped")
+    assert np.abs(s.drawer.last_bev.astype(int) - bev0.astype(int)).mean() > 0.5
+
+
+def _set_dropdown(page, label: str, value: str) -> None:
+    """Pick ``value`` in the viser dropdown labelled ``label`` (a Mantine select)."""
+    box = page.get_by_label(label, exact=True).first
+    box.click()
+    page.get_by_role("option", name=value, exact=True).first.click()
+
+
+def _labels_json(app, frame: int) -> dict:
+    return json.loads(app.store.json_path(frame).read_text())
+
+
+def _mask_png(app, frame: int) -> np.ndarray:
+    return cv2.imread(str(app.store.mask_path(frame)), cv2.IMREAD_UNCHANGED)
+
+
+def test_polyline_and_box_save_to_disk_undo_and_two_clients(app, browser):
+    page, s = browser.page(app)
+    page2, s2 = browser.page(app)
+    frame = 2
+    s.post("goto", frame)
+    s2.post("goto", frame)
+    wait_until(lambda: s.state.frame == frame and s2.state.frame == frame, 20, "both clients on frame 2")
+    # --- polyline by clicks on the BEV (zoomed BEV view for precision)
+    page.get_by_role("tab", name="Inspect").click()
+    _set_dropdown(page, "View", "bev")
+    wait_camera(s, "bev")
+    pts = [(120.0, 150.0), (300.0, 150.0), (300.0, 400.0)]
+    for uv in pts:
+        n_before = len(app.store.get(frame).lines[0].points_px) if app.store.get(frame).lines else 0
+        page.mouse.click(*bev_screen(page, s, uv))
+        wait_until(lambda n=n_before: app.store.get(frame).lines and len(app.store.get(frame).lines[0].points_px) == n + 1,
+                   20, "vertex saved")
+    page.keyboard.press("Enter")
+    wait_until(lambda: s.state.drawing is None, 10, "line finished")
+    time.sleep(0.8)
+    shot(page, "03_polyline_drawn")
+    d = _labels_json(app, frame)
+    assert len(d["lines"]) == 1 and d["lines"][0]["type_id"] == 1
+    got = np.array(d["lines"][0]["points_px"])
+    assert np.abs(got - np.array(pts)).max() < 4.0, got  # clicks land within a few BEV pixels
+    m = _mask_png(app, frame)
+    assert m.shape == app.source.bev_spec.shape
+    for u, v in [(210, 150), (300, 275)]:  # middles of the two segments: class 1 (parking), 5 px wide
+        assert (m[v - 3:v + 4, u - 3:u + 4] == 1).any(), (u, v)
+    assert m[500, 50] == 0 and m[150, 60] == 0
+    # --- the second client sees the edit
+    wait_until(lambda: s2.drawer.last_bev is not None and (np.abs(s2.drawer.last_bev[150, 150:270].astype(int)
+               - app.source.view(frame).bev[150, 150:270].astype(int)).sum() > 0), 20, "client 2 redrew the line")
+    time.sleep(0.8)
+    shot(page2, "04_second_client_sees_line")
+    # --- a vehicle box by dragging on the front fisheye view
+    _set_dropdown(page, "View", "board")
+    wait_camera(s, "board")
+    page.get_by_role("tab", name="Annotate").click()
+    _set_dropdown(page, "Tool", "box")
+    wait_until(lambda: s.state.tool == "box", 10, "box tool")
+    w, h = app.source.image_size
+    a, b = (0.30 * w, 0.35 * h), (0.62 * w, 0.70 * h)
+    page.mouse.move(*fisheye_screen(page, s, "front", a))
+    page.mouse.down()
+    page.mouse.move(*fisheye_screen(page, s, "front", b), steps=12)
+    page.mouse.up()
+    wait_until(lambda: app.store.get(frame).boxes, 20, "box saved")
+    time.sleep(0.8)
+    shot(page, "05_box_dragged")
+    box = _labels_json(app, frame)["boxes"][0]
+    assert box["camera"] == "front"
+    assert np.abs(np.array(box["xyxy"]) - np.array([*a, *b])).max() < 0.03 * w, box
+    wait_until(lambda: "front" in s2.drawer.last_fisheye and s2.app.store.get(frame).boxes, 10, "client 2 box")
+    shot(page2, "06_second_client_sees_box")
+    # --- undo removes them (box first, then the three vertices and the line)
+    for _ in range(4):
+        s.post("edit_cmd", "undo")
+    page.keyboard.press("Control+z")
+    wait_until(lambda: app.store.get(frame).is_empty, 20, "all undone")
+    time.sleep(0.8)
+    shot(page, "07_undone")
+    d = _labels_json(app, frame)
+    assert d["lines"] == [] and d["boxes"] == []
+    assert _mask_png(app, frame).max() == 0
+    page.close()
+    page2.close()
+
+
+def test_filtering_toggle_changes_shown_lines(app, browser):
+    page, s = browser.page(app)
+    frame = 5
+    s.post("goto", frame)
+    wait_until(lambda: s.result() is not None and s.state.frame == frame, 60, "result of frame 5")
+    before = s.result().filtered_lines
+    bev_before = s.drawer.last_bev.copy()
+    shot(page, "08_filter_on")
+    page.get_by_role("tab", name="Inspect").click()
+    page.get_by_label("Filtering (Kalman backend)").first.click()
+    wait_until(lambda: not app.worker.params("A").filtering, 10, "filtering off")
+    wait_until(lambda: s.result() is not None and not np.array_equal(s.drawer.last_bev, bev_before), 60,
+               "redrawn without filtering")
+    after = s.result().filtered_lines
+    time.sleep(0.8)
+    shot(page, "09_filter_off")
+    assert np.isfinite(before.sigma).any() and not np.isfinite(after.sigma).any()
+    page.get_by_label("Filtering (Kalman backend)").first.click()
+    wait_until(lambda: app.worker.params("A").filtering, 10, "filtering back on")
+    page.close()

@@ -1,0 +1,96 @@
+"""The Pipeline (linemark/pipeline.py) and its result (linemark/results.py) on the toy sequence."""
+
+import json
+
+import numpy as np
+import pytest
+from _linemark_toy import write_toy_sequence
+
+from linemark.data.sequence import Sequence
+from linemark.errors import LineMarkError, SequenceError
+from linemark.landmarks import LandmarkType
+from linemark.pipeline import (
+    FrameResult, GtPerception, NoisyGtPerception, Pipeline, PipelineConfig, make_perception, run_sequence,
+)
+from linemark.results import STAGES, read_result, write_result
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory):
+    return Sequence.open(write_toy_sequence(tmp_path_factory.mktemp("toy") / "toy"))
+
+
+def test_process_gives_typed_result_with_all_stages(toy):
+    pipe = Pipeline(toy.rig, toy.bev_spec, PipelineConfig(), GtPerception())
+    res = pipe.process(toy[0])
+    assert isinstance(res, FrameResult)
+    assert res.bev.shape == (*toy.bev_spec.shape, 3) and res.bev.dtype == np.uint8
+    assert set(res.stage_ms) == set(STAGES)
+    assert res.masks.labels.shape == toy.bev_spec.shape
+    types = sorted(set(res.raw_lines.type.tolist()))
+    assert types == [1, 2, 3, 4]
+    assert len(res.filtered_lines) == len(res.raw_lines)          # first frame: published at once
+    assert np.all(res.filtered_lines.track_id > 0)
+
+
+def test_stateful_and_reset(toy):
+    pipe = Pipeline(toy.rig, toy.bev_spec, PipelineConfig(stitch=False), GtPerception())
+    results = list(run_sequence(pipe, toy, progress=False))
+    assert len(results) == len(toy)
+    painted = [r.filtered_lines[r.filtered_lines.type != int(LandmarkType.VEHICLE_BOUNDARY)] for r in results]
+    ids = [set(p.track_id.tolist()) for p in painted]
+    assert all(s == ids[0] for s in ids) and len(ids[0]) == 4      # painted-line tracks persist over time
+    lanes = results[-1].filtered_lines.of_type(LandmarkType.LANE)
+    assert sorted(np.round(np.abs(lanes.lateral_m), 1).tolist()) == pytest.approx([1.8, 1.8], abs=0.35)
+    pipe.reset()
+    assert pipe.tracker.tracks == []
+
+
+def test_no_filter_publishes_raw(toy):
+    pipe = Pipeline(toy.rig, toy.bev_spec, PipelineConfig(filtering=False, stitch=False), GtPerception())
+    res = pipe.process(toy[3])
+    assert res.filtered_lines is res.raw_lines and np.all(np.isnan(res.raw_lines.sigma))
+
+
+def test_json_roundtrip(toy, tmp_path):
+    pipe = Pipeline(toy.rig, toy.bev_spec, PipelineConfig(stitch=False), NoisyGtPerception(seed=3))
+    res = pipe.process(toy[1])
+    p = write_result(tmp_path, res)
+    d = read_result(p)
+    assert d["index"] == 1 and set(d["stage_ms"]) == set(STAGES)
+    assert np.allclose(d["raw_lines"].lateral_m, res.raw_lines.lateral_m, atol=1e-4)
+    assert d["filtered_lines"].track_id.tolist() == res.filtered_lines.track_id.tolist()
+    json.dumps(res.to_json(), allow_nan=False)                      # strict JSON: no NaN tokens
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "x"}')
+    with pytest.raises(LineMarkError, match="bad.json"):
+        read_result(bad)
+
+
+def test_noisy_perception_is_seeded(toy):
+    f = toy[2]
+    a = NoisyGtPerception(seed=5)(f, None, toy.bev_spec)[0].labels
+    b = NoisyGtPerception(seed=5)(f, None, toy.bev_spec)[0].labels
+    c = NoisyGtPerception(seed=6)(f, None, toy.bev_spec)[0].labels
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_missing_pose_and_time_gap_do_not_crash(tmp_path):
+    seq = Sequence.open(write_toy_sequence(tmp_path / "holes", frames=12, missing_pose=(4, 5), time_gap_at=8))
+    pipe = Pipeline(seq.rig, seq.bev_spec, PipelineConfig(stitch=False), GtPerception())
+    results = list(run_sequence(pipe, seq, progress=False))
+    ev = [e for r in results for e in r.events]
+    assert any("no odometry" in e for e in ev) and any("reset" in e for e in ev)
+    assert all(len(r.filtered_lines) >= 4 for r in results)
+
+
+def test_gt_perception_without_gt_says_so(tmp_path):
+    seq = Sequence.open(write_toy_sequence(tmp_path / "nogt", frames=2, has_gt=False))
+    pipe = Pipeline(seq.rig, seq.bev_spec, PipelineConfig(), GtPerception())
+    with pytest.raises(SequenceError, match="no ground truth"):
+        pipe.process(seq[0])
+
+
+def test_make_perception_unknown():
+    with pytest.raises(LineMarkError, match="perception"):
+        make_perception("oracle")
