@@ -16,6 +16,8 @@ from linemark.errors import LineMarkError
 COMMANDS: dict[str, str] = {
     "rig": "linemark.commands.rig",
     "stitch": "linemark.commands.stitch",
+    "generate": "linemark.commands.generate",
+    "demo": "linemark.commands.demo",
     "profile": "linemark.commands.profile",
     "train": "linemark.commands.train",
     "export": "linemark.commands.export",

@@ -1,9 +1,9 @@
 """Per-frame scores the timeline jumps by and the Compare curves plot.
 
 For every frame of a run: the largest sigma of its filtered lines, the number of rejected lines,
-and the error against ground truth in the fit's own parameters (``docs/fitting.md``): each accepted
-painted line is matched to the ground-truth line of its type with the nearest intercept, and
-``dC0`` = |intercept error| (px), ``dC1`` = |slope error| (px/px), averaged over the matched lines.
+and the line-parameter errors against ground truth, ``dC0`` and ``dC1`` (the library's definitions in
+``linemark.eval.metrics.pair_param_errors``), averaged over the accepted lines matched to a
+ground-truth line (``linemark.eval.matching``).
 """
 
 from __future__ import annotations
@@ -29,9 +29,28 @@ def gt_line_params(points_m: np.ndarray, spec: BevSpec) -> tuple[float, float] |
 
 
 def frame_errors(filtered, gt, spec: BevSpec) -> tuple[float, float]:
-    """(mean dC0 px, mean dC1) of ``filtered`` against ``gt`` (NaN, NaN if nothing matches)."""
+    """(mean dC0, mean dC1) of the accepted ``filtered`` lines against ``gt`` (NaN, NaN if nothing matches),
+    with the library's matching and parameter errors (``linemark.eval``) when present."""
     if gt is None or filtered is None or not len(filtered):
         return float("nan"), float("nan")
+    try:
+        from linemark.eval.matching import gt_segments, match_frame
+        from linemark.eval.metrics import pair_param_errors
+    except ImportError:
+        return _own_errors(filtered, gt, spec)
+    dets = filtered[filtered.accepted]
+    if not len(dets):
+        return float("nan"), float("nan")
+    match = match_frame(dets, gt_segments(gt.lines, gt.bev_mask, spec))
+    errs = pair_param_errors(dets, match, spec)
+    if not errs:
+        return float("nan"), float("nan")
+    e = np.asarray([(d0, d1) for _, _, d0, d1 in errs], float)
+    return float(e[:, 0].mean()), float(e[:, 1].mean())
+
+
+def _own_errors(filtered, gt, spec: BevSpec) -> tuple[float, float]:
+    """Fallback without ``linemark.eval``: nearest-intercept match in the fit's u(v) parameters."""
     gts: dict[int, list[tuple[float, float]]] = {}
     for ln in getattr(gt, "lines", []) or []:
         p = gt_line_params(ln.points_m, spec)

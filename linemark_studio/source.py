@@ -7,7 +7,6 @@ command line, never a path with ``..`` (checked on the text, before any resolvin
 
 from __future__ import annotations
 
-import importlib
 import logging
 import threading
 import time
@@ -105,15 +104,11 @@ def _open_sequence(path: Path):
 def demo_sequence_path() -> Path:
     """Path of the built-in demo sequence (made on first use and cached by ``linemark.data.demo``)."""
     try:
-        demo = importlib.import_module("linemark.data.demo")
+        from linemark.data.demo import demo_sequence
     except ImportError as exc:
         raise SourceError(f"built-in demo: linemark.data.demo is not available ({exc})") from None
-    for name in ("ensure_demo", "demo_sequence", "ensure_demo_sequence", "get_demo", "make_demo", "demo_path"):
-        fn = getattr(demo, name, None)
-        if callable(fn):
-            out = fn()
-            return Path(getattr(out, "root", out))
-    raise SourceError("built-in demo: linemark.data.demo has no demo function")
+    path, _generated = demo_sequence()
+    return Path(path)
 
 
 class SequenceSource:

@@ -34,4 +34,6 @@ def assign(cost: np.ndarray, gate: float) -> Assignment:
     rows, cols = linear_sum_assignment(c)
     ok = c[rows, cols] < _FORBIDDEN
     pairs = np.stack([rows[ok], cols[ok]], axis=1).astype(np.int64)
-    return Assignment(pairs, np.setdiff1d(np.arange(n_t), pairs[:, 0]), np.setdiff1d(np.arange(n_d), pairs[:, 1]))
+    mt, md = set(pairs[:, 0].tolist()), set(pairs[:, 1].tolist())
+    return Assignment(pairs, np.array([i for i in range(n_t) if i not in mt], np.int64),
+                      np.array([j for j in range(n_d) if j not in md], np.int64))

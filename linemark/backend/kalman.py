@@ -22,6 +22,8 @@ line as the car moves, so only the across-line offset of the centre is a propert
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from linemark.geometry.bev import BevSpec
@@ -36,13 +38,15 @@ def choose_axis(heading_rad: float) -> str:
 
 def measurement(center_m: np.ndarray, heading_rad: float, axis: str, spec: BevSpec) -> np.ndarray:
     """A detection (centre (2,) ego m, heading rad) -> state-space measurement z (4,) for ``axis``."""
-    cu, cv = spec.ego_to_bev_px(np.asarray(center_m, np.float64)[None])[0]
-    du, dv = -np.sin(heading_rad), -np.cos(heading_rad)     # BEV direction of the heading
+    m = spec.m_per_px
+    # BEV of the centre relative to the ego pixel: (u - ego_u, v - ego_v) = (-y/m, -x/m)
+    du_c, dv_c = -float(center_m[1]) / m, -float(center_m[0]) / m
+    du, dv = -math.sin(heading_rad), -math.cos(heading_rad)     # BEV direction of the heading
     if axis == "v":
-        p, q, dp, dq = cv - spec.ego_v, cu - spec.ego_u, dv, du
+        p, q, dp, dq = dv_c, du_c, dv, du
     else:
-        p, q, dp, dq = cu - spec.ego_u, cv - spec.ego_v, du, dv
-    beta = dq / dp if abs(dp) > 1e-12 else np.sign(dq) * 1e12
+        p, q, dp, dq = du_c, dv_c, du, dv
+    beta = dq / dp if abs(dp) > 1e-12 else math.copysign(1e12, dq)
     return np.array([p, q, q - beta * p, beta])
 
 
@@ -83,17 +87,18 @@ def switch_axis(x: np.ndarray, P: np.ndarray, axis: str) -> tuple[np.ndarray, np
 
 def anchor_center(z: np.ndarray, x_pred: np.ndarray) -> np.ndarray:
     """The point of the predicted line (theta~, beta~) nearest the measured centre (z[0], z[1])."""
-    th, b = x_pred[2], x_pred[3]
-    d = np.array([1.0, b]) / np.hypot(1.0, b)
-    rel = np.array([z[0], z[1] - th])
-    return np.array([0.0, th]) + (rel @ d) * d
+    th, b = float(x_pred[2]), float(x_pred[3])
+    n = math.hypot(1.0, b)
+    t = (float(z[0]) + (float(z[1]) - th) * b) / (n * n)
+    return np.array([t, th + t * b])
 
 
 def inconsistency(z: np.ndarray, x_pred: np.ndarray, lambdas: tuple[float, float, float]) -> float:
     """sigma (px) of measurement ``z`` against the predicted state ``x_pred`` (paper eq. 4)."""
-    c_tilde = anchor_center(z, x_pred)
-    return float(lambdas[0] * np.hypot(z[0] - c_tilde[0], z[1] - c_tilde[1])
-                 + lambdas[1] * abs(z[2] - x_pred[2]) + lambdas[2] * abs(z[3] - x_pred[3]))
+    th, b = float(x_pred[2]), float(x_pred[3])
+    zp, zq = float(z[0]), float(z[1])
+    across = abs(zq - b * zp - th) / math.hypot(1.0, b)     # ||c - c~||: distance to the predicted line
+    return lambdas[0] * across + lambdas[1] * abs(float(z[2]) - th) + lambdas[2] * abs(float(z[3]) - b)
 
 
 def state_to_line(x: np.ndarray, axis: str, spec: BevSpec) -> tuple[np.ndarray, np.ndarray]:

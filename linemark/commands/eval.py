@@ -34,6 +34,9 @@ def run(args) -> int:
     from linemark.eval import NoGroundTruthError, evaluate_sequence, format_report, merge, report_json
     from linemark.eval.report import save_plot
 
+    from linemark.scale.cli import eval_command, wants_sharded
+    if wants_sharded(args):  # --executor local|ray: sharded, same numbers (linemark/scale, docs/scale.md)
+        return eval_command(args)
     config = config_from_args(args)
     runtime = None
     if args.perception == "net":

@@ -36,6 +36,8 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the gt-noisy perception (default 0)")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    from linemark.scale.cli import add_executor_args
+    add_executor_args(p)
 
 
 def config_from_args(args):
@@ -64,6 +66,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
+    from linemark.scale.cli import run_command, wants_sharded
+    if wants_sharded(args):  # --executor local|ray: sharded, same files (linemark/scale, docs/scale.md)
+        return run_command(args)
     from tqdm import tqdm
 
     from linemark.data.sequence import Sequence

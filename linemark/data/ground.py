@@ -63,6 +63,32 @@ def _fill(canvas: np.ndarray, poly_px: np.ndarray, value: float) -> None:
     cv2.fillPoly(canvas, [np.round(poly_px * 16).astype(np.int32)], value, lineType=cv2.LINE_AA, shift=4)
 
 
+def fill_convex_aa(canvas: np.ndarray, poly_px: np.ndarray, value: float) -> None:
+    """Anti-aliased fill of a convex polygon (K, 2) pixel coordinates (integer = pixel centre) into a
+    float canvas (max-blend). Coverage = clip(0.5 + signed distance to the nearest edge, 0, 1), so the
+    painted mass is centred exactly on the polygon (cv2.fillPoly snaps edges to whole pixels)."""
+    h, w = canvas.shape
+    u0, v0 = np.maximum(np.floor(poly_px.min(axis=0)).astype(int) - 1, 0)
+    u1, v1 = np.minimum(np.ceil(poly_px.max(axis=0)).astype(int) + 1, [w - 1, h - 1])
+    if u1 < u0 or v1 < v0:
+        return
+    vv, uu = np.mgrid[v0 : v1 + 1, u0 : u1 + 1].astype(np.float32)
+    nxt = np.roll(poly_px, -1, axis=0)
+    area = np.sum(poly_px[:, 0] * nxt[:, 1] - nxt[:, 0] * poly_px[:, 1])
+    sgn = 1.0 if area > 0 else -1.0
+    dist = np.full(uu.shape, np.inf, np.float32)
+    for a, b in zip(poly_px, nxt, strict=True):
+        e = b - a
+        length = float(np.hypot(*e))
+        if length < 1e-9:
+            continue
+        d = sgn * ((e[0]) * (vv - a[1]) - (e[1]) * (uu - a[0])) / length
+        np.minimum(dist, d, out=dist)
+    alpha = np.clip(dist + 0.5, 0.0, 1.0) * value
+    sub = canvas[v0 : v1 + 1, u0 : u1 + 1]
+    np.maximum(sub, alpha, out=sub)
+
+
 def stroke_quad(p0: np.ndarray, p1: np.ndarray, width: float) -> np.ndarray:
     """(4, 2) corners of the painted rectangle of a straight piece p0->p1 (world or ego metres)."""
     d = (p1 - p0) / max(float(np.linalg.norm(p1 - p0)), 1e-12)
@@ -77,7 +103,7 @@ def _paint_layers(world: World, rng: np.random.Generator, shape, origin, m) -> d
         layer = layers[s.colour]
         keep = 1.0 - s.wear
         for p0, p1 in _split_gaps(s):
-            _fill(layer, _world_to_px(stroke_quad(p0, p1, s.width_m), origin, m), keep)
+            fill_convex_aa(layer, _world_to_px(stroke_quad(p0, p1, s.width_m), origin, m), keep)
     for mk in world.markings:
         _fill(layers[mk.colour], _world_to_px(mk.polygon_w, origin, m), 0.9 - 0.5 * np.mean([s.wear for s in world.strokes[:1]]))
     for t in world.texts:
@@ -150,22 +176,23 @@ def light_field(world: World, shape, origin, m, lighting: str) -> np.ndarray:
     return cv2.resize(field, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
-def build_ground(world: World, rng: np.random.Generator, lighting: str, levels: int = 6) -> Raster:
-    """The lit ground raster of ``world`` (see the module docstring)."""
-    m = GROUND_M_PER_PX
+def build_ground(world: World, rng: np.random.Generator, lighting: str, levels: int = 6,
+                 m_per_px: float = GROUND_M_PER_PX) -> Raster:
+    """The lit ground raster of ``world`` (see the module docstring) at ``m_per_px``."""
+    m = m_per_px
     origin = (-MARGIN_M, -MARGIN_M)
     w_px = int((world.size_m[0] + 2 * MARGIN_M) / m)
     h_px = int((world.size_m[1] + 2 * MARGIN_M) / m)
     shape = (h_px, w_px)
     tone = 1.0 + 0.07 * _smooth_noise(rng, shape, 3.0 / m) + 0.035 * _smooth_noise(rng, shape, 0.4 / m)
     grain = rng.standard_normal(shape, dtype=np.float32)
-    tone += 0.03 * cv2.GaussianBlur(grain, (0, 0), 0.8)
+    tone += 0.03 * cv2.GaussianBlur(grain, (0, 0), 0.016 / m)
     # tyre marks: darker bands along the lanes, and random stains / cracks
     marks = np.zeros(shape, np.float32)
     for y0, y1 in world.aisles_y:
         for yl in np.linspace(y0 + 0.8, y1 - 0.8, 4):
             yy = int((yl - origin[1]) / m)
-            cv2.line(marks, (0, yy), (w_px - 1, yy + int(rng.integers(-20, 20))), 0.5, int(0.18 / m))
+            cv2.line(marks, (0, yy), (w_px - 1, yy + int(rng.integers(-20, 20))), 0.5, max(1, int(0.18 / m)))
     for _ in range(int(world.size_m[0] * world.size_m[1] / 25)):
         c = (int(rng.integers(0, w_px)), int(rng.integers(0, h_px)))
         ax = (int(rng.uniform(0.1, 0.7) / m), int(rng.uniform(0.1, 0.5) / m))
@@ -174,10 +201,10 @@ def build_ground(world: World, rng: np.random.Generator, lighting: str, levels: 
         p = np.array([rng.integers(0, w_px), rng.integers(0, h_px)], float)
         pts = [p]
         for _ in range(int(rng.integers(4, 14))):
-            p = p + rng.normal(0, 12, 2)
+            p = p + rng.normal(0, 0.24 / m, 2)
             pts.append(p)
         cv2.polylines(marks, [np.array(pts, np.int32)], False, 0.8, 1)
-    marks = cv2.GaussianBlur(marks, (0, 0), 2.0)
+    marks = cv2.GaussianBlur(marks, (0, 0), 0.04 / m)
     tone *= 1.0 - 0.18 * np.clip(marks, 0, 1) * (1 + 0.5 * _smooth_noise(rng, shape, 1.0 / m))
     # contact shadows under parked cars
     shadow = np.zeros(shape, np.float32)

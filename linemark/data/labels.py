@@ -70,37 +70,68 @@ def clip_polyline(pts: np.ndarray, box) -> np.ndarray | None:
     return np.array(out)
 
 
-def painted_lines(strokes: list[PaintStroke], T_world_ego: np.ndarray, spec: BevSpec) -> list[GtLine]:
+class PaintIndex:
+    """The strokes of a world prepared for per-frame labelling: every painted piece as a world quad
+    (Q, 4, 2) with its mask class (sorted so that median > lane > parking win overlaps), and each
+    stroke's bounding circle for fast culling."""
+
+    _PRIORITY = {LandmarkType.PARKING: 0, LandmarkType.LANE: 1, LandmarkType.MEDIAN: 2}
+
+    def __init__(self, strokes: list[PaintStroke]) -> None:
+        self.strokes = list(strokes)
+        quads, cls = [], []
+        for s in sorted(self.strokes, key=lambda s: self._PRIORITY.get(s.type, -1)):
+            if s.type.mask_class is None:
+                continue
+            for p0, p1 in s.pieces():
+                quads.append(stroke_quad(np.asarray(p0, float), np.asarray(p1, float), s.width_m))
+                cls.append(int(s.type.mask_class))
+        self.quads_w = np.array(quads, float).reshape(-1, 4, 2)
+        self.quad_cls = np.array(cls, np.uint8)
+        pts = [np.asarray(s.points_w, float) for s in self.strokes]
+        self.centres = np.array([(p.min(axis=0) + p.max(axis=0)) / 2 for p in pts]).reshape(-1, 2)
+        self.radii = np.array([np.linalg.norm(p.max(axis=0) - p.min(axis=0)) / 2 for p in pts]).reshape(-1)
+
+
+def _index(strokes) -> PaintIndex:
+    return strokes if isinstance(strokes, PaintIndex) else PaintIndex(strokes)
+
+
+def _reach_m(spec: BevSpec) -> tuple[np.ndarray, float]:
+    """Centre (ego xy) and radius of the BEV extent."""
+    x0, x1, y0, y1 = spec.extent_m
+    return np.array([(x0 + x1) / 2, (y0 + y1) / 2]), float(np.hypot(x1 - x0, y1 - y0) / 2)
+
+
+def painted_lines(strokes: list[PaintStroke] | PaintIndex, T_world_ego: np.ndarray, spec: BevSpec) -> list[GtLine]:
     """GtLines of every stroke meeting the BEV extent, in ego metres, clipped to it."""
+    idx = _index(strokes)
     T_ego_world = inv_T(T_world_ego)
     box = spec.extent_m
+    c, r = _reach_m(spec)
+    near = np.linalg.norm(_to_ego(T_ego_world, idx.centres) - c, axis=1) <= r + idx.radii + 0.5 if len(idx.centres) else []
     out = []
-    for s in strokes:
-        pe = _to_ego(T_ego_world, s.points_w)
-        clipped = clip_polyline(pe, box)
+    for k in np.flatnonzero(near):
+        s = idx.strokes[k]
+        clipped = clip_polyline(_to_ego(T_ego_world, s.points_w), box)
         if clipped is not None:
             out.append(GtLine(s.instance_id, s.type, clipped, s.dashed, s.colour, s.width_m, s.role))
     return out
 
 
-def bev_mask(strokes: list[PaintStroke], T_world_ego: np.ndarray, spec: BevSpec) -> np.ndarray:
+def bev_mask(strokes: list[PaintStroke] | PaintIndex, T_world_ego: np.ndarray, spec: BevSpec) -> np.ndarray:
     """(H, W) uint8 MaskClass ids: a pixel is a line class iff its centre lies inside a painted piece."""
-    T_ego_world = inv_T(T_world_ego)
+    idx = _index(strokes)
     mask = np.zeros(spec.shape, np.uint8)
-    x_min, x_max, y_min, y_max = spec.extent_m
-    pad = 0.5
-    order = {LandmarkType.PARKING: 0, LandmarkType.LANE: 1, LandmarkType.MEDIAN: 2}
-    for s in sorted(strokes, key=lambda s: order.get(s.type, -1)):
-        cls = s.type.mask_class
-        if cls is None:
-            continue
-        pe = _to_ego(T_ego_world, s.points_w)
-        lo, hi = pe.min(axis=0) - s.width_m, pe.max(axis=0) + s.width_m
-        if hi[0] < x_min - pad or lo[0] > x_max + pad or hi[1] < y_min - pad or lo[1] > y_max + pad:
-            continue
-        for p0, p1 in s.pieces():
-            quad = stroke_quad(_to_ego(T_ego_world, p0[None])[0], _to_ego(T_ego_world, p1[None])[0], s.width_m)
-            fill_convex_exact(mask, spec.ego_to_bev_px(quad), int(cls))
+    if not len(idx.quads_w):
+        return mask
+    T_ego_world = inv_T(T_world_ego)
+    q = spec.ego_to_bev_px(_to_ego(T_ego_world, idx.quads_w.reshape(-1, 2))).reshape(-1, 4, 2)
+    lo, hi = q.min(axis=1), q.max(axis=1)
+    h, w = spec.shape
+    vis = (hi[:, 0] >= 0) & (lo[:, 0] <= w - 1) & (hi[:, 1] >= 0) & (lo[:, 1] <= h - 1)
+    for k in np.flatnonzero(vis):
+        fill_convex_exact(mask, q[k], int(idx.quad_cls[k]))
     return mask
 
 
@@ -179,4 +210,4 @@ def vehicle_boundary_lines(vehicles: list[GtVehicle], x_range_m: tuple[float, fl
     return out
 
 
-__all__ = ["MaskClass", "bev_mask", "painted_lines", "vehicle_boundary_lines", "vehicles_in_ego", "fill_convex_exact"]
+__all__ = ["MaskClass", "PaintIndex", "bev_mask", "painted_lines", "vehicle_boundary_lines", "vehicles_in_ego", "fill_convex_exact"]

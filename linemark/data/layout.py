@@ -222,7 +222,7 @@ def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
         "floor_green": bool(rng.random() < 0.2),
         "parking_colour": parking_colour,
         "wall": wall_colour,
-        "ego_colour": _CAR_COLOURS[int(rng.choice(len(_CAR_COLOURS), p=_CAR_COLOUR_P))],
+        "ego_colour": _CAR_COLOURS[int(rng.choice([0, 1, 2, 4]))],
     }
     if parking_colour == "yellow":
         strokes = [PaintStroke(s.instance_id, s.type, s.points_w, s.width_m, "yellow", s.dashed, s.dash_m, s.role,

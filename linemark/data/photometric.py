@@ -21,7 +21,8 @@ TARGET_MEAN = {"day": 0.46, "dim": 0.38, "night": 0.26}
 
 @dataclass
 class CameraEffects:
-    """Stateful per-camera effects (auto-exposure memory); draw all randomness from ``rng``."""
+    """Per-camera effects. ``rng`` draws the per-sequence look (white balance, noise bank); each frame
+    passes its own generator to :meth:`apply`, so frames are independent (renderable in parallel)."""
 
     cfg: SynthConfig
     size: tuple[int, int]
@@ -29,7 +30,6 @@ class CameraEffects:
     vignette: np.ndarray
     rng: np.random.Generator
     wb: np.ndarray = field(init=False)
-    exposure: float = field(init=False, default=np.nan)
 
     def __post_init__(self) -> None:
         c = self.cfg
@@ -47,19 +47,18 @@ class CameraEffects:
         vig = np.clip(self.vignette * self.valid * 255, 0, 255).astype(np.uint8)
         self._vig = np.repeat(vig[..., None], 3, axis=2)
         self._sample_mask = self.valid[::8, ::8]
+        self._wb_phase = self.rng.uniform(0, 2 * np.pi, 3)
 
-    def apply(self, radiance: np.ndarray) -> np.ndarray:
-        """(H, W, 3) uint8 radiance (255 = nominal white) -> (H, W, 3) uint8 RGB frame."""
-        c, rng = self.cfg, self.rng
+    def apply(self, radiance: np.ndarray, t_s: float, rng: np.random.Generator) -> np.ndarray:
+        """(H, W, 3) uint8 radiance (255 = nominal white) at time ``t_s`` -> (H, W, 3) uint8 RGB frame."""
+        c = self.cfg
         sample = radiance[::8, ::8][self._sample_mask]
         mean = float(sample.mean()) / 255.0 if sample.size else 0.5
-        want = TARGET_MEAN[c.lighting] / max(mean, 1e-3)
-        want = float(np.clip(want, 0.4, 4.0 if c.lighting == "night" else 2.5))
-        self.exposure = want if not np.isfinite(self.exposure) else 0.7 * self.exposure + 0.3 * want
-        gain = self.exposure * 2.0 ** rng.normal(0, c.exposure_jitter * 0.3)
-        self.wb = self.wb * (1 + rng.normal(0, 0.003, 3)).astype(np.float32)
-        self.wb /= float(self.wb.mean())
-        g = self.wb * gain
+        # auto-exposure towards a target mean (partial correction, like a slow AE loop), plus jitter
+        want = (TARGET_MEAN[c.lighting] / max(mean, 1e-3)) ** 0.8
+        gain = float(np.clip(want, 0.4, 4.0 if c.lighting == "night" else 2.5)) * 2.0 ** rng.normal(0, c.exposure_jitter * 0.3)
+        wb = self.wb * (1 + 0.015 * np.sin(2 * np.pi * t_s / 40.0 + self._wb_phase)).astype(np.float32)
+        g = wb / float(wb.mean()) * gain
         img = cv2.multiply(radiance, self._vig, scale=1.0 / 255)
         # exposure x white balance x tone curve as one per-channel 8-bit table
         x = np.arange(256, dtype=np.float32)[:, None] / 255.0

@@ -31,7 +31,7 @@ GLOSS = 0.16
 GROUND_LEVELS = 6
 CEIL_LEVELS = 3
 # ego body as two boxes (ego frame, metres): lower body and cabin; the cameras sit just outside them
-EGO_BOXES = (((-2.2, -0.86, 0.22), (2.08, 0.86, 0.92)), ((-1.25, -0.74, 0.92), (1.0, 0.74, 1.42)))
+EGO_BOXES = (((-2.2, -0.84, 0.22), (2.08, 0.84, 1.04)), ((-1.25, -0.72, 1.04), (1.0, 0.72, 1.45)))
 
 
 # -------------------------------------------------------------------------------- camera helpers
@@ -127,7 +127,7 @@ class AtlasSpec:
 
 
 def atlas_spec(image_width: int, ground: Raster, ceiling: Raster) -> AtlasSpec:
-    n = int(2 ** np.clip(np.round(np.log2(image_width * 0.4)), 8, 10))
+    n = int(2 ** np.clip(np.round(np.log2(image_width * 0.4)), 7, 10))
     return AtlasSpec(n, tuple(ground.m_per_px * 2 ** k for k in range(GROUND_LEVELS)),
                      tuple(ceiling.m_per_px * 2 ** k for k in range(CEIL_LEVELS)))
 

@@ -1,8 +1,9 @@
 """A synthetic scene: world + rasters + rig + ego route, rendered frame by frame with ground truth.
 
 All randomness comes from one seed, split into independent streams (world, ground, ceiling, route,
-per-camera effects). Frames are rendered in order (auto-exposure has memory), so the same seed,
-preset and size give the same bytes.
+per-camera look), and each frame's own randomness (noise, exposure jitter) is seeded by
+(seed, camera, frame index): frames are independent, so they can be rendered in any order or in
+parallel and the same seed, preset and sizes always give the same bytes.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import numpy as np
 
 from linemark.data.ground import build_ceiling, build_ground, light_field
 from linemark.data.ground_truth import FrameGroundTruth
-from linemark.data.labels import bev_mask, painted_lines, vehicle_boundary_lines, vehicles_in_ego
+from linemark.data.labels import PaintIndex, bev_mask, painted_lines, vehicle_boundary_lines, vehicles_in_ego
 from linemark.data.layout import build_world
 from linemark.data.mesh import FaceSet, Part, solid_parts, vehicle_parts
 from linemark.data.photometric import CameraEffects
@@ -53,7 +54,8 @@ class SyntheticScene:
         streams = np.random.SeedSequence(self.seed).spawn(8)
         rng = [np.random.default_rng(s) for s in streams]
         self.world = build_world(cfg, rng[0])
-        self.ground = build_ground(self.world, rng[1], cfg.lighting)
+        # small images never resolve 2 cm of floor: a 4 cm raster builds 4x faster and looks the same
+        self.ground = build_ground(self.world, rng[1], cfg.lighting, m_per_px=0.02 if image_size[0] >= 640 else 0.04)
         self.ceiling = build_ceiling(self.world, rng[2], cfg.lighting)
         self.trajectory = plan_trajectory(self.world, cfg, frames, rng[3])
         self.rig = synthetic_rig(tuple(image_size))
@@ -80,6 +82,7 @@ class SyntheticScene:
         self._static = FaceSet.from_parts(parts, self._subdiv)
         self._static_colours = self._colours(self._static)
         self._static_always = self._static.part_bias > 100  # walls
+        self.paint = PaintIndex(self.world.strokes)
 
     def __len__(self) -> int:
         return len(self.trajectory.timestamps_s)
@@ -122,6 +125,7 @@ class SyntheticScene:
             colours = np.concatenate([colours, self._colours(mv)])
         colours = np.ascontiguousarray(colours)
         atlas = build_atlas(self.atlas_spec, self.ground, self.ceiling, T)
+        frame_rngs = [np.random.default_rng([self.seed, 1000 + ci, i]) for ci in range(len(CAMERA_ORDER))]
         ego_light = float(self._light_at(T[:3, 3][None])[0])
         images, ids_out = {}, {}
         boxes, cams, tids, parked, occ = [], [], [], [], []
@@ -152,15 +156,15 @@ class SyntheticScene:
                 tids.append(v.track_id)
                 parked.append(v.parked)
                 occ.append(float(np.clip(1.0 - vis / max(full, vis, 1), 0.0, 1.0)))
-            images[cam] = self.effects[cam].apply(rad)
+            images[cam] = self.effects[cam].apply(rad, t, frame_rngs[ci])
             ids_out[cam] = ids
         v3 = vehicles_in_ego(present, T, GT_RANGE_M)
         x_min, x_max, _, _ = self.bev_spec.extent_m
-        lines = painted_lines(self.world.strokes, T, self.bev_spec)
+        lines = painted_lines(self.paint, T, self.bev_spec)
         lines += vehicle_boundary_lines(v3, (x_min, x_max), footprint=self.rig.footprint)
         vb = VehicleBoxes(np.array(boxes, np.float32).reshape(-1, 4), np.ones(len(boxes), np.float32),
                           np.array(cams, np.int8), np.array(tids, np.int32), np.array(parked, bool))
-        gt = FrameGroundTruth(lines, bev_mask(self.world.strokes, T, self.bev_spec), vb, np.array(occ, np.float32), v3)
+        gt = FrameGroundTruth(lines, bev_mask(self.paint, T, self.bev_spec), vb, np.array(occ, np.float32), v3)
         return RenderedFrame(i, t, T, images, gt, ids_out)
 
 

@@ -7,6 +7,7 @@ recognised as "the same sequence" and reused (see :mod:`linemark.data.demo`).
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import time
 from dataclasses import dataclass
@@ -60,10 +61,43 @@ def sequence_meta(frames: int, seed: int, preset: str, image_size, bev_spec: Bev
             "fps": cfg.fps, "config": cfg.to_dict()}
 
 
+_SCENE: SyntheticScene | None = None  # the scene inherited by forked render workers
+
+
+def _render_one(i: int):
+    f = _SCENE.render(i)  # type: ignore[union-attr]
+    return f.index, f.timestamp_s, f.T_world_ego, f.images, f.gt
+
+
+def _frames(scene: SyntheticScene, frames: int, workers: int):
+    """Yield rendered frames in order, from ``workers`` forked processes when > 1."""
+    global _SCENE
+    if workers <= 1 or frames < 4 or "fork" not in mp.get_all_start_methods():
+        for i in range(frames):
+            yield _render_one_local(scene, i)
+        return
+    _SCENE = scene
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            yield from pool.imap(_render_one, range(frames), chunksize=1)
+    finally:
+        _SCENE = None
+
+
+def _render_one_local(scene: SyntheticScene, i: int):
+    f = scene.render(i)
+    return f.index, f.timestamp_s, f.T_world_ego, f.images, f.gt
+
+
+def default_workers() -> int:
+    return max(1, min(2, os.cpu_count() or 1))
+
+
 def generate_sequence_with_summary(out_dir: str | os.PathLike, frames: int, seed: int, preset: str = "default",
                                    image_size=(1280, 960), bev_spec: BevSpec | None = None, force: bool = False,
-                                   progress: bool = True) -> GenerateSummary:
-    """Like :func:`generate_sequence` and returns a :class:`GenerateSummary`."""
+                                   progress: bool = True, workers: int | None = None) -> GenerateSummary:
+    """Like :func:`generate_sequence` and returns a :class:`GenerateSummary`. ``workers`` render
+    processes (default :func:`default_workers`); the output does not depend on it."""
     cfg = get_preset(preset)  # ConfigError for an unknown preset before touching the disk
     size = _check_args(frames, seed, image_size)
     spec = bev_spec if bev_spec is not None else BevSpec()
@@ -73,26 +107,24 @@ def generate_sequence_with_summary(out_dir: str | os.PathLike, frames: int, seed
     writer = SequenceWriter(out_dir, synthetic_rig(size), spec, meta, force=force, name=f"synth-{preset}-{seed}")
     scene = SyntheticScene(cfg, seed, frames, size, spec)
     build_s = time.perf_counter() - t0
-    render_s = write_s = 0.0
     n_lines = n_boxes = 0
-    it = range(frames)
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(it, desc=f"generate {preset} seed {seed} {size[0]}x{size[1]}", unit="frame")
-        it = bar
+        bar = tqdm(total=frames, desc=f"generate {preset} seed {seed} {size[0]}x{size[1]}", unit="frame")
+    t1 = time.perf_counter()
+    write_s = 0.0
     with writer:
-        for i in it:
-            t1 = time.perf_counter()
-            f = scene.render(i)
+        for _, ts, T, images, gt in _frames(scene, frames, workers or default_workers()):
             t2 = time.perf_counter()
-            writer.write_frame(f.images, f.timestamp_s, f.T_world_ego, f.gt)
-            t3 = time.perf_counter()
-            render_s += t2 - t1
-            write_s += t3 - t2
-            n_lines += len(f.gt.lines)
-            n_boxes += len(f.gt.vehicles_2d)
+            writer.write_frame(images, ts, T, gt)
+            write_s += time.perf_counter() - t2
+            n_lines += len(gt.lines)
+            n_boxes += len(gt.vehicles_2d)
+            if bar is not None:
+                bar.update(1)
+    render_s = time.perf_counter() - t1 - write_s
     if bar is not None:
         bar.close()
     return GenerateSummary(Path(out_dir), frames, build_s, render_s, write_s, n_lines, n_boxes)
@@ -100,11 +132,12 @@ def generate_sequence_with_summary(out_dir: str | os.PathLike, frames: int, seed
 
 def generate_sequence(out_dir: str | os.PathLike, frames: int, seed: int, preset: str = "default",
                       image_size=(1280, 960), bev_spec: BevSpec | None = None, force: bool = False,
-                      progress: bool = True) -> Path:
+                      progress: bool = True, workers: int | None = None) -> Path:
     """Render ``frames`` frames of preset ``preset`` (seeded) into the sequence folder ``out_dir``.
 
     ``image_size`` (width, height) is the size of every camera image (4:3, up to 1280x960; the
     network trains on 256x192 directly); the GT masks are rendered at ``bev_spec`` (default
     ``BevSpec()``). Refuses a folder holding a different sequence unless ``force``. Returns the path.
     """
-    return generate_sequence_with_summary(out_dir, frames, seed, preset, image_size, bev_spec, force, progress).path
+    return generate_sequence_with_summary(out_dir, frames, seed, preset, image_size, bev_spec, force, progress,
+                                          workers).path

@@ -7,8 +7,10 @@ A detected line is **correct** when it is matched, one to one, to a ground-truth
   the ground-truth line that lies between the detection's two ends (projected on the ground truth), and
 * angle difference <= ``max_angle_deg`` (3 deg),
 
-and the common extent is at least ``min_overlap_m`` long. Among the candidates the assignment minimises
-the summed mean distance. A ground-truth line is **eligible** (counts for MD) when at least
+and the common extent is at least ``min_overlap_m`` long. Matching is not one-to-one: a detection is
+correct when it meets the rule with some ground-truth line, a ground-truth line is found when some
+detection meets it (a fitted line may cover collinear pieces the ground truth keeps apart, e.g. a line
+interrupted by a cross aisle). A ground-truth line is **eligible** (counts for MD) when at least
 ``min_visible_m`` (2 m) of it is visible in the BEV: inside the BEV rectangle and, for painted lines,
 on pixels of its class in the ground-truth mask (so dash gaps and paint hidden under cars do not count).
 Parking dividers (``role == "divider"``) are labelled but not landmarks: they are left out.
@@ -19,7 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from linemark.geometry.bev import BevSpec
 from linemark.landmarks import LandmarkType
@@ -145,13 +146,13 @@ def match_frame(dets: LineDetections, gts: list[GtSegment], rule: MatchRule = Ma
             if ov >= rule.min_overlap_m:
                 dist[i, j], ang[i, j] = d, a
     ok = (dist <= rule.max_mean_dist_m) & (ang <= np.deg2rad(rule.max_angle_deg))
-    det_gt = np.full(n, -1, np.int64)
-    gt_det = np.full(g, -1, np.int64)
-    md = np.full(n, np.nan)
-    ma = np.full(n, np.nan)
-    if ok.any():
-        rows, cols = linear_sum_assignment(np.where(ok, dist, 1e9))
-        for i, j in zip(rows, cols):
-            if ok[i, j]:
-                det_gt[i], gt_det[j], md[i], ma[i] = j, i, dist[i, j], ang[i, j]
-    return FrameMatch(gts, det_gt, gt_det, md, ma)
+    # a detection is correct when it meets the rule with *some* ground-truth line of its type; a ground-truth
+    # line is found when *some* detection meets it (one fitted line may cover collinear pieces that the
+    # ground truth keeps apart, e.g. a line interrupted by a cross aisle); each points at its closest partner
+    dm = np.where(ok, dist, np.inf)
+    det_gt = np.where(ok.any(axis=1), np.argmin(dm, axis=1), -1) if g else np.full(n, -1)
+    gt_det = np.where(ok.any(axis=0), np.argmin(dm, axis=0), -1) if n else np.full(g, -1)
+    rows = np.arange(n)
+    md = np.where(det_gt >= 0, dist[rows, np.maximum(det_gt, 0)] if g else np.nan, np.nan)
+    ma = np.where(det_gt >= 0, ang[rows, np.maximum(det_gt, 0)] if g else np.nan, np.nan)
+    return FrameMatch(gts, det_gt.astype(np.int64), gt_det.astype(np.int64), md, ma)

@@ -2,7 +2,10 @@
 
 1. key point of every (parked, confident) vehicle box: the mid-point of its bottom edge, whose ego
    coordinates are (x, y, 0) — placed on the ground with the fisheye IPM
-   (:func:`linemark.geometry.ipm.pixel_to_ground`);
+   (:func:`linemark.geometry.ipm.pixel_to_ground`, tabulated: :class:`GroundLut`). Known limitation,
+   measured on the synthetic garage: under fisheye distortion this point is not the car's contact point
+   (the box's mid column is not where the lane-facing edge touches the bottom row), typically 0.4-1.5 m
+   towards the ego for side cameras (see ``docs/fitting.md``);
 2. multi-view association: two key points from *different* cameras are the same car when they are
    within ``boundary_assoc_m`` (25 cm, paper §3.3.1); associated points are averaged;
 3. per side (left y > 0, right y < 0), among the cars outside the ego's width and inside the BEV: the
@@ -25,6 +28,50 @@ from linemark.landmarks import LandmarkType
 from linemark.structures import VehicleBoxes
 
 
+class GroundLut:
+    """The fisheye IPM (:func:`pixel_to_ground`) of one camera tabulated every ``step_px`` pixels
+    (default: width / 320) and
+    interpolated bilinearly: the exact IPM inverts the lens model iteratively (milliseconds per call), the
+    table makes key points cost microseconds. Points next to a cell without ground (the horizon) fall back
+    to the exact IPM."""
+
+    def __init__(self, rig_camera, step_px: int | None = None) -> None:
+        w, h = rig_camera.image_size
+        step_px = step_px or max(1, int(round(w / 320)))   # same angular density at any image size
+        self.cam, self.step = rig_camera, step_px
+        us = np.arange(0, w + step_px, step_px, dtype=np.float64)
+        vs = np.arange(0, h + step_px, step_px, dtype=np.float64)
+        gu, gv = np.meshgrid(us, vs)
+        self.table = pixel_to_ground(rig_camera, np.stack([gu.ravel(), gv.ravel()], 1))[:, :2].reshape(len(vs), len(us), 2)
+
+    def __call__(self, pixels: np.ndarray) -> np.ndarray:
+        """(N, 2) pixels -> (N, 2) ground (x, y) ego metres (NaN where the ray misses the ground)."""
+        px = np.asarray(pixels, np.float64).reshape(-1, 2)
+        ny, nx = self.table.shape[:2]
+        f = px / self.step
+        i0 = np.clip(np.floor(f).astype(int), 0, [nx - 2, ny - 2])
+        a = np.clip(f - i0, 0, 1)
+        t = self.table
+        c00, c10 = t[i0[:, 1], i0[:, 0]], t[i0[:, 1], i0[:, 0] + 1]
+        c01, c11 = t[i0[:, 1] + 1, i0[:, 0]], t[i0[:, 1] + 1, i0[:, 0] + 1]
+        out = ((1 - a[:, :1]) * (1 - a[:, 1:]) * c00 + a[:, :1] * (1 - a[:, 1:]) * c10
+               + (1 - a[:, :1]) * a[:, 1:] * c01 + a[:, :1] * a[:, 1:] * c11)
+        bad = ~np.all(np.isfinite(out), axis=1) & np.all(np.isfinite(px), axis=1)
+        if np.any(bad):
+            out[bad] = pixel_to_ground(self.cam, px[bad])[:, :2]
+        return out
+
+
+_LUTS: dict[tuple[int, str], GroundLut] = {}
+
+
+def _lut(rig: Rig, cam) -> GroundLut:
+    key = (id(rig.cameras[cam]), str(cam))
+    if key not in _LUTS or _LUTS[key].cam is not rig.cameras[cam]:
+        _LUTS[key] = GroundLut(rig.cameras[cam])
+    return _LUTS[key]
+
+
 def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
     """Ground key points of the usable boxes -> ((M, 2) ego x, y metres, (M,) camera index)."""
     ok = vehicles.scores >= cfg.boundary_min_score
@@ -37,8 +84,7 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
         if not np.any(sel):
             continue
         b = v.boxes_xyxy[sel].astype(np.float64)
-        px = np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1)
-        g = pixel_to_ground(rig[cam], px)[:, :2]
+        g = _lut(rig, cam)(np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1))
         good = np.all(np.isfinite(g), axis=1)
         pts.append(g[good])
         cams.append(np.full(int(good.sum()), ci, np.int8))

@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from linemark.errors import CalibrationError
+from linemark.geometry.camera import FisheyeCamera
 
 _REFINE_ITERS = 10
 
@@ -243,3 +244,58 @@ def refine_pose_to_homography(T_cam_ground: np.ndarray, M: np.ndarray, ground_xy
             if mu > 1e8:
                 break
     return make(p), float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2 @ np.ones(2))))
+
+
+def refine_fisheye_to_pixels(model: FisheyeCamera, T_cam_ego: np.ndarray, ground: np.ndarray, target_px: np.ndarray,
+                    iters: int = 30) -> tuple[FisheyeCamera, np.ndarray, float]:
+    """Levenberg-Marquardt on (pose, fx, fy, cx, cy) so that ``model`` at ``T_cam_ego`` projects the
+    (N, 2) ego ground points onto ``target_px`` (N, 2) raw fisheye pixels. Distortion k1..k4 stays.
+
+    A homography fitted to clicked points carries 8 DoF; a rigid pose with fixed intrinsics only 6,
+    and the rest (small focal/aspect errors of the intrinsic calibration) shows up as metres of
+    error near the car. Letting the four pinhole intrinsics move absorbs it. Returns (model,
+    T_cam_ego, RMS residual in raw pixels)."""
+    g3 = np.c_[ground, np.zeros(len(ground))]
+    base = np.array([model.fx, model.fy, model.cx, model.cy])
+    R0, t0 = T_cam_ego[:3, :3], T_cam_ego[:3, 3]
+
+    def build(p: np.ndarray) -> tuple[FisheyeCamera, np.ndarray]:
+        m = FisheyeCamera(fx=base[0] * (1 + p[6]), fy=base[1] * (1 + p[7]), cx=base[2] + p[8], cy=base[3] + p[9],
+                          k=model.k, image_size=model.image_size, skew=model.skew, name=model.name,
+                          max_theta_rad=model.max_theta_rad)
+        return m, _make_T(_rodrigues(p[:3]) @ R0, t0 + p[3:6])
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        m, T = build(p)
+        return (m.project(g3 @ T[:3, :3].T + T[:3, 3]) - target_px).reshape(-1)
+
+    p = np.zeros(10)
+    r = resid(p)
+    if not np.all(np.isfinite(r)):
+        return model, T_cam_ego, float("nan")
+    mu = 1e-3
+    for _ in range(iters):
+        J = np.empty((r.size, 10))
+        for k in range(10):
+            dp = np.zeros(10)
+            dp[k] = 1e-7
+            J[:, k] = (resid(p + dp) - r) / 1e-7
+        JtJ = J.T @ J
+        step = np.linalg.solve(JtJ + mu * np.diag(np.diag(JtJ) + 1e-12), -J.T @ r)
+        r_new = resid(p + step)
+        if np.all(np.isfinite(r_new)) and r_new @ r_new < r @ r:
+            p, r, mu = p + step, r_new, mu * 0.3
+            if np.abs(step).max() < 1e-10:
+                break
+        else:
+            mu *= 10
+            if mu > 1e8:
+                break
+    m, T = build(p)
+    return m, T, float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
+
+
+def _make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T

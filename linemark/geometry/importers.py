@@ -33,7 +33,11 @@ import yaml
 from linemark.errors import CalibrationError
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.camera import FisheyeCamera, OcamCamera
-from linemark.geometry.homography import pose_from_ground_homography, refine_pose_to_homography
+from linemark.geometry.homography import (
+    pose_from_ground_homography,
+    refine_fisheye_to_pixels,
+    refine_pose_to_homography,
+)
 from linemark.geometry.rig import CameraName, EgoFootprint, Rig, RigCamera
 from linemark.geometry.transforms import inv_T, make_T
 
@@ -134,7 +138,8 @@ def _bev_to_ground(spec: BevSpec) -> np.ndarray:
 
 
 def _pose_from_h(G: np.ndarray, K_new: np.ndarray, spec: BevSpec, undist_size: tuple[int, int],
-                 region_bev: np.ndarray, model: FisheyeCamera) -> tuple[FisheyeCamera, np.ndarray, float]:
+                 region_bev: np.ndarray, model: FisheyeCamera, refine_intrinsics: bool = True
+                 ) -> tuple[FisheyeCamera, np.ndarray, float]:
     """Recover (model, T_cam_ego) from G (ego ground metres -> undistorted pixels with K_new).
 
     ``region_bev`` (N, 2) BEV pixels the camera covers; those that land inside the undistorted image
@@ -160,7 +165,7 @@ def _pose_from_h(G: np.ndarray, K_new: np.ndarray, spec: BevSpec, undist_size: t
     n = (M @ np.c_[g, np.ones(len(g))].T).T
     target = model.project(n / n[:, 2:3])
     fin = np.all(np.isfinite(target), axis=1)
-    model2, T2, _ = _refine_fisheye(model, T, g[fin], target[fin])
+    model2, T2 = (refine_fisheye_to_pixels(model, T, g[fin], target[fin])[:2] if refine_intrinsics else (model, T))
     # residual on the ground: where the source's pipeline would put the raw pixels we sample
     px = model2.project(np.c_[g, np.zeros(len(g))] @ T2[:3, :3].T + T2[:3, 3])
     rays = model.unproject(px)
@@ -168,56 +173,6 @@ def _pose_from_h(G: np.ndarray, K_new: np.ndarray, spec: BevSpec, undist_size: t
     back = back[:, :2] / back[:, 2:3]
     rms = float(np.sqrt(np.nanmean(np.sum((back - g) ** 2, axis=1)))) / spec.m_per_px
     return model2, T2, rms
-
-
-def _refine_fisheye(model: FisheyeCamera, T_cam_ego: np.ndarray, ground: np.ndarray, target_px: np.ndarray,
-                    iters: int = 30) -> tuple[FisheyeCamera, np.ndarray, float]:
-    """Levenberg-Marquardt on (pose, fx, fy, cx, cy) so that ``model`` at ``T_cam_ego`` projects the
-    (N, 2) ego ground points onto ``target_px`` (N, 2) raw fisheye pixels. Distortion k1..k4 stays.
-
-    A homography fitted to clicked points carries 8 DoF; a rigid pose with fixed intrinsics only 6,
-    and the rest (small focal/aspect errors of the intrinsic calibration) shows up as metres of
-    error near the car. Letting the four pinhole intrinsics move absorbs it. Returns (model,
-    T_cam_ego, RMS residual in raw pixels)."""
-    g3 = np.c_[ground, np.zeros(len(ground))]
-    base = np.array([model.fx, model.fy, model.cx, model.cy])
-    R0, t0 = T_cam_ego[:3, :3], T_cam_ego[:3, 3]
-
-    def build(p: np.ndarray) -> tuple[FisheyeCamera, np.ndarray]:
-        from linemark.geometry.homography import _rodrigues
-        m = FisheyeCamera(fx=base[0] * (1 + p[6]), fy=base[1] * (1 + p[7]), cx=base[2] + p[8], cy=base[3] + p[9],
-                          k=model.k, image_size=model.image_size, skew=model.skew, name=model.name,
-                          max_theta_rad=model.max_theta_rad)
-        return m, make_T(_rodrigues(p[:3]) @ R0, t0 + p[3:6])
-
-    def resid(p: np.ndarray) -> np.ndarray:
-        m, T = build(p)
-        return (m.project(g3 @ T[:3, :3].T + T[:3, 3]) - target_px).reshape(-1)
-
-    p = np.zeros(10)
-    r = resid(p)
-    if not np.all(np.isfinite(r)):
-        return model, T_cam_ego, float("nan")
-    mu = 1e-3
-    for _ in range(iters):
-        J = np.empty((r.size, 10))
-        for k in range(10):
-            dp = np.zeros(10)
-            dp[k] = 1e-7
-            J[:, k] = (resid(p + dp) - r) / 1e-7
-        JtJ = J.T @ J
-        step = np.linalg.solve(JtJ + mu * np.diag(np.diag(JtJ) + 1e-12), -J.T @ r)
-        r_new = resid(p + step)
-        if np.all(np.isfinite(r_new)) and r_new @ r_new < r @ r:
-            p, r, mu = p + step, r_new, mu * 0.3
-            if np.abs(step).max() < 1e-10:
-                break
-        else:
-            mu *= 10
-            if mu > 1e8:
-                break
-    m, T = build(p)
-    return m, T, float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
 
 
 def _grid(x0: float, x1: float, y0: float, y1: float, n: int = 40) -> np.ndarray:
@@ -257,7 +212,7 @@ def _on_cloth(bev_px: np.ndarray, p: dict[str, Any]) -> np.ndarray:
     return outer & ~inner
 
 
-def _import_neozhaoliang(src: Path) -> ImportedRig:
+def _import_neozhaoliang(src: Path, refine_intrinsics: bool = True) -> ImportedRig:
     params = dict(_NEO_DEFAULTS)
     if (src / "bev_params.yaml").is_file():
         params.update({k: v for k, v in _load_yaml(src / "bev_params.yaml").items() if k in _NEO_DEFAULTS})
@@ -304,7 +259,7 @@ def _import_neozhaoliang(src: Path) -> ImportedRig:
         model = FisheyeCamera.from_K_D(K, D, (int(res[0]), int(res[1])), name=name.value)
         try:
             models[name], poses[name], resid[name.value] = _pose_from_h(
-                G, K_new, spec, (int(res[0]), int(res[1])), region, model)
+                G, K_new, spec, (int(res[0]), int(res[1])), region, model, refine_intrinsics)
         except CalibrationError as exc:
             raise CalibrationError(f"{path}: field 'project_matrix': {exc}") from None
         images[name] = src / "images" / f"{up}.png"
@@ -315,7 +270,7 @@ def _import_neozhaoliang(src: Path) -> ImportedRig:
                        "pose recovered from the ground homography; 1 BEV px = 1 cm")
 
 
-def _import_dyfcalid(src: Path) -> ImportedRig:
+def _import_dyfcalid(src: Path, refine_intrinsics: bool = True) -> ImportedRig:
     data = src / "data"
     spec = BevSpec(1000, 1000, _DYF_M_PER_PX)
     B = _bev_to_ground(spec)
@@ -351,7 +306,7 @@ def _import_dyfcalid(src: Path) -> ImportedRig:
         model = FisheyeCamera.from_K_D(K, D, size, name=name.value)
         try:
             models[name], poses[name], resid[name.value] = _pose_from_h(
-                G, K_new, spec, (2 * size[0], 2 * size[1]), _grid(*box), model)
+                G, K_new, spec, (2 * size[0], 2 * size[1]), _grid(*box), model, refine_intrinsics)
         except CalibrationError as exc:
             raise CalibrationError(f"{data / up}/camera_{up}_H.npy: field 'H': {exc}") from None
         images[name] = img_path
@@ -478,10 +433,17 @@ def detect_layout(src: str | os.PathLike) -> str:
     raise CalibrationError(f"{p}: no known calibration layout (looked for: {looked})")
 
 
-def import_rig(src_folder: str | os.PathLike, layout: str | None = None) -> ImportedRig:
-    """Import the calibration in ``src_folder`` (layout auto-detected unless given)."""
+def import_rig(src_folder: str | os.PathLike, layout: str | None = None,
+               refine_intrinsics: bool = True) -> ImportedRig:
+    """Import the calibration in ``src_folder`` (layout auto-detected unless given).
+
+    ``refine_intrinsics`` (homography layouts only): let fx, fy, cx, cy move with the pose so that
+    the rig reproduces the source's ground mapping (docs/rig.md); False keeps the source's K as is.
+    """
     src = Path(src_folder)
     kind = layout or detect_layout(src)
     if kind not in LAYOUTS:
         raise CalibrationError(f"{src}: unknown layout '{kind}' (known: {', '.join(LAYOUTS)})")
+    if kind in ("neozhaoliang_svs", "dyfcalid_garage"):
+        return LAYOUTS[kind][0](src, refine_intrinsics)
     return LAYOUTS[kind][0](src)

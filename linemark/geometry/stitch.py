@@ -31,14 +31,15 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from linemark.errors import ImageError
+from linemark.errors import CalibrationError, ConfigError, ImageError
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.camera import in_image
 from linemark.geometry.ipm import ground_to_pixel, pixel_to_ground
 from linemark.geometry.rig import CAMERA_ORDER, CameraName, Rig
 
 _OUTSIDE = -100.0
-_STRIP_W = 1024  # map value that is outside every image: remap leaves/zeros those pixels
+_STRIP_W = 1024
+_INTERP = {"linear": cv2.INTER_LINEAR, "nearest": cv2.INTER_NEAREST}  # map value that is outside every image: remap leaves/zeros those pixels
 
 
 @dataclass(frozen=True)
@@ -46,12 +47,29 @@ class StitchConfig:
     """Blending options. ``band_m``: width of the cross-fade strip along each seam (metres);
     ``image_margin_px``: distance from the image border below which a camera pixel is invalid;
     ``footprint_margin_m``: grow the masked-out ego footprint by this much; ``band_rows``: rows per
-    remap block of the exclusive regions (a speed knob only)."""
+    remap block of the exclusive regions (a speed knob only); ``workers``: threads that share the
+    per-frame remaps (cv2 releases the GIL; the work is split into disjoint pixel sets);
+    ``interpolation``: "linear" (bilinear, default) or "nearest" (faster, aliased)."""
 
     band_m: float = 0.5
     image_margin_px: float = 1.5
     footprint_margin_m: float = 0.0
-    band_rows: int = 32
+    band_rows: int = 64
+    workers: int = 1
+    interpolation: str = "linear"
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.band_m) and self.band_m > 0):
+            raise ConfigError(f"stitch config: field 'band_m' must be > 0, got {self.band_m}")
+        if not (np.isfinite(self.image_margin_px) and self.image_margin_px >= 1.0):
+            raise ConfigError(f"stitch config: field 'image_margin_px' must be >= 1, got {self.image_margin_px}")
+        if self.band_rows < 1:
+            raise ConfigError(f"stitch config: field 'band_rows' must be >= 1, got {self.band_rows}")
+        if not 1 <= self.workers <= 16:
+            raise ConfigError(f"stitch config: field 'workers' must be 1..16, got {self.workers}")
+        if self.interpolation not in _INTERP:
+            raise ConfigError(f"stitch config: field 'interpolation' must be one of {sorted(_INTERP)}, "
+                              f"got {self.interpolation!r}")
 
 
 def _sector_scores(points_in_ego: np.ndarray, length_m: float, width_m: float) -> np.ndarray:
@@ -157,6 +175,10 @@ class Stitcher:
         self._maps = np.stack(maps).reshape(4, h, w, 2)
         self._valid = valid_a.reshape(4, h, w)
         self._weights = weights.reshape(4, h, w)
+        if not valid_a.any():
+            raise CalibrationError(
+                f"rig '{rig.name}': no camera sees any pixel of the {w}x{h} BEV at {self.spec.m_per_px:g} m/px "
+                "(wrong units or poses?)")
         self._valid.setflags(write=False)
         self._weights.setflags(write=False)
         self._build_plan()
@@ -186,6 +208,18 @@ class Stitcher:
                                    _strip(wts[a, idx], 0.0), _strip(wts[b, idx], 0.0)))
         self._blocks = blocks
         self._seams = seams
+        # split the per-frame work into `workers` groups of about equal pixel counts
+        n = self.config.workers
+        groups: list[tuple[list[_Block], list[_Seam]]] = [([], []) for _ in range(n)]
+        load = [0] * n
+        tasks = [(b.map_xy.shape[0] * b.map_xy.shape[1], b) for b in blocks]
+        tasks += [(2 * s.w_a.size, s) for s in seams]
+        for size, t in sorted(tasks, key=lambda x: -x[0]):
+            i = load.index(min(load))
+            groups[i][0 if isinstance(t, _Block) else 1].append(t)
+            load[i] += size
+        self._groups = groups
+        self._pool = None
 
     # ---------------------------------------------------------------- public tables
     @property
@@ -256,15 +290,27 @@ class Stitcher:
             if out.shape != (h, w, 3) or out.dtype != np.uint8 or not out.flags.c_contiguous:
                 raise ValueError(f"out must be a contiguous uint8 array of shape {(h, w, 3)}")
             out[:] = 0
-        for bl in self._blocks:
-            cv2.remap(imgs[bl.cam], bl.map_xy, None, cv2.INTER_LINEAR, dst=out[bl.y0:bl.y1, bl.x0:bl.x1],
+        if len(self._groups) == 1:
+            self._run_group(self._groups[0], imgs, out)
+        else:
+            if self._pool is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._pool = ThreadPoolExecutor(len(self._groups), thread_name_prefix="linemark-stitch")
+            for f in [self._pool.submit(self._run_group, g, imgs, out) for g in self._groups]:
+                f.result()
+        return out
+
+    def _run_group(self, group: tuple[list[_Block], list[_Seam]], imgs: list[np.ndarray], out: np.ndarray) -> None:
+        interp = _INTERP[self.config.interpolation]
+        for bl in group[0]:
+            cv2.remap(imgs[bl.cam], bl.map_xy, None, interp, dst=out[bl.y0:bl.y1, bl.x0:bl.x1],
                       borderMode=cv2.BORDER_TRANSPARENT)
         flat = out.reshape(-1)
-        for s in self._seams:
-            a = cv2.remap(imgs[s.cam_a], s.map_a, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            b = cv2.remap(imgs[s.cam_b], s.map_b, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        for s in group[1]:
+            a = cv2.remap(imgs[s.cam_a], s.map_a, None, interp, borderMode=cv2.BORDER_REPLICATE)
+            b = cv2.remap(imgs[s.cam_b], s.map_b, None, interp, borderMode=cv2.BORDER_REPLICATE)
             flat[s.flat_idx3] = cv2.blendLinear(a, b, s.w_a, s.w_b).reshape(-1)[: s.flat_idx3.size]
-        return out
 
     def stitch_reference(self, images: Sequence[np.ndarray] | Mapping[CameraName | str, np.ndarray]) -> np.ndarray:
         """Slow float reference of :meth:`stitch` (full-size float remaps, weighted sum); for tests."""
@@ -301,7 +347,7 @@ class Stitcher:
             if len(seq) != 4:
                 raise ImageError(f"images: expected 4 images in order front, rear, left, right; got {len(seq)}")
         out = []
-        for cam, img, (iw, ih) in zip(CAMERA_ORDER, seq, self._image_sizes):
+        for cam, img, (iw, ih) in zip(CAMERA_ORDER, seq, self._image_sizes, strict=True):
             if not isinstance(img, np.ndarray):
                 raise ImageError(f"image '{cam.value}': expected a numpy array, got {type(img).__name__}")
             if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:

@@ -22,11 +22,12 @@ class LineMarkDataset(Dataset):
     """Frames of several caches. ``augment``: mirror + photometric (training); off for validation."""
 
     def __init__(self, caches: list[NetCache], config: NetConfig, augment: bool = False, seed: int = 0,
-                 max_occlusion: float = 0.9) -> None:
+                 max_occlusion: float = 0.7, min_height_frac: float = 1 / 24) -> None:
         self.caches = caches
         self.config = config
         self.augment = augment
         self.max_occlusion = max_occlusion
+        self.min_height_frac = min_height_frac
         self.index = [(ci, i) for ci, c in enumerate(caches) for i in range(len(c))]
         self.rng = np.random.default_rng(seed)
 
@@ -38,8 +39,8 @@ class LineMarkDataset(Dataset):
         c = self.caches[ci]
         fish, bev, mask = np.asarray(c.fisheye[i]), np.asarray(c.bev[i]), np.asarray(c.mask[i])
         boxes, cams, occ = c.frame_boxes(i)
-        keep = occ <= self.max_occlusion  # almost fully hidden cars are not a fair target
-        boxes, cams = boxes[keep], cams[keep]
+        # mostly hidden or tiny (far) cars are ignore regions, neither positives nor negatives
+        ignore = (occ > self.max_occlusion) | (boxes[:, 3] - boxes[:, 1] < self.min_height_frac * fish.shape[1])
         if self.augment:
             if self.rng.random() < 0.5:
                 fish, bev, mask, boxes, cams = mirror(fish, bev, mask, boxes, cams)
@@ -47,7 +48,7 @@ class LineMarkDataset(Dataset):
         cfg = self.config
         W, H = cfg.fisheye_size
         s = cfg.det_stride
-        t = centernet_targets(boxes, cams, (H // s, W // s), s)
+        t = centernet_targets(boxes, cams, (H // s, W // s), s, ignore=ignore)
         out = {"fisheye": torch.from_numpy(to_network(fish, cfg.mean, cfg.std)),
                "bev": torch.from_numpy(to_network(bev, cfg.mean, cfg.std)),
                "mask": torch.from_numpy(mask.astype(np.int64))}
@@ -60,7 +61,7 @@ def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     out = {}
     for k in samples[0]:
         x = torch.stack([s[k] for s in samples])
-        if k in ("fisheye", "hm", "off", "wh", "reg_mask"):
+        if k in ("fisheye", "hm", "off", "wh", "reg_mask", "hm_ignore"):
             x = x.reshape(-1, *x.shape[2:])
         out[k] = x
     return out

@@ -13,11 +13,15 @@ import torch.nn.functional as F
 DEFAULT_CLASS_WEIGHTS = (0.5, 2.0, 2.0, 2.0)
 
 
-def focal_loss(logits: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0) -> torch.Tensor:
-    """CenterNet penalty-reduced focal loss; ``logits``/``target`` ``[N, 1, h, w]``, target peaks == 1."""
+def focal_loss(logits: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0,
+               ignore: torch.Tensor | None = None) -> torch.Tensor:
+    """CenterNet penalty-reduced focal loss; ``logits``/``target`` ``[N, 1, h, w]``, target peaks == 1;
+    ``ignore`` (same shape, 1 = ignore) removes pixels from the negative term."""
     p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
     pos = target.eq(1).float()
     neg = 1.0 - pos
+    if ignore is not None:
+        neg = neg * (1.0 - ignore)
     pos_loss = torch.log(p) * (1 - p) ** alpha * pos
     neg_loss = torch.log(1 - p) * p ** alpha * (1 - target) ** beta * neg
     num_pos = pos.sum()
@@ -52,7 +56,7 @@ def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
         parts["ce"] = F.cross_entropy(out["seg"], batch["mask"], weight=w)
         parts["dice"] = dice_loss(out["seg"], batch["mask"])
     if "hm" in out:
-        parts["focal"] = focal_loss(out["hm"], batch["hm"])
+        parts["focal"] = focal_loss(out["hm"], batch["hm"], ignore=batch.get("hm_ignore"))
         parts["off"] = masked_l1(out["off"], batch["off"], batch["reg_mask"])
         parts["wh"] = masked_l1(out["wh"], batch["wh"], batch["reg_mask"])
     total = out[next(iter(out))].new_zeros(())

@@ -3,9 +3,10 @@
 * IoU per class, accumulated over a set: ``sum |P & G| / sum |P | G|`` (classes absent from both count
   as NaN, not 1).
 * AP (VOC all-point interpolation over the precision/recall curve) and AR (recall at the threshold and at
-  all scores kept) of vehicle boxes per view at IoU >= 0.7, the paper's Table 6 criterion. Ground-truth
-  boxes more than ``max_occlusion`` hidden are "ignore" regions: a detection matching one is neither a TP
-  nor an FP, and they are not counted as misses.
+  all scores kept) of vehicle boxes per view at IoU >= 0.7, the paper's Table 6 criterion. As in KITTI,
+  ground-truth boxes that are mostly hidden (occlusion > 0.5) or tiny (box height < 1/16 of the image
+  height, 12 px at 192, i.e. cars far down the aisle) are "ignore" regions (:func:`eval_ignore`): a
+  detection matching one is neither a TP nor an FP, and they are not counted as misses.
 """
 
 from __future__ import annotations
@@ -25,6 +26,16 @@ def pairwise_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     area_a = np.prod(np.clip(a[:, 2:] - a[:, :2], 0, None), 1)
     area_b = np.prod(np.clip(b[:, 2:] - b[:, :2], 0, None), 1)
     return inter / np.maximum(area_a[:, None] + area_b[None] - inter, 1e-9)
+
+
+EVAL_MAX_OCCLUSION = 0.5
+EVAL_MIN_HEIGHT_FRAC = 1 / 16
+
+
+def eval_ignore(boxes_xyxy: np.ndarray, occlusion: np.ndarray, image_height: int) -> np.ndarray:
+    """(N,) bool: ground-truth boxes excluded from AP/AR (see module docstring)."""
+    b = np.asarray(boxes_xyxy, np.float64).reshape(-1, 4)
+    return (np.asarray(occlusion).reshape(-1) > EVAL_MAX_OCCLUSION) | (b[:, 3] - b[:, 1] < EVAL_MIN_HEIGHT_FRAC * image_height)
 
 
 @dataclass
@@ -56,20 +67,20 @@ class DetMeter:
     """Accumulates matched detections per frame for AP/AR at ``iou_threshold``."""
 
     iou_threshold: float = 0.7
-    max_occlusion: float = 0.9
     scores: list = field(default_factory=list)
     tp: list = field(default_factory=list)
     num_gt: int = 0
 
     def add(self, det_boxes: np.ndarray, det_scores: np.ndarray, det_cam: np.ndarray,
-            gt_boxes: np.ndarray, gt_cam: np.ndarray, gt_occlusion: np.ndarray | None = None) -> None:
-        """One frame: detections and ground truth of all views (camera indices select the view)."""
+            gt_boxes: np.ndarray, gt_cam: np.ndarray, gt_ignore: np.ndarray | None = None) -> None:
+        """One frame: detections and ground truth of all views (camera indices select the view);
+        ``gt_ignore`` (N,) bool marks ignore regions."""
         det_cam, gt_cam = np.asarray(det_cam).reshape(-1), np.asarray(gt_cam).reshape(-1)
-        occ = np.zeros(len(gt_cam)) if gt_occlusion is None else np.asarray(gt_occlusion).reshape(-1)
+        ign_all = np.zeros(len(gt_cam), bool) if gt_ignore is None else np.asarray(gt_ignore, bool).reshape(-1)
         for v in np.union1d(np.unique(det_cam), np.unique(gt_cam)):
             d = np.nonzero(det_cam == v)[0]
             g = np.nonzero(gt_cam == v)[0]
-            ignore = occ[g] > self.max_occlusion
+            ignore = ign_all[g]
             self.num_gt += int((~ignore).sum())
             d = d[np.argsort(-np.asarray(det_scores)[d], kind="stable")]
             ious = pairwise_iou(np.asarray(det_boxes)[d], np.asarray(gt_boxes)[g])
@@ -84,8 +95,8 @@ class DetMeter:
                 if cand[j] >= self.iou_threshold:
                     taken[j] = True
                     self.scores.append(s), self.tp.append(True)
-                elif (ious[r][ignore] >= self.iou_threshold).any() if ignore.any() else False:
-                    continue  # matches an ignored (hidden) car: neither TP nor FP
+                elif ignore.any() and (ious[r][ignore] >= 0.5).any():
+                    continue  # on an ignored (hidden/tiny) car: neither TP nor FP
                 else:
                     self.scores.append(s), self.tp.append(False)
 

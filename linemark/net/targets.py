@@ -41,13 +41,25 @@ def draw_gaussian(heatmap: np.ndarray, cx: int, cy: int, radius: int) -> None:
 
 
 def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[int, int], stride: int,
-                      num_views: int = 4) -> dict[str, np.ndarray]:
+                      num_views: int = 4, ignore: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Boxes (N, 4) XYXY in input pixels with camera index (N,) -> dense targets for ``num_views`` views.
 
+    ``ignore`` (N,) bool marks boxes that are neither positives nor negatives (tiny or mostly hidden
+    cars): their rectangle goes into ``hm_ignore`` where no positive Gaussian is.
     Returns ``hm`` (V, 1, h, w) float32, ``off`` and ``wh`` (V, 2, h, w) float32 (output-stride pixels),
-    ``reg_mask`` (V, 1, h, w) float32 (1 at box centres).
+    ``reg_mask`` (V, 1, h, w) float32 (1 at box centres), ``hm_ignore`` (V, 1, h, w) float32.
     """
     h, w = out_hw
+    boxes_xyxy = np.asarray(boxes_xyxy, np.float32).reshape(-1, 4)
+    camera = np.asarray(camera).reshape(-1)
+    ign = np.zeros(len(camera), bool) if ignore is None else np.asarray(ignore, bool).reshape(-1)
+    hm_ignore = np.zeros((num_views, 1, h, w), np.float32)
+    for (x0, y0, x1, y1), cam in zip(boxes_xyxy[ign] / stride, camera[ign]):
+        c0, r0 = max(0, int(np.floor(x0))), max(0, int(np.floor(y0)))
+        c1, r1 = min(w, int(np.ceil(x1))), min(h, int(np.ceil(y1)))
+        if c1 > c0 and r1 > r0:
+            hm_ignore[cam, 0, r0:r1, c0:c1] = 1.0
+    boxes_xyxy, camera = boxes_xyxy[~ign], camera[~ign]
     hm = np.zeros((num_views, 1, h, w), np.float32)
     off = np.zeros((num_views, 2, h, w), np.float32)
     wh = np.zeros((num_views, 2, h, w), np.float32)
@@ -66,4 +78,5 @@ def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[
         off[cam, :, ci[1], ci[0]] = c - ci
         wh[cam, :, ci[1], ci[0]] = (bw, bh)
         mask[cam, 0, ci[1], ci[0]] = 1.0
-    return {"hm": hm, "off": off, "wh": wh, "reg_mask": mask}
+    hm_ignore[hm > 1e-2] = 0.0
+    return {"hm": hm, "off": off, "wh": wh, "reg_mask": mask, "hm_ignore": hm_ignore}

@@ -26,7 +26,7 @@ from linemark.net.cache import build_cache
 from linemark.net.data_plan import DataPlan, ensure_sequences
 from linemark.net.dataset import LineMarkDataset, collate
 from linemark.net.losses import linemark_loss
-from linemark.net.metrics import DetMeter, SegMeter
+from linemark.net.metrics import DetMeter, SegMeter, eval_ignore
 from linemark.net.model import build_model, count_parameters
 from linemark.net.postprocess import decode_centernet
 from linemark.net.registry import NetConfig, get_config
@@ -84,7 +84,7 @@ def validate(model: torch.nn.Module, ds: LineMarkDataset, batch: int = 2) -> dic
                                      image_wh=cfg.fisheye_size)
                 ci, i = ds.index[k]
                 gb, gc, go = ds.caches[ci].frame_boxes(i)
-                det.add(d.boxes_xyxy, d.scores, d.camera, gb, gc, go)
+                det.add(d.boxes_xyxy, d.scores, d.camera, gb, gc, eval_ignore(gb, go, cfg.fisheye_size[1]))
     model.train()
     res: dict[str, float] = {}
     if "seg" in cfg.tasks:

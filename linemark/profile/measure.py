@@ -126,7 +126,12 @@ def host_info() -> dict[str, Any]:
                     break
     except OSError:
         pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(), "system": platform.system()}
+    try:
+        load = round(os.getloadavg()[0], 2)  # other processes competing for the cores skew the timings
+    except OSError:
+        load = None
+    return {"cpu": cpu, "cores": os.cpu_count(), "loadavg_1m": load, "python": platform.python_version(),
+            "system": platform.system()}
 
 
 @dataclass(frozen=True)

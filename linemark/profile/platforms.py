@@ -37,7 +37,7 @@ _TABLE: tuple[Constant, ...] = (
              "public nominal figure (~500 GFLOPS; 256 ALU x 2 FMA x 624 MHz gives 320 GFLOPS, "
              "a microbenchmark measured ~256 GFLOPS peak)", "medium"),
     Constant("gpu_fp16_rate", 2.0, "x fp32", "fp16 throughput relative to fp32 (packed half)",
-             "Adreno 5xx double-rate fp16 (vendor OpenCL guide)", "medium"),
+             "Adreno 5xx packed fp16 runs at twice the fp32 rate (Qualcomm Adreno OpenCL guidance; not measured here)", "medium"),
     Constant("gpu_dense_efficiency", 0.15, "fraction", "fraction of peak reached by Conv/MatMul kernels",
              "SGEMM microbenchmark ~75 GFLOPS / 500 nominal = 0.15 (issue 6 gives 15-30% in practice)", "medium"),
     Constant("gpu_vector_efficiency", 0.15, "fraction", "fraction of peak reached by elementwise kernels",
@@ -50,7 +50,7 @@ _TABLE: tuple[Constant, ...] = (
     Constant("hvx_units", 2, "units", "HVX 1024-bit vector contexts usable at once",
              "Qualcomm Hot Chips 27 (2015), Hexagon 680 (2 x 1024-bit HVX)", "high"),
     Constant("hvx_int8_macs_per_cycle", 256, "MAC/cycle/unit", "8x8-bit multiplies per cycle per HVX unit",
-             "Hexagon V60 HVX (vrmpy: 128 lanes x 2); issue 6 figure", "medium"),
+             "public figure quoted in issue 6 (about 256 per cycle per unit); not verified against a Qualcomm document", "medium"),
     Constant("hvx_clock_hz", 500e6, "Hz", "HVX issue rate (one thread slot of the 4-thread core)",
              "press coverage of Hot Chips 27: scalar threads at 500 MHz each ('2 GHz equivalent'); "
              "the HVX clock is not published. Cross-check: 2 x 256 x 2 x 0.5 GHz = 0.51 TOPS int8, which "

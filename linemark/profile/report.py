@@ -37,7 +37,8 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 # ------------------------------------------------------------------------------------------ measured
 def measured_table(mp: MeasuredProfile) -> str:
     rows = [[name, _f(s.median_ms), _f(s.p95_ms), _f(s.max_ms)] for name, s in mp.stages.items()]
-    head = (f"{MEASURED_LABEL}: {mp.host.get('cpu')} ({mp.host.get('cores')} cores), model {mp.model}, "
+    head = (f"{MEASURED_LABEL}: {mp.host.get('cpu')} ({mp.host.get('cores')} cores, load {mp.host.get('loadavg_1m')}), "
+            f"model {mp.model}, "
             f"{mp.frames} frames after {mp.warmup} warm-up, wall {mp.wall_s:.1f} s, peak RSS {mp.peak_rss_mb:.0f} MiB")
     return head + "\n" + _table(["stage", "median ms", "p95 ms", "max ms"], rows)
 

@@ -15,18 +15,12 @@ from linemark.errors import ConfigError, SequenceError
 from linemark.profile.measure import MeasuredProfile, measure_run
 
 
-def default_sequence() -> Path:
-    """The demo sequence folder (generated once into the cache by ``linemark.data.demo``)."""
-    try:
-        from linemark.data import demo
-    except ImportError:
-        raise SequenceError("no --sequence given and the demo sequence module (linemark.data.demo) is not "
-                            "available; pass --sequence DIR") from None
-    for name in ("ensure_demo", "demo_sequence", "ensure_demo_sequence", "demo_path"):
-        fn = getattr(demo, name, None)
-        if callable(fn):
-            return Path(fn())
-    raise SequenceError("linemark.data.demo offers no demo sequence function; pass --sequence DIR")
+def default_sequence(progress: bool = True) -> Path:
+    """The demo sequence folder (generated once into the cache by :func:`linemark.data.demo.demo_sequence`)."""
+    from linemark.data.demo import demo_sequence
+
+    path, _ = demo_sequence(progress=progress)
+    return Path(path)
 
 
 def _cycle(pipe, seq, n_frames: int) -> Iterator:
@@ -58,7 +52,7 @@ def measure_pipeline(model: str | None = "small", frames: int = 30, sequence: st
 
     if frames < 1:
         raise ConfigError(f"frames: must be >= 1, got {frames}")
-    seq_path = Path(sequence) if sequence is not None else default_sequence()
+    seq_path = Path(sequence) if sequence is not None else default_sequence(progress)
     seq = Sequence.open(seq_path)
     config = PipelineConfig()
     if perception == "net":

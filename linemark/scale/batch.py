@@ -42,9 +42,25 @@ class BatchResult:
         return sum(e.frames for e in self.evals) if self.summary is None else int(self.summary["frames"])
 
 
-def _tasks(seq_path: str, n: int, job: JobSpec, shard_frames: int) -> list[ShardTask]:
-    return [ShardTask(shard_key(seq_path, a, b, job), (seq_path, a, b, job), frames=b - a)
-            for _, a, b in split_frames(n, shard_frames, 0)]
+def _tasks(seq_path: str, n: int, job: JobSpec, shard_frames: int, finish_whole: bool = False) -> list[ShardTask]:
+    parts = split_frames(n, shard_frames, 0)
+    finish = finish_whole and len(parts) == 1
+    return [ShardTask(shard_key(seq_path, a, b), (seq_path, a, b, job, finish), frames=b - a) for _, a, b in parts]
+
+
+class _Finished:
+    """Stands in for an assembler when the worker already filtered and scored the whole sequence."""
+
+    def __init__(self) -> None:
+        self.ev = None
+        self.skipped: list = []
+
+    def add(self, k, value) -> None:
+        if value is not None:
+            self.ev, self.skipped = value.ev, value.skipped
+
+    def finish(self):
+        return self.ev
 
 
 def _map(executor: Executor, shard_fn, tasks, owners, progress: bool, desc: str, result: BatchResult) -> None:
@@ -88,13 +104,14 @@ def eval_sequences(paths: list[str | Path], config, perception: str = "gt", seed
                                    f"cannot score it; 'linemark run' still processes it")
             continue
         n = len(seq) if frames is None else min(frames, len(seq))
-        ts = _tasks(str(path), n, job, shard_frames)
-        asm = EvalAssembler(seq.name, seq.bev_spec, config, perception, rule, len(ts))
+        ts = _tasks(str(path), n, job, shard_frames, finish_whole=True)
+        asm = _Finished() if ts and ts[0].args[-1] else EvalAssembler(seq.name, seq.bev_spec, config, perception,
+                                                                        rule, len(ts))
         asms.append(asm)
         tasks += ts
         owners += [(asm, k) for k in range(len(ts))]
     _map(executor, shard_fn, tasks, owners, progress, "eval shards", result)
-    result.evals = [a.finish() for a in asms]
+    result.evals = [ev for ev in (a.finish() for a in asms) if ev is not None]
     return result
 
 
@@ -116,3 +133,39 @@ def run_sequence_sharded(path: str | Path, out_dir: str | Path, config, percepti
     _map(executor, shard_fn, tasks, [(asm, k) for k in range(len(tasks))], progress, f"run {seq.name}", result)
     result.summary = asm.write_summary(result.failed)
     return result
+
+
+def sequence_folder(out: str | Path, count: int, seed: int, preset: str) -> Path:
+    """``out`` itself for one sequence, else ``out/<preset>_s<seed>`` for each of ``count``."""
+    return Path(out) if count == 1 else Path(out) / f"{preset}_s{seed}"
+
+
+def generate_shard(out_dir: str, frames: int, seed: int, preset: str, image_size, bev_spec, force: bool):
+    """Shard function of ``generate``: one whole sequence, rendered in this worker (one process)."""
+    from linemark.data.synth import generate_sequence_with_summary
+
+    return generate_sequence_with_summary(out_dir, frames, seed, preset, image_size, bev_spec, force=force,
+                                          progress=False, workers=1)
+
+
+def generate_sequences(out: str | Path, count: int, seed: int, preset: str, image_size, bev_spec, *,
+                       executor: Executor, frames: int = 100, force: bool = False, progress: bool = True,
+                       shard_fn: Callable = generate_shard):
+    """Render ``count`` sequences with seeds ``seed .. seed+count-1`` (one shard each) on ``executor``.
+
+    Returns ``(BatchResult, [GenerateSummary, ...])`` (summaries of the shards that succeeded, in
+    seed order). Workers write the folders themselves: a Ray cluster needs ``out`` on a shared disk.
+    """
+    from linemark.data.presets import get_preset
+    from linemark.errors import ConfigError
+
+    get_preset(preset)  # bad preset: one clear error before starting anything
+    if count < 1:
+        raise ConfigError(f"--count must be >= 1, got {count}")
+    tasks = [ShardTask(sequence_folder(out, count, seed + k, preset).name,
+                       (str(sequence_folder(out, count, seed + k, preset)), frames, seed + k, preset,
+                        tuple(image_size), bev_spec, force), frames=frames) for k in range(count)]
+    rep = executor.map(shard_fn, tasks, progress=progress, desc="generate")
+    res = BatchResult(failed=rep.failure_summary().splitlines() if not rep.ok else [], shards=len(tasks),
+                      wall_s=rep.wall_s)
+    return res, [o.value for o in rep.outcomes if o.ok]

@@ -260,6 +260,11 @@ class _Worker:
         self.conn.close()
 
 
+#: Modules the local pool's fork server imports before forking workers (the batch commands' shard code).
+DEFAULT_PRELOAD = ("linemark.scale.jobs", "linemark.pipeline", "linemark.eval.report", "linemark.data.sequence",
+                   "linemark.data.synth")
+
+
 class LocalExecutor(Executor):
     """A pool of ``workers`` processes on this machine (default: the usable cores).
 
@@ -270,13 +275,18 @@ class LocalExecutor(Executor):
 
     name = "local"
 
-    def __init__(self, workers: int | None = None, max_retries: int = 2) -> None:
+    def __init__(self, workers: int | None = None, max_retries: int = 2,
+                 preload: Sequence[str] = DEFAULT_PRELOAD) -> None:
         super().__init__(max_retries)
         self.workers = default_workers() if workers is None else int(workers)
         if self.workers < 1:
             raise ExecutorError(f"workers must be >= 1, got {workers}")
         method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         self._ctx = mp.get_context(method)
+        if method == "forkserver":
+            # Imported once in the fork server, so each worker (and each replacement of a dead one)
+            # starts in milliseconds instead of re-importing scipy/cv2/filterpy for seconds.
+            self._ctx.set_forkserver_preload(list(preload))
 
     def map(self, fn, tasks, *, progress=True, desc="shards", on_result=None) -> RunReport:
         t0 = time.perf_counter()

@@ -93,13 +93,38 @@ def _open(seq_path: str, job: JobSpec):
     return _CACHE[key]
 
 
-def shard_key(seq_path: str, start: int, stop: int, job: JobSpec) -> str:
+def shard_key(seq_path: str, start: int, stop: int, *rest) -> str:
     """The shard's report name, ``<sequence folder>[start:stop]`` (for :class:`~linemark.scale.chaos.FailFirst`)."""
     return f"{Path(seq_path).name}[{start}:{stop}]"
 
 
-def perceive_frames(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOutput:
-    """Shard function: frames ``start .. stop-1`` through everything but the filter (see module doc)."""
+def perceive_frames(seq_path: str, start: int, stop: int, job: JobSpec, finish: bool = False):
+    """Shard function: frames ``start .. stop-1`` through everything but the filter (see module doc).
+
+    Returns a :class:`PerceiveOutput`. With ``finish`` (eval only, the shard is the whole sequence)
+    the filter and the scoring run here too and a :class:`FinishedEval` comes back instead, so
+    many short sequences cost the driver nothing.
+    """
+    out = _perceive(seq_path, start, stop, job)
+    if not finish:
+        return out
+    from linemark.scale.merge import EvalAssembler
+
+    seq, _ = _open(seq_path, job)
+    asm = EvalAssembler(seq.name, seq.bev_spec, job.config, job.perception, job.rule, 1)
+    asm.add(0, out)
+    return FinishedEval(asm.finish(), out.skipped)
+
+
+@dataclass
+class FinishedEval:
+    """A whole sequence evaluated inside one shard: its ``SequenceEval`` and unreadable frames."""
+
+    ev: object
+    skipped: list[tuple[int, str]]
+
+
+def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOutput:
     from linemark.data.sequence import Frame
 
     seq, pipe = _open(seq_path, job)

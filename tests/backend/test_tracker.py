@@ -83,7 +83,7 @@ def test_outlier_rejected_and_track_coasts():
     tr = LineTracker(SPEC)
     run(tr, 10)
     d, T = frame_dets(10)
-    bad = dets_from_ego([(2, (-8, 1.8 + 0.45), (8, 1.8 + 0.45)), (2, (-8, -1.8), (8, -1.8)), (3, (-8, -5.0), (8, -5.0))])
+    bad = dets_from_ego([(2, (-8, 1.8 + 0.35), (8, 1.8 + 0.35)), (2, (-8, -1.8), (8, -1.8)), (3, (-8, -5.0), (8, -5.0))])
     o = tr.step(bad, T, 1.0)
     left = o.raw.lateral_m > 0
     assert not o.raw.accepted[left][0] and o.raw.sigma[left][0] > BackendConfig().sigma_threshold

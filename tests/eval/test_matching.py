@@ -44,11 +44,15 @@ def test_threshold_015m_and_3deg():
     assert match_frame(det([(2, (-0.5, 2.0 - tilt), (0.5, 2.0 + tilt))]), g).det_gt.tolist() == [-1]
 
 
-def test_type_must_agree_and_one_to_one():
+def test_type_must_agree_and_matching_is_many_to_many():
     g = [seg(2, (-5, 2.0), (5, 2.0))]
     assert match_frame(det([(3, (-5, 2.0), (5, 2.0))]), g).det_gt.tolist() == [-1]
     m = match_frame(det([(2, (-5, 2.05), (5, 2.05)), (2, (-5, 2.0), (5, 2.0))]), g)
-    assert m.det_gt.tolist() == [-1, 0]             # the closer one wins, the other is a false detection
+    assert m.det_gt.tolist() == [0, 0] and m.gt_det.tolist() == [1]     # the closer one is the partner
+    # one fitted line over two collinear ground-truth pieces (a line interrupted by a cross aisle) finds both
+    g2 = [seg(2, (-8, 2.0), (-2, 2.0), 1), seg(2, (2, 2.0), (8, 2.0), 2)]
+    m2 = match_frame(det([(2, (-8, 2.0), (8, 2.0))]), g2)
+    assert m2.gt_det.tolist() == [0, 0] and m2.det_gt[0] in (0, 1)
 
 
 def test_no_common_extent_no_match():

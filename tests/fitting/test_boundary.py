@@ -31,7 +31,7 @@ def boxes_at(points_by_cam, parked=True, score=1.0):
 
 def test_keypoints_are_ipm_of_bottom_mid():
     pts, cams = vehicle_keypoints(boxes_at({"left": [[0.5, 3.0]]}), RIG, FittingConfig())
-    assert pts == pytest.approx(np.array([[0.5, 3.0]]), abs=1e-6)
+    assert pts == pytest.approx(np.array([[0.5, 3.0]]), abs=0.01)   # tabulated IPM
     assert cams.tolist() == [2]
 
 
@@ -69,3 +69,17 @@ def test_moving_and_low_score_boxes_ignored():
     assert fit_boundary(boxes_at({"left": [[0.0, 3.0]]}, parked=False), RIG, SPEC, FittingConfig()) == []
     assert fit_boundary(boxes_at({"left": [[0.0, 3.0]]}, score=0.2), RIG, SPEC, FittingConfig()) == []
     assert fit_boundary(VehicleBoxes.empty(), RIG, SPEC, FittingConfig()) == []
+
+
+def test_ground_lut_matches_exact_ipm():
+    from linemark.fitting.boundary import GroundLut
+    from linemark.geometry.ipm import pixel_to_ground
+    cam = RIG["left"]
+    rng = np.random.default_rng(0)
+    w, h = cam.image_size
+    px = np.stack([rng.uniform(0, w, 300), rng.uniform(h * 0.55, h, 300)], 1)
+    exact = pixel_to_ground(cam, px)[:, :2]
+    approx = GroundLut(cam)(px)
+    ok = np.all(np.isfinite(exact), 1) & (np.linalg.norm(exact, axis=1) < 8)
+    assert ok.sum() > 100
+    assert np.abs(approx[ok] - exact[ok]).max() < 0.02      # < 2 cm within 8 m

@@ -7,12 +7,11 @@ import json
 import cv2
 import numpy as np
 import pytest
-
 from conftest import realdata_set
+from test_stitch import RIG, render
+
 from linemark.cli import main
 from linemark.geometry.rig import CAMERA_ORDER
-
-from test_stitch import RIG, render
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +19,7 @@ def synth(tmp_path_factory):
     d = tmp_path_factory.mktemp("synth")
     RIG.save(d / "rig.json")
     paths = []
-    for cam, img in zip(CAMERA_ORDER, render(RIG)):
+    for cam, img in zip(CAMERA_ORDER, render(RIG), strict=True):
         p = d / f"{cam.value}.png"
         cv2.imwrite(str(p), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
         paths.append(str(p))

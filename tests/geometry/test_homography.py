@@ -128,3 +128,22 @@ def test_real_chessboard_drone_pair(realdata):
     # the upstream's own H (from its own clicks on the same pair) agrees on the board to a few px
     assert np.abs(apply_homography(H, cam) - apply_homography(H_up, cam)).max() < 3.0
     assert reprojection_rms(H_up, cam, top) < 2.0
+
+
+def test_refine_fisheye_recovers_camera():
+    from linemark.geometry.camera import FisheyeCamera
+    from linemark.geometry.homography import refine_fisheye_to_pixels
+    from linemark.geometry.synthetic_rig import synthetic_rig
+
+    cam = synthetic_rig()["left"]
+    true_model, T_true = cam.model, cam.T_cam_ego
+    g = np.random.default_rng(3).uniform([-2, 1.5], [4, 6], (300, 2))
+    target = true_model.project(np.c_[g, np.zeros(len(g))] @ T_true[:3, :3].T + T_true[:3, 3])
+    start = FisheyeCamera(fx=true_model.fx * 1.03, fy=true_model.fy * 0.97, cx=true_model.cx + 4, cy=true_model.cy - 3,
+                          k=true_model.k, image_size=true_model.image_size, max_theta_rad=true_model.max_theta_rad)
+    T0 = make_T(look_rotation(0.02, 0.01) @ look_rotation(0, 0) .T @ T_true[:3, :3], T_true[:3, 3] + [0.03, -0.02, 0.01])
+    model, T, rms = refine_fisheye_to_pixels(start, T0, g, target)
+    assert rms < 1e-4
+    np.testing.assert_allclose([model.fx, model.fy, model.cx, model.cy],
+                               [true_model.fx, true_model.fy, true_model.cx, true_model.cy], atol=1e-3)
+    np.testing.assert_allclose(T, T_true, atol=1e-5)

@@ -7,8 +7,8 @@ import shutil
 
 import numpy as np
 import pytest
-
 from conftest import realdata_set
+
 from linemark.errors import CalibrationError
 from linemark.geometry.camera import FisheyeCamera, OcamCamera
 from linemark.geometry.importers import detect_layout, import_rig, native_bev
@@ -40,7 +40,7 @@ def test_import_each_layout(realdata, name, tmp_path):
     rig.save(tmp_path / "rig.json")
     again = Rig.load(tmp_path / "rig.json")
     assert native_bev(again) == imp.bev
-    for a, b in zip(rig, again):
+    for a, b in zip(rig, again, strict=True):
         np.testing.assert_allclose(a.T_ego_cam, b.T_ego_cam)
         px = np.array([[100.0, 200.0], [300.0, 400.0]])
         np.testing.assert_allclose(a.model.unproject(px), b.model.unproject(px))

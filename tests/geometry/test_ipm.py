@@ -6,13 +6,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_camera import OCAM, PINHOLE, pixel_grid
 
 from linemark.geometry.ipm import ground_to_pixel, pixel_to_ground
 from linemark.geometry.rig import CameraName, RigCamera
 from linemark.geometry.synthetic_rig import synthetic_rig
 from linemark.geometry.transforms import look_rotation, make_T
-
-from test_camera import OCAM, PINHOLE, pixel_grid
 
 RIG = synthetic_rig()
 T_SIDE = make_T(look_rotation(np.pi / 2, np.deg2rad(55.0)), [0.9, 1.0, 1.05])

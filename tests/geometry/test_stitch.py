@@ -9,7 +9,7 @@ from linemark.errors import ImageError
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.ipm import ground_to_pixel, pixel_to_ground
 from linemark.geometry.rig import CAMERA_ORDER, CameraName
-from linemark.geometry.stitch import Stitcher, StitchConfig, blend_weights
+from linemark.geometry.stitch import StitchConfig, Stitcher, blend_weights
 from linemark.geometry.synthetic_rig import synthetic_rig
 
 SIZE = (640, 480)
@@ -131,7 +131,7 @@ class TestStitch:
     def test_dict_input_and_out_buffer(self, stitcher, frames):
         a = stitcher.stitch(frames)
         buf = np.full((600, 480, 3), 7, np.uint8)
-        b = stitcher.stitch({c.value: f for c, f in zip(CAMERA_ORDER, frames)}, out=buf)
+        b = stitcher.stitch({c.value: f for c, f in zip(CAMERA_ORDER, frames, strict=True)}, out=buf)
         assert b is buf
         np.testing.assert_array_equal(a, b)
 
@@ -154,7 +154,7 @@ class TestStitch:
         ("unknown", "unknown camera 'top'"),
     ])
     def test_bad_images(self, stitcher, frames, bad, msg):
-        named = dict(zip(CAMERA_ORDER, frames))
+        named = dict(zip(CAMERA_ORDER, frames, strict=True))
         arg = {
             "three": frames[:3],
             "missing": {k: v for k, v in named.items() if k != CameraName.RIGHT},
@@ -164,3 +164,21 @@ class TestStitch:
         }[bad]
         with pytest.raises(ImageError, match=msg):
             stitcher.stitch(arg)
+
+
+def test_rig_that_sees_nothing_is_an_error():
+    from linemark.errors import CalibrationError
+    from linemark.geometry.rig import EgoFootprint, Rig, RigCamera
+    from linemark.geometry.transforms import look_rotation, make_T
+
+    # cameras looking straight up never see the ground within a few metres
+    up = {n: RigCamera(n, RIG[n].model, make_T(look_rotation(0.0, -np.pi / 2), [0, 0, 1.0])) for n in CAMERA_ORDER}
+    with pytest.raises(CalibrationError, match="no camera sees any pixel"):
+        Stitcher(Rig(up, name="sky", footprint=EgoFootprint(0.1, 0.1)), BevSpec(20, 20, 0.1))
+
+
+def test_bad_config():
+    from linemark.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="band_m"):
+        StitchConfig(band_m=0.0)

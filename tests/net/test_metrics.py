@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from linemark.net.metrics import DetMeter, SegMeter, pairwise_iou
+from linemark.net.metrics import DetMeter, SegMeter, eval_ignore, pairwise_iou
 
 
 def test_pairwise_iou_hand_computed():
@@ -38,8 +38,11 @@ def test_ap_ar_perfect_and_half():
 
 def test_occluded_ground_truth_is_ignored():
     gt = np.array([[0, 0, 10, 10], [20, 20, 40, 40]], np.float32)
-    m = DetMeter(max_occlusion=0.9)
-    m.add(gt[:1], np.array([0.9]), np.array([0]), gt, np.array([0, 0]), np.array([0.0, 0.95]))
+    m = DetMeter()
+    ign = eval_ignore(gt, np.array([0.0, 0.95]), image_height=192)
+    np.testing.assert_array_equal(ign, [True, True])  # first is only 10 px tall (< 12), second hidden
+    ign = np.array([False, True])
+    m.add(gt[:1], np.array([0.9]), np.array([0]), gt, np.array([0, 0]), ign)
     assert m.ap_ar() == (1.0, 1.0)
-    m.add(gt[1:], np.array([0.8]), np.array([0]), gt, np.array([0, 0]), np.array([0.0, 0.95]))
+    m.add(gt[1:], np.array([0.8]), np.array([0]), gt, np.array([0, 0]), ign)
     assert m.ap_ar()[0] == pytest.approx(0.5)  # second frame: the one visible car missed; hidden match is no FP

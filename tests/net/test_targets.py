@@ -32,3 +32,10 @@ def test_gaussian_radius_grows_with_size_and_clips_at_border():
     hm = np.zeros((5, 5), np.float32)
     draw_gaussian(hm, 0, 0, 3)
     assert hm[0, 0] == 1.0 and 0 < hm[0, 2] < 1
+
+
+def test_ignored_boxes_become_ignore_regions():
+    boxes = np.array([[40.0, 20.0, 80.0, 60.0], [0, 0, 16, 16]], np.float32)
+    t = centernet_targets(boxes, np.array([0, 0]), (24, 32), 4, ignore=np.array([False, True]))
+    assert t["reg_mask"].sum() == 1
+    assert t["hm_ignore"][0, 0, :4, :4].all() and t["hm_ignore"][0, 0, 10, 15] == 0

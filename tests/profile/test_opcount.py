@@ -155,3 +155,27 @@ class TestBadInput:
     def test_bad_input_shape_name(self):
         with pytest.raises(ModelError, match="not a graph input"):
             count_model(_small_block(), input_shapes={"nope": (1,)})
+
+
+def test_export_wrapper_scope_is_dropped():
+    nodes = [helper.make_node("Relu", ["x"], ["a"], name="/model/enc/Relu"),
+             helper.make_node("Relu", ["a"], ["b"], name="/model/head/Relu"),
+             helper.make_node("Sigmoid", ["b"], ["y"], name="Sigmoid_0")]
+    gc = count_model(_model(nodes, [_vi("x", [1, 4])], [_vi("y", None)]))
+    assert set(gc.group("block")) == {"enc", "head", "(root)"}
+
+
+def test_exporter_shape_math_is_folded():
+    """Pad whose pads come from Shape -> Slice -> Concat (as the TorchScript exporter emits) is resolved."""
+    nodes = [helper.make_node("Shape", ["x"], ["s"]),
+             helper.make_node("Slice", ["s", "st", "en"], ["hw"]),  # [H, W]
+             helper.make_node("Sub", ["hw", "hw"], ["z"]),  # [0, 0]
+             helper.make_node("Concat", ["zeros2", "z", "zeros2", "one_one"], ["pads"], axis=0),
+             helper.make_node("Pad", ["x", "pads"], ["p"], name="pad"),
+             helper.make_node("Conv", ["p", "w"], ["y"], name="conv")]
+    ints = lambda name, v: numpy_helper.from_array(np.array(v, np.int64), name)  # noqa: E731
+    inits = [ints("st", [2]), ints("en", [4]), ints("zeros2", [0, 0]), ints("one_one", [1, 1]), _w("w", 2, 3, 1, 1)]
+    gc = count_model(_model(nodes, [_vi("x", [1, 3, 4, 5])], [_vi("y", None)], inits))
+    assert gc.issues == []
+    conv = next(n for n in gc.nodes if n.name == "conv")
+    assert conv.macs == 2 * 5 * 6 * 3  # padded to 5x6

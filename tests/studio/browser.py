@@ -65,6 +65,7 @@ class Browser:
                        "the client session")
         wait_until(lambda: s.drawer.last_bev is not None and s.client.camera.fov, timeout, "the first frame")
         pg.wait_for_selector("canvas", timeout=timeout * 1000)
+        dismiss_notifications(pg)
         return pg, s
 
     def close(self):
@@ -73,6 +74,17 @@ class Browser:
         finally:
             self._pw.stop()
             shutil.rmtree(self._profile, ignore_errors=True)
+
+
+def dismiss_notifications(page, wait_s: float = 10.0) -> None:
+    """Close viser's 'software WebGL' toast: it covers the top-left of the canvas and swallows pointer events."""
+    txt = page.get_by_text("Software WebGL rendering detected").first
+    try:
+        txt.wait_for(timeout=wait_s * 1000)
+        txt.locator("xpath=ancestor::*[.//button][1]").locator("button").first.click(timeout=3000)
+        txt.wait_for(state="hidden", timeout=5000)
+    except Exception:
+        pass
 
 
 def canvas_box(page) -> dict:
@@ -117,3 +129,15 @@ def shot(page, name: str) -> Path:
     p = artifacts_dir() / f"{name}.png"
     page.screenshot(path=str(p))
     return p
+
+
+def drag(page, a, b, steps: int = 12, dt: float = 0.04) -> None:
+    """Press at ``a``, move to ``b`` in ``steps`` (paced: viser throttles drag updates), release."""
+    page.mouse.move(*a)
+    page.mouse.down()
+    time.sleep(dt)
+    for k in range(1, steps + 1):
+        t = k / steps
+        page.mouse.move(a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t)
+        time.sleep(dt)
+    page.mouse.up()

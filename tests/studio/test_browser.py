@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from browser import Browser, bev_screen, fisheye_screen, shot, wait_camera, wait_until
+from browser import Browser, bev_screen, drag, fisheye_screen, shot, wait_camera, wait_until
 from linemark_studio.app import StudioApp
 from linemark_studio.source import SequenceSource
 
@@ -105,10 +105,7 @@ def test_polyline_and_box_save_to_disk_undo_and_two_clients(app, browser):
     wait_until(lambda: s.state.tool == "box", 10, "box tool")
     w, h = app.source.image_size
     a, b = (0.30 * w, 0.35 * h), (0.62 * w, 0.70 * h)
-    page.mouse.move(*fisheye_screen(page, s, "front", a))
-    page.mouse.down()
-    page.mouse.move(*fisheye_screen(page, s, "front", b), steps=12)
-    page.mouse.up()
+    drag(page, fisheye_screen(page, s, "front", a), fisheye_screen(page, s, "front", b))
     wait_until(lambda: app.store.get(frame).boxes, 20, "box saved")
     time.sleep(0.8)
     shot(page, "05_box_dragged")

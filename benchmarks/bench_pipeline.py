@@ -1,0 +1,105 @@
+"""Benchmark: fitting + backend per frame, and the whole pipeline per frame by stage.
+
+    python benchmarks/bench_pipeline.py SEQ [--frames 200] [--perception gt|gt-noisy|net] [--json FILE]
+
+1. fitting + backend: the frames' perception outputs (ground-truth masks/boxes, or the network's) are computed
+   first, then ``fit_frame`` + ``LineTracker.step`` are timed alone over all frames (median, p95, max ms);
+2. the whole pipeline (decode, stitch, preprocess, inference, postprocess, fitting, backend, publish) per
+   frame through ``Pipeline.process`` (median and p95 per stage).
+Run it on a quiet machine (other jobs inflate the numbers); it uses one process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import numpy as np
+
+from linemark.backend import LineTracker
+from linemark.data.sequence import Sequence
+from linemark.fitting import fit_frame
+from linemark.pipeline import Pipeline, PipelineConfig, make_perception
+from linemark.results import STAGES
+
+
+def stats(v) -> dict:
+    v = np.asarray(v, float)
+    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)), "max": float(v.max()), "n": int(len(v))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("sequence")
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--perception", default="gt", choices=("gt", "gt-noisy", "net"))
+    ap.add_argument("--pipeline-frames", type=int, default=50, help="frames for the whole-pipeline timing")
+    ap.add_argument("--json", default=None)
+    a = ap.parse_args()
+    seq = Sequence.open(a.sequence)
+    n = min(a.frames, len(seq))
+    cfg = PipelineConfig()
+    perc = make_perception(a.perception)
+    # 1. fitting + backend alone
+    inputs = []
+    for i in range(n):
+        f = seq[i] if perc.needs_images else None
+        if f is None:
+            from linemark.data.sequence import Frame
+            f = Frame(i, float(seq.timestamps_s[i]), {}, seq.pose(i), seq.ground_truth(i))
+            bev = None
+        else:
+            bev = Pipeline(seq.rig, seq.bev_spec, cfg, perc).stitcher.stitch(f.images_list()) if i == 0 else None
+        masks, boxes, _ = perc(f, bev, seq.bev_spec) if not perc.needs_images else (None, None, None)
+        inputs.append((masks, boxes, f.T_world_ego, f.timestamp_s))
+    tracker = LineTracker(seq.bev_spec, cfg.backend)
+    fit_ms, be_ms = [], []
+    if inputs[0][0] is not None:
+        fit_frame(inputs[0][0], inputs[0][1], seq.rig, seq.bev_spec, cfg.fitting)   # warm-up
+        for masks, boxes, T, t in inputs:
+            t0 = time.perf_counter()
+            raw = fit_frame(masks, boxes, seq.rig, seq.bev_spec, cfg.fitting)
+            t1 = time.perf_counter()
+            tracker.step(raw, T, t)
+            t2 = time.perf_counter()
+            fit_ms.append((t1 - t0) * 1e3)
+            be_ms.append((t2 - t1) * 1e3)
+    # 2. whole pipeline by stage
+    pipe = Pipeline(seq.rig, seq.bev_spec, cfg, perc)
+    stage = {k: [] for k in STAGES}
+    total = []
+    m = min(a.pipeline_frames, len(seq))
+    for i in range(m + 1):
+        t0 = time.perf_counter()
+        f = seq[i % len(seq)]
+        dec = (time.perf_counter() - t0) * 1e3
+        res = pipe.process(f, decode_ms=dec)
+        if i == 0:
+            continue   # warm-up (LUT build, model load)
+        for k in STAGES:
+            stage[k].append(res.stage_ms[k])
+        total.append(res.total_ms)
+    out = {
+        "sequence": seq.name, "perception": a.perception, "machine": platform.processor() or platform.machine(),
+        "fitting_ms": stats(fit_ms) if fit_ms else None, "backend_ms": stats(be_ms) if be_ms else None,
+        "fitting_plus_backend_ms": stats(np.add(fit_ms, be_ms)) if fit_ms else None,
+        "pipeline_stage_ms": {k: stats(v) for k, v in stage.items()}, "pipeline_total_ms": stats(total),
+    }
+    if fit_ms:
+        fb = out["fitting_plus_backend_ms"]
+        print(f"fitting + backend per frame ({len(fit_ms)} frames): median {fb['median']:.3f} ms, "
+              f"p95 {fb['p95']:.3f} ms, max {fb['max']:.3f} ms  (fitting median {out['fitting_ms']['median']:.3f}, "
+              f"backend median {out['backend_ms']['median']:.3f})")
+    print(f"whole pipeline per frame ({m} frames, perception {a.perception}): median {out['pipeline_total_ms']['median']:.1f} ms")
+    for k in STAGES:
+        s = out["pipeline_stage_ms"][k]
+        print(f"  {k:12s} median {s['median']:8.3f} ms   p95 {s['p95']:8.3f} ms")
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

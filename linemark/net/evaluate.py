@@ -1,0 +1,84 @@
+"""Evaluation of an exported model with the onnxruntime runtime on held-out synthetic sequences.
+
+``python -m linemark.net.evaluate --model linemark/models/small.onnx --root runs/test`` generates the
+test sequences of :func:`linemark.net.data_plan.test_plan` (seeds never trained on) if absent, caches
+their stitched BEVs and prints/writes per-preset IoU per line class and vehicle AP/AR at IoU 0.7
+(protocol in :mod:`linemark.net.metrics`). Torch-free.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from linemark.fileio import atomic_write_text
+from linemark.net.cache import NetCache, build_cache
+from linemark.net.data_plan import PRESET_NAMES, ensure_sequences, test_plan
+from linemark.net.metrics import DetMeter, SegMeter, eval_ignore
+from linemark.net.runtime import LineMarkRuntime
+
+CLASS_NAMES = ("background", "parking", "lane", "median")
+
+
+def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: float = 0.05,
+                    progress: bool = True) -> dict[str, float]:
+    """Metrics of ``rt`` over every frame of ``caches`` (IoU per class, AP/AR@0.7, timings)."""
+    seg, det, det_op = SegMeter(), DetMeter(0.7), DetMeter(0.7)
+    t_inf = []
+    for c in caches:
+        for i in tqdm(range(len(c)), desc=f"eval {c.root.name}", disable=not progress, leave=False):
+            out = rt.infer(list(np.asarray(c.fisheye[i])), np.asarray(c.bev[i]), score_threshold=det_threshold)
+            t_inf.append(out.timings_ms["inference"])
+            seg.add(out.masks.labels, np.asarray(c.mask[i]))
+            gb, gc, go = c.frame_boxes(i)
+            ign = eval_ignore(gb, go, c.fisheye.shape[2])
+            v = out.vehicles
+            det.add(v.boxes_xyxy, v.scores, v.camera, gb, gc, ign)
+            keep = v.scores >= 0.3
+            det_op.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], gb, gc, ign)
+    iou = seg.iou()
+    res = {f"iou_{n}": float(iou[k]) for k, n in enumerate(CLASS_NAMES)}
+    res["ap70"], res["ar70"] = det.ap_ar()
+    res["ar70_at_0.3"] = det_op.ap_ar()[1]
+    res["gt_vehicles"] = det.num_gt
+    res["frames"] = int(sum(len(c) for c in caches))
+    res["inference_ms_median"] = float(np.median(t_inf)) if t_inf else float("nan")
+    return res
+
+
+def evaluate_presets(rt: LineMarkRuntime, root: Path, presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2,
+                     frames: int = 40, progress: bool = True) -> dict[str, dict[str, float]]:
+    """Per-preset metrics on the held-out test plan (generated under ``root`` if absent)."""
+    by_preset: dict[str, list[NetCache]] = defaultdict(list)
+    for s in test_plan(presets, seqs, frames):
+        d = ensure_sequences([s], root / "seq", rt.input_size, rt.bev_shape, progress)[0]
+        by_preset[s.preset].append(build_cache(d, root / "cache" / d.name, rt.input_size, rt.bev_shape, progress))
+    return {p: evaluate_caches(rt, cs, progress=progress) for p, cs in by_preset.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", default=None, help="ONNX model (default: the shipped small)")
+    ap.add_argument("--root", default="runs/test", help="where the test sequences and caches live")
+    ap.add_argument("--seqs", type=int, default=2, help="test sequences per preset")
+    ap.add_argument("--frames", type=int, default=40, help="frames per test sequence")
+    ap.add_argument("--presets", default=",".join(PRESET_NAMES))
+    ap.add_argument("--json", default=None, help="write the results here")
+    args = ap.parse_args()
+    rt = LineMarkRuntime.load(args.model)
+    res = evaluate_presets(rt, Path(args.root), tuple(args.presets.split(",")), args.seqs, args.frames)
+    for p, r in res.items():
+        print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "
+              f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "
+              f"{r['frames']} frames)")
+    if args.json:
+        atomic_write_text(args.json, json.dumps(res, indent=1))
+
+
+if __name__ == "__main__":
+    main()
