@@ -22,6 +22,7 @@ import numpy as np
 from linemark.backend import BackendConfig, LineTracker
 from linemark.errors import ConfigError, SequenceError
 from linemark.fitting import FittingConfig, fit_frame
+from linemark.fitting.fit import aisle_heading_of
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import Rig
 from linemark.landmarks import MaskClass
@@ -190,10 +191,27 @@ class Pipeline:
         self.perception = perception if perception is not None else NetPerception(score_threshold=config.score_threshold)
         self.tracker = LineTracker(bev_spec, config.backend)
         self._stitcher = None
+        self._aisle_world: float | None = None      # aisle angle (world yaw, mod pi) seen last
+        self._aisle_ego: float | None = None
 
     def reset(self) -> None:
-        """Forget the backend's tracks (start of a new sequence)."""
+        """Forget the backend's tracks and the aisle prior (start of a new sequence)."""
         self.tracker.reset()
+        self._aisle_world = self._aisle_ego = None
+
+    def _aisle_prior(self, T_world_ego) -> float | None:
+        """The last seen aisle angle carried into this ego frame by odometry (the parking-line prior)."""
+        if self._aisle_world is not None and T_world_ego is not None and np.all(np.isfinite(T_world_ego)):
+            return float(self._aisle_world - np.arctan2(T_world_ego[1, 0], T_world_ego[0, 0]))
+        return self._aisle_ego
+
+    def _remember_aisle(self, raw, T_world_ego) -> None:
+        h = aisle_heading_of(raw)
+        if h is None:
+            return
+        self._aisle_ego = h
+        if T_world_ego is not None and np.all(np.isfinite(T_world_ego)):
+            self._aisle_world = float(h + np.arctan2(T_world_ego[1, 0], T_world_ego[0, 0]))
 
     @property
     def stitcher(self):
@@ -219,7 +237,8 @@ class Pipeline:
         if not pt:
             ms["inference"] = total
         t = time.perf_counter()
-        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting)
+        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting, self._aisle_prior(frame.T_world_ego))
+        self._remember_aisle(raw, frame.T_world_ego)
         ms["fitting"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         events: tuple[str, ...] = ()

@@ -17,7 +17,7 @@ from linemark.structures import LineDetections, VehicleBoxes
 from linemark_studio.layout import SCENE3D_ORIGIN
 from linemark_studio.scene3d import Scene3D
 from linemark_studio.views_bev import _poly, render_bev
-from linemark_studio.views_fisheye import render_fisheye
+from linemark_studio.views_fisheye import densify, render_fisheye
 
 LABEL_BOX_COLOR = (255, 0, 255)
 SELECT_COLOR = (255, 255, 255)
@@ -74,6 +74,7 @@ class BoardDrawer:
         self.last_bev: np.ndarray | None = None
         self.last_fisheye: dict = {}
         self.redraw_ms: list[float] = []
+        self._cache: dict = {}
         self.build()
 
     # ------------------------------------------------------------- nodes
@@ -144,14 +145,36 @@ class BoardDrawer:
         s.client.flush()
         self.redraw_ms.append((time.perf_counter() - t0) * 1e3)
 
-    def _draw_images(self, full: bool) -> None:
+    # ------------------------------------------------------------- composing (cached)
+    def _key(self, frame: int):
+        """Everything a frame's images depend on; equal keys -> identical images."""
+        s = self.s
+        app, st = s.app, s.state
+        other = "B" if st.run == "A" else "A"
+        lab = app.store.get(frame)
+        on_frame = frame == st.frame
+        sel = (st.sel_line, st.sel_vertex, st.sel_box, st.drawing) if on_frame else (None, None, None, None)
+        drag = id(st.drag) if (on_frame and st.drag) else None
+        res = app.worker.result(st.run, frame)
+        res_b = app.worker.result(other, frame) if st.view == "compare" else None
+        return (frame, st.view, st.run, st.overlays, id(res), id(res_b), id(lab), sel, drag,
+                float(s.panels.annotate.brush_radius.value), id(app.source))
+
+    def compose(self, frame: int) -> dict:
+        """The board images of ``frame`` for this client's state: {'bev', 'bev_b'?, <camera>...}."""
+        key = self._key(frame)
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
         s = self.s
         app, st = s.app, s.state
         ov = st.overlays
-        fd = app.source.view(st.frame)
-        res = s.result()
-        labels = app.store.get(st.frame)
-        preview = st.drag.get("preview") if st.drag else None
+        fd = app.source.view(frame)
+        res = app.worker.result(st.run, frame)
+        labels = app.store.get(frame)
+        on_frame = frame == st.frame
+        drag = st.drag if on_frame else None
+        preview = drag.get("preview") if drag else None
         spec = app.source.bev_spec
         boundary = boundary_from_labels(labels, app.source.rig, spec) if ov.boundary else None
         base = res.bev if (res is not None and res.bev is not None) else fd.bev
@@ -159,52 +182,91 @@ class BoardDrawer:
         bev = render_bev(base, spec, app.schema, ov, masks=_masks(res), gt=fd.gt,
                          raw=res.raw_lines if res is not None else None,
                          filtered=res.filtered_lines if res is not None else None,
-                         label_mask=app.store.mask(st.frame) if ov.labels else None, boundary=boundary, error=err)
-        draw_label_lines(bev, labels, app.schema, st, preview_pts=preview if st.drag and st.drag.get("line") else None)
-        if st.drag and st.drag.get("stroke") is not None:
-            pts = np.asarray(st.drag["stroke"], float)
-            _poly(bev, pts, (255, 255, 255), max(1, int(2 * float(s.panels.annotate.brush_radius.value))))
-        self.handles["bev"].image = to_scene_image(bev)
-        self.last_bev = bev
+                         label_mask=app.store.mask(frame) if ov.labels else None, boundary=boundary, error=err)
+        state = st if on_frame else _NoSelection()
+        draw_label_lines(bev, labels, app.schema, state, preview_pts=preview if drag and drag.get("line") else None)
+        if drag and drag.get("stroke") is not None:
+            _poly(bev, np.asarray(drag["stroke"], float), (255, 255, 255),
+                  max(1, int(2 * float(s.panels.annotate.brush_radius.value))))
+        out = {"bev": bev}
         if st.view == "compare":
             other = "B" if st.run == "A" else "A"
-            rb = app.worker.result(other, st.frame)
+            rb = app.worker.result(other, frame)
             base_b = rb.bev if (rb is not None and rb.bev is not None) else fd.bev
-            bev_b = render_bev(base_b, spec, app.schema, ov, masks=_masks(rb), gt=fd.gt,
-                               raw=rb.raw_lines if rb is not None else None,
-                               filtered=rb.filtered_lines if rb is not None else None,
-                               error=None if rb is not None else "run B: computing...")
-            self.handles["bev_b"].image = to_scene_image(bev_b)
+            out["bev_b"] = render_bev(base_b, spec, app.schema, ov, masks=_masks(rb), gt=fd.gt,
+                                      raw=rb.raw_lines if rb is not None else None,
+                                      filtered=rb.filtered_lines if rb is not None else None,
+                                      error=None if rb is not None else f"run {other}: computing...")
+        if st.view in ("board", "3d"):
+            scale = app.source.display_scale()
+            gt_dense = [densify(np.asarray(ln.points_m, float), 0.2) for ln in (getattr(fd.gt, "lines", None) or [])] \
+                if ov.gt else []
+            for cam in CAMERA_ORDER:
+                rc = app.source.rig[cam]
+                boxes = res.vehicles.for_camera(cam) if (res is not None and len(res.vehicles)) else None
+                gt_boxes = fd.gt.vehicles_2d.for_camera(cam) if (fd.gt is not None and ov.gt) else None
+                img = render_fisheye(fd.display[cam], rc, scale, app.schema, boxes=boxes if ov.boxes else None,
+                                     gt_boxes=gt_boxes,
+                                     lines=res.filtered_lines if (res is not None and ov.filtered) else None,
+                                     gt_dense=gt_dense, show_gt=ov.gt)
+                for b in labels.boxes:
+                    if b.camera != cam.value:
+                        continue
+                    xyxy = b.xyxy
+                    if drag and drag.get("box") == b.id and preview is not None:
+                        xyxy = preview
+                    x0, y0, x1, y1 = (np.asarray(xyxy) * scale).round().astype(int)
+                    cv2.rectangle(img, (x0, y0), (x1, y1), SELECT_COLOR if b.id == state.sel_box else LABEL_BOX_COLOR, 2)
+                if drag and drag.get("new_box") == cam.value and preview is not None:
+                    x0, y0, x1, y1 = (np.asarray(preview) * scale).round().astype(int)
+                    cv2.rectangle(img, (x0, y0), (x1, y1), SELECT_COLOR, 1)
+                out[cam.value] = img
+        # the entry keeps the objects whose id() is in its key alive, so ids are never reused meanwhile
+        out["_keep"] = (res, app.worker.result("B" if st.run == "A" else "A", frame), labels, drag)
+        self._cache[key] = out
+        while len(self._cache) > 6:
+            self._cache.pop(next(iter(self._cache)))
+        return out
+
+    def prefetch(self) -> bool:
+        """Compose the next frame ahead of a step (idle time only); True if it did work."""
+        st = self.s.state
+        nxt = st.frame + 1
+        if nxt >= len(self.s.app.source) or self.s.app.worker.result(st.run, nxt) is None:
+            return False
+        if self._key(nxt) in self._cache:
+            return False
+        self.compose(nxt)
+        return True
+
+    def _draw_images(self, full: bool) -> None:
+        s = self.s
+        app, st = s.app, s.state
+        imgs = self.compose(st.frame)
+        self.handles["bev"].image = to_scene_image(imgs["bev"])
+        self.last_bev = imgs["bev"]
+        if "bev_b" in imgs:
+            other = "B" if st.run == "A" else "A"
+            self.handles["bev_b"].image = to_scene_image(imgs["bev_b"])
             self.handles["label_a"].text = f"{st.run}: {app.worker.params(st.run).label()}"
             self.handles["label_b"].text = f"{other}: {app.worker.params(other).label()}"
         for k in ("bev_b", "label_a", "label_b"):
             self.handles[k].visible = st.view == "compare"
         for cam in CAMERA_ORDER:
             self.handles[cam.value].visible = st.view in ("board", "3d")
-        scale = app.source.display_scale()
-        for ci, cam in enumerate(CAMERA_ORDER):
-            rc = app.source.rig[cam]
-            boxes = res.vehicles.for_camera(cam) if (res is not None and len(res.vehicles)) else None
-            gt_boxes = fd.gt.vehicles_2d.for_camera(cam) if (fd.gt is not None and ov.gt) else None
-            img = render_fisheye(fd.display[cam], rc, scale, app.schema, boxes=boxes if ov.boxes else None,
-                                 gt_boxes=gt_boxes, lines=res.filtered_lines if (res is not None and ov.filtered) else None,
-                                 gt_lines=getattr(fd.gt, "lines", None) if ov.gt else None, show_gt=ov.gt)
-            for b in labels.boxes:
-                if b.camera != cam.value:
-                    continue
-                xyxy = b.xyxy
-                if st.drag and st.drag.get("box") == b.id and preview is not None:
-                    xyxy = preview
-                x0, y0, x1, y1 = (np.asarray(xyxy) * scale).round().astype(int)
-                cv2.rectangle(img, (x0, y0), (x1, y1), SELECT_COLOR if b.id == st.sel_box else LABEL_BOX_COLOR, 2)
-            if st.drag and st.drag.get("new_box") == cam.value and preview is not None:
-                x0, y0, x1, y1 = (np.asarray(preview) * scale).round().astype(int)
-                cv2.rectangle(img, (x0, y0), (x1, y1), SELECT_COLOR, 1)
-            self.handles[cam.value].image = to_scene_image(img)
-            self.last_fisheye[cam.value] = img
+            if cam.value in imgs:
+                self.handles[cam.value].image = to_scene_image(imgs[cam.value])
+                self.last_fisheye[cam.value] = imgs[cam.value]
         if full and self.scene3d is not None and st.view == "3d":
-            lines = res.filtered_lines if res is not None else None
-            self.scene3d.update(lines, fd.gt, ov.gt)
+            res = s.result()
+            self.scene3d.update(res.filtered_lines if res is not None else None, app.source.view(st.frame).gt,
+                                st.overlays.gt)
+
+
+class _NoSelection:
+    """Selection state of a frame the client is not on (prefetched): nothing selected or drawn."""
+
+    sel_line = sel_vertex = sel_box = drawing = drag = None
 
 
 def _masks(res):

@@ -11,7 +11,8 @@ from __future__ import annotations
 import importlib
 import logging
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+from dataclasses import replace as dc_replace
 
 import numpy as np
 
@@ -128,10 +129,17 @@ class PipelineRunner:
         self.perception = resolve_perception(params.perception)
         self._mod = _pipeline_module()
         self._pipe = None
+        self._shadow = None
         if self._mod is not None:
             cfg = make_pipeline_config(self._mod, params)
             perception = self._mod.make_perception(self.perception, score_threshold=params.score_threshold)
             self._pipe = self._mod.Pipeline(source.rig, source.bev_spec, config=cfg, perception=perception)
+            if not params.filtering:
+                # Filtering off publishes the raw fits; a shadow tracker still measures their sigma
+                # (never acting on it) so that Compare can plot sigma for both runs.
+                from linemark.backend import LineTracker
+
+                self._shadow = LineTracker(source.bev_spec, cfg.backend)
         else:
             from linemark.fitting import FittingConfig
 
@@ -151,13 +159,18 @@ class PipelineRunner:
 
             frame = Frame(fd.index, fd.timestamp_s, fd.images or {}, fd.T_world_ego, fd.gt)
             r = self._pipe.process(frame, decode_ms=fd.decode_ms)
+            filtered = r.filtered_lines
+            if self._shadow is not None and len(r.raw_lines):
+                shadow = self._shadow.step(r.raw_lines, fd.T_world_ego, fd.timestamp_s).raw
+                if len(shadow) == len(filtered):
+                    filtered = dc_replace(filtered, sigma=shadow.sigma)
             masks = getattr(r, "masks", None)
             return StudioResult(
                 index=fd.index, bev=getattr(r, "bev", None),
                 mask_labels=None if masks is None else np.asarray(masks.labels, np.uint8),
-                vehicles=getattr(r, "vehicles", None) or VehicleBoxes.empty(),
-                raw_lines=getattr(r, "raw_lines", None) or LineDetections.empty(),
-                filtered_lines=getattr(r, "filtered_lines", None) or LineDetections.empty(),
+                vehicles=r.vehicles if r.vehicles is not None else VehicleBoxes.empty(),
+                raw_lines=r.raw_lines if r.raw_lines is not None else LineDetections.empty(),
+                filtered_lines=filtered if filtered is not None else LineDetections.empty(),
                 stage_ms=dict(getattr(r, "stage_ms", {}) or {}), perception=self.perception)
         return self._fallback(fd)
 

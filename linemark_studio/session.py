@@ -57,6 +57,7 @@ class ClientSession:
         self.history = History()
         self.q: queue.Queue = queue.Queue()
         self.step_ms: list[float] = []      # server time from a frame-step intent to the flushed views
+        self.step_cpu_ms: list[float] = []  # CPU time of this session thread for those redraws
         self.frames_shown: list[tuple[float, int]] = []
         self.last_error: str | None = None
         self._alive = True
@@ -96,6 +97,12 @@ class ClientSession:
             timeout = max(0.0, self._next_tick - time.perf_counter()) if self.state.playing else 0.5
             dirty: set[str] = set()
             t_first = None
+            if self.q.empty() and not self.state.playing:
+                try:  # idle: compose the next frame so that stepping to it costs only the upload
+                    if self.drawer.prefetch():
+                        continue
+                except Exception:
+                    log.exception("prefetch failed")
             try:
                 item = self.q.get(timeout=timeout)
             except queue.Empty:
@@ -128,6 +135,7 @@ class ClientSession:
                     if kind in ("goto", "step", "tick") and t_first is None:
                         t_first = t
             if dirty and self._alive:
+                cpu0 = time.thread_time()
                 try:
                     self.drawer.redraw(dirty)
                 except Exception:
@@ -136,6 +144,7 @@ class ClientSession:
                     log.exception("redraw failed")
                 if t_first is not None:
                     self.step_ms.append((time.perf_counter() - t_first) * 1e3)
+                    self.step_cpu_ms.append((time.thread_time() - cpu0) * 1e3)
                     self.frames_shown.append((time.perf_counter(), self.state.frame))
 
     def notify(self, title: str, body: str, color: str = "blue") -> None:
@@ -156,7 +165,7 @@ class ClientSession:
             st.sel_line = st.sel_vertex = st.sel_box = None
             st.drag = None
         st.frame = frame
-        self.app.worker.want(self.cid, frame)
+        self.app.worker.want(self.cid, frame, None if st.view == "compare" else st.run)
         return {"frame"}
 
     def result(self, run: str | None = None):
@@ -182,7 +191,7 @@ class ClientSession:
                 st.playing = False
                 return {"gui"}
             if app.worker.result(st.run, nxt) is None and app.worker_enabled:
-                app.worker.want(self.cid, nxt)
+                app.worker.want(self.cid, nxt, None if st.view == "compare" else st.run)
                 self._next_tick = time.perf_counter() + 0.005  # pipeline not there yet: wait for it
                 return set()
             return self._goto(nxt)

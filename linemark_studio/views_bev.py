@@ -43,11 +43,16 @@ class Overlays:
 
 def blend_mask(img: np.ndarray, labels: np.ndarray, colors: dict[int, tuple[int, int, int]], alpha: float) -> None:
     """Tint ``img`` (H, W, 3) uint8 in place where ``labels`` (H, W) holds a class of ``colors``."""
+    palette = np.zeros((256, 3), np.uint8)
+    used = np.zeros(256, bool)
     for cls_id, col in colors.items():
-        sel = labels == cls_id
-        if sel.any():
-            px = img[sel].astype(np.float32)
-            img[sel] = (px * (1 - alpha) + np.asarray(col, np.float32) * alpha).astype(np.uint8)
+        palette[int(cls_id)] = col
+        used[int(cls_id)] = True
+    sel = used[labels]
+    if not sel.any():
+        return
+    blended = cv2.addWeighted(img, 1.0 - alpha, palette[labels], alpha, 0.0)
+    np.copyto(img, blended, where=sel[:, :, None])
 
 
 def _poly(img, pts_px: np.ndarray, color, thickness: int, dashed: bool = False) -> None:

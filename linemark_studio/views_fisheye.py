@@ -20,34 +20,49 @@ BOX_COLOR = (255, 80, 40)
 GT_BOX_COLOR = (255, 255, 255)
 
 
-def sample_segment(p0, p1, step_m: float = 0.1) -> np.ndarray:
-    """(N, 2) points every ``step_m`` metres from ``p0`` to ``p1`` (both included)."""
-    p0, p1 = np.asarray(p0, float)[:2], np.asarray(p1, float)[:2]
-    n = max(2, int(np.ceil(np.linalg.norm(p1 - p0) / step_m)) + 1)
-    t = np.linspace(0.0, 1.0, n)[:, None]
-    return p0 + (p1 - p0) * t
+def densify(points_m: np.ndarray, step_m: float) -> np.ndarray:
+    """(K, 2) polyline -> (M, 2) points at most ``step_m`` apart (vertices kept)."""
+    p = np.asarray(points_m, float)[:, :2]
+    if len(p) < 2:
+        return p
+    seg = np.diff(p, axis=0)
+    n = np.maximum(1, np.ceil(np.linalg.norm(seg, axis=1) / step_m).astype(int))
+    t = np.concatenate([np.arange(k) / k for k in n])
+    idx = np.repeat(np.arange(len(seg)), n)
+    return np.concatenate([p[idx] + seg[idx] * t[:, None], p[-1:]])
 
 
-def project_polyline(cam: RigCamera, points_m: np.ndarray, scale: float, step_m: float = 0.1) -> list[np.ndarray]:
-    """Ego ground polyline (K, 2) -> list of display-pixel polylines (pieces split where unseen)."""
-    pts = np.asarray(points_m, float)
-    if len(pts) < 2:
-        return []
-    dense = np.concatenate([sample_segment(a, b, step_m) for a, b in zip(pts[:-1], pts[1:], strict=True)])
-    px = ground_to_pixel(cam, dense) * scale
+def project_polylines(cam: RigCamera, polylines: list[np.ndarray], scale: float, step_m: float = 0.2
+                      ) -> list[list[np.ndarray]]:
+    """Ego ground polylines -> per polyline, the display-pixel pieces where the camera sees them.
+
+    All points of all polylines go through one :func:`ground_to_pixel` call (one per camera and
+    frame keeps a redraw cheap); pieces split where points leave the field of view.
+    """
+    dense = [densify(p, step_m) for p in polylines]
+    if not dense or sum(len(d) for d in dense) == 0:
+        return [[] for _ in polylines]
+    allp = np.concatenate(dense)
+    px = ground_to_pixel(cam, allp) * scale
     w, h = cam.image_size[0] * scale, cam.image_size[1] * scale
-    ok = np.all(np.isfinite(px), axis=1)
-    ok &= (px[:, 0] > -w) & (px[:, 0] < 2 * w) & (px[:, 1] > -h) & (px[:, 1] < 2 * h)
-    pieces, cur = [], []
-    for good, p in zip(ok, px, strict=True):
-        if good:
-            cur.append(p)
-        elif cur:
-            pieces.append(np.array(cur))
-            cur = []
-    if cur:
-        pieces.append(np.array(cur))
-    return [p for p in pieces if len(p) >= 2]
+    ok = np.all(np.isfinite(px), axis=1) & (px[:, 0] > -w) & (px[:, 0] < 2 * w) & (px[:, 1] > -h) & (px[:, 1] < 2 * h)
+    out, k = [], 0
+    for d in dense:
+        q, good = px[k:k + len(d)], ok[k:k + len(d)]
+        k += len(d)
+        pieces = []
+        if good.any():
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], good.astype(np.int8), [0]])))
+            for a, b in zip(edges[::2], edges[1::2], strict=True):
+                if b - a >= 2:
+                    pieces.append(q[a:b])
+        out.append(pieces)
+    return out
+
+
+def project_polyline(cam: RigCamera, points_m: np.ndarray, scale: float, step_m: float = 0.2) -> list[np.ndarray]:
+    """One ego ground polyline (K, 2) -> its display-pixel pieces (see :func:`project_polylines`)."""
+    return project_polylines(cam, [np.asarray(points_m, float)], scale, step_m)[0]
 
 
 def draw_boxes(img: np.ndarray, boxes: VehicleBoxes, scale: float, color, thickness: int = 2, label: bool = True) -> None:
@@ -61,20 +76,28 @@ def draw_boxes(img: np.ndarray, boxes: VehicleBoxes, scale: float, color, thickn
 
 def render_fisheye(display: np.ndarray, cam: RigCamera, scale: float, schema: LabelSchema, *,
                    boxes: VehicleBoxes | None = None, gt_boxes: VehicleBoxes | None = None,
-                   lines: LineDetections | None = None, gt_lines=None, show_boxes: bool = True,
-                   show_lines: bool = True, show_gt: bool = True) -> np.ndarray:
-    """(h, w, 3) display image with overlays. ``scale``: display px per full-image px."""
+                   lines: LineDetections | None = None, gt_lines=None, gt_dense: list[np.ndarray] | None = None,
+                   show_boxes: bool = True, show_lines: bool = True, show_gt: bool = True) -> np.ndarray:
+    """(h, w, 3) display image with overlays. ``scale``: display px per full-image px.
+
+    Ground-truth lines come as ``GtLine`` s (``gt_lines``) or already densified (``gt_dense``, shared by
+    the four cameras of a frame)."""
     img = np.ascontiguousarray(display).copy()
-    if show_gt and gt_lines:
-        for ln in gt_lines:
-            for piece in project_polyline(cam, np.asarray(ln.points_m), scale):
-                cv2.polylines(img, [piece.round().astype(np.int32).reshape(-1, 1, 2)], False, (255, 255, 255), 1,
-                              cv2.LINE_AA)
+    polys, styles = [], []
+    if show_gt:
+        if gt_dense is None and gt_lines:
+            gt_dense = [densify(np.asarray(ln.points_m, float), 0.2) for ln in gt_lines]
+        for d in gt_dense or []:
+            polys.append(d)
+            styles.append(((255, 255, 255), 1))
     if show_lines and lines is not None:
         for k in range(len(lines)):
-            col = schema.by_id(int(lines.type[k])).color if lines.accepted[k] else (255, 40, 40)
-            for piece in project_polyline(cam, lines.extent_m[k], scale):
-                cv2.polylines(img, [piece.round().astype(np.int32).reshape(-1, 1, 2)], False, col, 2, cv2.LINE_AA)
+            polys.append(lines.extent_m[k])
+            styles.append((schema.by_id(int(lines.type[k])).color if lines.accepted[k] else (255, 40, 40), 2))
+    for pieces, (col, th) in zip(project_polylines(cam, polys, scale), styles, strict=True):
+        if pieces:
+            cv2.polylines(img, [p.round().astype(np.int32).reshape(-1, 1, 2) for p in pieces], False, col, th,
+                          cv2.LINE_AA)
     if show_gt and gt_boxes is not None:
         draw_boxes(img, gt_boxes, scale, GT_BOX_COLOR, 1, label=False)
     if show_boxes and boxes is not None:

@@ -16,9 +16,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
-
-import numpy as np
+from dataclasses import dataclass, field
 
 from linemark.errors import LineMarkError
 from linemark.structures import LineDetections, VehicleBoxes
@@ -48,7 +46,7 @@ class PipelineWorker:
         self._make_runner = make_runner
         self._runs: dict[str, _Run] = {k: _Run(p) for k, p in runs.items()}
         self._cv = threading.Condition()
-        self._wanted: dict[str, int] = {}  # client id -> frame it waits for
+        self._wanted: dict[str, tuple[int, str | None]] = {}  # client id -> (frame it waits for, run or None = all)
         self._listeners: list[ResultListener] = []
         self._stop = False
         self._paused = False
@@ -101,10 +99,10 @@ class PipelineWorker:
             r = self._runs[run]
             return [r.results[i] for i in range(r.next_frame)]
 
-    def want(self, client: str, frame: int) -> None:
-        """A client now shows ``frame``: compute up to it first."""
+    def want(self, client: str, frame: int, run: str | None = None) -> None:
+        """A client now shows ``frame`` of ``run`` (None: of every run): compute up to it first."""
         with self._cv:
-            self._wanted[client] = int(frame)
+            self._wanted[client] = (int(frame), run)
             self._cv.notify_all()
 
     def forget(self, client: str) -> None:
@@ -147,11 +145,14 @@ class PipelineWorker:
     def _pick(self) -> tuple[str, int, int] | None:
         """(run, frame, generation) to compute next, or None when idle."""
         n = len(self.source)
-        want = max(self._wanted.values(), default=-1)
         behind = [(name, r) for name, r in self._runs.items() if r.next_frame < n]
         if not behind:
             return None
-        urgent = [(name, r) for name, r in behind if r.next_frame <= want]
+
+        def wanted(name: str) -> int:
+            return max((f for f, run in self._wanted.values() if run in (None, name)), default=-1)
+
+        urgent = [(name, r) for name, r in behind if r.next_frame <= wanted(name)]
         pool = urgent or (behind if self.prefetch else [])
         if not pool:
             return None
@@ -203,4 +204,4 @@ def empty_result(frame: int) -> StudioResult:
                         stage_ms={}, error=None)
 
 
-__all__ = ["PipelineWorker", "StudioParams", "StudioResult", "empty_result", "replace", "np"]
+__all__ = ["PipelineWorker", "StudioParams", "StudioResult", "empty_result"]

@@ -34,6 +34,7 @@ class BackendConfig:
     confirm_hits: int = 2               # updates before a track is confirmed and published
     max_misses: int = 8                 # frames without an accepted update before a track dies
     publish_coast_frames: int = 3       # confirmed tracks are published this many frames coasting
+    min_published_length_m: float = 1.0  # published lines are clipped to the BEV; shorter ones are not published
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):

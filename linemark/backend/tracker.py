@@ -18,7 +18,8 @@ Per frame (:meth:`LineTracker.step`):
    an accepted update (a tentative one at its first miss);
 6. published (the filtered lines): confirmed tracks updated this frame or coasting for at most
    ``publish_coast_frames`` frames (unless an updated track of the same type lies within the gate of
-   it: the same landmark, taken over), with the filter's posterior line.
+   it: the same landmark, taken over), with the filter's posterior line, clipped to the BEV (a coasting
+   track sliding out of view is not published once less than ``min_published_length_m`` is inside).
 """
 
 from __future__ import annotations
@@ -241,18 +242,38 @@ class LineTracker:
             o.type == tr.type and inconsistency(o.kf.x.reshape(4) if o.axis == tr.axis else switch_axis(
                 o.kf.x.reshape(4), o.kf.P, o.axis)[0], tr.kf.x.reshape(4), self._lambdas) <= self.config.gate_sigma
             for o in live)]
-        lines = []
+        lines, kept = [], []
+        h, w = self.spec.shape
         for tr in pub:
             point, d = state_to_line(tr.kf.x.reshape(4), tr.axis, self.spec)
             ends_px = self.spec.ego_to_bev_px(tr.extent_m)
             t = (ends_px - point) @ d
-            lines.append(FittedLine(tr.type, point, d, float(t.min()), float(t.max()), tr.hits, tr.score))
+            # only the part inside the BEV is a visible landmark (a coasting track slides out of view)
+            t0, t1 = _clip_to_rect(point, d, float(t.min()), float(t.max()), w, h)
+            if (t1 - t0) * self.spec.m_per_px < self.config.min_published_length_m:
+                continue
+            lines.append(FittedLine(tr.type, point, d, t0, t1, tr.hits, tr.score))
+            kept.append(tr)
+        pub = kept
         out = to_detections(lines, self.spec)
         if not pub:
             return out
         return LineDetections(**{**_fields(out), "sigma": np.array([tr.sigma for tr in pub]),
                                  "track_id": np.array([tr.track_id for tr in pub]),
                                  "accepted": np.array([tr.accepted for tr in pub])})
+
+
+def _clip_to_rect(p: np.ndarray, d: np.ndarray, t0: float, t1: float, w: int, h: int) -> tuple[float, float]:
+    """Clip the segment p + t d, t in [t0, t1], to the BEV pixel rectangle [-0.5, w-0.5] x [-0.5, h-0.5]
+    (Liang-Barsky); an empty result has t1 <= t0."""
+    for k, hi in ((0, w - 0.5), (1, h - 0.5)):
+        if abs(d[k]) < 1e-12:
+            if not -0.5 <= p[k] <= hi:
+                return 0.0, 0.0
+            continue
+        a, b = (-0.5 - p[k]) / d[k], (hi - p[k]) / d[k]
+        t0, t1 = max(t0, min(a, b)), min(t1, max(a, b))
+    return t0, t1
 
 
 def _fields(det: LineDetections) -> dict:

@@ -37,6 +37,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="write the profile as JSON (read by the studio's profiler panel; schema in docs/profiler.md)")
     p.add_argument("--perception", default="net", choices=("net", "gt", "gt-noisy"),
                    help="measured run: net = the ONNX model (default); gt / gt-noisy = ground truth, no network")
+    p.add_argument("--markdown", type=Path, default=None, metavar="FILE",
+                   help="also write the tables and the notes as Markdown (for reports and docs)")
     p.add_argument("--no-measure", action="store_true", help="skip the measured run (simulation only)")
     p.add_argument("--sim", default=None, metavar="PLATFORM", help="also simulate on PLATFORM (820a)")
     p.add_argument("--unit", default="gpu-fp16", choices=("gpu-fp32", "gpu-fp16", "dsp-int8"),
@@ -85,20 +87,23 @@ def run(args: argparse.Namespace) -> int:
         measured = measure_pipeline(args.model, frames=args.frames, sequence=args.sequence,
                                     perception=args.perception, progress=not args.quiet)
         print(report.measured_table(measured))
-    simulated = None
+    simulated = sims = None
     if args.sim:
-        simulated = _simulate(args, platform, measured)
+        simulated, sims = _simulate(args, platform, measured)
     if measured is None and simulated is None:
         raise ConfigError("nothing to do: --no-measure without --sim")
     if args.json:
         atomic_write_text(args.json, report.dumps(report.profile_json(measured, simulated)))
         print(f"wrote {args.json}")
+    if args.markdown:
+        atomic_write_text(args.markdown, report.profile_markdown(measured, sims, platform))
+        print(f"wrote {args.markdown}")
     return 0
 
 
-def _simulate(args: argparse.Namespace, platform, measured) -> dict:
+def _simulate(args: argparse.Namespace, platform, measured) -> tuple[dict, dict]:
     from linemark.profile import report
-    from linemark.profile.graphs import resolve_graph
+    from linemark.profile.graphs import ExportUnavailable, resolve_graph
     from linemark.profile.opcount import count_model
     from linemark.profile.simulate import CPU_STAGES, simulate_pipeline
 
@@ -107,8 +112,17 @@ def _simulate(args: argparse.Namespace, platform, measured) -> dict:
         cpu_ms = {s: measured.median_ms(s) for s in CPU_STAGES if measured.median_ms(s) is not None}
     shapes = _parse_shapes(args.input_shape)
     sims, counts = {}, {}
-    for name in [c.strip() for c in args.configs.split(",") if c.strip()]:
-        src = resolve_graph(name, progress=not args.quiet)
+    names = [c.strip() for c in args.configs.split(",") if c.strip()]
+    if args.model.endswith(".onnx") and args.model not in names and not args.no_measure:
+        names.append(args.model)  # the measured model is simulated too
+    if not names:
+        raise ConfigError("--configs: no configuration named (e.g. --configs paper,small,nano)")
+    for name in names:
+        try:
+            src = resolve_graph(name, progress=not args.quiet)
+        except ExportUnavailable as exc:  # e.g. 'paper' without torch: the other configs are still shown
+            print(f"warning: {exc}; skipped", file=sys.stderr)
+            continue
         gc = count_model(src.path, input_shapes={k: v for k, v in shapes.items()} or None)
         for issue in gc.issues:
             print(f"warning: {issue}", file=sys.stderr)
@@ -123,6 +137,8 @@ def _simulate(args: argparse.Namespace, platform, measured) -> dict:
         sims[src.name] = simulate_pipeline(gc, platform, args.unit, config=src.name, fisheye_size=fish,
                                            bev_size=bev, measured_cpu_ms=cpu_ms, block_depth=args.block_depth)
         counts[src.name] = gc
+    if not sims:
+        raise ConfigError(f"--configs {args.configs}: none of them could be simulated (see the warnings)")
     print()
     print(report.sim_table(sims, platform))
     for sim in sims.values():
@@ -130,4 +146,4 @@ def _simulate(args: argparse.Namespace, platform, measured) -> dict:
         print(report.blocks_table(sim))
         for note in sim.notes:
             print(f"  * {note}")
-    return report.simulated_json(sims, counts, platform)
+    return report.simulated_json(sims, counts, platform), sims

@@ -37,11 +37,18 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from linemark.net.train import TrainOptions, train
+    import os
 
+    # Busy-waiting OpenMP threads thrash on a shared 2-core machine (5-10x slower steps); must be set
+    # before torch loads its OpenMP runtime.
     tasks = tuple(t.strip() for t in args.tasks.split(",") if t.strip())
     if not tasks or any(t not in ("seg", "det") for t in tasks):
         raise ConfigError(f"--tasks: field 'tasks' is {args.tasks!r}, expected seg, det or seg,det")
+    from linemark.net.registry import get_config
+
+    get_config(args.config)  # unknown names fail before torch loads
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from linemark.net.train import TrainOptions, train
     opts = TrainOptions(config=args.config, out=args.out, minutes=args.minutes, data_seed=args.data_seed,
                         batch=args.batch, lr=args.lr, tasks=tasks, seqs_per_preset=args.seqs_per_preset,
                         frames=args.frames, threads=args.threads, data_root=args.data_root)

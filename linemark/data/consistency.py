@@ -166,3 +166,25 @@ def box_iou_vs_silhouette(gt: FrameGroundTruth, ids_by_camera: dict) -> tuple[np
         ious[sel] = iou_xyxy(box, sil)
         enclosed[sel] = ((sil[:, :2] >= box[:, :2] - 1.0) & (sil[:, 2:] <= box[:, 2:] + 1.0)).all(axis=1)
     return ious, enclosed
+
+
+def alone_silhouette_boxes(gt: FrameGroundTruth, faces, luts: dict, T_world_ego: np.ndarray) -> np.ndarray:
+    """(N, 4) boxes of each GT vehicle's pixels when rendered *alone* (no occluders, no ego body):
+    the reference for the amodal GT boxes. ``faces`` is the frame's FaceSet, ``luts`` the renderer's."""
+    from linemark.data.render import draw_faces
+
+    vb = gt.vehicles_2d
+    out = np.full((len(vb), 4), np.nan, np.float32)
+    for k in range(len(vb)):
+        cam = CAMERA_ORDER[int(vb.camera[k])]
+        lut = luts[cam]
+        keep = np.zeros(len(faces.part_centroids), bool)
+        keep[np.unique(faces.part[faces.object_id == vb.track_id[k]])] = True
+        w, h = lut.size
+        img = np.zeros((h, w, 3), np.uint8)
+        ids = np.zeros((h, w), np.uint16)
+        sub = faces.select_parts(keep)
+        draw_faces(lut, sub, T_world_ego, img, ids, np.zeros((len(sub.faces), 3), np.uint8))
+        ids[~lut.valid] = 0
+        out[k] = silhouette_boxes(ids, vb.track_id[k : k + 1])[0]
+    return out

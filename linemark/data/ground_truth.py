@@ -113,6 +113,8 @@ class FrameGroundTruth:
     ``vehicles_2d``: per-camera boxes (scores 1, track ids, parked) with ``occlusion`` (N,) float32 in
     [0, 1] (fraction of the vehicle's unoccluded silhouette hidden by other objects or the ego body);
     ``vehicles_3d``: every vehicle near the ego (within the rendered range) as a 3D box in ego.
+    The boxes of ``vehicles_2d`` are *amodal* (the whole vehicle as projected, clipped to the image);
+    ``visible_xyxy`` (N, 4) float32 is the box of its pixels actually visible (NaN if unknown).
     """
 
     lines: list[GtLine]
@@ -120,6 +122,7 @@ class FrameGroundTruth:
     vehicles_2d: VehicleBoxes = field(default_factory=VehicleBoxes.empty)
     occlusion: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
     vehicles_3d: list[GtVehicle] = field(default_factory=list)
+    visible_xyxy: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         m = np.asarray(self.bev_mask)
@@ -130,6 +133,11 @@ class FrameGroundTruth:
         if len(occ) != len(self.vehicles_2d):
             raise ValueError(f"FrameGroundTruth: occlusion has {len(occ)} values for {len(self.vehicles_2d)} boxes")
         object.__setattr__(self, "occlusion", occ)
+        vis = (np.full((len(occ), 4), np.nan, np.float32) if self.visible_xyxy is None
+               else np.asarray(self.visible_xyxy, np.float32).reshape(-1, 4))
+        if len(vis) != len(occ):
+            raise ValueError(f"FrameGroundTruth: visible_xyxy has {len(vis)} rows for {len(occ)} boxes")
+        object.__setattr__(self, "visible_xyxy", vis)
 
     def lines_of_type(self, t: LandmarkType) -> list[GtLine]:
         return [ln for ln in self.lines if ln.type == t]
@@ -143,7 +151,9 @@ class FrameGroundTruth:
             "vehicles_2d": [
                 {"camera": int(vb.camera[i]), "box_xyxy": np.round(vb.boxes_xyxy[i].astype(float), 3).tolist(),
                  "track_id": int(vb.track_id[i]), "parked": bool(vb.parked[i]),
-                 "occlusion": round(float(self.occlusion[i]), 4)}
+                 "occlusion": round(float(self.occlusion[i]), 4),
+                 "visible_xyxy": (None if np.isnan(self.visible_xyxy[i]).any()
+                                  else np.round(self.visible_xyxy[i].astype(float), 3).tolist())}
                 for i in range(len(vb))
             ],
             "vehicles_3d": [v.to_dict() for v in self.vehicles_3d],
@@ -164,9 +174,10 @@ class FrameGroundTruth:
                               np.array([x["track_id"] for x in v2], np.int32),
                               np.array([x.get("parked", True) for x in v2], bool))
             occ = np.array([x.get("occlusion", 0.0) for x in v2], np.float32)
+            vis = np.array([x.get("visible_xyxy") or [np.nan] * 4 for x in v2], np.float32).reshape(-1, 4)
         except (KeyError, TypeError, ValueError) as exc:
             raise SequenceError(f"{source}: field 'vehicles_2d[]' is malformed ({exc})") from None
         if len(cams) and (cams.min() < 0 or cams.max() > 3):
             raise SequenceError(f"{source}: field 'vehicles_2d[].camera' must be 0..3 (CAMERA_ORDER index)")
         v3 = [GtVehicle.from_dict(x, source) for x in d.get("vehicles_3d", [])]
-        return cls(lines, bev_mask, vb, occ, v3)
+        return cls(lines, bev_mask, vb, occ, v3, vis)

@@ -323,10 +323,10 @@ def draw_faces(lut: CameraLut, fs: FaceSet, T_world_ego: np.ndarray, image: np.n
 
 
 def silhouette_box(lut: CameraLut, uv_faces: np.ndarray, part_of_face: np.ndarray) -> tuple[np.ndarray, int] | None:
-    """An object's full (unoccluded) silhouette from its projected front faces (m, 4n, 2):
-    (box XYXY (4,) float32 = extent of the projected geometry clipped to the image, pixel count of
-    the object alone inside the lens FOV -- each convex part filled as the hull of its projection),
-    or None when it misses the image."""
+    """An object's full (unoccluded, amodal) silhouette from its projected front faces (m, 4n, 2),
+    rasterised alone inside the lens FOV: (box XYXY (4,) float32 of its pixels, edges at centre +-0.5,
+    pixel count), or None when it misses the image. ``part_of_face`` is
+    kept for callers that group faces by part."""
     if not len(uv_faces):
         return None
     w, h = lut.size
@@ -339,9 +339,13 @@ def silhouette_box(lut: CameraLut, uv_faces: np.ndarray, part_of_face: np.ndarra
     c1, r1 = min(int(np.ceil(x1)), w - 1), min(int(np.ceil(y1)), h - 1)
     mask = np.zeros((r1 - r0 + 1, c1 - c0 + 1), np.uint8)
     off = np.array([c0, r0], np.float32)
-    for part in np.unique(part_of_face):
-        q = (uv_faces[part_of_face == part].reshape(-1, 2) - off).astype(np.float32)
-        hull = cv2.convexHull(q)
-        cv2.fillConvexPoly(mask, np.round(hull * 16).astype(np.int32), 1, lineType=cv2.LINE_8, shift=4)
+    polys = np.round((uv_faces - off) * 16).astype(np.int32)
+    for q in polys:  # one call per face: a multi-polygon fillPoly uses the even-odd rule
+        cv2.fillPoly(mask, [q], 1, lineType=cv2.LINE_8, shift=4)
     mask &= lut.valid[r0 : r1 + 1, c0 : c1 + 1].astype(np.uint8)
-    return np.array([x0, y0, x1, y1], np.float32), int(np.count_nonzero(mask))
+    rows, cols = np.nonzero(mask)
+    if not len(rows):
+        return None
+    # the box of the rasterised silhouette (pixel edges), i.e. exactly what the renderer fills
+    return np.array([c0 + cols.min() - 0.5, r0 + rows.min() - 0.5, c0 + cols.max() + 0.5, r0 + rows.max() + 0.5],
+                    np.float32), int(len(rows))

@@ -41,6 +41,7 @@ class RenderedFrame:
     images: dict[CameraName, np.ndarray]
     gt: FrameGroundTruth
     ids: dict[CameraName, np.ndarray]
+    faces: FaceSet | None = None
 
 
 class SyntheticScene:
@@ -128,7 +129,7 @@ class SyntheticScene:
         frame_rngs = [np.random.default_rng([self.seed, 1000 + ci, i]) for ci in range(len(CAMERA_ORDER))]
         ego_light = float(self._light_at(T[:3, 3][None])[0])
         images, ids_out = {}, {}
-        boxes, cams, tids, parked, occ = [], [], [], [], []
+        boxes, cams, tids, parked, occ, visible = [], [], [], [], [], []
         for ci, cam in enumerate(CAMERA_ORDER):
             lut = self.luts[cam]
             w, h = lut.size
@@ -156,6 +157,8 @@ class SyntheticScene:
                 tids.append(v.track_id)
                 parked.append(v.parked)
                 occ.append(float(np.clip(1.0 - vis / max(full, vis, 1), 0.0, 1.0)))
+                rows, cols = np.nonzero(ids == v.track_id)
+                visible.append((cols.min() - 0.5, rows.min() - 0.5, cols.max() + 0.5, rows.max() + 0.5))
             images[cam] = self.effects[cam].apply(rad, t, frame_rngs[ci])
             ids_out[cam] = ids
         v3 = vehicles_in_ego(present, T, GT_RANGE_M)
@@ -164,8 +167,9 @@ class SyntheticScene:
         lines += vehicle_boundary_lines(v3, (x_min, x_max), footprint=self.rig.footprint)
         vb = VehicleBoxes(np.array(boxes, np.float32).reshape(-1, 4), np.ones(len(boxes), np.float32),
                           np.array(cams, np.int8), np.array(tids, np.int32), np.array(parked, bool))
-        gt = FrameGroundTruth(lines, bev_mask(self.paint, T, self.bev_spec), vb, np.array(occ, np.float32), v3)
-        return RenderedFrame(i, t, T, images, gt, ids_out)
+        gt = FrameGroundTruth(lines, bev_mask(self.paint, T, self.bev_spec), vb, np.array(occ, np.float32), v3,
+                              np.array(visible, np.float32).reshape(-1, 4))
+        return RenderedFrame(i, t, T, images, gt, ids_out, fs)
 
 
 def preview_grid(images: dict[CameraName, np.ndarray], width: int = 1280) -> np.ndarray:

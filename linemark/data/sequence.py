@@ -75,7 +75,7 @@ class Sequence:
     """A sequence folder opened for reading. Use :meth:`open`; index with ``seq[i]``."""
 
     def __init__(self, root: Path, header: dict[str, Any], rig: Rig, timestamps_s: np.ndarray,
-                 poses: np.ndarray, files: dict[CameraName, list[Path | None]],
+                 poses: np.ndarray, files: dict[CameraName, list[str | None]],
                  videos: dict[CameraName, VideoStream], bev_spec: BevSpec | None, report: list[str]) -> None:
         self.root = root
         self.header = header
@@ -90,9 +90,10 @@ class Sequence:
 
     # ------------------------------------------------------------------ open / validate
     @classmethod
-    def open(cls, path: str | os.PathLike, check_files: bool = True) -> Sequence:
-        """Open and validate ``path``. ``check_files`` also verifies every image's magic bytes
-        (about 20 us per file); missing or corrupt files go to :attr:`report`."""
+    def open(cls, path: str | os.PathLike, check_files: bool | None = None) -> Sequence:
+        """Open and validate ``path``. ``check_files`` also verifies every image's magic bytes at both
+        ends (one open per file); by default it does so for sequences of up to 2000 frames and leaves
+        larger ones to :meth:`verify`. Missing or corrupt files go to :attr:`report`."""
         root = Path(path)
         if not root.is_dir():
             raise SequenceError(f"{root}: not a sequence folder (does not exist)")
@@ -119,7 +120,8 @@ class Sequence:
         if header.get("has_ground_truth") and bev_spec is None:
             raise SequenceError(f"{seq_path}: field 'bev_spec' is required when 'has_ground_truth' is true")
         timestamps, poses = cls._read_odometry(root / "odometry.json", n)
-        files, videos = cls._scan_images(root, n, str(header.get("image_ext", ".jpg")), check_files, report)
+        check = n <= 2000 if check_files is None else bool(check_files)
+        files, videos = cls._scan_images(root, n, str(header.get("image_ext", ".jpg")), check, report)
         if header.get("has_ground_truth"):
             gt_dir = root / "gt"
             names = set(os.listdir(gt_dir)) if gt_dir.is_dir() else set()
@@ -144,6 +146,11 @@ class Sequence:
         if not isinstance(raw, list) or len(raw) != n:
             raise SequenceError(f"{path}: field 'T_world_ego' must be a list of {n} 4x4 matrices or null")
         poses = np.full((n, 4, 4), np.nan)
+        try:
+            poses[:] = np.asarray(raw, dtype=np.float64).reshape(n, 4, 4)  # fast path: no gaps
+            return ts, poses
+        except (TypeError, ValueError):
+            pass
         for i, T in enumerate(raw):
             if T is None:
                 continue
@@ -155,7 +162,7 @@ class Sequence:
 
     @staticmethod
     def _scan_images(root: Path, n: int, ext: str, check: bool, report: list[str]):
-        files: dict[CameraName, list[Path | None]] = {}
+        files: dict[CameraName, list[str | None]] = {}
         videos: dict[CameraName, VideoStream] = {}
         img_root = root / "images"
         for cam in CAMERA_ORDER:
@@ -167,24 +174,24 @@ class Sequence:
                 if vs.num_frames < n:
                     report.append(f"{video}: video holds {vs.num_frames} of {n} frames")
                 continue
-            present: dict[str, os.DirEntry] = {}
-            if folder.is_dir():
-                with os.scandir(folder) as it:
-                    present = {e.name: e for e in it}
-            lst: list[Path | None] = []
+            present: set[str] = set(os.listdir(folder)) if folder.is_dir() else set()
+            lst: list[str | None] = []
             missing, corrupt = [], []
+            others = [e for e in IMAGE_EXTS if e != ext]
+            base = str(folder) + os.sep
             for i in range(n):
-                name = next((f"{frame_stem(i)}{e}" for e in (ext, *IMAGE_EXTS) if f"{frame_stem(i)}{e}" in present), None)
+                stem = f"{i:06d}"
+                name = stem + ext
+                if name not in present:
+                    name = next((stem + e for e in others if stem + e in present), None)
                 if name is None:
                     missing.append(i)
                     lst.append(None)
-                    continue
-                p = folder / name
-                if check and not looks_intact(p):
+                elif check and not looks_intact(Path(base + name)):
                     corrupt.append(i)
                     lst.append(None)
-                    continue
-                lst.append(p)
+                else:
+                    lst.append(base + name)
             files[cam] = lst
             if missing:
                 report.append(f"{folder}: camera '{cam.value}' is missing {len(missing)} frame(s): {_ranges(missing)}")
@@ -221,6 +228,24 @@ class Sequence:
         return all(cam in self._videos and j < self._videos[cam].num_frames or
                    (cam in self._files and self._files[cam][j] is not None) for cam in CAMERA_ORDER)
 
+    def verify(self, progress: bool = False) -> list[str]:
+        """Check every image file's magic bytes now (what :meth:`open` skips for long sequences);
+        corrupt files are added to :attr:`report` and their frames stop counting as intact."""
+        it = [(cam, i) for cam in self._files for i, p in enumerate(self._files[cam]) if p is not None]
+        if progress:
+            from tqdm import tqdm
+
+            it = tqdm(it, desc="verify", unit="file")
+        bad: dict[CameraName, list[int]] = {}
+        for cam, i in it:
+            if not looks_intact(Path(self._files[cam][i])):  # type: ignore[arg-type]
+                bad.setdefault(cam, []).append(i)
+                self._files[cam][i] = None
+        for cam, idx in bad.items():
+            self.report.append(f"{self.root / 'images' / cam.value}: camera '{cam.value}' has {len(idx)} corrupt "
+                               f"image(s): {_ranges(idx)}")
+        return self.report
+
     @property
     def intact_frames(self) -> list[int]:
         return [i for i in range(len(self)) if self.is_intact(i)]
@@ -235,8 +260,8 @@ class Sequence:
             p = self._files[cam][j]
             if p is None:
                 raise ImageError(f"{self.root / 'images' / cam.value}: frame {j} of camera '{cam.value}' is missing or corrupt")
-            img = read_image(p)
-            src = str(p)
+            img = read_image(Path(p))
+            src = p
         w, h = self.image_size
         if img.shape != (h, w, 3):
             raise ImageError(f"{src}: image is {img.shape[1]}x{img.shape[0]}, sequence.json field 'image_size' says {w}x{h}")

@@ -45,9 +45,9 @@ def _route_points(world: World, cfg: SynthConfig, rng: np.random.Generator, min_
     if cfg.route == "perpendicular":
         xm = sx / 2 + 1.2
         lo, hi = _lane_y(aisles[0], +1), _lane_y(aisles[-1], -1)
-        loop = [(xm, lo), (xm, hi), (xl + 0.6, hi), (xl + 0.6, lo)]
-        start = rng.uniform(0.2, 0.5)
-        pts = [(xl + 0.6 + start * (xm - xl), lo)]
+        # start in the cross aisle heading +y: the aisles' lines pass under the car at right angles
+        loop = [(xm, hi), (xl + 0.6, hi), (xl + 0.6, lo), (xm, lo)]
+        pts = [(xm, lo + rng.uniform(0.0, 0.3) * (hi - lo))]
         while _length(pts) < min_length:
             pts += loop
         return np.array(pts)

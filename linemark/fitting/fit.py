@@ -22,8 +22,21 @@ from linemark.landmarks import LandmarkType, MaskClass
 from linemark.structures import BevMasks, LineDetections, VehicleBoxes
 
 
-def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float) -> list[FittedLine]:
-    """Lane, median and longitudinal parking lines of a (H, W) class-id mask."""
+def aisle_heading_of(det: LineDetections) -> float | None:
+    """Extent-weighted mean heading (rad, mod pi) of the lane and median lines of ``det``; None if none."""
+    sel = (det.type == int(LandmarkType.LANE)) | (det.type == int(LandmarkType.MEDIAN))
+    if not np.any(sel):
+        return None
+    w = np.linalg.norm(det.extent_m[sel, 1] - det.extent_m[sel, 0], axis=1)
+    z = np.sum(w * np.exp(2j * det.heading_rad[sel]))
+    return float(np.angle(z) / 2) if abs(z) > 0 else None
+
+
+def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
+                aisle_heading_rad: float | None = None) -> list[FittedLine]:
+    """Lane, median and longitudinal parking lines of a (H, W) class-id mask. The parking lines are
+    traversed along the lane/median lines' angle; without any, along ``aisle_heading_rad`` (a prior, e.g.
+    the last frames' aisle angle carried by odometry), else along the ego heading."""
     out: list[FittedLine] = []
     for t in (LandmarkType.LANE, LandmarkType.MEDIAN):
         m = labels == int(t.mask_class)
@@ -31,14 +44,14 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float) -> list
             continue
         out.extend(fit_oriented(m, t, cfg) if cfg.method == "oriented" else fit_scanlines(m, t, cfg).lines)
     out = [ln for ln in out if ln.length_px * m_per_px >= cfg.min_line_length_m]
-    heading = aisle_heading(out)
+    heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
     park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
     out.extend(ln for ln in park if ln.length_px * m_per_px >= cfg.min_line_length_m)
     return out
 
 
 def aisle_heading(lines: list[FittedLine]) -> float:
-    """Length-weighted mean ego heading (rad) of the lane/median lines; 0 (the ego heading) if none."""
+    """Length-weighted mean ego heading (rad, mod pi) of the given lines; 0 (the ego heading) if none."""
     if not lines:
         return 0.0
     w = np.array([ln.length_px for ln in lines])
@@ -49,13 +62,14 @@ def aisle_heading(lines: list[FittedLine]) -> float:
 
 
 def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: BevSpec,
-              cfg: FittingConfig = FittingConfig()) -> LineDetections:
+              cfg: FittingConfig = FittingConfig(), aisle_heading_rad: float | None = None) -> LineDetections:
     """All line landmarks of one frame. ``masks`` at ``spec``; ``vehicles`` in the rig's fisheye pixels
-    (``rig`` None skips the vehicle boundary line)."""
+    (``rig`` None skips the vehicle boundary line); ``aisle_heading_rad``: prior aisle angle in this ego
+    frame for the parking lines when no lane/median line is visible (see :func:`fit_painted`)."""
     labels = masks.labels
     if labels.shape != spec.shape:
         raise ValueError(f"masks {labels.shape} do not match the BEV spec {spec.shape}")
-    lines = fit_painted(labels, cfg, spec.m_per_px)
+    lines = fit_painted(labels, cfg, spec.m_per_px, aisle_heading_rad)
     if rig is not None and len(vehicles):
         boxes_ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
         lines.extend(fit_boundary(vehicles[boxes_ok], rig, spec, cfg))

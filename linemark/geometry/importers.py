@@ -12,10 +12,12 @@ can be compared with the source's BEV pixel for pixel.
 | ``pjlab_fisheye_road`` | ``calibration.yaml`` with ``T_camera_from_ground`` | fisheye K, D | given (units: decimetres, assumed) |
 | ``pjlab_ocam_garage`` | ``intrinsic/*.json``, ``extrinsic/*.json`` [+ ``bev_params.yaml``] | OCam | given, per-camera plane height |
 
-Where a source has only a ground homography, we recover a rigid pose from it and refine it so that
-it reproduces the homography on the ground the camera sees; the remaining RMS error (the part of
-an 8-DoF homography fitted to clicked points that a rigid camera cannot explain) is reported in
-``ImportedRig.residual_px`` (BEV pixels of the source layout).
+Where a source has only a ground homography, we recover a rigid pose from it (H ~ K [r1 r2 t]),
+refine it on the ground the homography was fitted on, and by default let fx, fy, cx, cy move too,
+because an 8-DoF homography fitted to clicked points is not exactly a rigid camera with the given K
+(``refine_intrinsics=False`` keeps K). The remaining RMS disagreement with the source's mapping is
+``ImportedRig.residual_px`` (BEV pixels of the source layout). Units and origins that the sources do
+not state are assumptions, listed in docs/rig.md.
 """
 
 from __future__ import annotations

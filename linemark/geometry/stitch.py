@@ -12,15 +12,18 @@ that camera's own model (:func:`linemark.geometry.ipm.ground_to_pixel`) and keep
   are normalised to sum to 1. Inside a ``band_m`` wide strip along each seam the two neighbours
   cross-fade smoothly (no hard seams); outside it exactly one camera is used (no ghosting bands).
 
-Per frame the table is applied with ``cv2.remap`` on fixed-point maps (``CV_16SC2``):
+Per frame the table is applied with ``cv2.remap`` on float32 maps (faster than the fixed-point
+``CV_16SC2`` maps with OpenCV 5.1 for 3-channel images on the development machine):
 
-1. each camera's *exclusive* pixels (weight 1) are remapped straight into the output, over only
-   the bounding box of those pixels, with ``BORDER_TRANSPARENT`` so that other pixels stay as they are;
-2. the seam pixels of every camera pair are gathered in a 1-row strip, both cameras are remapped
-   into it, mixed with ``cv2.blendLinear`` and scattered back.
+1. each camera's *exclusive* pixels (weight 1) are covered by row bands cut to the columns they
+   need and remapped straight into the output with ``BORDER_TRANSPARENT``, so that the other pixels
+   of a band's rectangle stay as they are;
+2. the seam pixels of every camera pair are gathered in strips, both cameras are remapped into
+   them, mixed with ``cv2.blendLinear`` and scattered back;
+3. blocks and seams write disjoint pixels, so ``workers`` threads share them.
 
 That touches every output pixel about once, instead of undistorting whole images first
-(see ``benchmarks/bench_stitch.py``).
+(see ``benchmarks/bench_stitch.py`` and ``docs/stitching.md``).
 """
 
 from __future__ import annotations
@@ -55,7 +58,7 @@ class StitchConfig:
     image_margin_px: float = 1.5
     footprint_margin_m: float = 0.0
     band_rows: int = 64
-    workers: int = 1
+    workers: int = 2
     interpolation: str = "linear"
 
     def __post_init__(self) -> None:
@@ -237,12 +240,21 @@ class Stitcher:
         """(H, W) bool: pixels that at least one camera sees."""
         return self._weights.sum(axis=0) > 0.5
 
-    def maps_for(self, cam: CameraName | str | int) -> tuple[np.ndarray, np.ndarray]:
+    def maps_for(self, cam: CameraName | str | int, source_size: tuple[int, int] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
         """(map_x, map_y), each float32 (H, W): the camera pixel (u, v) every BEV pixel samples, for
-        ``cv2.remap(image_or_features, map_x, map_y, ...)``. Invalid pixels hold -100 (outside).
-        For a feature map of another resolution, scale: ``map * feat_w / image_w`` (+0.5 shifts)."""
+        ``cv2.remap(image_or_features, map_x, map_y, cv2.INTER_LINEAR)``. Invalid pixels hold -100
+        (outside any image). ``source_size`` (width, height) rescales the maps for a camera image or
+        feature map of another resolution (pixel-centre convention: u' = (u + 0.5) * s - 0.5)."""
         c = self._cam_index(cam)
-        return self._maps[c, :, :, 0].copy(), self._maps[c, :, :, 1].copy()
+        mx, my = self._maps[c, :, :, 0].copy(), self._maps[c, :, :, 1].copy()
+        if source_size is not None:
+            iw, ih = self._image_sizes[c]
+            sx, sy = source_size[0] / iw, source_size[1] / ih
+            valid = self._valid[c]
+            mx[valid] = (mx[valid] + 0.5) * sx - 0.5
+            my[valid] = (my[valid] + 0.5) * sy - 0.5
+        return mx, my
 
     def bev_to_camera(self, bev_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 2) BEV pixels (u, v) -> (cam_index (N,) int in CAMERA_ORDER, pixels (N, 2)).

@@ -25,6 +25,10 @@ from linemark.profile.opcount import load_model
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 
 
+class ExportUnavailable(ModelError):
+    """A registry config has no shipped graph and torch is not installed to export one."""
+
+
 @dataclass(frozen=True)
 class GraphSource:
     """An ONNX file and the network input sizes read from its graph inputs."""
@@ -83,7 +87,7 @@ def export_config(name: str, out_dir: Path | None = None, progress: bool = True)
         from linemark.net.export import export_onnx
         from linemark.net.model import build_model
     except ImportError as exc:
-        raise ModelError(f"config '{name}': exporting it for counting needs torch ({exc}); "
+        raise ExportUnavailable(f"config '{name}': exporting it for counting needs torch ({exc}); "
                          "pass an .onnx file with --model instead") from None
     if progress:
         print(f"exporting config '{name}' to ONNX for counting (once; cached in {out_dir}) ...", flush=True)

@@ -24,9 +24,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import onnx
-from onnx import helper, shape_inference
+from onnx import helper
 
 from linemark.errors import ModelError
+from linemark.profile.shapefold import infer_with_folding
 
 # Ops that the runtime implements as metadata changes (no kernel, no traffic).
 VIEW_OPS = frozenset({
@@ -251,8 +252,8 @@ def _count_dense(node: onnx.NodeProto, ins: list, outs: list) -> tuple[int, int]
     if op in ("Conv", "ConvInteger", "QLinearConv"):
         w = _need(ins[3] if op == "QLinearConv" else ins[1], "weight")
         macs = y.numel * math.prod(w.dims[1:])  # per output element: Cin/group x kernel
-        bias_idx = 8 if op == "QLinearConv" else 2
-        bias = y.numel if len(ins) > bias_idx and ins[bias_idx] is not None else 0
+        bias_idx = {"Conv": 2, "QLinearConv": 8}.get(op)  # ConvInteger has zero points there, no bias
+        bias = y.numel if bias_idx is not None and len(ins) > bias_idx and ins[bias_idx] is not None else 0
         return macs, bias
     if op == "ConvTranspose":
         x, w = _need(ins[0], "input"), _need(ins[1], "weight")
@@ -268,7 +269,8 @@ def _count_dense(node: onnx.NodeProto, ins: list, outs: list) -> tuple[int, int]
         bias = y.numel if len(ins) > 2 and ins[2] is not None else 0
         return y.numel * k, bias
     if op == "Einsum":
-        eq = _attr(node, "equation").decode() if isinstance(_attr(node, "equation"), bytes) else _attr(node, "equation")
+        eq = _attr(node, "equation", b"")
+        eq = eq.decode() if isinstance(eq, bytes) else eq
         lhs = eq.replace(" ", "").split("->")[0].split(",")
         sizes: dict[str, int] = {}
         for term, t in zip(lhs, ins, strict=False):
@@ -309,7 +311,11 @@ def _scope(node: onnx.NodeProto) -> tuple[str, ...]:
         if p.key == "namespace":
             # ": pkg.Root/sv_encoder: pkg.DLA/sv_encoder.level2: pkg.Tree/conv2d: aten.conv2d.default"
             parts = [s.split(":")[0].strip() for s in p.value.split("/")][1:-1]
-            return tuple(s.rsplit(".", 1)[-1] for s in parts if s)
+            out, parent = [], ""
+            for full in (s for s in parts if s):  # "sv_encoder.level2" under "sv_encoder" -> "level2"
+                out.append(full[len(parent) + 1:] if parent and full.startswith(parent + ".") else full)
+                parent = full
+            return tuple(out)
     if node.name.startswith("/"):
         return tuple(s for s in node.name.split("/")[1:-1] if s)
     return ()
@@ -352,97 +358,6 @@ def count_node(node: onnx.NodeProto, table: Mapping[str, TensorInfo], weights: s
                      kernel=kernel, itemsize=first.itemsize if first else 4, issue=issue)
 
 
-# ------------------------------------------------------------------------------ shape-math folding
-# The TorchScript exporter computes pads/reshape targets at run time (Shape -> Gather -> Sub -> Concat -> Pad).
-# ONNX shape inference cannot always see through that, so we evaluate such small integer subgraphs
-# (inputs constant or the Shape of a known-shape tensor) and substitute the results as initializers.
-_FOLDABLE = frozenset({"Shape", "Gather", "Unsqueeze", "Squeeze", "Concat", "Slice", "Add", "Sub", "Mul",
-                       "Div", "Mod", "Cast", "Equal", "Where", "Neg", "Floor", "Ceil", "Min", "Max",
-                       "ReduceProd", "Reshape", "Constant", "Identity", "Range", "Less", "Greater", "Not",
-                       "Transpose", "ConstantOfShape"})
-_MAX_FOLD_ROUNDS = 8
-_SMALL = 64
-
-
-def _infer(m: onnx.ModelProto) -> onnx.ModelProto:
-    return shape_inference.infer_shapes(m, check_type=False, strict_mode=False, data_prop=True)
-
-
-def _fold_shape_math(m: onnx.ModelProto) -> bool:
-    """Replace foldable small integer subgraphs by initializers; True if anything was folded."""
-    import numpy as np
-    from onnx import numpy_helper
-    from onnx.reference import ReferenceEvaluator
-
-    g = m.graph
-    table, _ = _tensor_table(g)
-    small_const = {i.name for i in g.initializer if math.prod(i.dims) <= _SMALL}
-    known: set[str] = set(small_const)
-    const_vals = {i.name: numpy_helper.to_array(i) for i in g.initializer if i.name in small_const}
-    chosen: list[onnx.NodeProto] = []
-    shape_values: dict[str, np.ndarray] = {}
-    for node in g.node:
-        if node.domain not in ("", "ai.onnx") or node.op_type not in _FOLDABLE:
-            continue
-        if node.op_type == "Shape":
-            t = table.get(node.input[0])
-            if t is None or not t.known:
-                continue
-            dims = np.array(t.dims, dtype=np.int64)
-            start, end = _attr(node, "start", 0), _attr(node, "end", None)
-            shape_values[node.output[0]] = dims[start:end]
-            known.add(node.output[0])
-            chosen.append(node)
-            continue
-        if node.op_type == "Constant":
-            v = _attr(node, "value")
-            if v is None or math.prod(v.dims) > _SMALL:
-                continue
-            const_vals[node.output[0]] = numpy_helper.to_array(v)
-        elif node.op_type in ("ConstantOfShape", "Range"):  # could be large: size known before evaluating
-            args = [const_vals.get(i) for i in node.input]
-            if any(a is None for a in args):
-                continue
-            size = (math.prod(int(d) for d in args[0].reshape(-1)) if node.op_type == "ConstantOfShape"
-                    else math.ceil((float(args[1]) - float(args[0])) / float(args[2] or 1)))
-            if size > _SMALL:
-                continue
-        elif not all((not i) or i in known for i in node.input):
-            continue
-        chosen.append(node)
-        known.update(o for o in node.output if o)
-    evaluated = [n for n in chosen if n.op_type != "Shape"]
-    if not chosen or (not shape_values and all(n.op_type == "Constant" for n in evaluated)):
-        return False
-    values: dict[str, np.ndarray] = dict(shape_values)
-    if evaluated:
-        feeds = {**shape_values, **{k: v for k, v in const_vals.items() if k in small_const}}
-        needed = {i for n in evaluated for i in n.input if i}
-        inputs = [helper.make_tensor_value_info(k, helper.np_dtype_to_tensor_dtype(v.dtype), v.shape)
-                  for k, v in feeds.items() if k in needed]
-        outs = [o for n in evaluated for o in n.output if o]
-        sub = helper.make_model(
-            helper.make_graph(list(evaluated), "fold", inputs,
-                              [helper.make_tensor_value_info(o, onnx.TensorProto.UNDEFINED, None) for o in outs]),
-            opset_imports=list(m.opset_import))
-        try:
-            res = ReferenceEvaluator(sub).run(None, {k: v for k, v in feeds.items() if k in needed})
-        except Exception:
-            return False
-        values.update({o: np.asarray(r) for o, r in zip(outs, res, strict=True)})
-    values = {k: v for k, v in values.items() if v.size <= _SMALL}
-    folded = {id(n) for n in chosen if all((not o) or o in values for o in n.output)}
-    if not folded:
-        return False
-    keep = [n for n in g.node if id(n) not in folded]
-    graph_outputs = {o.name for o in g.output}
-    new_inits = [numpy_helper.from_array(v, k) for k, v in values.items() if k not in graph_outputs]
-    del g.node[:]
-    g.node.extend(keep)
-    g.initializer.extend(new_inits)
-    return True
-
-
 def _strip_common_scope(nodes: tuple[NodeCount, ...]) -> tuple[NodeCount, ...]:
     """Drop a module-path level that every scoped node shares (an export wrapper such as ``model``)."""
     from dataclasses import replace
@@ -473,18 +388,14 @@ def count_model(model: onnx.ModelProto | str | os.PathLike,
         _override_inputs(m, input_shapes, src)
     graph_issues: list[str] = []
     try:
-        m = _infer(m)
-        for _ in range(_MAX_FOLD_ROUNDS):
-            if not _fold_shape_math(m):
-                break
-            m = _infer(m)
+        m = infer_with_folding(m)
     except Exception as exc:  # inconsistent graph: count with whatever shapes the file carries
         graph_issues.append(f"{src}: shape inference failed ({str(exc).splitlines()[0][:200]}); "
                             "counting with the shapes stored in the file")
     table, weights = _tensor_table(m.graph)
     init_names = {i.name for i in m.graph.initializer}
     inputs = {i.name: table[i.name].dims for i in m.graph.input if i.name not in init_names}
-    for name, dims in inputs.items():
+    for name in inputs:
         if not table[name].known:
             graph_issues.append(f"{src}: graph input '{name}' has dynamic shape {table[name].describe()}; "
                                 "pass input_shapes (CLI: --input-shape NAME=DxDxD) to fix it")

@@ -40,6 +40,10 @@ def measured_table(mp: MeasuredProfile) -> str:
     head = (f"{MEASURED_LABEL}: {mp.host.get('cpu')} ({mp.host.get('cores')} cores, load {mp.host.get('loadavg_1m')}), "
             f"model {mp.model}, "
             f"{mp.frames} frames after {mp.warmup} warm-up, wall {mp.wall_s:.1f} s, peak RSS {mp.peak_rss_mb:.0f} MiB")
+    load, cores = mp.host.get("loadavg_1m"), mp.host.get("cores") or 1
+    if load is not None and load > cores:
+        head += (f"\nwarning: load average {load:g} on {cores} cores: other processes compete for the CPU and "
+                 "inflate these times (and the simulated CPU stages derived from them)")
     return head + "\n" + _table(["stage", "median ms", "p95 ms", "max ms"], rows)
 
 
@@ -100,7 +104,7 @@ def sim_config_json(sim: PipelineSim, gc: GraphCount) -> dict[str, Any]:
         "fisheye_size": list(sim.fisheye_size), "bev_size": list(sim.bev_size),
         "stages": {s.name: {"ms": s.ms, "model": s.model} for s in sim.stages},
         "detection_ms": sim.detection_ms, "total_ms": sim.total_ms,
-        "inference_ms_by_unit": sim.inference_ms_by_unit,
+        "inference_ms_by_unit": sim.inference_ms_by_unit, "inference_ms_eff_x2": sim.inference_ms_eff_x2,
         "blocks": {k: {"ms": v * 1e3, "gmac": cnt.get(k, {}).get("macs", 0) / 1e9,
                        "mb": cnt.get(k, {}).get("bytes", 0) / 1e6} for k, v in sim.graph.by("block").items()},
         "op_types": {k: {"ms": v * 1e3} for k, v in sim.graph.by("op_type").items()},
@@ -139,3 +143,46 @@ def dumps(doc: Mapping[str, Any]) -> str:
             return [clean(v) for v in o]
         return o
     return json.dumps(clean(doc), indent=2, ensure_ascii=False) + "\n"
+
+
+def sim_markdown(sims: Mapping[str, PipelineSim], platform: Platform) -> str:
+    """The side-by-side table as Markdown (for notes and docs)."""
+    names = list(sims)
+    any_sim = next(iter(sims.values()))
+    rows = [f"**{SIM_LABEL}** — {platform.name}, network on {any_sim.graph.unit.label}", "",
+            "| | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names),
+            "| GMAC / frame | " + " | ".join(f"{sims[n].macs / 1e9:.2f}" for n in names) + " |",
+            "| fisheye in (WxH) / BEV in (HxW) | " + " | ".join(
+                f"{'x'.join(map(str, sims[n].fisheye_size))} / {'x'.join(map(str, sims[n].bev_size))}" for n in names) + " |"]
+    for st in STAGES:
+        rows.append(f"| {st} ms | " + " | ".join(
+            _f(next((s.ms for s in sims[n].stages if s.name == st), None)) for n in names) + " |")
+    rows.append("| **detection ms** (paper 27.3) | " + " | ".join(f"**{_f(sims[n].detection_ms)}**" for n in names) + " |")
+    rows.append("| **total ms** (paper < 45) | " + " | ".join(f"**{_f(sims[n].total_ms)}**" for n in names) + " |")
+    for unit in any_sim.inference_ms_by_unit:
+        rows.append(f"| inference on {unit} ms | " + " | ".join(_f(sims[n].inference_ms_by_unit[unit]) for n in names) + " |")
+    rows.append(f"| fits {platform['realtime_budget_ms']:g} ms | " + " | ".join(
+        "yes" if sims[n].total_ms <= platform["realtime_budget_ms"] else "**no**" for n in names) + " |")
+    return "\n".join(rows)
+
+
+def measured_markdown(mp: MeasuredProfile) -> str:
+    rows = [f"**{MEASURED_LABEL}** — {mp.host.get('cpu')} ({mp.host.get('cores')} cores, 1-min load "
+            f"{mp.host.get('loadavg_1m')}), {mp.model}, {mp.frames} frames after {mp.warmup} warm-up, "
+            f"peak RSS {mp.peak_rss_mb:.0f} MiB", "",
+            "| stage | median ms | p95 ms | max ms |", "|---|---:|---:|---:|"]
+    rows += [f"| {k} | {_f(s.median_ms)} | {_f(s.p95_ms)} | {_f(s.max_ms)} |" for k, s in mp.stages.items()]
+    return "\n".join(rows)
+
+
+def profile_markdown(measured: MeasuredProfile | None, sims: Mapping[str, PipelineSim] | None,
+                     platform: Platform | None) -> str:
+    """Measured table, simulated side-by-side table and every configuration's notes, as Markdown."""
+    parts = []
+    if measured is not None:
+        parts.append(measured_markdown(measured))
+    if sims and platform is not None:
+        parts.append(sim_markdown(sims, platform))
+        for sim in sims.values():
+            parts.append(f"*{sim.config}*:\n" + "\n".join(f"- {n}" for n in sim.notes))
+    return "\n\n".join(parts) + "\n"

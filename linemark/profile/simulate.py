@@ -53,6 +53,7 @@ class PipelineSim:
     stages: tuple[StageSim, ...]
     graph: GraphTime
     inference_ms_by_unit: dict[str, float]
+    inference_ms_eff_x2: float = float("nan")  # sensitivity: the unit's dense efficiency doubled
     notes: tuple[str, ...] = field(default=())
 
     def stage_ms(self, name: str) -> float:
@@ -113,9 +114,12 @@ def simulate_pipeline(gc: GraphCount, platform: Platform, unit: str, *, config: 
         else:
             stages.append(StageSim(name, host * slow, f"CPU: host median {host:.2f} ms x {slow:g} (Kryo 2.15 GHz)"))
     by_unit = {k: simulate_graph(gc, v, block_depth).total_s * 1e3 for k, v in units.items()}
+    eff_key = "hvx_dense_efficiency" if unit.startswith("dsp") else "gpu_dense_efficiency"
+    doubled = platform.with_overrides({eff_key: min(1.0, 2 * platform[eff_key])}, "sensitivity")
+    eff_x2_ms = simulate_graph(gc, compute_units(doubled)[unit], block_depth).total_s * 1e3
     sim = PipelineSim(config=config, unit=unit, macs=gc.total_macs, weight_bytes=gc.total_weight_bytes,
                       fisheye_size=(fw, fh), bev_size=(bh, bw), stages=tuple(stages),
-                      graph=graph, inference_ms_by_unit=by_unit)
+                      graph=graph, inference_ms_by_unit=by_unit, inference_ms_eff_x2=eff_x2_ms)
     return PipelineSim(**{**sim.__dict__, "notes": tuple(explain(sim, platform))})
 
 
@@ -127,30 +131,37 @@ def explain(sim: PipelineSim, p: Platform) -> list[str]:
     notes = [f"{sim.config}: {gmac:.1f} GMAC/frame; simulated detection {det:.1f} ms (paper {paper_det:g} ms), "
              f"total {tot:.1f} ms (paper < {paper_tot:g} ms, budget {budget:g} ms) on {sim.graph.unit.label}."]
     tops = p["paper_platform_tops"] * 1e12
-    ideal_ms = 2 * sim.macs / tops * 1e3
-    if det > 2 * paper_det:
-        notes.append(f"Even at the paper's own {p['paper_platform_tops']:g} TOPS with 100% utilisation, "
-                     f"{gmac:.0f} GMAC (= {2 * gmac:.0f} G ops) take {ideal_ms:.0f} ms, "
-                     f"{ideal_ms / paper_det:.0f}x the paper's {paper_det:g} ms: the paper cannot have run this "
-                     "configuration; it must have used smaller inputs, narrower layers or int8.")
-        other = det - sim.stage_ms("inference")
-        room = paper_det - other
-        inf = sim.stage_ms("inference")
-        if room > 0 and inf > 0:
-            r = room / inf  # MACs (hence roofline time, approx.) scale with pixels and with width^2
-            s = math.sqrt(r)
-            fw, fh = sim.fisheye_size
-            bh, bw = sim.bev_size
-            notes.append(f"To fit {paper_det:g} ms on {sim.graph.unit.label} the network needs ~{r:.3f}x the work: "
-                         f"inputs scaled by {s:.2f} per side (fisheye ~{int(fw * s)}x{int(fh * s)}, "
-                         f"BEV ~{int(bh * s)}x{int(bw * s)}) or all layer widths x{s:.2f} (approximation: "
-                         "MACs scale with pixels and with width squared; fixed overheads ignored).")
-        fit_gmac = room * 1e-3 * tops / 2 / 1e9 if room > 0 else 0.0
-        if fit_gmac > 0:
+    inf = sim.stage_ms("inference")
+    cpu = sum(sim.stage_ms(s) for s in ("postprocess", "fitting", "backend"))
+    # what the network may take: the paper's detection time minus our other detection stages, or all of
+    # it when those alone already exceed it
+    room = paper_det - (det - inf)
+    if room <= 0:
+        room = paper_det
+        notes.append(f"The CPU stages alone (postprocess + fitting + backend = {cpu:.1f} ms, host medians x "
+                     f"{p['host_to_kryo_slowdown']:g}) exceed the paper's {paper_det:g} ms; below, the network "
+                     f"is given all {paper_det:g} ms.")
+    if inf > 2 * room:
+        ideal_ms = 2 * sim.macs / tops * 1e3
+        if ideal_ms > paper_det:
+            notes.append(f"Even at the paper's own {p['paper_platform_tops']:g} TOPS with 100% utilisation, "
+                         f"{gmac:.0f} GMAC (= {2 * gmac:.0f} G ops) take {ideal_ms:.0f} ms, "
+                         f"{ideal_ms / paper_det:.0f}x the paper's {paper_det:g} ms: the paper cannot have run "
+                         "this configuration; it must have used smaller inputs, narrower layers or int8.")
+        r = room / inf  # MACs (hence roofline time, approx.) scale with pixels and with width^2
+        sc = math.sqrt(r)
+        fw, fh = sim.fisheye_size
+        bh, bw = sim.bev_size
+        notes.append(f"To fit {room:.1f} ms on {sim.graph.unit.label} the network needs ~{r:.3f}x the work: "
+                     f"inputs scaled by {sc:.2f} per side (fisheye ~{int(fw * sc)}x{int(fh * sc)}, "
+                     f"BEV ~{int(bh * sc)}x{int(bw * sc)}) or all layer widths x{sc:.2f} (approximation: "
+                     "MACs scale with pixels and with width squared; fixed overheads ignored).")
+        fit_gmac = room * 1e-3 * tops / 2 / 1e9
+        if fit_gmac < gmac:
             s_ideal = math.sqrt(fit_gmac / gmac)
-            notes.append(f"Even at 100% of {p['paper_platform_tops']:g} TOPS the detection budget allows "
-                         f"~{fit_gmac:.0f} GMAC ({100 * fit_gmac / gmac:.1f}% of this config): inputs x{s_ideal:.2f} "
-                         f"per side or widths x{s_ideal:.2f}.")
+            notes.append(f"Even at 100% of {p['paper_platform_tops']:g} TOPS, {room:.1f} ms allow "
+                         f"~{fit_gmac:.0f} GMAC ({100 * fit_gmac / gmac:.1f}% of this config): inputs "
+                         f"x{s_ideal:.2f} per side or widths x{s_ideal:.2f}.")
         dsp = sim.inference_ms_by_unit.get("dsp-int8")
         if dsp is not None:
             notes.append(f"int8 on the Hexagon DSP (simulated {dsp:.0f} ms inference) "
@@ -158,10 +169,18 @@ def explain(sim: PipelineSim, p: Platform) -> list[str]:
         best = min(sim.inference_ms_by_unit, key=sim.inference_ms_by_unit.get)
         notes.append("Simulated inference per unit: " + ", ".join(
             f"{k} {v:.0f} ms" for k, v in sim.inference_ms_by_unit.items()) + f" (fastest: {best}).")
-    elif tot <= budget:
+    elif 0 < inf <= room:
+        notes.append(f"The network ({inf:.1f} ms) fits the {room:.1f} ms the paper's detection time leaves it.")
+    elif inf > room:
+        notes.append(f"The network ({inf:.1f} ms) is {inf / room:.1f}x the {room:.1f} ms the paper's detection time "
+                     f"leaves it; inputs x{math.sqrt(room / inf):.2f} per side would fit.")
+    if tot <= budget:
         notes.append(f"Fits the {budget:g} ms budget with {budget - tot:.1f} ms to spare.")
     else:
         notes.append(f"Over the {budget:g} ms budget by {tot - budget:.1f} ms.")
+    if inf > 0 and math.isfinite(sim.inference_ms_eff_x2):
+        notes.append(f"Sensitivity: with the dense-kernel efficiency doubled, inference is "
+                     f"{sim.inference_ms_eff_x2:.1f} ms instead of {inf:.1f} ms.")
     st = sim.stage_ms("stitch")
     if st < 0.25 * (paper_tot - paper_det):
         notes.append(f"Stitching as a memory-bound LUT remap costs {st:.1f} ms here, far less than the "

@@ -57,6 +57,9 @@ def test_rig_show(synth, capsys):
     ("bad_rig", "field 'T_ego_cam' contains NaN or inf"),
     ("no_rig", "file not found"),
     ("source_bev", "field 'source.bev' is missing"),
+    ("rig_missing_camera", "missing camera(s) left"),
+    ("rig_bad_shape", "field 'T_ego_cam' must be 4x4"),
+    ("rig_bad_K", "field 'model.fx'"),
 ])
 def test_stitch_bad_input(synth, capsys, tmp_path, case, msg):
     d, imgs = synth
@@ -76,6 +79,16 @@ def test_stitch_bad_input(synth, capsys, tmp_path, case, msg):
     elif case == "bad_rig":
         j = json.loads(rig.read_text())
         j["cameras"]["right"]["T_ego_cam"][0][3] = float("nan")
+        rig = tmp_path / "bad_rig.json"
+        rig.write_text(json.dumps(j))
+    elif case.startswith("rig_"):
+        j = json.loads(rig.read_text())
+        if case == "rig_missing_camera":
+            del j["cameras"]["left"]
+        elif case == "rig_bad_shape":
+            j["cameras"]["rear"]["T_ego_cam"] = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+        else:
+            del j["cameras"]["front"]["model"]["fx"]
         rig = tmp_path / "bad_rig.json"
         rig.write_text(json.dumps(j))
     elif case == "no_rig":

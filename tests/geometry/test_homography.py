@@ -5,6 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from linemark.errors import CalibrationError
 from linemark.geometry.homography import (
@@ -147,3 +149,16 @@ def test_refine_fisheye_recovers_camera():
     np.testing.assert_allclose([model.fx, model.fy, model.cx, model.cy],
                                [true_model.fx, true_model.fy, true_model.cx, true_model.cy], atol=1e-3)
     np.testing.assert_allclose(T, T_true, atol=1e-5)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-0.3, 0.3), min_size=8, max_size=8), st.integers(4, 30))
+def test_random_homographies_recovered(perturb, n):
+    """Any well-conditioned homography is recovered from n >= 4 exact pairs."""
+    H = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]) + np.r_[perturb, 0.0].reshape(3, 3) * [[1, 1, 100], [1, 1, 100],
+                                                                                           [1e-3, 1e-3, 0]]
+    g = np.random.default_rng(n).uniform(-5, 5, (n, 2))
+    p = apply_homography(H, g)
+    assume(np.all(np.isfinite(p)) and np.abs(g @ H[2, :2] + 1).min() > 0.2)
+    est = solve_homography(g, p)
+    np.testing.assert_allclose(apply_homography(est, g), p, atol=1e-6 * (1 + np.abs(p).max()))

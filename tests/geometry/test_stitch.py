@@ -182,3 +182,19 @@ def test_bad_config():
 
     with pytest.raises(ConfigError, match="band_m"):
         StitchConfig(band_m=0.0)
+
+
+def test_workers_and_nearest(stitcher, frames):
+    two = Stitcher(RIG, BevSpec(), StitchConfig(workers=2))
+    np.testing.assert_array_equal(two.stitch(frames), stitcher.stitch(frames))
+    near = Stitcher(RIG, BevSpec(), StitchConfig(interpolation="nearest")).stitch(frames).astype(int)
+    assert np.abs(near - stitcher.stitch(frames).astype(int)).mean() < 3.0
+
+
+def test_maps_for_feature_resolution(stitcher):
+    """Maps for a feature map of a quarter the image size sample what the scaled camera sees."""
+    mx, my = stitcher.maps_for("front", source_size=(160, 120))
+    small = RIG.scaled((160, 120))["front"]
+    valid = stitcher.valid_masks[0]
+    expect = ground_to_pixel(small, stitcher.spec.pixel_grid_ego()[valid])
+    np.testing.assert_allclose(np.stack([mx[valid], my[valid]], 1), expect, atol=1e-3)

@@ -6,8 +6,8 @@ import argparse
 import json
 
 import pytest
-
 from _graphs import tiny_net
+
 from linemark.commands import profile as cmd
 from linemark.errors import LineMarkError
 from linemark.profile import SIM_LABEL
@@ -23,8 +23,10 @@ def run_cli(argv):
 def test_sim_only_table_and_json(tmp_path, capsys):
     model = tmp_path / "tiny.onnx"
     tiny_net(model)
-    out = tmp_path / "p.json"
-    assert run_cli(["--no-measure", "--sim", "820a", "--configs", str(model), "--json", str(out), "--quiet"]) == 0
+    out, md = tmp_path / "p.json", tmp_path / "p.md"
+    assert run_cli(["--no-measure", "--sim", "820a", "--configs", str(model), "--json", str(out), "--quiet",
+                    "--markdown", str(md)]) == 0
+    assert "**detection ms** (paper 27.3)" in md.read_text() and SIM_LABEL in md.read_text()
     text = capsys.readouterr().out
     assert SIM_LABEL in text and "detection ms" in text and "sv_encoder" in text
     doc = json.loads(out.read_text())
@@ -77,3 +79,20 @@ def test_bad_option_values():
         run_cli(["--no-measure", "--sim", "820a", "--set", "dram_efficiency"])
     with pytest.raises(LineMarkError, match="nothing to do"):
         run_cli(["--no-measure"])
+
+
+def test_config_without_torch_is_skipped_with_a_warning(tmp_path, capsys, monkeypatch):
+    from linemark.profile import graphs
+
+    def no_torch(name, progress=True):
+        raise graphs.ExportUnavailable(f"config '{name}': exporting it for counting needs torch")
+
+    model = tmp_path / "tiny.onnx"
+    tiny_net(model)
+    real = graphs.resolve_graph
+    monkeypatch.setattr(graphs, "resolve_graph",
+                        lambda n, progress=True: no_torch(n) if n == "paper" else real(n, progress))
+    assert run_cli(["--no-measure", "--sim", "820a", "--configs", f"paper,{model}", "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert "config 'paper': exporting it for counting needs torch; skipped" in cap.err
+    assert "tiny" in cap.out

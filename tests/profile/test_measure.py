@@ -62,3 +62,14 @@ def test_measure_run_skips_warmup():
     assert mp.frames == 4 and mp.stages["inference"].max_ms == 4.0
     assert mp.median_ms("inference") == 2.5 and mp.median_ms("nope") is None
     assert mp.peak_rss_mb == pytest.approx(peak_rss_mb(), rel=0.5) and mp.peak_rss_mb > 10
+
+
+def test_measured_table_warns_under_load():
+    from linemark.profile.measure import MeasuredProfile
+    from linemark.profile.report import measured_table
+
+    st = summarize([{"fitting": 1.0}])
+    busy = MeasuredProfile(st, 1, 1, 100.0, 1.0, "m", host={"cpu": "x", "cores": 2, "loadavg_1m": 9.5})
+    quiet = MeasuredProfile(st, 1, 1, 100.0, 1.0, "m", host={"cpu": "x", "cores": 2, "loadavg_1m": 0.5})
+    assert "warning: load average 9.5 on 2 cores" in measured_table(busy)
+    assert "warning" not in measured_table(quiet) and "fitting" in measured_table(quiet)

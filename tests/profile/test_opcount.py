@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import onnx
 import pytest
 from onnx import TensorProto, helper, numpy_helper
 
@@ -179,3 +178,14 @@ def test_exporter_shape_math_is_folded():
     assert gc.issues == []
     conv = next(n for n in gc.nodes if n.name == "conv")
     assert conv.macs == 2 * 5 * 6 * 3  # padded to 5x6
+
+
+def test_dynamo_namespace_metadata_gives_scope():
+    node = helper.make_node("Relu", ["x"], ["y"], name="node_relu")
+    entry = node.metadata_props.add()
+    entry.key = "namespace"
+    entry.value = ": pkg.Net/sv_encoder: pkg.DLA/sv_encoder.level2: pkg.Tree/relu: aten.relu.default"
+    other = helper.make_node("Relu", ["y"], ["z"], name="/bev_encoder/Relu")
+    gc = count_model(_model([node, other], [_vi("x", [1, 4])], [_vi("z", None)]))
+    assert gc.nodes[0].scope == ("sv_encoder", "level2")
+    assert gc.nodes[0].block(2) == "sv_encoder/level2" and gc.nodes[1].block() == "bev_encoder"

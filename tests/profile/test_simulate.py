@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-
 from _graphs import tiny_macs, tiny_net
+
 from linemark.profile.opcount import GraphCount, NodeCount, count_model
 from linemark.profile.platforms import get_platform
 from linemark.profile.simulate import simulate_pipeline
@@ -64,3 +64,23 @@ def test_efficiency_is_a_parameter_not_a_fit():
                              fisheye_size=(48, 32), bev_size=(24, 20))
     slow = _sim(gc, unit="gpu-fp32")
     assert fast.stage_ms("inference") < slow.stage_ms("inference")
+
+
+def test_sensitivity_to_efficiency_is_reported():
+    s = _sim(_huge(600 * 10**9), unit="gpu-fp32")
+    # compute bound: doubling the efficiency halves the compute part
+    assert s.inference_ms_eff_x2 == pytest.approx(s.stage_ms("inference") / 2, rel=0.01)
+    assert any(n.startswith("Sensitivity") for n in s.notes)
+
+
+def test_cpu_stages_over_the_detection_time_are_called_out():
+    s = _sim(_huge(600 * 10**9), cpu={"fitting": 20.0})  # 60 ms on Kryo
+    text = "\n".join(s.notes)
+    assert "The CPU stages alone" in text and "network is given all 27.3 ms" in text
+    assert "To fit 27.3 ms" in text
+
+
+def test_network_slightly_over_its_share_is_not_called_a_fit():
+    s = _sim(_huge(int(2.5 * 10**9)), unit="gpu-fp16")  # ~34 ms inference > 27.3 - other stages
+    text = "\n".join(s.notes)
+    assert "fits the" not in text and "per side would fit" in text

@@ -39,7 +39,7 @@ def test_values_in_task_order(kind):
     assert [o.name for o in rep.outcomes] == [t.name for t in TASKS]
 
 
-@pytest.mark.parametrize("mode", ["raise", "kill", "exit"])
+@pytest.mark.parametrize("mode", ["raise", "kill"])
 def test_shard_failing_once_is_retried(kind, mode, tmp_path):
     fn = FailFirst(math.factorial, target="3", marker_dir=str(tmp_path), mode=mode, times=1)
     with _executor(kind, max_retries=2) as ex:
@@ -74,6 +74,16 @@ def test_user_error_is_not_retried(kind):
     bad = rep.outcomes[1]
     assert not bad.ok and bad.attempts == 1
     assert bad.error.startswith("ConfigError: --shard-frames must be >= 1")
+
+
+def test_worker_exit_is_retried_locally(tmp_path):
+    fn = FailFirst(math.factorial, target="5", marker_dir=str(tmp_path), mode="exit", times=2)
+    seen = []
+    with LocalExecutor(workers=2, max_retries=2) as ex:
+        rep = ex.map(fn, TASKS, progress=False, on_result=lambda i, o: seen.append((i, o.value)))
+    assert rep.ok and rep.outcomes[5].attempts == 3
+    assert sorted(seen) == list(enumerate(EXPECTED))   # values went to the callback ...
+    assert all(o.value is None for o in rep.outcomes)  # ... and are not kept twice
 
 
 def test_bug_keeps_traceback_out_of_the_one_line_error(tmp_path):

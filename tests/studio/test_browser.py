@@ -144,7 +144,8 @@ def test_filtering_toggle_changes_shown_lines(app, browser):
     after = s.result().filtered_lines
     time.sleep(0.8)
     shot(page, "09_filter_off")
-    assert np.isfinite(before.sigma).any() and not np.isfinite(after.sigma).any()
+    # filtering on publishes the backend's tracks; off publishes the raw fits (no track ids)
+    assert (before.track_id >= 0).any() and (after.track_id < 0).all()
     page.get_by_label("Filtering (Kalman backend)").first.click()
     wait_until(lambda: app.worker.params("A").filtering, 10, "filtering back on")
     page.close()

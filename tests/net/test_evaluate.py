@@ -1,0 +1,37 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from linemark.net.evaluate import evaluate_caches
+from linemark.net.runtime import LineMarkRuntime
+
+
+@pytest.fixture(scope="module")
+def nano_rt(tmp_path_factory):
+    torch = pytest.importorskip("torch")
+    from linemark.net.export import export_onnx
+    from linemark.net.model import build_model
+    from linemark.net.registry import get_config
+    torch.manual_seed(0)
+    p = tmp_path_factory.mktemp("m") / "nano.onnx"
+    export_onnx(build_model(get_config("nano")), p, check=False)
+    return LineMarkRuntime.load(p)
+
+
+def test_evaluate_caches_reports_every_metric(nano_rt, fake_cache):
+    r = evaluate_caches(nano_rt, [fake_cache], progress=False)
+    for k in ("iou_background", "iou_parking", "iou_lane", "iou_median", "ap70", "ar70"):
+        assert k in r and (np.isnan(r[k]) or 0.0 <= r[k] <= 1.0)
+    assert r["frames"] == len(fake_cache) and r["gt_vehicles"] == 4 * len(fake_cache)
+
+
+@pytest.mark.realdata
+def test_real_sets_stitch_and_infer(nano_rt, realdata, tmp_path):
+    from linemark.net.real_frames import infer_real_set, overlay
+    folder = sorted(p for p in realdata.iterdir() if p.is_dir())[0]
+    images, bev, out = infer_real_set(nano_rt, folder)
+    assert bev.shape == (*nano_rt.bev_shape, 3) and out.masks.labels.shape == nano_rt.bev_shape
+    assert bev.mean() > 5  # the stitch saw something
+    panel = overlay(images, bev, out)
+    assert panel.ndim == 3 and panel.shape[2] == 3

@@ -1,0 +1,93 @@
+"""The studio's Rerun recording holds both runs' sigma and dC0/dC1 curves (read back); exports and
+imports of labels round-trip; bad input is reported without losing files. No browser."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from linemark_studio import labels as L
+from linemark_studio.app import StudioApp
+from linemark_studio.exports import export_all, import_all
+from linemark_studio.rerun_viewer import read_curves, write_recording
+from linemark_studio.source import SequenceSource, SourceError, check_sequence_path
+
+
+@pytest.fixture(scope="module")
+def app(tiny_sequence, tmp_path_factory):
+    a = StudioApp(SequenceSource.open(tiny_sequence), annotations_root=tmp_path_factory.mktemp("labels"),
+                  roots=[tiny_sequence], port=0)
+    yield a
+    a.stop()
+
+
+def test_recording_holds_sigma_and_dc_curves_of_both_runs(app, tmp_path):
+    n = len(app.source)
+    for run in ("A", "B"):
+        app.worker.want("test", n - 1)
+        assert app.worker.wait_for(run, n - 1, timeout=120) is not None
+    path = write_recording(app, tmp_path / "session.rrd")
+    curves = read_curves(path)
+    for run in ("A", "B"):
+        for key in ("sigma", "dC0", "dC1"):
+            assert f"/curves/{key}/{run}" in curves, sorted(curves)
+    ma = app.metrics("A")
+    sig = curves["/curves/sigma/A"]
+    assert len(sig) >= n - 2  # the first frame has no filtered sigma yet (tracks confirm on frame 2)
+    for i, v in sig.items():
+        assert v == pytest.approx(ma["sigma"][i])
+    d0 = curves["/curves/dC0/A"]
+    assert all(np.isfinite(v) and v >= 0 for v in d0.values())
+    # filtering off (run B) has no sigma at all: its curve exists only where the backend ran
+    assert all(not np.isfinite(x) for x in app.metrics("B")["sigma"]) or "/curves/sigma/B" in curves
+
+
+def test_export_import_roundtrip(app, tmp_path):
+    store = app.store
+    store.apply(1, lambda x: L.add_line(x, 2, [(100, 50), (110, 500)], 0.15, {"style": "dashed"})[0])
+    store.apply(1, lambda x: L.add_box(x, "left", (10, 20, 60, 90))[0])
+    store.apply(3, lambda x: L.add_stroke(L.set_review(x, "rejected", "blurry", store.schema), 3, 4, [(50, 50), (60, 60)]))
+    before = {f: store.get(f) for f in (1, 3)}
+    masks = {f: store.mask(f) for f in (1, 3)}
+    out = tmp_path / "exp"
+    export_all(store, app.source, out)
+    coco = json.loads((out / "vehicles_coco.json").read_text())
+    assert coco["annotations"][0]["bbox"] == [10, 20, 50, 70] and coco["categories"][0]["name"] == "vehicle"
+    import cv2
+    assert np.array_equal(cv2.imread(str(out / "masks" / "000001.png"), cv2.IMREAD_UNCHANGED), masks[1])
+    # wipe and import back
+    for f in (1, 3):
+        store.apply(f, lambda x: L.FrameLabels(frame=x.frame, revision=x.revision, next_id=x.next_id))
+    assert store.get(1).is_empty
+    import_all(store, app.source, out)
+    for f in (1, 3):
+        got = store.get(f)
+        assert got.lines == before[f].lines and got.boxes == before[f].boxes and got.strokes == before[f].strokes
+        assert (got.review, got.note) == (before[f].review, before[f].note)
+        assert np.array_equal(store.mask(f), masks[f])
+
+
+def test_sequence_path_policy(tiny_sequence, tmp_path):
+    root = tiny_sequence.parent
+    assert check_sequence_path(str(tiny_sequence), [root]) == tiny_sequence.resolve()
+    assert check_sequence_path("tiny", [root]) == tiny_sequence.resolve()
+    with pytest.raises(SourceError, match="must not contain '..'"):
+        check_sequence_path(f"{root}/../x", [root])
+    with pytest.raises(SourceError, match="outside the allowed sequence roots"):
+        check_sequence_path(str(tmp_path), [root])
+    with pytest.raises(SourceError, match="opening from the UI is off"):
+        check_sequence_path(str(tiny_sequence), [])
+
+
+def test_corrupt_frame_is_reported_and_app_keeps_working(tiny_sequence, tmp_path):
+    import shutil
+    seq = tmp_path / "broken"
+    shutil.copytree(tiny_sequence, seq)
+    img = seq / "images" / "front" / "000004.png"
+    img.write_bytes(img.read_bytes()[:200])  # truncated file
+    src = SequenceSource.open(seq)
+    fd = src.frame(4)
+    assert fd.error and "frame 4" in fd.error and "front" in fd.error
+    assert fd.bev.shape == src.bev_spec.shape + (3,) and fd.gt is not None  # views still draw (black + GT)
+    assert src.frame(5).error is None
