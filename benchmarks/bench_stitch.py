@@ -103,6 +103,11 @@ def main() -> None:
         "LineMark, nearest, 2 workers": Stitcher(rig, BevSpec(), StitchConfig(workers=2, interpolation="nearest")),
     }
     load0 = os.getloadavg()
+    # machine-speed probe: one plain 600x480 bilinear remap of a 3-channel frame (float maps), so
+    # that numbers from a busy shared machine can be put in proportion
+    v, u = np.mgrid[0:600, 0:480].astype(np.float32)
+    probe_map = np.dstack([u * 1.3 + 100, v * 1.2 + 100])
+    probe = per_frame_ms(lambda: cv2.remap(images[0], probe_map, None, cv2.INTER_LINEAR), args.frames)
     res = {k: per_frame_ms(lambda s=s: s.stitch(images, out=out), args.frames) for k, s in variants.items()}
     slow = per_frame_ms(lambda: baseline.stitch(images), max(40, args.frames // 4))
     for k, s in variants.items():  # again after the baseline, keep the better: same conditions for all
@@ -112,6 +117,7 @@ def main() -> None:
     print(f"4 x 1280x960 -> 600x480 BEV, cv2 threads {cv2.getNumThreads()}, {os.cpu_count()} CPUs, "
           f"1-min load average {load0[0]:.2f} before, {load[0]:.2f} after")
     print(f"LUT build (once):          {build_s * 1e3:8.1f} ms")
+    print(f"speed probe (one 600x480 RGB cv2.remap): {probe[0]:.2f} ms median, {probe[1]:.2f} ms best")
     print(f"{'ms per frame':32s} {'wall med':>8s} {'wall best':>9s} {'CPU':>7s}   speed-up vs two-stage "
           "(wall median, wall best, CPU)")
     print(f"{'two-stage undistort+warp+blend':32s} {slow[0]:8.2f} {slow[1]:9.2f} {slow[2]:7.2f}")

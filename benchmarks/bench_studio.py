@@ -80,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         s.frames_shown.clear()
         computed_before = app.worker.frames_done
         busy_before = app.worker.busy_s
+        cpu_before = app.worker.busy_cpu_s
+        draw_cpu_before = len(s.step_cpu_ms)
         t0 = time.perf_counter()
         s.post("play", True)
         wait_until(lambda: s.state.playing, 10, "playback started")
@@ -91,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
             "frames_shown": len(set(shown)), "wall_s": wall, "fps": (len(set(shown)) - 1) / wall if wall else 0.0,
             "frames_computed_meanwhile": fr,
             "pipeline_ms_per_frame": 1e3 * (app.worker.busy_s - busy_before) / max(fr, 1),
+            "pipeline_cpu_ms_per_frame": 1e3 * (app.worker.busy_cpu_s - cpu_before) / max(fr, 1),
+            "draw_cpu_ms_per_frame": float(np.median(s.step_cpu_ms[draw_cpu_before:] or [0.0])),
             "requested_fps": 30,
         }
         s.post("play", False)
@@ -106,6 +110,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  of which CPU time of the session thread: median {c['median_ms']:.1f} ms, p95 {c['p95_ms']:.1f} ms")
     print(f"live playback with the pipeline running: {pl['fps']:.1f} frames/s over {pl['frames_shown']} frames "
           f"({pl['wall_s']:.1f} s; pipeline {pl['pipeline_ms_per_frame']:.1f} ms/frame)  [target >= 10 frames/s]")
+    cpu = pl["pipeline_cpu_ms_per_frame"] + pl["draw_cpu_ms_per_frame"]
+    print(f"  CPU per played frame: pipeline {pl['pipeline_cpu_ms_per_frame']:.1f} ms + drawing "
+          f"{pl['draw_cpu_ms_per_frame']:.1f} ms = {cpu:.1f} ms (capacity {1e3 / max(cpu, 1e-3):.0f} frames/s "
+          f"on an otherwise idle core); load average {__import__('os').getloadavg()[0]:.1f}")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     ok = st["p95_ms"] <= 100.0 and pl["fps"] >= 10.0

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import viser
 
-from annotations import LabelSchema, load_schema
+from annotations import LabelSchema, SchemaError, load_schema
 from linemark.errors import LineMarkError
 from linemark_studio.labels_store import LabelStore
 from linemark_studio.metrics import run_metrics
@@ -41,7 +41,8 @@ class StudioApp:
     def __init__(self, source: SequenceSource, *, annotations_root: str | Path, roots: list[Path] | None = None,
                  schema: LabelSchema | None = None, host: str = "127.0.0.1", port: int = 8080,
                  runs: dict[str, StudioParams] | None = None, worker_enabled: bool = True,
-                 rerun_dir: str | Path | None = None, make_runner_fn=make_runner):
+                 rerun_dir: str | Path | None = None, make_runner_fn=make_runner,
+                 profile_json: str | Path | None = None):
         self.schema = schema or load_schema()
         self.roots = [Path(r) for r in (roots or [])]
         self.annotations_root = Path(annotations_root)
@@ -58,6 +59,10 @@ class StudioApp:
         self.rerun_path: Path | None = None
         self._rerun = None
         self._lock = threading.RLock()
+        self.profile_path: Path | None = None
+        self.profile_doc: dict | None = None
+        if profile_json:
+            self.load_profile(profile_json)
         self._attach(source)
         self.server = viser.ViserServer(host=host, port=port, label="LineMark Studio", verbose=False)
         self.host = host
@@ -109,6 +114,7 @@ class StudioApp:
         if s is not None:
             s.close()
             self.worker.forget(s.cid)
+            self._params_panels = [p for p in self._params_panels if p.owner is not s]
 
     def _on_labels(self, frame: int, labels, origin: str) -> None:
         for s in list(self.sessions.values()):
@@ -197,7 +203,8 @@ class StudioApp:
     def open_source(self, source: SequenceSource) -> None:
         old = self.worker
         old.stop()
-        self._params_panels = [p for p in self._params_panels if False]
+        self._runs = {r: old.params(r) for r in old.run_names}
+        self._metrics_cache.clear()
         self._attach(source)
         for s in list(self.sessions.values()):
             s.post("sequence_opened")
@@ -207,10 +214,43 @@ class StudioApp:
 
         self._task(session, "Rerun", lambda: open_rerun(self))
 
+    def load_profile(self, path: str | Path) -> None:
+        """Read a profiler JSON (``linemark profile --json``); a bad file is reported, not fatal."""
+        import json
+
+        p = Path(path)
+        try:
+            doc = json.loads(p.read_text())
+            if not isinstance(doc, dict):
+                raise ValueError("not a JSON object")
+        except (OSError, ValueError) as exc:
+            self.message(f"{p}: profiler JSON unreadable ({exc}); simulated table not shown")
+            return
+        self.profile_path, self.profile_doc = p, doc
+
     def simulated_820a_markdown(self) -> str:
         from linemark_studio.profiler_panel import simulated_markdown
 
+        if self.profile_doc is not None:
+            return simulated_markdown(self.profile_doc, str(self.profile_path))
         return simulated_markdown()
+
+    def post_simulate(self, session) -> None:
+        """Run ``linemark profile --no-measure --sim 820a`` (minutes) on the task thread, then show it."""
+        def do():
+            from linemark.cli import main as cli_main
+
+            out = self.annotations_root / "_profile" / "profile_820a.json"
+            session.notify("Profile", "running the 820A simulation (this takes minutes)...")
+            rc = cli_main(["profile", "--no-measure", "--sim", "820a", "--json", str(out), "--quiet"])
+            if rc != 0:
+                raise SourceError(f"linemark profile exited with {rc}")
+            self.load_profile(out)
+            for s in list(self.sessions.values()):
+                s.post("refresh", ["gui"])
+            return f"simulated table written to {out}"
+
+        self._task(session, "Profile", do)
 
 
 # ------------------------------------------------------------------ command line
@@ -233,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--perception", choices=("auto", "net", "gt"), default="auto",
                    help="perception of the live pipeline: the shipped network, the ground-truth oracle, or "
                         "auto (network if present)")
+    p.add_argument("--profile", metavar="FILE", default=None,
+                   help="profiler JSON (linemark profile --sim 820a --json FILE) for the Profile tab's simulated table")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     return p
 
@@ -241,8 +283,14 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    schema_msg = None
     try:
         schema = load_schema(args.schema)
+    except SchemaError as exc:  # a bad custom schema must not stop the studio: say so, use the packaged one
+        schema_msg = f"{exc} — using the packaged schema instead"
+        log.error("%s", schema_msg)
+        schema = load_schema()
+    try:
         roots = [Path(r).resolve() for r in args.root]
         if args.sequences:
             first = Path(args.sequences[0]).resolve()
@@ -254,10 +302,12 @@ def main(argv: list[str] | None = None) -> int:
         source = SequenceSource.open(first)
         runs = {k: replace(v, perception=args.perception) for k, v in DEFAULT_RUNS.items()}
         app = StudioApp(source, annotations_root=args.annotations, roots=roots, schema=schema, host=args.host,
-                        port=args.port, runs=runs)
+                        port=args.port, runs=runs, profile_json=args.profile)
     except LineMarkError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if schema_msg:
+        app.message(schema_msg)
     print(f"LineMark Studio on {source.name} ({len(source)} frames): {app.url}", flush=True)
     print(f"labels: {app.store.folder}", flush=True)
     try:

@@ -10,8 +10,8 @@ from viser import uplot
 
 from linemark_studio.params_panel import make_params_panel
 
-CURVES = (("sigma", "max sigma per frame"), ("dC0", "|dC0| intercept error vs GT (px)"),
-          ("dC1", "|dC1| slope error vs GT"))
+CURVES = (("sigma", "max sigma per frame (px)"), ("dC0", "dC0 = |slope error| vs GT (px/px)"),
+          ("dC1", "dC1 = |intercept error| vs GT (BEV px)"))
 COLORS = {"A": "#1f77b4", "B": "#d62728"}
 
 
@@ -20,7 +20,7 @@ class ComparePanel:
         self.session = session
         app = session.app
         self.gui = gui
-        self.params_b = make_params_panel(gui, app, "B", "Run B parameters")
+        self.params_b = make_params_panel(gui, app, "B", "Run B parameters", owner=session)
         self.plots = {}
         self._key = None
         for key, title in CURVES:
@@ -28,7 +28,7 @@ class ComparePanel:
             self.plots[key] = gui.add_uplot(
                 (x, x, x), (uplot.Series(label="frame"), uplot.Series(label="A", stroke=COLORS["A"], width=2),
                             uplot.Series(label="B", stroke=COLORS["B"], width=2)),
-                title=title, aspect=2.0)
+                title=title, aspect=2.0, scales={"x": {"time": False}})
         self.rerun_btn = gui.add_button("Open Rerun viewer (sigma, dC0/dC1 of A and B)")
         self.rerun_info = gui.add_markdown("")
         self.rerun_btn.on_click(lambda ev: app.post_rerun(session))

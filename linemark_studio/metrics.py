@@ -29,7 +29,7 @@ def gt_line_params(points_m: np.ndarray, spec: BevSpec) -> tuple[float, float] |
 
 
 def frame_errors(filtered, gt, spec: BevSpec) -> tuple[float, float]:
-    """(mean dC0, mean dC1) of the accepted ``filtered`` lines against ``gt`` (NaN, NaN if nothing matches),
+    """(mean dC0 = |slope error|, mean dC1 = |intercept error| px) of the accepted ``filtered`` lines against ``gt`` (NaN, NaN if nothing matches),
     with the library's matching and parameter errors (``linemark.eval``) when present."""
     if gt is None or filtered is None or not len(filtered):
         return float("nan"), float("nan")
@@ -65,15 +65,16 @@ def _own_errors(filtered, gt, spec: BevSpec) -> tuple[float, float]:
             continue
         a, c = float(filtered.slope_px_per_px[k]), float(filtered.intercept_px[k])
         ga, gc = min(cands, key=lambda g: abs(g[1] - c))
-        d0.append(abs(gc - c))
-        d1.append(abs(ga - a))
+        d0.append(abs(ga - a))  # dC0: slope
+        d1.append(abs(gc - c))  # dC1: intercept
     if not d0:
         return float("nan"), float("nan")
     return float(np.mean(d0)), float(np.mean(d1))
 
 
 def run_metrics(results, gts, spec: BevSpec, n: int) -> dict[str, np.ndarray]:
-    """Arrays of length ``n`` (NaN where not computed): sigma, rejected, gt_error (= dC0), dC0, dC1."""
+    """Arrays of length ``n`` (NaN where not computed): sigma, rejected, dC0, dC1 and gt_error (= dC1,
+    the intercept error in BEV px, what the timeline's "GT error" jumps by)."""
     out = {k: np.full(n, np.nan) for k in ("sigma", "rejected", "gt_error", "dC0", "dC1")}
     for r in results:
         i = r.index
@@ -81,5 +82,5 @@ def run_metrics(results, gts, spec: BevSpec, n: int) -> dict[str, np.ndarray]:
         out["rejected"][i] = r.num_rejected
         e0, e1 = frame_errors(r.filtered_lines, gts(i), spec)
         out["dC0"][i], out["dC1"][i] = e0, e1
-        out["gt_error"][i] = e0
+        out["gt_error"][i] = e1
     return out

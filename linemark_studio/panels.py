@@ -139,7 +139,7 @@ def build_panels(session) -> Panels:
                 inspect[f"ov_{key}"] = cb
         from linemark_studio.params_panel import make_params_panel
 
-        inspect["params"] = make_params_panel(gui, app, "A", "Pipeline parameters (run A)")
+        inspect["params"] = make_params_panel(gui, app, "A", "Pipeline parameters (run A)", owner=session)
     with tabs.add_tab("Annotate"):
         ann = make_annotate_panel(gui, app.schema)
     with tabs.add_tab("Compare"):

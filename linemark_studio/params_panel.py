@@ -18,6 +18,7 @@ class ParamsPanel:
     lam: tuple
     scan: object
     score: object
+    owner: object = None
 
     def sync(self, params) -> None:
         """Show ``params`` (a StudioParams) without firing callbacks (server-side writes don't)."""
@@ -29,7 +30,7 @@ class ParamsPanel:
         self.score.value = float(params.score_threshold)
 
 
-def make_params_panel(gui, app, run: str, title: str) -> ParamsPanel:
+def make_params_panel(gui, app, run: str, title: str, owner=None) -> ParamsPanel:
     p = app.worker.params(run)
     with gui.add_folder(title):
         filtering = gui.add_checkbox("Filtering (Kalman backend)", p.filtering)
@@ -38,7 +39,7 @@ def make_params_panel(gui, app, run: str, title: str) -> ParamsPanel:
                     for i, v in enumerate(p.lambdas))
         scan = gui.add_slider("Scan interval (px)", min=1, max=16, step=1, initial_value=p.scan_interval_px)
         score = gui.add_slider("Box score threshold", min=0.05, max=0.95, step=0.05, initial_value=p.score_threshold)
-    panel = ParamsPanel(run, filtering, sigma, lam, scan, score)
+    panel = ParamsPanel(run, filtering, sigma, lam, scan, score, owner)
     filtering.on_update(lambda ev: app.post_params(run, filtering=bool(ev.target.value)))
     sigma.on_update(lambda ev: app.post_params(run, sigma_threshold=float(ev.target.value)))
     for i, h in enumerate(lam):

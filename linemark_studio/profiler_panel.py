@@ -40,10 +40,17 @@ class ProfilerPanel:
         self.measured = gui.add_markdown("")
         gui.add_markdown("**Simulated Snapdragon 820A** (SIMULATED from op counts, not measured)")
         self.simulated = gui.add_markdown(session.app.simulated_820a_markdown())
+        self.simulate = gui.add_button("Run the 820A simulation (linemark profile --sim 820a, minutes)")
+        self.simulate.on_click(lambda ev: session.app.post_simulate(session))
         self._n = -1
+        self._sim_text = self.simulated.content
 
     def update(self, session) -> None:
         app = session.app
+        sim = app.simulated_820a_markdown()
+        if sim != self._sim_text:
+            self._sim_text = sim
+            self.simulated.content = sim
         n = app.worker.progress(session.state.run)
         if n == self._n or (n % 10 and n != len(app.source) and self._n >= 0 and n - self._n < 10):
             return

@@ -1,8 +1,8 @@
 """The studio's Rerun recording (per session) and Rerun's own web viewer served on localhost.
 
 The recording holds, for both runs (A and B), per frame: the largest Kalman inconsistency sigma
-(``curves/sigma/<run>``), the intercept and slope errors against ground truth (``curves/dC0/<run>``,
-``curves/dC1/<run>``), the number of rejected lines, and per line track the sigma of every filtered
+(``curves/sigma/<run>``), the slope and intercept errors against ground truth (``curves/dC0/<run>``,
+``curves/dC1/<run>``, the library's dC0 = |slope error|, dC1 = |intercept error|), the number of rejected lines, and per line track the sigma of every filtered
 line (``tracks/<run>/<track>/sigma``). Time line: ``frame`` (sequence index). The default blueprint
 shows the sigma and dC0/dC1 curves as three time-series views.
 
@@ -30,8 +30,8 @@ def blueprint():
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.TimeSeriesView(origin="/curves/sigma", name="sigma (max per frame), A vs B"),
-            rrb.TimeSeriesView(origin="/curves/dC0", name="|dC0| intercept error vs GT (px)"),
-            rrb.TimeSeriesView(origin="/curves/dC1", name="|dC1| slope error vs GT"),
+            rrb.TimeSeriesView(origin="/curves/dC0", name="dC0 = |slope error| vs GT (px/px)"),
+            rrb.TimeSeriesView(origin="/curves/dC1", name="dC1 = |intercept error| vs GT (BEV px)"),
         ),
         collapse_panels=True,
     )

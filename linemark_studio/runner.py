@@ -171,8 +171,17 @@ class PipelineRunner:
                 vehicles=r.vehicles if r.vehicles is not None else VehicleBoxes.empty(),
                 raw_lines=r.raw_lines if r.raw_lines is not None else LineDetections.empty(),
                 filtered_lines=filtered if filtered is not None else LineDetections.empty(),
-                stage_ms=dict(getattr(r, "stage_ms", {}) or {}), perception=self.perception)
+                stage_ms=self._stages(r.stage_ms, fd), perception=self.perception)
         return self._fallback(fd)
+
+    @staticmethod
+    def _stages(stage_ms: dict, fd) -> dict[str, float]:
+        """The pipeline's stage times; the studio stitches the BEV itself when the pipeline does not
+        (perception 'gt' needs no BEV), so that time is reported as the stitch stage."""
+        ms = dict(stage_ms or {})
+        if not ms.get("stitch") and fd.stitch_ms:
+            ms["stitch"] = float(fd.stitch_ms)
+        return ms
 
     def _fallback(self, fd) -> StudioResult:
         from linemark.fitting import fit_frame

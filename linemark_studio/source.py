@@ -93,6 +93,7 @@ class FrameData:
     T_world_ego: np.ndarray | None
     error: str | None = None
     decode_ms: float = 0.0
+    stitch_ms: float = 0.0
 
 
 def _open_sequence(path: Path):
@@ -197,9 +198,12 @@ class SequenceSource:
             return FrameData(i, float(self.seq.timestamps_s[i]), None, blank,
                              np.zeros(self.bev_spec.shape + (3,), np.uint8), gt, None, error=str(exc))
         decode_ms = (time.perf_counter() - t0) * 1e3
-        display = {c: cv2.resize(f.images[c], (dw, dh), interpolation=cv2.INTER_AREA) for c in CAMERA_ORDER}
+        t1 = time.perf_counter()
         bev = self.stitcher.stitch(f.images)
-        return FrameData(i, f.timestamp_s, f.images, display, bev, f.gt, f.T_world_ego, decode_ms=decode_ms)
+        stitch_ms = (time.perf_counter() - t1) * 1e3
+        display = {c: cv2.resize(f.images[c], (dw, dh), interpolation=cv2.INTER_AREA) for c in CAMERA_ORDER}
+        return FrameData(i, f.timestamp_s, f.images, display, bev, f.gt, f.T_world_ego, decode_ms=decode_ms,
+                         stitch_ms=stitch_ms)
 
     def display_scale(self) -> float:
         """Display pixels per full-image pixel."""

@@ -52,6 +52,7 @@ class PipelineWorker:
         self._paused = False
         self.prefetch = True
         self.busy_s = 0.0
+        self.busy_cpu_s = 0.0  # CPU time of the worker thread (independent of other load on the machine)
         self.frames_done = 0
         self._thread = threading.Thread(target=self._loop, name="linemark-studio-worker", daemon=True)
 
@@ -153,10 +154,13 @@ class PipelineWorker:
             return max((f for f, run in self._wanted.values() if run in (None, name)), default=-1)
 
         urgent = [(name, r) for name, r in behind if r.next_frame <= wanted(name)]
-        pool = urgent or (behind if self.prefetch else [])
-        if not pool:
+        if urgent:
+            name, r = min(urgent, key=lambda nr: nr[1].next_frame)
+            return name, r.next_frame, r.generation
+        if not self.prefetch:
             return None
-        name, r = min(pool, key=lambda nr: nr[1].next_frame)
+        # prefetch: the runs clients look at first (so playback is never slowed by the other run)
+        name, r = min(behind, key=lambda nr: (wanted(nr[0]) < 0, nr[1].next_frame))
         return name, r.next_frame, r.generation
 
     def _loop(self) -> None:
@@ -172,6 +176,7 @@ class PipelineWorker:
                     r.runner = self._make_runner(self.source, r.params)
                 runner = r.runner
             t0 = time.perf_counter()
+            c0 = time.thread_time()
             try:
                 fd = self.source.frame(frame)
                 res = runner.process(fd)
@@ -182,6 +187,7 @@ class PipelineWorker:
                 log.exception("run %s frame %d failed", name, frame)
                 res = StudioResult.failed(frame, f"pipeline error: {type(exc).__name__}: {exc}")
             dt = time.perf_counter() - t0
+            dc = time.thread_time() - c0
             with self._cv:
                 r = self._runs[name]
                 if r.generation != gen or r.next_frame != frame:
@@ -189,6 +195,7 @@ class PipelineWorker:
                 r.results[frame] = res
                 r.next_frame = frame + 1
                 self.busy_s += dt
+                self.busy_cpu_s += dc
                 self.frames_done += 1
                 self._cv.notify_all()
             for fn in list(self._listeners):

@@ -219,9 +219,9 @@ def build_ground(world: World, rng: np.random.Generator, lighting: str, levels: 
     tone *= 1.0 - 0.55 * shadow
     floor = np.asarray(world.palette.get("floor", (0.5, 0.5, 0.5)), np.float32)
     if world.palette.get("floor_green"):
-        floor = floor * np.array([0.85, 1.05, 0.9], np.float32)
+        floor = floor * np.array([0.94, 1.03, 0.97], np.float32)
     rgb = tone[..., None] * floor
-    wear_tex = np.clip(0.75 + 0.35 * _smooth_noise(rng, shape, 0.15 / m), 0, 1)
+    wear_tex = np.clip(0.92 + 0.2 * _smooth_noise(rng, shape, 0.15 / m), 0, 1)
     for colour, alpha in _paint_layers(world, rng, shape, origin, m).items():
         a = (alpha * wear_tex * (1.0 - 0.3 * shadow))[..., None]
         rgb = rgb * (1 - a) + np.asarray(PAINT_RGB[colour], np.float32) * tone[..., None] * a
@@ -250,7 +250,7 @@ def build_ceiling(world: World, rng: np.random.Generator, lighting: str) -> Rast
         a = ((np.asarray(li.a) - origin) / m).astype(int)
         b = ((np.asarray(li.b) - origin) / m).astype(int)
         col = (1.0, 1.0, 1.0) if li.on else (0.35 * amb + 0.1,) * 3
-        cv2.line(rgb, tuple(int(v) for v in a), tuple(int(v) for v in b), col, 3)
+        cv2.line(rgb, tuple(int(v) for v in a), tuple(int(v) for v in b), col, max(2, int(0.12 / m)))
     img = np.clip(rgb * 255.0, 0, 255).astype(np.uint8)
     glow = cv2.GaussianBlur(img, (0, 0), 0.35 / m)
     img = np.maximum(img, (glow.astype(np.float32) * 0.8).astype(np.uint8))

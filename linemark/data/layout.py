@@ -200,10 +200,12 @@ def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
     # ceiling light tubes along every lane, 1.2 m long every 4 m
     lights: list[Light] = []
     p_on = {"day": 0.97, "dim": 0.75, "night": 0.25}[cfg.lighting]
+    tube_len = float(rng.choice([1.2, 2.4]))
+    tube_gap = tube_len + float(rng.uniform(1.5, 3.0))
     for y0, y1 in aisles_y:
         for yl in np.linspace(y0 + 1.2, y1 - 1.2, 2 if y1 - y0 < 8 else 3):
-            for xl in np.arange(2.0, size_x - 2.0, 4.0):
-                lights.append(Light((float(xl), float(yl)), (float(xl + 1.2), float(yl)), bool(rng.random() < p_on)))
+            for xl in np.arange(2.0, size_x - 2.0, tube_gap):
+                lights.append(Light((float(xl), float(yl)), (float(xl + tube_len), float(yl)), bool(rng.random() < p_on)))
     for xl in (END_AISLE_M / 2, size_x / 2, size_x - END_AISLE_M / 2):
         for yl in np.arange(2.0, size_y - 2.0, 4.0):
             lights.append(Light((float(xl), float(yl)), (float(xl), float(yl + 1.2)), bool(rng.random() < p_on)))
@@ -216,10 +218,11 @@ def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
         car = _car(rng, ids, 0, 0, 0, -1)
         vehicles.append(Vehicle(car.track_id, (0.0, 0.0), 0.0, car.size_m, car.colour, car.style, False,
                                 path, float(rng.uniform(0, size_x * 0.8)), float(rng.uniform(1.5, 3.5))))
-    floor_grey = rng.uniform(0.40, 0.55)
+    floor_grey = rng.uniform(0.38, 0.55)
     palette = {
         "floor": tuple(float(x) for x in floor_grey * rng.uniform([0.98, 0.99, 0.98], [1.02, 1.01, 1.03])),
         "floor_green": bool(rng.random() < 0.2),
+        "gloss": float(rng.uniform(0.05, 0.25)),
         "parking_colour": parking_colour,
         "wall": wall_colour,
         "ego_colour": _CAR_COLOURS[int(rng.choice([0, 1, 2, 4]))],

@@ -192,7 +192,8 @@ def _footprint(points: np.ndarray, h: int, w: int) -> np.ndarray:
     return np.nan_to_num(np.maximum(du, dv), nan=1e3).ravel()
 
 
-def build_lut(cam: RigCamera, spec: AtlasSpec, ceiling_h: float, ego_colour, lighting: str) -> CameraLut:
+def build_lut(cam: RigCamera, spec: AtlasSpec, ceiling_h: float, ego_colour, lighting: str,
+              gloss: float = GLOSS) -> CameraLut:
     w, h = cam.image_size
     v, u = np.mgrid[0:h, 0:w]
     px = np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64)
@@ -241,7 +242,7 @@ def build_lut(cam: RigCamera, spec: AtlasSpec, ceiling_h: float, ego_colour, lig
     mirror_maps = cv2.convertMaps(mmx.reshape(h, w), mmy.reshape(h, w), cv2.CV_16SC2)
     cos_i = np.clip(-df[:, 2], 0, 1)
     mw = np.zeros(len(d), np.float32)
-    mw[fi] = GLOSS * (0.2 + 0.8 * (1 - cos_i) ** 3)
+    mw[fi] = gloss * (0.2 + 0.8 * (1 - cos_i) ** 3)
     # ego contact shadow (ambient occlusion) and, at night, headlight / reversing-light pools
     fx, fy = p_floor[fi, 0], p_floor[fi, 1]
     dist = np.hypot(np.maximum(np.abs(fx) - 2.3, 0), np.maximum(np.abs(fy) - 0.95, 0))

@@ -62,7 +62,8 @@ class SyntheticScene:
         self.rig = synthetic_rig(tuple(image_size))
         self.atlas_spec = atlas_spec(int(image_size[0]), self.ground, self.ceiling)
         ego_colour = self.world.palette.get("ego_colour", (0.8, 0.8, 0.8))
-        self.luts = {c: build_lut(self.rig[c], self.atlas_spec, self.world.ceiling_h_m, ego_colour, cfg.lighting)
+        gloss = float(self.world.palette.get("gloss", 0.15))
+        self.luts = {c: build_lut(self.rig[c], self.atlas_spec, self.world.ceiling_h_m, ego_colour, cfg.lighting, gloss)
                      for c in CAMERA_ORDER}
         fx_seeds = streams[4].spawn(len(CAMERA_ORDER))
         self.effects = {c: CameraEffects(cfg, self.rig[c].image_size, self.luts[c].valid, self.luts[c].vignette,
@@ -98,7 +99,10 @@ class SyntheticScene:
         """(F, 3) uint8-scale colours: albedo x (ambient + top light + a little side light) x floor light."""
         shade = 0.55 + 0.45 * np.clip(fs.normals[:, 2], 0, 1) + 0.12 * fs.normals[:, 0] + 0.05 * fs.normals[:, 1]
         light = self._light_at(fs.centres)
-        return np.clip(fs.albedo * (shade * light)[:, None] * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        # glossy car paint and glass mirror the bright ceiling: a grey "environment" term, strongest
+        # on upward faces, keeps black cars from rendering as flat black boxes
+        env = np.where(fs.object_id > 0, 0.05 + 0.12 * np.clip(fs.normals[:, 2], 0, 1), 0.0) * light
+        return np.clip((fs.albedo * (shade * light)[:, None] + env[:, None]) * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
     def render(self, i: int) -> RenderedFrame:
         """Frame ``i``: four camera images, ground truth, and the object-id buffers (for tests)."""
@@ -139,6 +143,7 @@ class SyntheticScene:
             flat_r, flat_i = rad.reshape(-1, 3), ids.reshape(-1)
             flat_r[lut.ego_idx] = np.clip(lut.ego_rgb * (255.0 * ego_light), 0, 255).astype(np.uint8)
             flat_i[lut.ego_idx] = EGO_ID
+            ids[~lut.valid] = 0  # outside the image circle nothing is seen
             counts = np.bincount(flat_i, minlength=EGO_ID + 1)
             min_px = max(6, int(2e-4 * w * h))
             face_obj = fs.object_id[drawn]

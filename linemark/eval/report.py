@@ -115,6 +115,26 @@ def _errors_json(scorer: LineScorer) -> dict:
     return out
 
 
+def _common_pairs(raw: LineScorer, filt: LineScorer) -> dict:
+    """dC0/dC1 stats on the (frame, ground-truth line) pairs matched both without and with filtering:
+    the same lines in the same frames (filtering also keeps lines the raw fits miss, which would
+    otherwise enter only one side of the comparison)."""
+    def best(errors):
+        d: dict[tuple[int, int], tuple[float, float]] = {}
+        for fr, _t, gid, d0, d1 in errors:
+            k = (int(fr), int(gid))
+            d[k] = min(d.get(k, (np.inf, np.inf)), (d0, d1), key=lambda x: x[1])
+        return d
+    a, b = best(raw.errors), best(filt.errors)
+    keys = sorted(set(a) & set(b))
+    ra = np.array([a[k] for k in keys]).reshape(-1, 2)
+    rb = np.array([b[k] for k in keys]).reshape(-1, 2)
+    out = {"raw": {"dC0": error_stats(ra[:, 0]), "dC1": error_stats(ra[:, 1])},
+           "filtered": {"dC0": error_stats(rb[:, 0]), "dC1": error_stats(rb[:, 1])}}
+    out["p95_reduction_pct"] = _reduction({"all": out["raw"]}, {"all": out["filtered"]})
+    return out
+
+
 def _reduction(raw: dict, filt: dict) -> dict:
     def red(a, b):
         return None if a is None or b is None or a == 0 else round(100.0 * (a - b) / a, 2)
@@ -140,7 +160,12 @@ def report_json(ev: SequenceEval) -> dict:
         d["lines_filtered"] = {t.slug: ev.filtered.counts[t].to_json() for t in LandmarkType}
         d["errors_filtered"] = _errors_json(ev.filtered)
         d["p95_reduction_pct"] = _reduction(d["errors_raw"], d["errors_filtered"])
+        d["errors_common"] = _common_pairs(ev.raw, ev.filtered)
     return d
+
+
+def _f(x) -> str:
+    return "-" if x is None else f"{x:.4f}"
 
 
 def _pct(x) -> str:
@@ -169,7 +194,12 @@ def format_report(d: dict) -> str:
                     lines.append(f"  {label:9s} {k}: mean {s['mean']:.4f}  p95 {s['p95']:.4f}  max {s['max']:.4f}  (n={s['n']})")
     if "p95_reduction_pct" in d:
         r = d["p95_reduction_pct"]
-        lines.append(f"  p95 reduction with filtering: dC0 {r['dC0']}%  dC1 {r['dC1']}%")
+        lines.append(f"  p95 reduction with filtering: dC0 {r['dC0']}%  dC1 {r['dC1']}%  (all matched lines)")
+        c = d["errors_common"]
+        rc = c["p95_reduction_pct"]
+        lines.append(f"  on the {c['raw']['dC0']['n']} (frame, line) pairs matched both ways: p95 dC0 "
+                     f"{_f(c['raw']['dC0']['p95'])} -> {_f(c['filtered']['dC0']['p95'])}, dC1 {_f(c['raw']['dC1']['p95'])} -> "
+                     f"{_f(c['filtered']['dC1']['p95'])}: reduction dC0 {rc['dC0']}%  dC1 {rc['dC1']}%")
     v = d["vehicles"]
     fmt = lambda x: "-" if x is None else f"{x:.4f}"
     lines += ["", f"vehicles: AP@0.7 {fmt(v['ap_iou0.7'])}  AR@0.7 {fmt(v['ar_iou0.7'])}  ({v['gt_boxes']} gt boxes)",

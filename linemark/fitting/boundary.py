@@ -32,8 +32,8 @@ class GroundLut:
     """The fisheye IPM (:func:`pixel_to_ground`) of one camera tabulated every ``step_px`` pixels
     (default: width / 320) and
     interpolated bilinearly: the exact IPM inverts the lens model iteratively (milliseconds per call), the
-    table makes key points cost microseconds. Points next to a cell without ground (the horizon) fall back
-    to the exact IPM."""
+    table makes key points cost microseconds. Points outside the image, or next to a cell without ground
+    (at the horizon, tens of metres away), are NaN."""
 
     def __init__(self, rig_camera, step_px: int | None = None) -> None:
         w, h = rig_camera.image_size
@@ -56,9 +56,8 @@ class GroundLut:
         c01, c11 = t[i0[:, 1] + 1, i0[:, 0]], t[i0[:, 1] + 1, i0[:, 0] + 1]
         out = ((1 - a[:, :1]) * (1 - a[:, 1:]) * c00 + a[:, :1] * (1 - a[:, 1:]) * c10
                + (1 - a[:, :1]) * a[:, 1:] * c01 + a[:, :1] * a[:, 1:] * c11)
-        bad = ~np.all(np.isfinite(out), axis=1) & np.all(np.isfinite(px), axis=1)
-        if np.any(bad):
-            out[bad] = pixel_to_ground(self.cam, px[bad])[:, :2]
+        outside = ~np.all((f >= 0) & (f <= [nx - 1, ny - 1]), axis=1)
+        out[outside] = np.nan
         return out
 
 
@@ -111,7 +110,9 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -
             if i < j:
                 parent[find(i)] = find(j)
     roots = np.array([find(i) for i in range(n)], np.int64)
-    return np.array([points_m[roots == r].mean(axis=0) for r in np.unique(roots)]).reshape(-1, 2)
+    _, lab = np.unique(roots, return_inverse=True)
+    cnt = np.bincount(lab).astype(np.float64)
+    return np.stack([np.bincount(lab, points_m[:, 0]) / cnt, np.bincount(lab, points_m[:, 1]) / cnt], axis=1)
 
 
 def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingConfig) -> list[FittedLine]:

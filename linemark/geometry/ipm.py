@@ -51,4 +51,8 @@ def ground_to_pixel(rig_camera: RigCamera, points_in_ego: np.ndarray) -> np.ndar
         raise ValueError(f"points_in_ego must have shape (N, 3) or (N, 2), got {p.shape}")
     if p.shape[1] == 2:
         p = np.concatenate([p, np.zeros((p.shape[0], 1))], axis=1)
-    return rig_camera.project_ego(p)
+    T = rig_camera.T_cam_ego
+    # einsum, not matmul: an (N, 3) @ (3, 3) product goes to multi-threaded BLAS, which is several
+    # times slower on a small, busy machine (this runs on every BEV pixel when a Stitcher is built)
+    points_in_cam = np.einsum("ij,nj->ni", T[:3, :3], p) + T[:3, 3]
+    return rig_camera.model.project(points_in_cam)

@@ -20,7 +20,7 @@ Per frame the table is applied with ``cv2.remap`` on float32 maps (faster than t
    of a band's rectangle stay as they are;
 2. the seam pixels of every camera pair are gathered in strips, both cameras are remapped into
    them, mixed with ``cv2.blendLinear`` and scattered back;
-3. blocks and seams write disjoint pixels, so ``workers`` threads share them.
+3. ``workers`` threads each own a range of row bands (blocks and seams of those rows).
 
 That touches every output pixel about once, instead of undistorting whole images first
 (see ``benchmarks/bench_stitch.py`` and ``docs/stitching.md``).
@@ -189,39 +189,43 @@ class Stitcher:
     # ---------------------------------------------------------------- the per-frame plan
     def _build_plan(self) -> None:
         h, w = self.spec.shape
+        br = self.config.band_rows
         wts = self._weights.reshape(4, -1)
         n_cams = (wts > 0).sum(axis=0)
         blocks: list[_Block] = []
         for c in range(4):
             mask = (wts[c] >= 1.0 - 1e-6).reshape(h, w)
             full = np.where(mask[:, :, None], self._maps[c], _OUTSIDE).astype(np.float32)
-            for y0, y1, x0, x1 in _row_bands(mask, self.config.band_rows):
+            for y0, y1, x0, x1 in _row_bands(mask, br):
                 blocks.append(_Block(c, y0, y1, x0, x1, np.ascontiguousarray(full[y0:y1, x0:x1])))
-        seams: list[_Seam] = []
-        flat_maps = self._maps.reshape(4, -1, 2)
         two = np.nonzero(n_cams == 2)[0]
+        # Workers own disjoint ranges of row bands: cv2.remap with BORDER_TRANSPARENT rewrites the
+        # pixels it skips, so two threads must never write into the same rows at the same time.
+        n_chunks = -(-h // br)
+        work = np.zeros(n_chunks)
+        for bl in blocks:
+            work[bl.y0 // br] += bl.map_xy.shape[0] * bl.map_xy.shape[1]
+        np.add.at(work, (two // w) // br, 2.0)
+        n = min(self.config.workers, n_chunks)
+        cuts = np.searchsorted(np.cumsum(work), np.arange(1, n) * work.sum() / n)
+        owner = np.zeros(n_chunks, np.intp)
+        for cut in cuts:
+            owner[cut + 1:] += 1
+        groups: list[tuple[list[_Block], list[_Seam]]] = [([], []) for _ in range(n)]
+        for bl in blocks:
+            groups[owner[bl.y0 // br]][0].append(bl)
+        flat_maps = self._maps.reshape(4, -1, 2)
         if two.size:
             pair = np.sort(np.argsort(-wts[:, two], axis=0)[:2], axis=0)  # (2, M) camera ids
-            key = pair[0] * 4 + pair[1]
+            key = (pair[0] * 4 + pair[1]) * n + owner[(two // w) // br]
             for k in np.unique(key):
-                a, b = divmod(int(k), 4)
+                (a, b), g = divmod(int(k) // n, 4), int(k) % n
                 idx = two[key == k]
                 idx3 = (idx[:, None] * 3 + np.arange(3)).reshape(-1).astype(np.intp)
-                seams.append(_Seam(a, b, idx3, _strip(flat_maps[a, idx], _OUTSIDE), _strip(flat_maps[b, idx], _OUTSIDE),
-                                   _strip(wts[a, idx], 0.0), _strip(wts[b, idx], 0.0)))
-        self._blocks = blocks
-        self._seams = seams
-        # split the per-frame work into `workers` groups of about equal pixel counts
-        n = self.config.workers
-        groups: list[tuple[list[_Block], list[_Seam]]] = [([], []) for _ in range(n)]
-        load = [0] * n
-        tasks = [(b.map_xy.shape[0] * b.map_xy.shape[1], b) for b in blocks]
-        tasks += [(2 * s.w_a.size, s) for s in seams]
-        for size, t in sorted(tasks, key=lambda x: -x[0]):
-            i = load.index(min(load))
-            groups[i][0 if isinstance(t, _Block) else 1].append(t)
-            load[i] += size
-        self._groups = groups
+                groups[g][1].append(_Seam(a, b, idx3, _strip(flat_maps[a, idx], _OUTSIDE),
+                                          _strip(flat_maps[b, idx], _OUTSIDE), _strip(wts[a, idx], 0.0),
+                                          _strip(wts[b, idx], 0.0)))
+        self._groups = [g for g in groups if g[0] or g[1]] or [([], [])]
         self._pool = None
 
     # ---------------------------------------------------------------- public tables

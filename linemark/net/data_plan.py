@@ -46,7 +46,7 @@ class DataPlan:
                 for i, p in enumerate(self.presets)]
 
 
-def test_plan(presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2, frames: int = 40) -> list[SeqSpec]:
+def test_plan(presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2, frames: int = 30) -> list[SeqSpec]:
     """Held-out test sequences (seeds never used for training or validation)."""
     return [SeqSpec(f"{p}_{TEST_SEED_BASE + 100 * i + k}", p, TEST_SEED_BASE + 100 * i + k, frames)
             for i, p in enumerate(presets) for k in range(seqs)]

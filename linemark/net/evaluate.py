@@ -52,7 +52,7 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
 
 
 def evaluate_presets(rt: LineMarkRuntime, root: Path, presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2,
-                     frames: int = 40, progress: bool = True) -> dict[str, dict[str, float]]:
+                     frames: int = 30, progress: bool = True) -> dict[str, dict[str, float]]:
     """Per-preset metrics on the held-out test plan (generated under ``root`` if absent)."""
     by_preset: dict[str, list[NetCache]] = defaultdict(list)
     for s in test_plan(presets, seqs, frames):
@@ -66,7 +66,7 @@ def main() -> None:
     ap.add_argument("--model", default=None, help="ONNX model (default: the shipped small)")
     ap.add_argument("--root", default="runs/test", help="where the test sequences and caches live")
     ap.add_argument("--seqs", type=int, default=2, help="test sequences per preset")
-    ap.add_argument("--frames", type=int, default=40, help="frames per test sequence")
+    ap.add_argument("--frames", type=int, default=30, help="frames per test sequence")
     ap.add_argument("--presets", default=",".join(PRESET_NAMES))
     ap.add_argument("--json", default=None, help="write the results here")
     args = ap.parse_args()

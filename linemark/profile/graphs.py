@@ -71,12 +71,22 @@ def _strip_weights(path: Path) -> None:
     side.unlink(missing_ok=True)
 
 
+def _export_key(config: dict) -> str:
+    """Cache key: the config and the source of the model and its export (a code change re-exports)."""
+    h = hashlib.sha1(json.dumps(config, sort_keys=True, default=str).encode())
+    net = Path(__file__).resolve().parents[1] / "net"
+    for src in sorted((net / "model").glob("*.py")) + [net / "export.py"]:
+        if src.is_file():
+            h.update(src.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def export_config(name: str, out_dir: Path | None = None, progress: bool = True) -> Path:
     """Export registry config ``name`` (random weights) to a weight-less ONNX graph; cached by config."""
     from linemark.net.registry import get_config
 
     cfg = get_config(name)
-    key = hashlib.sha1(json.dumps(cfg.to_dict(), sort_keys=True, default=str).encode()).hexdigest()[:10]
+    key = _export_key(cfg.to_dict())
     out_dir = out_dir or cache_dir() / "profile"
     path = out_dir / f"{name}-{key}.onnx"
     if path.is_file():

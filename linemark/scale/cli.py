@@ -68,6 +68,13 @@ def executor_from_args(args) -> Executor:
                          max_retries=getattr(args, "retries", 2))
 
 
+def _check_model(perception: str) -> None:
+    """Load the network once here so a missing/corrupt model is one clear error, not one per shard."""
+    if perception == "net":
+        from linemark.net.runtime import LineMarkRuntime
+        LineMarkRuntime.load(None)
+
+
 def _report_problems(res) -> None:
     for line in res.notes:
         print(f"note: {line}", file=sys.stderr)
@@ -94,6 +101,7 @@ def run_command(args) -> int:
         raise ConfigError(f"{args.sequence}: perception '{args.perception}' needs ground truth and this sequence has none "
                           f"(sequence.json field 'has_ground_truth'); use --perception net")
     config = config_from_args(args)
+    _check_model(args.perception)
     with executor_from_args(args) as ex:
         res = run_sequence_sharded(args.sequence, args.out, config, args.perception, args.seed, executor=ex,
                                    frames=args.frames, shard_frames=args.shard_frames, progress=not args.no_progress)
@@ -118,6 +126,7 @@ def eval_command(args) -> int:
     from linemark.scale.batch import eval_sequences
 
     config = config_from_args(args)
+    _check_model(args.perception)
     with executor_from_args(args) as ex:
         res = eval_sequences(args.sequences, config, args.perception, args.seed, executor=ex, frames=args.frames,
                              shard_frames=args.shard_frames, progress=not args.no_progress)

@@ -147,7 +147,7 @@ class Executor(abc.ABC):
         consumed them), so a driver can stream results of any size to disk.
         """
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - a no-op default is right for executors that hold nothing
         """Release workers / the cluster connection this executor started."""
 
     def __enter__(self) -> Executor:

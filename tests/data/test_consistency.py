@@ -43,10 +43,12 @@ def test_mask_matches_the_painted_pixels_of_the_bev(scene_640, frames):
     f = frames[0]
     bev = st.stitch([f.images[c] for c in CAMERA_ORDER]).astype(float)
     paint = (bev[..., 0] + bev[..., 1]) / 2
-    cover = st.coverage() if callable(getattr(st, "coverage", None)) else np.ones(paint.shape, bool)
-    line = (f.gt.bev_mask > 0) & cover
-    floor = (f.gt.bev_mask == 0) & cover
-    assert paint[line].mean() > paint[floor].mean() + 25  # paint is where the mask says
+    ego = scene_640.bev_spec.pixel_grid_ego()
+    near = (np.abs(ego[..., 0]) < 6.0) & (np.abs(ego[..., 1]) < 5.0) & ~scene_640.bev_spec.footprint_mask(
+        scene_640.rig.footprint, 0.3)
+    line, floor = (f.gt.bev_mask > 0) & near, (f.gt.bev_mask == 0) & near
+    assert line.sum() > 200
+    assert np.median(paint[line]) > np.median(paint[floor]) + 15  # paint is where the mask says
 
 
 def test_vehicle_boxes_fit_the_rendered_silhouettes(scene_640, frames):

@@ -29,7 +29,7 @@ def test_gt_perception_scores_perfectly_on_painted_lines(seqs):
 def test_cli_json_plot_and_unscorable(seqs, tmp_path, capsys):
     j, p = tmp_path / "e.json", tmp_path / "f.png"
     rc = main(["eval", str(seqs[0]), str(seqs[1]), "--perception", "gt-noisy", "--json", str(j), "--plot", str(p),
-               "--no-progress"])
+               "--no-progress", "--executor", "serial"])
     assert rc == 0
     d = json.loads(j.read_text())
     assert set(d["lines"]["lane"]) >= {"fd_pct", "md_pct", "detections", "false_detections", "gt_lines", "missed"}
@@ -41,18 +41,18 @@ def test_cli_json_plot_and_unscorable(seqs, tmp_path, capsys):
 
 def test_no_filter_reports_raw_only(seqs, tmp_path):
     j = tmp_path / "e.json"
-    assert main(["eval", str(seqs[0]), "--perception", "gt", "--no-filter", "--json", str(j), "--no-progress"]) == 0
+    assert main(["eval", str(seqs[0]), "--perception", "gt", "--no-filter", "--json", str(j), "--no-progress", "--executor", "serial"]) == 0
     d = json.loads(j.read_text())
     assert d["filtering"] is False and "lines_filtered" not in d and d["lines"] == d["lines_raw"]
 
 
 def test_only_unscorable_exits_2(seqs, capsys):
-    assert main(["eval", str(seqs[1]), "--perception", "gt", "--no-progress"]) == 2
+    assert main(["eval", str(seqs[1]), "--perception", "gt", "--no-progress", "--executor", "serial"]) == 2
     assert "no ground truth" in capsys.readouterr().err
     with pytest.raises(NoGroundTruthError):
         evaluate_sequence(Sequence.open(seqs[1]), perception="gt", progress=False)
 
 
 def test_run_without_gt_works_with_gt_perception_refused(seqs, tmp_path, capsys):
-    assert main(["run", str(seqs[1]), "--out", str(tmp_path / "o"), "--perception", "gt", "--no-progress"]) == 2
+    assert main(["run", str(seqs[1]), "--out", str(tmp_path / "o"), "--perception", "gt", "--no-progress", "--executor", "serial"]) == 2
     assert "needs ground truth" in capsys.readouterr().err

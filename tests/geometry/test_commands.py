@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 from conftest import realdata_set
-from test_stitch import RIG, render
+from test_stitch import RIG, rendered_frames
 
 from linemark.cli import main
 from linemark.geometry.rig import CAMERA_ORDER
@@ -19,7 +19,7 @@ def synth(tmp_path_factory):
     d = tmp_path_factory.mktemp("synth")
     RIG.save(d / "rig.json")
     paths = []
-    for cam, img in zip(CAMERA_ORDER, render(RIG), strict=True):
+    for cam, img in zip(CAMERA_ORDER, rendered_frames(), strict=True):
         p = d / f"{cam.value}.png"
         cv2.imwrite(str(p), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
         paths.append(str(p))
@@ -110,6 +110,7 @@ def test_stitch_missing_camera_argument(synth, capsys, tmp_path):
 
 
 @pytest.mark.realdata
+@pytest.mark.slow
 def test_rig_import_and_stitch_real(realdata, capsys, tmp_path):
     src = realdata_set(realdata, "neozhaoliang_svs")
     rc, so, _ = run_cli(["rig", "import", src, "--out", tmp_path / "rig.json"], capsys)

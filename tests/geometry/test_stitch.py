@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -41,9 +43,15 @@ def stitcher() -> Stitcher:
     return Stitcher(RIG, BevSpec())
 
 
+@functools.lru_cache(maxsize=1)
+def rendered_frames() -> tuple[np.ndarray, ...]:
+    """The synthetic rig's four frames, rendered once per test session."""
+    return tuple(render(RIG))
+
+
 @pytest.fixture(scope="module")
 def frames() -> list[np.ndarray]:
-    return render(RIG)
+    return list(rendered_frames())
 
 
 class TestTables:
@@ -135,10 +143,10 @@ class TestStitch:
         assert b is buf
         np.testing.assert_array_equal(a, b)
 
-    def test_other_bev_size(self):
+    def test_other_bev_size(self, frames):
         spec = BevSpec(300, 200, 0.06)
         st = Stitcher(RIG, spec, StitchConfig(band_m=0.3))
-        assert st.stitch(render(RIG)).shape == (300, 200, 3)
+        assert st.stitch(frames).shape == (300, 200, 3)
 
     def test_wrong_size_names_camera(self, stitcher, frames):
         bad = list(frames)
@@ -198,3 +206,14 @@ def test_maps_for_feature_resolution(stitcher):
     valid = stitcher.valid_masks[0]
     expect = ground_to_pixel(small, stitcher.spec.pixel_grid_ego()[valid])
     np.testing.assert_allclose(np.stack([mx[valid], my[valid]], 1), expect, atol=1e-3)
+
+
+def test_workers_never_race(frames):
+    """Many threaded stitches equal the single-threaded one (BORDER_TRANSPARENT rewrites skipped pixels,
+    so workers must own disjoint rows)."""
+    rng = np.random.default_rng(1)
+    noisy = [rng.integers(1, 255, f.shape, dtype=np.uint8) for f in frames]
+    ref = Stitcher(RIG, BevSpec(), StitchConfig(workers=1)).stitch(noisy)
+    st = Stitcher(RIG, BevSpec(), StitchConfig(workers=4, band_rows=8))
+    for _ in range(40):
+        np.testing.assert_array_equal(st.stitch(noisy), ref)

@@ -189,3 +189,16 @@ def test_dynamo_namespace_metadata_gives_scope():
     gc = count_model(_model([node, other], [_vi("x", [1, 4])], [_vi("z", None)]))
     assert gc.nodes[0].scope == ("sv_encoder", "level2")
     assert gc.nodes[0].block(2) == "sv_encoder/level2" and gc.nodes[1].block() == "bev_encoder"
+
+
+def test_quantised_conv_counts_macs_and_int8_bytes():
+    u8 = TensorProto.UINT8
+    sc = lambda n: numpy_helper.from_array(np.array(0.1, np.float32), n)  # noqa: E731
+    zp = lambda n, dt: numpy_helper.from_array(np.array(0, dt), n)  # noqa: E731
+    inits = [sc("xs"), zp("xz", np.uint8), numpy_helper.from_array(np.zeros((4, 2, 3, 3), np.int8), "w"),
+             sc("ws"), zp("wz", np.int8), sc("ys"), zp("yz", np.uint8)]
+    node = helper.make_node("QLinearConv", ["x", "xs", "xz", "w", "ws", "wz", "ys", "yz"], ["y"], pads=[1, 1, 1, 1])
+    gc = count_model(_model([node], [_vi("x", [1, 2, 5, 5], u8)], [_vi("y", None, u8)], inits))
+    n = gc.nodes[0]
+    assert n.macs == 4 * 25 * 2 * 9 and n.other_ops == 0
+    assert n.bytes_written == 4 * 25 and n.itemsize == 1

@@ -9,7 +9,6 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
 from _scale_helpers import serial_eval_report, without_timings
 
 from linemark.cli import main

@@ -5,7 +5,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from linemark.errors import ConfigError
-from linemark.scale.shards import FrameRange, check_coverage, group_by_sequence, plan_frame_shards, split_frames
+from linemark.scale.shards import (
+    FrameRange,
+    check_coverage,
+    group_by_sequence,
+    plan_frame_shards,
+    split_frames,
+)
 
 
 class TestSplitFrames:

@@ -149,3 +149,39 @@ def test_filtering_toggle_changes_shown_lines(app, browser):
     page.get_by_label("Filtering (Kalman backend)").first.click()
     wait_until(lambda: app.worker.params("A").filtering, 10, "filtering back on")
     page.close()
+
+
+def test_compare_rerun_viewer_and_profiler(app, browser):
+    import urllib.request
+
+    from linemark_studio.rerun_viewer import read_curves
+
+    page, s = browser.page(app)
+    n = len(app.source)
+    s.post("goto", 8)
+    page.get_by_role("tab", name="Inspect").click()
+    _set_dropdown(page, "View", "compare")
+    wait_camera(s, "compare")
+    wait_until(lambda: app.worker.result("B", 8) is not None, 60, "run B at frame 8")
+    s.post("refresh", ["frame"])
+    time.sleep(1.0)
+    shot(page, "10_compare_side_by_side")
+    assert s.drawer.handles["bev_b"].visible
+    page.get_by_role("tab", name="Compare").click()
+    time.sleep(0.5)
+    page.get_by_role("button", name="Open Rerun viewer (sigma, dC0/dC1 of A and B)").click()
+    wait_until(lambda: app.rerun_url is not None, 240, "the Rerun viewer")
+    html = urllib.request.urlopen(app.rerun_url.split("?")[0], timeout=10).read().decode()
+    assert "Rerun" in html
+    curves = read_curves(app.rerun_path)
+    for run in ("A", "B"):
+        for key in ("sigma", "dC0", "dC1"):
+            assert len(curves.get(f"/curves/{key}/{run}", {})) >= n // 2, (key, run, sorted(curves))
+    time.sleep(1.0)
+    shot(page, "11_compare_curves_rerun")
+    page.get_by_role("tab", name="Profile").click()
+    s.post("refresh", ["gui"])
+    time.sleep(1.0)
+    shot(page, "12_profiler")
+    assert page.get_by_text("median ms").first.is_visible()
+    page.close()

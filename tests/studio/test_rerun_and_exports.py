@@ -91,3 +91,66 @@ def test_corrupt_frame_is_reported_and_app_keeps_working(tiny_sequence, tmp_path
     assert fd.error and "frame 4" in fd.error and "front" in fd.error
     assert fd.bev.shape == src.bev_spec.shape + (3,) and fd.gt is not None  # views still draw (black + GT)
     assert src.frame(5).error is None
+
+
+class _FakeSession:
+    """Stands in for a browser tab: records the notifications the app sends it."""
+
+    def __init__(self):
+        self.notes: list[tuple[str, str, str]] = []
+
+    def notify(self, title, body, color="blue"):
+        self.notes.append((title, body, color))
+
+    def post(self, *a):
+        pass
+
+
+def _wait(cond, timeout=30.0):
+    import time
+    t = time.monotonic()
+    while time.monotonic() - t < timeout:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_open_from_ui_only_under_roots(app, tiny_sequence, tmp_path):
+    fake = _FakeSession()
+    app.post_open(fake, str(tmp_path))
+    app.post_open(fake, f"{tiny_sequence}/../tiny")
+    assert _wait(lambda: len(fake.notes) == 2)
+    assert all(c == "red" for _, _, c in fake.notes)
+    assert "outside the allowed sequence roots" in fake.notes[0][1]
+    assert "must not contain '..'" in fake.notes[1][1]
+    assert any("outside the allowed" in m for m in app.messages)
+    assert app.source.name == "tiny"  # still working on the same sequence
+    app.post_open(fake, str(tiny_sequence))
+    assert _wait(lambda: len(fake.notes) == 3)
+    assert fake.notes[2][2] == "green" and "opened tiny" in fake.notes[2][1]
+
+
+def test_bad_custom_schema_falls_back_with_message(tmp_path, capsys, monkeypatch):
+    from importlib import resources
+
+    from linemark_studio import app as app_mod
+
+    d = json.loads(resources.files("annotations").joinpath("schema.json").read_text())
+    d["line_types"][2]["id"] = 2
+    bad = tmp_path / "schema.json"
+    bad.write_text(json.dumps(d))
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake_app(source, **kw):
+        seen["schema"] = kw["schema"]
+        raise Stop
+
+    monkeypatch.setattr(app_mod, "StudioApp", fake_app)
+    monkeypatch.setattr(app_mod.SequenceSource, "open", classmethod(lambda cls, p: object()))
+    with pytest.raises(Stop):
+        app_mod.main([str(tmp_path), "--schema", str(bad)])
+    assert seen["schema"].by_id(3).name == "median"  # the packaged schema
