@@ -2,7 +2,7 @@
 
     python benchmarks/bench_pipeline.py SEQ [--frames 200] [--perception gt|gt-noisy|net] [--json FILE]
 
-1. fitting + backend: the frames' perception outputs (ground-truth masks/boxes, or the network's) are computed
+1. fitting + backend: wall and CPU (thread) time; the frames' perception outputs (ground-truth masks/boxes, or the network's) are computed
    first, then ``fit_frame`` + ``LineTracker.step`` are timed alone over all frames (median, p95, max ms);
 2. the whole pipeline (decode, stitch, preprocess, inference, postprocess, fitting, backend, publish) per
    frame through ``Pipeline.process`` (median and p95 per stage).
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 
@@ -55,17 +56,18 @@ def main() -> None:
         masks, boxes, _ = perc(f, bev, seq.bev_spec) if not perc.needs_images else (None, None, None)
         inputs.append((masks, boxes, f.T_world_ego, f.timestamp_s))
     tracker = LineTracker(seq.bev_spec, cfg.backend)
-    fit_ms, be_ms = [], []
+    fit_ms, be_ms, cpu_ms = [], [], []
     if inputs[0][0] is not None:
         fit_frame(inputs[0][0], inputs[0][1], seq.rig, seq.bev_spec, cfg.fitting)   # warm-up
         for masks, boxes, T, t in inputs:
-            t0 = time.perf_counter()
+            c0, t0 = time.thread_time(), time.perf_counter()
             raw = fit_frame(masks, boxes, seq.rig, seq.bev_spec, cfg.fitting)
             t1 = time.perf_counter()
             tracker.step(raw, T, t)
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.thread_time()
             fit_ms.append((t1 - t0) * 1e3)
             be_ms.append((t2 - t1) * 1e3)
+            cpu_ms.append((c2 - c0) * 1e3)
     # 2. whole pipeline by stage
     pipe = Pipeline(seq.rig, seq.bev_spec, cfg, perc)
     stage = {k: [] for k in STAGES}
@@ -85,13 +87,16 @@ def main() -> None:
         "sequence": seq.name, "perception": a.perception, "machine": platform.processor() or platform.machine(),
         "fitting_ms": stats(fit_ms) if fit_ms else None, "backend_ms": stats(be_ms) if be_ms else None,
         "fitting_plus_backend_ms": stats(np.add(fit_ms, be_ms)) if fit_ms else None,
+        "fitting_plus_backend_cpu_ms": stats(cpu_ms) if cpu_ms else None,
+        "load_average": list(os.getloadavg()), "cpus": os.cpu_count(),
         "pipeline_stage_ms": {k: stats(v) for k, v in stage.items()}, "pipeline_total_ms": stats(total),
     }
     if fit_ms:
         fb = out["fitting_plus_backend_ms"]
         print(f"fitting + backend per frame ({len(fit_ms)} frames): median {fb['median']:.3f} ms, "
               f"p95 {fb['p95']:.3f} ms, max {fb['max']:.3f} ms  (fitting median {out['fitting_ms']['median']:.3f}, "
-              f"backend median {out['backend_ms']['median']:.3f})")
+              f"backend median {out['backend_ms']['median']:.3f}); CPU time median "
+              f"{out['fitting_plus_backend_cpu_ms']['median']:.3f} ms; load average {out['load_average'][0]:.1f} on {out['cpus']} CPUs")
     print(f"whole pipeline per frame ({m} frames, perception {a.perception}): median {out['pipeline_total_ms']['median']:.1f} ms")
     for k in STAGES:
         s = out["pipeline_stage_ms"][k]

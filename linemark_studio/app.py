@@ -74,7 +74,7 @@ class StudioApp:
         self.source = source
         self.store = LabelStore(self.annotations_root, source.name, self.schema, source.bev_spec, len(source))
         self.store.add_listener(self._on_labels)
-        for f, msg in self.store.errors().items():
+        for msg in self.store.errors().values():
             self.message(msg)
         for msg in source.report:
             self.message(msg)
@@ -150,14 +150,22 @@ class StudioApp:
             s.post("refresh", ["frame", "gui"])
 
     def metrics(self, run: str) -> dict:
-        key = (self.worker.progress(run), self.worker.params(run), id(self.source))
-        hit = self._metrics_cache.get(run)
-        if hit and hit[0] == key:
-            return hit[1]
-        m = run_metrics(self.worker.results(run), lambda i: self.source.view(i).gt, self.source.bev_spec,
-                        len(self.source))
-        self._metrics_cache[run] = (key, m)
-        return m
+        """Per-frame metric arrays of ``run`` (see :func:`metrics.run_metrics`), updated incrementally:
+        results arrive in frame order, so only the frames computed since the last call are scored."""
+        with self._lock:
+            key = (self.worker.params(run), id(self.source))
+            done = self.worker.progress(run)
+            hit = self._metrics_cache.get(run)
+            if hit is None or hit[0] != key or hit[2] > done:
+                hit = (key, None, 0)
+            _, arrays, upto = hit
+            if arrays is not None and upto == done:
+                return arrays
+            new = self.worker.results(run)[upto:done]
+            arrays = run_metrics(new, lambda i: self.source.view(i).gt, self.source.bev_spec, len(self.source),
+                                 out=None if arrays is None else {k: v.copy() for k, v in arrays.items()})
+            self._metrics_cache[run] = (key, arrays, upto + len(new))
+            return arrays
 
     # ------------------------------------------------------------- tasks (off the callbacks)
     def _task(self, session, title: str, fn) -> None:

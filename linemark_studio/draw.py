@@ -201,14 +201,15 @@ class BoardDrawer:
             scale = app.source.display_scale()
             gt_dense = [densify(np.asarray(ln.points_m, float), 0.2) for ln in (getattr(fd.gt, "lines", None) or [])] \
                 if ov.gt else []
+            flt = res.filtered_lines if (res is not None and ov.filtered) else None
+            lines_dense = [densify(flt.extent_m[k], 0.2) for k in range(len(flt))] if flt is not None else None
             for cam in CAMERA_ORDER:
                 rc = app.source.rig[cam]
                 boxes = res.vehicles.for_camera(cam) if (res is not None and len(res.vehicles)) else None
                 gt_boxes = fd.gt.vehicles_2d.for_camera(cam) if (fd.gt is not None and ov.gt) else None
                 img = render_fisheye(fd.display[cam], rc, scale, app.schema, boxes=boxes if ov.boxes else None,
                                      gt_boxes=gt_boxes,
-                                     lines=res.filtered_lines if (res is not None and ov.filtered) else None,
-                                     gt_dense=gt_dense, show_gt=ov.gt)
+                                     lines=flt, gt_dense=gt_dense, lines_dense=lines_dense, show_gt=ov.gt)
                 for b in labels.boxes:
                     if b.camera != cam.value:
                         continue

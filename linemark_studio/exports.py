@@ -129,7 +129,7 @@ def import_all(store: LabelStore, source, folder: Path) -> str:
     """Import ``folder`` into the store (every frame validated before any is written)."""
     content = parse_imports(store, folder)
     for f, lab in sorted(content.items()):
-        store.apply(f, lambda cur, lab=lab: L.FrameLabels(frame=f, lines=lab.lines, boxes=lab.boxes, strokes=lab.strokes,
+        store.apply(f, lambda cur, lab=lab: L.FrameLabels(frame=cur.frame, lines=lab.lines, boxes=lab.boxes, strokes=lab.strokes,
                                                           review=lab.review, note=lab.note, revision=cur.revision,
                                                           next_id=max(cur.next_id, lab.next_id)))
     return f"imported {len(content)} frame(s) from {folder}"

@@ -72,10 +72,13 @@ def _own_errors(filtered, gt, spec: BevSpec) -> tuple[float, float]:
     return float(np.mean(d0)), float(np.mean(d1))
 
 
-def run_metrics(results, gts, spec: BevSpec, n: int) -> dict[str, np.ndarray]:
+def run_metrics(results, gts, spec: BevSpec, n: int, out: dict[str, np.ndarray] | None = None
+                ) -> dict[str, np.ndarray]:
     """Arrays of length ``n`` (NaN where not computed): sigma, rejected, dC0, dC1 and gt_error (= dC1,
-    the intercept error in BEV px, what the timeline's "GT error" jumps by)."""
-    out = {k: np.full(n, np.nan) for k in ("sigma", "rejected", "gt_error", "dC0", "dC1")}
+    the intercept error in BEV px, what the timeline's "GT error" jumps by). ``out``: arrays to fill
+    in place (incremental updates: pass only the new results)."""
+    if out is None:
+        out = {k: np.full(n, np.nan) for k in ("sigma", "rejected", "gt_error", "dC0", "dC1")}
     for r in results:
         i = r.index
         out["sigma"][i] = r.max_sigma

@@ -97,8 +97,9 @@ class ClientSession:
             timeout = max(0.0, self._next_tick - time.perf_counter()) if self.state.playing else 0.5
             dirty: set[str] = set()
             t_first = None
-            if self.q.empty() and not self.state.playing:
-                try:  # idle: compose the next frame so that stepping to it costs only the upload
+            idle = not self.state.playing or self._next_tick - time.perf_counter() > 0.015
+            if self.q.empty() and idle:
+                try:  # idle: compose the next frame so that stepping/playing to it costs only the upload
                     if self.drawer.prefetch():
                         continue
                 except Exception:

@@ -32,14 +32,16 @@ def densify(points_m: np.ndarray, step_m: float) -> np.ndarray:
     return np.concatenate([p[idx] + seg[idx] * t[:, None], p[-1:]])
 
 
-def project_polylines(cam: RigCamera, polylines: list[np.ndarray], scale: float, step_m: float = 0.2
+def project_polylines(cam: RigCamera, polylines: list[np.ndarray], scale: float, step_m: float | None = 0.2
                       ) -> list[list[np.ndarray]]:
     """Ego ground polylines -> per polyline, the display-pixel pieces where the camera sees them.
+
+    ``step_m`` None: the polylines are already densified (see :func:`densify`).
 
     All points of all polylines go through one :func:`ground_to_pixel` call (one per camera and
     frame keeps a redraw cheap); pieces split where points leave the field of view.
     """
-    dense = [densify(p, step_m) for p in polylines]
+    dense = polylines if step_m is None else [densify(p, step_m) for p in polylines]
     if not dense or sum(len(d) for d in dense) == 0:
         return [[] for _ in polylines]
     allp = np.concatenate(dense)
@@ -77,6 +79,7 @@ def draw_boxes(img: np.ndarray, boxes: VehicleBoxes, scale: float, color, thickn
 def render_fisheye(display: np.ndarray, cam: RigCamera, scale: float, schema: LabelSchema, *,
                    boxes: VehicleBoxes | None = None, gt_boxes: VehicleBoxes | None = None,
                    lines: LineDetections | None = None, gt_lines=None, gt_dense: list[np.ndarray] | None = None,
+                   lines_dense: list[np.ndarray] | None = None,
                    show_boxes: bool = True, show_lines: bool = True, show_gt: bool = True) -> np.ndarray:
     """(h, w, 3) display image with overlays. ``scale``: display px per full-image px.
 
@@ -91,10 +94,11 @@ def render_fisheye(display: np.ndarray, cam: RigCamera, scale: float, schema: La
             polys.append(d)
             styles.append(((255, 255, 255), 1))
     if show_lines and lines is not None:
+        dense = lines_dense if lines_dense is not None else [densify(lines.extent_m[k], 0.2) for k in range(len(lines))]
         for k in range(len(lines)):
-            polys.append(lines.extent_m[k])
+            polys.append(dense[k])
             styles.append((schema.by_id(int(lines.type[k])).color if lines.accepted[k] else (255, 40, 40), 2))
-    for pieces, (col, th) in zip(project_polylines(cam, polys, scale), styles, strict=True):
+    for pieces, (col, th) in zip(project_polylines(cam, polys, scale, step_m=None), styles, strict=True):
         if pieces:
             cv2.polylines(img, [p.round().astype(np.int32).reshape(-1, 1, 2) for p in pieces], False, col, th,
                           cv2.LINE_AA)

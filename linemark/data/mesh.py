@@ -111,17 +111,31 @@ def vehicle_parts(v: Vehicle, x: float, y: float, yaw: float, detail: bool = Tru
     return [Part(_place(f, x, y, yaw), a, tid, bias) for f, a, bias in parts]
 
 
-def solid_parts(s: Solid, ceiling_h: float, detail: bool = True) -> list[Part]:
+def solid_parts(s: Solid, ceiling_h: float, detail: bool = True, lot_centre=None) -> list[Part]:
     """Pillars (with a black/yellow hazard band; one blended band when not ``detail``) and walls
     (two-tone) as parts."""
     l, w, _ = s.size_m
     x, y = s.center_w
     col = np.asarray(s.colour, float)
     if s.kind == "wall":
-        low = box_faces((l, w, 1.1))
-        high = box_faces((l, w, ceiling_h - 1.1), z0=1.1)
-        return [Part(_place(low, x, y, s.yaw_rad), np.tile(col, (6, 1)), 0, 1e3),
-                Part(_place(high, x, y, s.yaw_rad), np.tile((0.80, 0.80, 0.78), (6, 1)), 0, 1e3)]
+        # only the face towards the lot centre can be seen; it is split into pieces so that the
+        # projected (bent) edges stay close to the true curves near the horizon
+        piece = 2.0 if detail else 5.0
+        n = max(1, int(np.ceil(l / piece)))
+        c, sn = np.cos(s.yaw_rad), np.sin(s.yaw_rad)
+        normal = np.array([-sn, c])
+        centre = np.asarray(lot_centre if lot_centre is not None else (x, y), float)
+        side = 1.0 if normal @ (centre - np.array([x, y])) >= 0 else -1.0
+        out = []
+        for k in range(n):
+            a0, a1 = -l / 2 + k * l / n, -l / 2 + (k + 1) * l / n
+            for z0, z1, alb in ((0.0, 1.1, col), (1.1, ceiling_h, np.array([0.80, 0.80, 0.78]))):
+                yy = side * w / 2
+                quad = np.array([[a0, yy, z0], [a1, yy, z0], [a1, yy, z1], [a0, yy, z1]])
+                if side > 0:  # keep the outward normal pointing into the lot
+                    quad = quad[[1, 0, 3, 2]]
+                out.append(Part(_place(quad[None], x, y, s.yaw_rad), alb[None], 0, 1e3))
+        return out
     parts = [Part(_place(box_faces((l, w, ceiling_h - 1.0), z0=1.0), x, y, s.yaw_rad), np.tile(col, (6, 1)))]
     if s.stripe and not detail:
         mix = (np.asarray(_HAZARD_YELLOW) + np.asarray(_HAZARD_BLACK)) / 2

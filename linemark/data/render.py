@@ -212,8 +212,15 @@ def build_lut(cam: RigCamera, spec: AtlasSpec, ceiling_h: float, ego_colour, lig
     far = spec.half_m(GROUND_LEVELS - 1)
     p_floor = o[:2] + d[:, :2] * np.where(np.isfinite(t_floor), t_floor, 0.0)[:, None]
     p_ceil = o[:2] + d[:, :2] * np.where(np.isfinite(t_ceil), t_ceil, 0.0)[:, None]
-    floor = valid & ~body & np.isfinite(t_floor) & (np.abs(p_floor).max(axis=1) < far)
-    ceil = valid & ~body & ~floor & np.isfinite(t_ceil) & (np.abs(p_ceil).max(axis=1) < spec.half_m(len(spec.levels) - 1))
+    # beyond the coarsest window the floor/ceiling point is pulled back onto its edge (walls hide it
+    # anyway; this only avoids holes near the horizon)
+    floor = valid & ~body & np.isfinite(t_floor)
+    ceil = valid & ~body & ~floor & np.isfinite(t_ceil)
+    far_c = spec.half_m(len(spec.levels) - 1)
+    p_floor = np.where(floor[:, None], p_floor * np.minimum(1.0, far / np.maximum(np.abs(p_floor).max(axis=1), 1e-9))[:, None],
+                       p_floor)
+    p_ceil = np.where(ceil[:, None], p_ceil * np.minimum(1.0, far_c / np.maximum(np.abs(p_ceil).max(axis=1), 1e-9))[:, None],
+                      p_ceil)
     # atlas coordinates of floor and ceiling pixels
     mx = np.full(len(d), 0.0, np.float32)
     my = np.full(len(d), spec.black_row + 0.5, np.float32)
@@ -239,7 +246,12 @@ def build_lut(cam: RigCamera, spec: AtlasSpec, ceiling_h: float, ego_colour, lig
         sel = np.flatnonzero((lm == k) & inside)
         a = spec.to_atlas(mirror[sel], int(k))
         mmx[fi[sel]], mmy[fi[sel]] = a[:, 0], a[:, 1]
-    mirror_maps = cv2.convertMaps(mmx.reshape(h, w), mmy.reshape(h, w), cv2.CV_16SC2)
+    # the reflection is blurry: at >= 640 px it is sampled at half resolution and upscaled
+    half = w >= 640
+    mmx2, mmy2 = mmx.reshape(h, w), mmy.reshape(h, w)
+    if half:
+        mmx2, mmy2 = np.ascontiguousarray(mmx2[::2, ::2]), np.ascontiguousarray(mmy2[::2, ::2])
+    mirror_maps = cv2.convertMaps(mmx2, mmy2, cv2.CV_16SC2)
     cos_i = np.clip(-df[:, 2], 0, 1)
     mw = np.zeros(len(d), np.float32)
     mw[fi] = gloss * (0.2 + 0.8 * (1 - cos_i) ** 3)
@@ -271,6 +283,8 @@ def render_static(lut: CameraLut, atlas: np.ndarray) -> np.ndarray:
     """Floor (with the ceiling mirrored in it and the ego shadow) and ceiling: (H, W, 3) uint8."""
     base = cv2.remap(atlas, lut.maps[0], lut.maps[1], cv2.INTER_LINEAR)
     mir = cv2.remap(atlas, lut.mirror_maps[0], lut.mirror_maps[1], cv2.INTER_LINEAR)
+    if mir.shape[:2] != base.shape[:2]:
+        mir = cv2.resize(mir, (base.shape[1], base.shape[0]), interpolation=cv2.INTER_LINEAR)
     out = cv2.multiply(base, lut.floor_gain, scale=1.0 / 128)
     return cv2.add(out, cv2.multiply(mir, lut.mirror_gain, scale=1.0 / 255))
 
@@ -312,6 +326,13 @@ def draw_faces(lut: CameraLut, fs: FaceSet, T_world_ego: np.ndarray, image: np.n
     order = np.lexsort((idx, -part_d[fs.part[idx]]))
     polys = np.round(uv * 16).astype(np.int32)
     w, h = lut.size
+    if w >= 640:  # big images: filling colour and id directly beats gathering through a face buffer
+        for j in order:
+            f = idx[j]
+            cv2.fillPoly(image, [polys[j]], colours[f].tolist(), lineType=cv2.LINE_8, shift=4)
+            oid = int(fs.object_id[f])
+            cv2.fillPoly(ids, [polys[j]], oid if oid else SCENERY_ID, lineType=cv2.LINE_8, shift=4)
+        return idx, uv
     fbuf = np.full((h, w), -1, np.int32)
     for j in order:
         cv2.fillPoly(fbuf, [polys[j]], int(j), lineType=cv2.LINE_8, shift=4)

@@ -77,7 +77,7 @@ class SyntheticScene:
         parts: list[Part] = []
         self._detail = int(image_size[0]) >= 640
         for sol in self.world.solids:
-            parts += solid_parts(sol, self.world.ceiling_h_m, self._detail)
+            parts += solid_parts(sol, self.world.ceiling_h_m, self._detail, (sx / 2, sy / 2))
         for v in self.world.vehicles:
             if v.parked:
                 parts += vehicle_parts(v, v.center_w[0], v.center_w[1], v.yaw_rad, self._detail)
@@ -162,8 +162,11 @@ class SyntheticScene:
                 tids.append(v.track_id)
                 parked.append(v.parked)
                 occ.append(float(np.clip(1.0 - vis / max(full, vis, 1), 0.0, 1.0)))
-                rows, cols = np.nonzero(ids == v.track_id)
-                visible.append((cols.min() - 0.5, rows.min() - 0.5, cols.max() + 0.5, rows.max() + 0.5))
+                # visible pixels lie inside the amodal box: search only there
+                c0, r0 = int(box[0] + 0.5), int(box[1] + 0.5)
+                rows, cols = np.nonzero(ids[r0 : int(box[3] + 0.5), c0 : int(box[2] + 0.5)] == v.track_id)
+                visible.append((c0 + cols.min() - 0.5, r0 + rows.min() - 0.5, c0 + cols.max() + 0.5, r0 + rows.max() + 0.5)
+                               if len(rows) else (np.nan,) * 4)
             images[cam] = self.effects[cam].apply(rad, t, frame_rngs[ci])
             ids_out[cam] = ids
         v3 = vehicles_in_ego(present, T, GT_RANGE_M)

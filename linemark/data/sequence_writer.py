@@ -12,6 +12,7 @@ import json
 import os
 import shutil
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +60,38 @@ def _write_fast(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+@dataclass(frozen=True)
+class EncodedFrame:
+    """One frame's file contents: encoded images per camera, the mask PNG and the GT JSON."""
+
+    images: dict[CameraName, bytes]
+    image_ext: str
+    mask_png: bytes | None
+    gt_json: bytes | None
+
+
+def encode_frame(images: dict[CameraName, np.ndarray] | list[np.ndarray], gt: FrameGroundTruth | None,
+                 image_size: tuple[int, int], mask_shape: tuple[int, int], image_ext: str = ".jpg",
+                 jpeg_quality: int = 92, with_gt: bool = True, where: str = "sequence") -> EncodedFrame:
+    """Validate and encode a frame (images (H, W, 3) uint8 RGB at ``image_size`` (W, H))."""
+    imgs = images if isinstance(images, dict) else dict(zip(CAMERA_ORDER, images, strict=True))
+    w, h = image_size
+    out = {}
+    for cam in CAMERA_ORDER:
+        img = imgs[cam]
+        if img.shape != (h, w, 3) or img.dtype != np.uint8:
+            raise ImageError(f"{where}: camera '{cam.value}' image is {img.shape} {img.dtype}, expected ({h}, {w}, 3) uint8")
+        out[cam] = encode_image(img, image_ext, jpeg_quality)
+    if not with_gt:
+        return EncodedFrame(out, image_ext, None, None)
+    if gt is None:
+        raise SequenceError(f"{where}: frame has no ground truth but the sequence declares it")
+    if gt.bev_mask.shape != tuple(mask_shape):
+        raise SequenceError(f"{where}: bev_mask is {gt.bev_mask.shape}, bev_spec is {tuple(mask_shape)}")
+    png = png_with_text(encode_image(gt.bev_mask, ".png"), "linemark", f"{MASK_FORMAT} version {SEQUENCE_VERSION}")
+    return EncodedFrame(out, image_ext, png, json.dumps(gt.to_dict(), separators=(",", ":")).encode())
 
 
 def _identity(d: dict[str, Any]) -> str:
@@ -132,32 +165,32 @@ class SequenceWriter:
     def num_frames(self) -> int:
         return len(self._timestamps)
 
+    def encode_frame(self, images: dict[CameraName, np.ndarray] | list[np.ndarray],
+                     gt: FrameGroundTruth | None = None) -> EncodedFrame:
+        """Check and encode one frame's files (no disk access; picklable, so workers can do it)."""
+        return encode_frame(images, gt, self.image_size, self.bev_spec.shape, self.image_ext, self.jpeg_quality,
+                            bool(self.header["has_ground_truth"]), str(self.root))
+
     def write_frame(self, images: dict[CameraName, np.ndarray] | list[np.ndarray], timestamp_s: float,
                     T_world_ego: np.ndarray | None = None, gt: FrameGroundTruth | None = None) -> int:
         """Append one frame; returns its index."""
+        return self.write_encoded(self.encode_frame(images, gt), timestamp_s, T_world_ego)
+
+    def write_encoded(self, enc: EncodedFrame, timestamp_s: float, T_world_ego: np.ndarray | None = None) -> int:
+        """Append one frame encoded by :meth:`encode_frame` / :func:`encode_frame`; returns its index."""
         if self._closed:
             raise SequenceError(f"{self.root}: writer is closed")
         i = self.num_frames
         if self._timestamps and not timestamp_s > self._timestamps[-1]:
             raise SequenceError(f"{self.root}: frame {i} field 'timestamp_s' {timestamp_s} does not increase")
-        imgs = images if isinstance(images, dict) else dict(zip(CAMERA_ORDER, images, strict=True))
-        w, h = self.image_size
+        if enc.image_ext != self.image_ext:
+            raise SequenceError(f"{self.root}: frame {i} encoded as {enc.image_ext}, sequence uses {self.image_ext}")
         stem = frame_stem(i)
         for cam in CAMERA_ORDER:
-            img = imgs[cam]
-            if img.shape != (h, w, 3) or img.dtype != np.uint8:
-                raise ImageError(f"{self.root}: frame {i} camera '{cam.value}' image is {img.shape} {img.dtype}, "
-                                 f"expected ({h}, {w}, 3) uint8")
-            _write_fast(self.root / "images" / cam.value / f"{stem}{self.image_ext}",
-                        encode_image(img, self.image_ext, self.jpeg_quality))
+            _write_fast(self.root / "images" / cam.value / f"{stem}{self.image_ext}", enc.images[cam])
         if self.header["has_ground_truth"]:
-            if gt is None:
-                raise SequenceError(f"{self.root}: frame {i} has no ground truth but the sequence declares it")
-            if gt.bev_mask.shape != self.bev_spec.shape:
-                raise SequenceError(f"{self.root}: frame {i} bev_mask is {gt.bev_mask.shape}, bev_spec is {self.bev_spec.shape}")
-            png = png_with_text(encode_image(gt.bev_mask, ".png"), "linemark", f"{MASK_FORMAT} version {SEQUENCE_VERSION}")
-            _write_fast(self.root / "gt" / f"{stem}_mask.png", png)
-            _write_fast(self.root / "gt" / f"{stem}.json", json.dumps(gt.to_dict(), separators=(",", ":")).encode())
+            _write_fast(self.root / "gt" / f"{stem}_mask.png", enc.mask_png)  # type: ignore[arg-type]
+            _write_fast(self.root / "gt" / f"{stem}.json", enc.gt_json)  # type: ignore[arg-type]
         self._timestamps.append(float(timestamp_s))
         ok = T_world_ego is not None and np.all(np.isfinite(T_world_ego))
         self._poses.append(np.round(np.asarray(T_world_ego, float), 9).tolist() if ok else None)

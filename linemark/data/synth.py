@@ -15,7 +15,7 @@ from pathlib import Path
 
 from linemark.data.presets import get_preset
 from linemark.data.scene import SyntheticScene
-from linemark.data.sequence_writer import SequenceWriter, bev_spec_to_dict
+from linemark.data.sequence_writer import SequenceWriter, bev_spec_to_dict, encode_frame
 from linemark.errors import ConfigError
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.synthetic_rig import synthetic_rig
@@ -34,10 +34,15 @@ class GenerateSummary:
     write_s: float
     lines: int
     boxes: int
+    cpu_s: float = float("nan")  # CPU seconds of rendering + writing (all processes), build excluded
 
     @property
     def fps(self) -> float:
         return self.frames / max(self.render_s + self.write_s, 1e-9)
+
+    @property
+    def cpu_ms_per_frame(self) -> float:
+        return 1000.0 * self.cpu_s / max(self.frames, 1)
 
 
 def _check_args(frames: int, seed: int, image_size) -> tuple[int, int]:
@@ -62,31 +67,41 @@ def sequence_meta(frames: int, seed: int, preset: str, image_size, bev_spec: Bev
 
 
 _SCENE: SyntheticScene | None = None  # the scene inherited by forked render workers
+_ENCODE: dict = {}                    # and the writer's encoding settings
 
 
 def _render_one(i: int):
-    f = _SCENE.render(i)  # type: ignore[union-attr]
-    return f.index, f.timestamp_s, f.T_world_ego, f.images, f.gt
+    return _render_encode(_SCENE, i, _ENCODE)  # type: ignore[arg-type]
 
 
-def _frames(scene: SyntheticScene, frames: int, workers: int):
-    """Yield rendered frames in order, from ``workers`` forked processes when > 1."""
-    global _SCENE
+def _render_encode(scene: SyntheticScene, i: int, enc_args: dict):
+    """Render frame ``i`` and encode its files (done in the workers: only bytes travel back)."""
+    f = scene.render(i)
+    enc = encode_frame(f.images, f.gt, **enc_args)
+    return f.timestamp_s, f.T_world_ego, enc, len(f.gt.lines), len(f.gt.vehicles_2d)
+
+
+def _frames(scene: SyntheticScene, frames: int, workers: int, enc_args: dict):
+    """Yield (timestamp, pose, EncodedFrame, #lines, #boxes) in order, from ``workers`` forked processes."""
+    global _SCENE, _ENCODE
     if workers <= 1 or frames < 4 or "fork" not in mp.get_all_start_methods():
         for i in range(frames):
-            yield _render_one_local(scene, i)
+            yield _render_encode(scene, i, enc_args)
         return
-    _SCENE = scene
+    _SCENE, _ENCODE = scene, enc_args
     try:
         with mp.get_context("fork").Pool(workers) as pool:
             yield from pool.imap(_render_one, range(frames), chunksize=1)
     finally:
-        _SCENE = None
+        _SCENE, _ENCODE = None, {}
 
 
-def _render_one_local(scene: SyntheticScene, i: int):
-    f = scene.render(i)
-    return f.index, f.timestamp_s, f.T_world_ego, f.images, f.gt
+def _cpu_s() -> float:
+    """CPU seconds of this process and its finished children."""
+    import resource
+
+    r, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime + c.ru_utime + c.ru_stime
 
 
 def default_workers() -> int:
@@ -114,20 +129,24 @@ def generate_sequence_with_summary(out_dir: str | os.PathLike, frames: int, seed
 
         bar = tqdm(total=frames, desc=f"generate {preset} seed {seed} {size[0]}x{size[1]}", unit="frame")
     t1 = time.perf_counter()
+    c1 = _cpu_s()
     write_s = 0.0
+    enc_args = {"image_size": size, "mask_shape": spec.shape, "image_ext": writer.image_ext,
+                "jpeg_quality": writer.jpeg_quality, "with_gt": True, "where": str(out_dir)}
     with writer:
-        for _, ts, T, images, gt in _frames(scene, frames, workers or default_workers()):
+        for ts, T, enc, n_l, n_b in _frames(scene, frames, workers or default_workers(), enc_args):
             t2 = time.perf_counter()
-            writer.write_frame(images, ts, T, gt)
+            writer.write_encoded(enc, ts, T)
             write_s += time.perf_counter() - t2
-            n_lines += len(gt.lines)
-            n_boxes += len(gt.vehicles_2d)
+            n_lines += n_l
+            n_boxes += n_b
             if bar is not None:
                 bar.update(1)
     render_s = time.perf_counter() - t1 - write_s
+    cpu_s = _cpu_s() - c1
     if bar is not None:
         bar.close()
-    return GenerateSummary(Path(out_dir), frames, build_s, render_s, write_s, n_lines, n_boxes)
+    return GenerateSummary(Path(out_dir), frames, build_s, render_s, write_s, n_lines, n_boxes, cpu_s)
 
 
 def generate_sequence(out_dir: str | os.PathLike, frames: int, seed: int, preset: str = "default",

@@ -227,7 +227,7 @@ def _import_neozhaoliang(src: Path, refine_intrinsics: bool = True) -> ImportedR
              "left": np.array([[0.0, -1, th - 1], [1, 0, 0], [0, 0, 1]]),
              "right": np.array([[0.0, 1, 0], [-1, 0, tw - 1], [0, 0, 1]])}
     B = _bev_to_ground(spec)
-    models, poses, resid, images = {}, {}, {}, {}
+    models, poses, resid, images, K_src = {}, {}, {}, {}, {}
     for up in _UPSTREAM:
         path = _need(src / "yaml" / f"{up}.yaml")
         try:
@@ -259,6 +259,7 @@ def _import_neozhaoliang(src: Path, refine_intrinsics: bool = True) -> ImportedR
         region = region[_on_cloth(region, params)]
         G = np.linalg.inv(P) @ F @ B
         model = FisheyeCamera.from_K_D(K, D, (int(res[0]), int(res[1])), name=name.value)
+        K_src[name] = K
         try:
             models[name], poses[name], resid[name.value] = _pose_from_h(
                 G, K_new, spec, (int(res[0]), int(res[1])), region, model, refine_intrinsics)
@@ -267,6 +268,7 @@ def _import_neozhaoliang(src: Path, refine_intrinsics: bool = True) -> ImportedR
         images[name] = src / "images" / f"{up}.png"
     fp = EgoFootprint((car["yb"] - car["yt"]) * spec.m_per_px, (car["xr"] - car["xl"]) * spec.m_per_px)
     source = {"kind": "neozhaoliang_svs", "folder": src.name, "pose": "recovered from project_matrix",
+              "intrinsics": _refined_note(models, K_src, refine_intrinsics),
               "bev": _spec_dict(spec)}
     return ImportedRig(_rig("neozhaoliang_svs", models, poses, fp, source), spec, "neozhaoliang_svs", images, resid,
                        "pose recovered from the ground homography; 1 BEV px = 1 cm")
@@ -277,7 +279,7 @@ def _import_dyfcalid(src: Path, refine_intrinsics: bool = True) -> ImportedRig:
     spec = BevSpec(1000, 1000, _DYF_M_PER_PX)
     B = _bev_to_ground(spec)
     car_w, car_h = 250, 400
-    models, poses, resid, images = {}, {}, {}, {}
+    models, poses, resid, images, K_src = {}, {}, {}, {}, {}
     half = np.array([car_w / 2, car_h / 2])
     for up in _UPSTREAM:
         name = _NAMES[up]
@@ -306,6 +308,7 @@ def _import_dyfcalid(src: Path, refine_intrinsics: bool = True) -> ImportedRig:
                "left": (0, c[0] - half[0], 0, 999), "right": (c[0] + half[0], 999, 0, 999)}[up]
         G = np.linalg.inv(H) @ B
         model = FisheyeCamera.from_K_D(K, D, size, name=name.value)
+        K_src[name] = K
         try:
             models[name], poses[name], resid[name.value] = _pose_from_h(
                 G, K_new, spec, (2 * size[0], 2 * size[1]), _grid(*box), model, refine_intrinsics)
@@ -314,6 +317,7 @@ def _import_dyfcalid(src: Path, refine_intrinsics: bool = True) -> ImportedRig:
         images[name] = img_path
     fp = EgoFootprint(car_h * spec.m_per_px, car_w * spec.m_per_px)
     source = {"kind": "dyfcalid_garage", "folder": src.name, "pose": "recovered from H",
+              "intrinsics": _refined_note(models, K_src, refine_intrinsics),
               "scale": f"assumed {_DYF_M_PER_PX} m per BEV px (not recorded upstream)", "bev": _spec_dict(spec)}
     return ImportedRig(_rig("dyfcalid_garage", models, poses, fp, source), spec, "dyfcalid_garage", images, resid,
                        f"metric scale assumed: {_DYF_M_PER_PX} m per upstream BEV px")
@@ -394,6 +398,18 @@ def _import_pjlab_ocam(src: Path, unit_m: float = 0.5) -> ImportedRig:
     source = {"kind": "pjlab_ocam_garage", "folder": src.name, "unit": f"{unit_m} m (inferred from the ego car size)", "bev": _spec_dict(spec)}
     return ImportedRig(_rig("pjlab_ocam_garage", models, poses, fp, source), spec, "pjlab_ocam_garage", images,
                        notes="per-camera plane heights folded into the poses; footprint = box of the camera centres")
+
+
+def _refined_note(models: dict[CameraName, FisheyeCamera], K_src: dict[CameraName, np.ndarray],
+                  refined: bool) -> dict[str, Any]:
+    """Provenance: the source's K per camera and how the pose fit changed it."""
+    out: dict[str, Any] = {"refined_with_pose": refined}
+    for n, m in models.items():
+        K = K_src[n]
+        out[n.value] = {"K_source": K.tolist(), "fx_change_pct": 100 * (m.fx / K[0, 0] - 1),
+                        "fy_change_pct": 100 * (m.fy / K[1, 1] - 1), "cx_shift_px": m.cx - K[0, 2],
+                        "cy_shift_px": m.cy - K[1, 2]}
+    return out
 
 
 def _spec_dict(spec: BevSpec) -> dict[str, Any]:

@@ -93,8 +93,6 @@ class RerunSink:
         r.log("world/ego/footprint", rr.Boxes3D(half_sizes=[[fp.length_m / 2, fp.width_m / 2, 0.7]],
                                                  centers=[[0, 0, 0.7]], colors=[(120, 120, 120)]), static=True)
         r.log("bev/mask", rr.AnnotationContext([(int(m), m.name.lower(), MASK_COLOURS[m]) for m in MaskClass]), static=True)
-        for name in ("sigma", "accepted"):
-            r.log(f"plots/{name}", rr.SeriesLines(), static=True)
 
     def log_frame(self, res: FrameResult, images: list[np.ndarray] | None = None) -> None:
         """Log one result (and, optionally, the four fisheye images in CAMERA_ORDER)."""

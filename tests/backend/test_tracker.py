@@ -169,3 +169,28 @@ def test_covariance_stays_spd(motions):
             P = trk.kf.P
             assert np.allclose(P, P.T)
             assert np.all(np.linalg.eigvalsh(P) > 0)
+
+
+def test_clip_to_bev_rect():
+    from linemark.backend.tracker import _clip_to_rect
+    p, d = np.array([100.0, 300.0]), np.array([0.0, -1.0])
+    t0, t1 = _clip_to_rect(p, d, -1000, 1000, 480, 600)
+    assert t0 == pytest.approx(-299.5) and t1 == pytest.approx(300.5)
+    t0, t1 = _clip_to_rect(np.array([-5.0, 300.0]), d, -10, 10, 480, 600)   # entirely left of the BEV
+    assert t1 <= t0
+
+
+def test_coasting_track_leaving_the_bev_is_not_published():
+    tr = LineTracker(SPEC, BackendConfig(publish_coast_frames=50, max_misses=60))
+    # a short transverse line 6 m ahead, seen for 3 frames, then never again while the ego drives on
+    seg_world = [(2, (6.0, -1.0), (6.0, 1.0))]
+    for k in range(3):
+        T = pose(k * 0.5)
+        tr.step(dets_from_ego(world_to_ego(seg_world, T)), T, k * 0.1)
+    published_at = []
+    for k in range(3, 40):
+        o = tr.step(LineDetections.empty(), pose(k * 0.5), k * 0.1)
+        published_at.append(len(o.filtered))
+    # it is behind the BEV's rear edge (x < -9 m) once the ego passed x = 15 m (k = 30)
+    assert published_at[0] == 1 and published_at[-1] == 0
+    assert all(n == 0 for n in published_at[30 - 3 + 1:])

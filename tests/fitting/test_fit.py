@@ -47,3 +47,22 @@ def test_config_validation():
         FittingConfig(method="hough")
     with pytest.raises(ConfigError, match="scan_interval_px"):
         FittingConfig(scan_interval_px=0)
+
+
+def test_parking_follows_aisle_prior_without_lane_lines():
+    # ego in a cross aisle: the longitudinal parking lines run across the heading (rows), the dividers along it
+    segs = [((0, 150), (479, 150))] + [((u, 150), (u, 0)) for u in range(20, 480, 83)]
+    lab = labels_from(SPEC.shape, c1=segs)
+    m = BevMasks.from_labels(lab)
+    along = fit_frame(m, VehicleBoxes.empty(), None, SPEC)                        # prior: the ego heading
+    across = fit_frame(m, VehicleBoxes.empty(), None, SPEC, aisle_heading_rad=np.pi / 2)
+    assert np.all(np.abs(np.abs(across.heading_rad) - np.pi / 2) < np.deg2rad(1)) and len(across) == 1
+    assert not np.any(np.abs(np.abs(along.heading_rad) - np.pi / 2) < np.deg2rad(1))
+
+
+def test_aisle_heading_of():
+    from linemark.fitting.fit import aisle_heading_of
+    lab = labels_from(SPEC.shape, c2=[((140, 0), (200, 599))])
+    det = fit_frame(BevMasks.from_labels(lab), VehicleBoxes.empty(), None, SPEC)
+    assert aisle_heading_of(det) == pytest.approx(det.heading_rad[0])
+    assert aisle_heading_of(det[det.type == 1]) is None

@@ -5,8 +5,8 @@ import shutil
 
 import pytest
 
-from linemark_studio.headless import (  # noqa: F401
-    Browser as _Browser,
+from linemark_studio.headless import Browser as _Browser
+from linemark_studio.headless import (
     artifacts_dir,
     bev_screen,
     drag,
@@ -16,6 +16,9 @@ from linemark_studio.headless import (  # noqa: F401
     wait_camera,
     wait_until,
 )
+
+__all__ = ["Browser", "artifacts_dir", "bev_screen", "drag", "fisheye_screen", "screen_xy", "shot", "wait_camera",
+           "wait_until"]
 
 
 def Browser():  # noqa: N802 - a factory that skips when chromium is missing

@@ -8,8 +8,8 @@ import time
 import cv2
 import numpy as np
 import pytest
-
 from browser import Browser, bev_screen, drag, fisheye_screen, shot, wait_camera, wait_until
+
 from linemark_studio.app import StudioApp
 from linemark_studio.source import SequenceSource
 
@@ -184,4 +184,41 @@ def test_compare_rerun_viewer_and_profiler(app, browser):
     time.sleep(1.0)
     shot(page, "12_profiler")
     assert page.get_by_text("median ms").first.is_visible()
+    page.close()
+
+
+def test_vertex_drag_brush_and_eraser(app, browser):
+    page, s = browser.page(app)
+    frame = 10
+    s.post("goto", frame)
+    page.get_by_role("tab", name="Inspect").click()
+    _set_dropdown(page, "View", "bev")
+    wait_camera(s, "bev")
+    wait_until(lambda: s.state.frame == frame, 10, "frame 10")
+    for uv in [(100.0, 200.0), (300.0, 200.0)]:
+        k = len(app.store.get(frame).lines[0].points_px) if app.store.get(frame).lines else 0
+        page.mouse.click(*bev_screen(page, s, uv))
+        wait_until(lambda k=k: app.store.get(frame).lines and len(app.store.get(frame).lines[0].points_px) == k + 1, 20,
+                   "vertex")
+    page.keyboard.press("Enter")
+    page.keyboard.press("v")  # edit tool
+    wait_until(lambda: s.state.tool == "edit", 10, "edit tool by hotkey")
+    drag(page, bev_screen(page, s, (300.0, 200.0)), bev_screen(page, s, (300.0, 330.0)))
+    wait_until(lambda: abs(app.store.get(frame).lines[0].points_px[1][1] - 330.0) < 4.0, 20, "vertex moved")
+    m = _mask_png(app, frame)
+    assert (m[262:268, 196:205] == 1).any() and m[200, 290] == 0  # the segment now runs to (300, 330)
+    page.keyboard.press("2")
+    page.keyboard.press("b")  # brush, class 2 (lane)
+    wait_until(lambda: s.state.tool == "brush" and s.state.type_id == 2, 10, "brush + lane by hotkeys")
+    drag(page, bev_screen(page, s, (100.0, 480.0)), bev_screen(page, s, (220.0, 480.0)))
+    wait_until(lambda: app.store.get(frame).strokes, 20, "brush stroke saved")
+    assert (_mask_png(app, frame)[476:485, 150:170] == 2).any()
+    page.keyboard.press("x")  # eraser across the painted stroke
+    wait_until(lambda: s.state.tool == "eraser", 10, "eraser")
+    drag(page, bev_screen(page, s, (160.0, 440.0)), bev_screen(page, s, (160.0, 520.0)))
+    wait_until(lambda: len(app.store.get(frame).strokes) == 2, 20, "eraser stroke saved")
+    m = _mask_png(app, frame)
+    assert (m[478:483, 157:164] == 0).all() and (m[476:485, 110:130] == 2).any()
+    time.sleep(0.8)
+    shot(page, "13_edit_brush_eraser")
     page.close()

@@ -1,0 +1,115 @@
+"""Pure parts of the studio: board layout mapping, pointer hit tests, timeline jumps, pre-annotation,
+worker caching/invalidation, fisheye projection — no browser."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from annotations import load_schema
+from linemark.geometry.rig import CAMERA_ORDER
+from linemark_studio import labels as L
+from linemark_studio.annotate import box_hit, drag_box, nearest_line, nearest_vertex
+from linemark_studio.layout import BoardLayout, project_to_screen, ray_hit_z0, top_down_camera
+from linemark_studio.timeline import frame_scores, next_flagged_frame, worst_frame
+
+
+def test_board_pixel_world_roundtrip_and_screen_projection():
+    lay = BoardLayout.make((480, 600), (320, 240))
+    uv = np.array([[0.0, 0.0], [479.0, 599.0], [123.4, 456.7]])
+    w = lay.bev.pixel_to_world(uv)
+    assert np.allclose(lay.bev.world_to_pixel(w), uv)
+    assert w[0, 1] > w[1, 1] and w[0, 0] < w[1, 0]  # row 0 at the top, column 0 at the left
+    front, rear = lay.fisheye[CAMERA_ORDER[0]], lay.fisheye[CAMERA_ORDER[1]]
+    assert front.cy > lay.bev.cy > rear.cy
+    pos, look, up = top_down_camera(lay.bounds(), fov_rad=1.3, aspect=1.0)
+    x, y = project_to_screen(look, pos, look, up, 1.3, 1.0)
+    assert (x, y) == pytest.approx((0.5, 0.5))
+    x0, x1, y0, y1 = lay.bounds()
+    for corner in ([x0, y1, 0], [x1, y0, 0]):
+        sx, sy = project_to_screen(corner, pos, look, up, 1.3, 1.0)
+        assert 0 <= sx <= 1 and 0 <= sy <= 1
+    sx, sy = project_to_screen([x0, y1, 0], pos, look, up, 1.3, 1.0)
+    assert sx < 0.5 and sy < 0.5  # top-left of the board at the top-left of the screen
+    hit = ray_hit_z0(pos, np.array(w[2]) - pos)
+    assert np.allclose(hit[:2], w[2, :2])
+
+
+def test_hit_tests_and_box_drag():
+    lab, lid = L.add_line(L.FrameLabels(frame=0), 1, [(10, 10), (100, 10)], 0.15)
+    lab, bid = L.add_box(lab, "front", (50, 50, 150, 120))
+    assert nearest_vertex(lab.lines, (12, 13)) == (lid, 0)
+    assert nearest_vertex(lab.lines, (50, 40)) is None
+    assert nearest_line(lab.lines, (55, 14)) == lid
+    assert box_hit(lab.boxes, "front", (100, 80)) == (bid, "inside")
+    assert box_hit(lab.boxes, "front", (149, 119)) == (bid, "x1y1")
+    assert box_hit(lab.boxes, "rear", (100, 80)) is None
+    assert drag_box((50, 50, 150, 120), "inside", (100, 80), (110, 70)) == (60, 40, 160, 110)
+    assert drag_box((50, 50, 150, 120), "x0y0", (50, 50), (200, 60)) == (150, 60, 200, 120)
+
+
+def test_timeline_jumps():
+    s = frame_scores("sigma", np.array([np.nan, 1.0, 5.0, 2.0]), np.zeros(4), np.zeros(4))
+    assert worst_frame(s) == 2
+    assert next_flagged_frame(s, 2, 1.5) == 3 and next_flagged_frame(s, 3, 1.5) == 2
+    assert worst_frame(np.full(3, np.nan)) is None
+    with pytest.raises(ValueError):
+        frame_scores("bogus", s, s, s)
+
+
+def test_worker_caches_and_reruns_on_param_change(tiny_sequence):
+    from dataclasses import replace
+
+    from linemark_studio.runner import StudioParams, make_runner
+    from linemark_studio.source import SequenceSource
+    from linemark_studio.worker import PipelineWorker
+
+    src = SequenceSource.open(tiny_sequence)
+    w = PipelineWorker(src, {"A": StudioParams(), "B": StudioParams(filtering=False)}, make_runner)
+    w.prefetch = False
+    w.start()
+    try:
+        w.want("t", 5, "A")
+        r5 = w.wait_for("A", 5, timeout=60)
+        assert r5 is not None and w.progress("A") == 6 and w.progress("B") == 0  # only what was asked
+        assert w.result("A", 3) is w.result("A", 3)  # cached
+        old = w.result("A", 2)
+        w.set_params("A", replace(w.params("A"), sigma_threshold=3.0))
+        assert w.progress("A") == 0 and w.result("A", 2) is None
+        assert w.wait_for("A", 5, timeout=60) is not None and w.result("A", 2) is not old
+        assert (w.result("A", 5).filtered_lines.track_id >= 0).any()
+        w.want("t", 4, "B")
+        rb = w.wait_for("B", 4, timeout=60)
+        assert (rb.filtered_lines.track_id < 0).all() and np.isfinite(rb.filtered_lines.sigma).any()
+    finally:
+        w.stop()
+
+
+def test_preannotate_from_result(tiny_sequence):
+    from linemark_studio.preannotate import labels_from_result
+    from linemark_studio.runner import PipelineRunner, StudioParams
+    from linemark_studio.source import SequenceSource
+
+    src = SequenceSource.open(tiny_sequence)
+    run = PipelineRunner(src, StudioParams(filtering=False))
+    res = run.process(src.frame(0))
+    lab = labels_from_result(L.FrameLabels(frame=0), res, src, load_schema())
+    assert len(lab.lines) == int(res.filtered_lines.accepted.sum()) >= 2
+    mask = L.rasterise_mask(lab, src.bev_spec, load_schema())
+    gt = src.frame(0).gt.bev_mask
+    both = (mask > 0) & (gt > 0)
+    assert both.sum() > 0.5 * (gt == 2).sum()  # the pre-annotated lane lines cover the GT lane paint
+    copied = L.copy_content(L.FrameLabels(frame=1, review="accepted"), lab)
+    assert [x.points_px for x in copied.lines] == [x.points_px for x in lab.lines] and copied.review == "accepted"
+
+
+def test_fisheye_projection_of_ground_line(tiny_sequence):
+    from linemark_studio.source import SequenceSource
+    from linemark_studio.views_fisheye import project_polylines
+
+    src = SequenceSource.open(tiny_sequence)
+    cam = src.rig["front"]
+    pieces = project_polylines(cam, [np.array([[3.0, 2.2], [8.0, 2.2]]), np.array([[-8.0, 0.0], [-5.0, 0.0]])], 1.0)
+    assert pieces[0] and not pieces[1]  # in front: seen; behind the car: not seen by the front camera
+    p = pieces[0][0]
+    w, h = cam.image_size
+    assert (p[:, 0] >= -w).all() and (p[:, 1] < 2 * h).all()
