@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -53,17 +55,26 @@ def main() -> int:
     ap.add_argument("--executors", nargs="+", default=["serial", "local", "ray"])
     ap.add_argument("--shard-frames", type=int, default=50, help="frames per shard (default 50)")
     ap.add_argument("--json", type=Path, default=None, help="also write the table as JSON")
+    ap.add_argument("--no-snapshot", action="store_true",
+                    help="run the working tree's code as it is at each run (default: copy the linemark package "
+                         "once and run all executors on that copy, so edits during the benchmark cannot skew it)")
     args = ap.parse_args()
 
     seqs = args.seqs or ensure_sequences(args.count, args.frames)
     rows, reports = [], {}
     tmp = Path(tempfile.mkdtemp(prefix="linemark_bench_eval_out_"))
+    env = dict(os.environ)
+    if not args.no_snapshot:
+        import linemark
+        shutil.copytree(Path(linemark.__file__).parent, tmp / "code" / "linemark",
+                        ignore=shutil.ignore_patterns("__pycache__"))
+        env["PYTHONPATH"] = os.pathsep.join([str(tmp / "code"), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     for ex in args.executors:
         out = tmp / f"{ex}.json"
         cmd = [sys.executable, "-m", "linemark.cli", "eval", *map(str, seqs), "--perception", args.perception,
                "--executor", ex, "--shard-frames", str(args.shard_frames), "--no-progress", "--json", str(out)]
         t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
         wall = time.perf_counter() - t0
         if proc.returncode != 0:
             print(proc.stdout[-2000:], proc.stderr[-2000:])

@@ -16,8 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from linemark.data.consistency import (alone_silhouette_boxes, bev_line_offsets, box_iou_vs_silhouette,
-                                       fisheye_line_offsets, iou_xyxy)
+from linemark.data.consistency import (
+    alone_silhouette_boxes,
+    bev_line_offsets,
+    box_iou_vs_silhouette,
+    fisheye_line_offsets,
+    iou_xyxy,
+)
 from linemark.data.presets import get_preset
 from linemark.data.scene import SyntheticScene
 from linemark.data.synth import default_workers, generate_sequence_with_summary

@@ -37,6 +37,10 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--perception", default="gt", choices=("gt", "gt-noisy", "net"))
     ap.add_argument("--pipeline-frames", type=int, default=50, help="frames for the whole-pipeline timing")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="fitting is timed this many times per frame and the fastest kept (contention filter); "
+                         "the stateful backend step runs once, its time is the fastest of --repeat copies of "
+                         "the tracker fed the same frames")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
     seq = Sequence.open(a.sequence)
@@ -55,19 +59,29 @@ def main() -> None:
             bev = Pipeline(seq.rig, seq.bev_spec, cfg, perc).stitcher.stitch(f.images_list()) if i == 0 else None
         masks, boxes, _ = perc(f, bev, seq.bev_spec) if not perc.needs_images else (None, None, None)
         inputs.append((masks, boxes, f.T_world_ego, f.timestamp_s))
-    tracker = LineTracker(seq.bev_spec, cfg.backend)
-    fit_ms, be_ms, cpu_ms = [], [], []
+    trackers = [LineTracker(seq.bev_spec, cfg.backend) for _ in range(max(a.repeat, 1))]
+    fit_ms, be_ms, cpu_ms, best_ms = [], [], [], []
     if inputs[0][0] is not None:
         fit_frame(inputs[0][0], inputs[0][1], seq.rig, seq.bev_spec, cfg.fitting)   # warm-up
         for masks, boxes, T, t in inputs:
             c0, t0 = time.thread_time(), time.perf_counter()
             raw = fit_frame(masks, boxes, seq.rig, seq.bev_spec, cfg.fitting)
             t1 = time.perf_counter()
-            tracker.step(raw, T, t)
+            trackers[0].step(raw, T, t)
             t2, c2 = time.perf_counter(), time.thread_time()
             fit_ms.append((t1 - t0) * 1e3)
             be_ms.append((t2 - t1) * 1e3)
             cpu_ms.append((c2 - c0) * 1e3)
+            fits, steps = [(t1 - t0) * 1e3], [(t2 - t1) * 1e3]
+            for tr in trackers[1:]:
+                s0 = time.perf_counter()
+                raw = fit_frame(masks, boxes, seq.rig, seq.bev_spec, cfg.fitting)
+                s1 = time.perf_counter()
+                tr.step(raw, T, t)
+                s2 = time.perf_counter()
+                fits.append((s1 - s0) * 1e3)
+                steps.append((s2 - s1) * 1e3)
+            best_ms.append(min(fits) + min(steps))
     # 2. whole pipeline by stage
     pipe = Pipeline(seq.rig, seq.bev_spec, cfg, perc)
     stage = {k: [] for k in STAGES}
@@ -88,6 +102,7 @@ def main() -> None:
         "fitting_ms": stats(fit_ms) if fit_ms else None, "backend_ms": stats(be_ms) if be_ms else None,
         "fitting_plus_backend_ms": stats(np.add(fit_ms, be_ms)) if fit_ms else None,
         "fitting_plus_backend_cpu_ms": stats(cpu_ms) if cpu_ms else None,
+        "fitting_plus_backend_best_of_repeat_ms": stats(best_ms) if best_ms else None,
         "load_average": list(os.getloadavg()), "cpus": os.cpu_count(),
         "pipeline_stage_ms": {k: stats(v) for k, v in stage.items()}, "pipeline_total_ms": stats(total),
     }
@@ -96,7 +111,10 @@ def main() -> None:
         print(f"fitting + backend per frame ({len(fit_ms)} frames): median {fb['median']:.3f} ms, "
               f"p95 {fb['p95']:.3f} ms, max {fb['max']:.3f} ms  (fitting median {out['fitting_ms']['median']:.3f}, "
               f"backend median {out['backend_ms']['median']:.3f}); CPU time median "
-              f"{out['fitting_plus_backend_cpu_ms']['median']:.3f} ms; load average {out['load_average'][0]:.1f} on {out['cpus']} CPUs")
+              f"{out['fitting_plus_backend_cpu_ms']['median']:.3f} ms; best of {a.repeat} per frame: median "
+              f"{out['fitting_plus_backend_best_of_repeat_ms']['median']:.3f} ms, p95 "
+              f"{out['fitting_plus_backend_best_of_repeat_ms']['p95']:.3f} ms; load average {out['load_average'][0]:.1f} "
+              f"on {out['cpus']} CPUs")
     print(f"whole pipeline per frame ({m} frames, perception {a.perception}): median {out['pipeline_total_ms']['median']:.1f} ms")
     for k in STAGES:
         s = out["pipeline_stage_ms"][k]

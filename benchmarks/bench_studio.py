@@ -16,9 +16,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +38,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=40, help="frame steps to time (default 40)")
     ap.add_argument("--play-frames", type=int, default=None, help="frames to play (default: the whole sequence)")
     ap.add_argument("--json", default=None, help="write the numbers to this JSON file")
+    ap.add_argument("--perception", default="auto", choices=("auto", "net", "gt"),
+                    help="perception of the live pipeline (default auto: the shipped network if present)")
     args = ap.parse_args(argv)
 
     from linemark_studio.app import StudioApp
@@ -46,9 +50,14 @@ def main(argv: list[str] | None = None) -> int:
     src = SequenceSource.open(seq)
     n = len(src)
     labels = tempfile.mkdtemp(prefix="bench-studio-labels-")
-    app = StudioApp(src, annotations_root=labels, roots=[seq], port=0)
+    from linemark_studio.app import DEFAULT_RUNS
+    from linemark_studio.runner import resolve_perception
+
+    runs = {k: replace(v, perception=args.perception) for k, v in DEFAULT_RUNS.items()}
+    app = StudioApp(src, annotations_root=labels, roots=[seq], port=0, runs=runs)
     browser = Browser()
-    out: dict = {"sequence": src.name, "frames": n, "image_size": list(src.image_size)}
+    out: dict = {"sequence": src.name, "frames": n, "image_size": list(src.image_size),
+                 "perception": resolve_perception(args.perception), "load_average_start": os.getloadavg()[0]}
     try:
         t0 = time.perf_counter()
         for run in app.worker.run_names:
@@ -113,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     cpu = pl["pipeline_cpu_ms_per_frame"] + pl["draw_cpu_ms_per_frame"]
     print(f"  CPU per played frame: pipeline {pl['pipeline_cpu_ms_per_frame']:.1f} ms + drawing "
           f"{pl['draw_cpu_ms_per_frame']:.1f} ms = {cpu:.1f} ms (capacity {1e3 / max(cpu, 1e-3):.0f} frames/s "
-          f"on an otherwise idle core); load average {__import__('os').getloadavg()[0]:.1f}")
+          f"on an otherwise idle core); load average {os.getloadavg()[0]:.1f}, perception {out['perception']}")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     ok = st["p95_ms"] <= 100.0 and pl["fps"] >= 10.0

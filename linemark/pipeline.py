@@ -25,7 +25,6 @@ from linemark.fitting import FittingConfig, fit_frame
 from linemark.fitting.fit import aisle_heading_of
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import Rig
-from linemark.landmarks import MaskClass
 from linemark.results import FrameResult
 from linemark.structures import BevMasks, VehicleBoxes
 

@@ -88,7 +88,8 @@ def lines_from_json(items: list[dict[str, Any]], source: str = "result") -> Line
     """Inverse of :func:`lines_to_json` (null -> NaN)."""
     if not items:
         return LineDetections.empty()
-    f = lambda v: np.nan if v is None else float(v)
+    def f(v):
+        return np.nan if v is None else float(v)
     try:
         return LineDetections(
             type=[int(LandmarkType[d["type"].upper()]) for d in items],

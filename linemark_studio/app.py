@@ -237,11 +237,15 @@ class StudioApp:
         self.profile_path, self.profile_doc = p, doc
 
     def simulated_820a_markdown(self) -> str:
+        """The Profile tab's simulated table (cached; rebuilt when a profile JSON is loaded)."""
         from linemark_studio.profiler_panel import simulated_markdown
 
-        if self.profile_doc is not None:
-            return simulated_markdown(self.profile_doc, str(self.profile_path))
-        return simulated_markdown()
+        key = id(self.profile_doc)
+        if getattr(self, "_sim_md", (None, None))[0] != key:
+            md = simulated_markdown(self.profile_doc, str(self.profile_path)) if self.profile_doc is not None \
+                else simulated_markdown()
+            self._sim_md = (key, md)
+        return self._sim_md[1]
 
     def post_simulate(self, session) -> None:
         """Run ``linemark profile --no-measure --sim 820a`` (minutes) on the task thread, then show it."""

@@ -35,9 +35,14 @@ class ComparePanel:
 
     def update(self, session) -> None:
         app = session.app
-        key = tuple(app.worker.progress(r) for r in ("A", "B")) + tuple(app.worker.params(r) for r in ("A", "B"))
+        prog = tuple(app.worker.progress(r) for r in ("A", "B"))
+        key = prog + tuple(app.worker.params(r) for r in ("A", "B"))
         if key == self._key:
             return
+        n_all = len(app.source)
+        if (self._key is not None and session.state.playing and key[2:] == self._key[2:]
+                and all(p < n_all for p in prog) and sum(prog) - sum(self._key[:2]) < 10):
+            return  # while playing with the pipeline live: refresh the curves every 10 new frames
         self._key = key
         n = len(app.source)
         ma, mb = app.metrics("A"), app.metrics("B")

@@ -216,8 +216,8 @@ class LabelStore:
                                     f"(revision {on_disk}, this server had {cur.revision}); reloaded, "
                                     "your edit was not applied")
             if expect_revision is not None and cur.revision != expect_revision:
-                raise ConflictError(f"frame {frame}: labels changed since (revision {cur.revision}, "
-                                    f"expected {expect_revision}); not applied")
+                raise ConflictError(f"frame {frame}: labels changed since by another client (revision "
+                                    f"{cur.revision}, expected {expect_revision}); not applied, nothing overwritten")
             new = edit(cur)
             new = replace(new, frame=frame, revision=cur.revision + 1)
             self._write(new)

@@ -75,7 +75,9 @@ class Panels:
                          "box": "drag on a fisheye view to add a vehicle box"}[st.tool]
             sel = st.sel_line or st.sel_box or "none"
             self.annotate.status.content = f"tool **{st.tool}**: {tool_help}  \nselected: {sel}" + \
-                (f" · drawing {st.drawing}" if st.drawing else "")
+                (f" · drawing {st.drawing}" if st.drawing else "") + \
+                (f"  \n*{s.remote_edit}*" if s.remote_edit else "") + \
+                (f"  \n**last problem:** {s.last_error}" if s.last_error else "")
         if self.compare is not None and dirty & {"frame", "result", "gui"}:
             self.compare.update(s)
         if self.profiler is not None and dirty & {"frame", "result", "gui"}:

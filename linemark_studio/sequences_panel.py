@@ -14,6 +14,10 @@ class SequencesPanel:
     open: object
     info: object
 
+    def refresh(self, app) -> None:
+        roots = ", ".join(str(r) for r in app.roots) or "none (opening from the UI is off)"
+        self.info.content = f"Roots: {roots}  \nOpen: **{app.source.name}** ({len(app.source)} frames)"
+
 
 def make_sequences_panel(gui, session) -> SequencesPanel:
     app = session.app
@@ -22,7 +26,7 @@ def make_sequences_panel(gui, session) -> SequencesPanel:
     path = gui.add_text("Path", "", hint="a sequence folder under one of the roots (relative or absolute)")
     btn = gui.add_button("Open sequence")
     roots = ", ".join(str(r) for r in app.roots) or "none (opening from the UI is off)"
-    info = gui.add_markdown(f"Roots: {roots}  \nOpen: **{app.source.name}**")
+    info = gui.add_markdown(f"Roots: {roots}  \nOpen: **{app.source.name}** ({len(app.source)} frames)")
 
     @btn.on_click
     def _(ev):

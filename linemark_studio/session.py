@@ -60,6 +60,7 @@ class ClientSession:
         self.step_cpu_ms: list[float] = []  # CPU time of this session thread for those redraws
         self.frames_shown: list[tuple[float, int]] = []
         self.last_error: str | None = None
+        self.remote_edit: str | None = None  # the last label edit another client made on this frame
         self._alive = True
         self._next_tick = 0.0
         self.layout = BoardLayout.make(app.source.bev_spec.size_wh, app.source.display_size)
@@ -206,7 +207,7 @@ class ClientSession:
             if frame != st.frame:
                 return {"progress"}
             if origin and origin != self.cid:
-                self.notify("Labels updated", f"frame {frame}: edited by another client", "blue")
+                self.remote_edit = f"frame {frame} edited by client {origin} at {time.strftime('%H:%M:%S')}"
             return {"labels"}
         if kind == "camera":
             self._set_camera()
@@ -247,6 +248,8 @@ class ClientSession:
             self.history = History()
             self.state = replace(ClientState(), view=st.view, overlays=st.overlays)
             self.panels.timeline.slider.max = max(len(app.source) - 1, 1)
+            if self.panels.sequences is not None:
+                self.panels.sequences.refresh(app)
             self._set_camera()
             return self._goto(0) | {"gui", "progress"}
         if kind == "refresh":

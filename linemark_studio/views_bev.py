@@ -74,7 +74,7 @@ def _poly(img, pts_px: np.ndarray, color, thickness: int, dashed: bool = False) 
 
 
 def _text(img, text: str, org, color, scale: float = 0.4) -> None:
-    org = (int(np.clip(org[0], 2, img.shape[1] - 40)), int(np.clip(org[1], 12, img.shape[0] - 4)))
+    org = (int(min(max(org[0], 2), img.shape[1] - 40)), int(min(max(org[1], 12), img.shape[0] - 4)))
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
     cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, color, 1, cv2.LINE_AA)
 

@@ -70,7 +70,7 @@ def project_polyline(cam: RigCamera, points_m: np.ndarray, scale: float, step_m:
 def draw_boxes(img: np.ndarray, boxes: VehicleBoxes, scale: float, color, thickness: int = 2, label: bool = True) -> None:
     for k in range(len(boxes)):
         x0, y0, x1, y1 = (boxes.boxes_xyxy[k] * scale).round().astype(int)
-        cv2.rectangle(img, (x0, y0), (x1, y1), color, thickness, cv2.LINE_AA)
+        cv2.rectangle(img, (x0, y0), (x1, y1), color, thickness, cv2.LINE_8)  # axis-aligned: no AA needed
         if label and boxes.scores[k] < 1.0:
             cv2.putText(img, f"{boxes.scores[k]:.2f}", (x0 + 2, max(10, y0 - 3)), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
                         color, 1, cv2.LINE_AA)
@@ -101,7 +101,7 @@ def render_fisheye(display: np.ndarray, cam: RigCamera, scale: float, schema: La
     for pieces, (col, th) in zip(project_polylines(cam, polys, scale, step_m=None), styles, strict=True):
         if pieces:
             cv2.polylines(img, [p.round().astype(np.int32).reshape(-1, 1, 2) for p in pieces], False, col, th,
-                          cv2.LINE_AA)
+                          cv2.LINE_AA if th > 1 else cv2.LINE_8)
     if show_gt and gt_boxes is not None:
         draw_boxes(img, gt_boxes, scale, GT_BOX_COLOR, 1, label=False)
     if show_boxes and boxes is not None:

@@ -10,7 +10,13 @@ from linemark.data.sequence import Sequence
 from linemark.errors import LineMarkError, SequenceError
 from linemark.landmarks import LandmarkType
 from linemark.pipeline import (
-    FrameResult, GtPerception, NoisyGtPerception, Pipeline, PipelineConfig, make_perception, run_sequence,
+    FrameResult,
+    GtPerception,
+    NoisyGtPerception,
+    Pipeline,
+    PipelineConfig,
+    make_perception,
+    run_sequence,
 )
 from linemark.results import STAGES, read_result, write_result
 

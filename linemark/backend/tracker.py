@@ -24,6 +24,7 @@ Per frame (:meth:`LineTracker.step`):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,7 +33,14 @@ from filterpy.kalman import KalmanFilter
 from linemark.backend.association import assign
 from linemark.backend.config import BackendConfig
 from linemark.backend.kalman import (
-    anchor_center, choose_axis, inconsistency, measurement, motion_2d, predict_state, state_to_line, switch_axis,
+    anchor_center,
+    choose_axis,
+    inconsistency,
+    measurement,
+    motion_2d,
+    predict_state,
+    state_to_line,
+    switch_axis,
 )
 from linemark.fitting.lines import FittedLine, to_detections
 from linemark.geometry.bev import BevSpec
@@ -75,10 +83,9 @@ class BackendOutput:
 class LineTracker:
     """Stateful filtering backend over a sequence; :meth:`reset` forgets everything."""
 
-    def __init__(self, spec: BevSpec, config: BackendConfig = BackendConfig()) -> None:
+    def __init__(self, spec: BevSpec, config: BackendConfig | None = None) -> None:
         self.spec = spec
-        self.config = config
-        c = config
+        self.config = c = config or BackendConfig()
         self._R = np.diag([c.meas_std_center_px, c.meas_std_center_px, c.meas_std_intercept_px, c.meas_std_slope]) ** 2
         self._Q = np.diag([c.proc_std_center_px, c.proc_std_center_px, c.proc_std_intercept_px, c.proc_std_slope]) ** 2
         self._lambdas = (c.lambda_center, c.lambda_intercept, c.lambda_slope)
@@ -184,8 +191,7 @@ class LineTracker:
             x, P, tr.axis = switch_axis(x, P, tr.axis)
         tr.kf.x, tr.kf.P = x.reshape(4, 1), 0.5 * (P + P.T)
         tr.kf.x_prior, tr.kf.P_prior = tr.kf.x.copy(), tr.kf.P.copy()
-        ends = np.c_[tr.extent_m, np.zeros(2), np.ones(2)] @ T_cp.T
-        tr.extent_m = ends[:, :2]
+        tr.extent_m = tr.extent_m @ T_cp[:2, :2].T + T_cp[:2, 3]
         tr.age += 1
 
     def _update(self, tr: Track, det: LineDetections, i: int) -> None:
@@ -225,7 +231,7 @@ class LineTracker:
                 tr.status = CONFIRMED
                 events.append(f"track {tr.track_id}: confirmed")
             dead = tr.misses > self.config.max_misses or (tr.status == TENTATIVE and tr.misses > 0)
-            dead |= not np.all(np.isfinite(tr.kf.x)) or not np.all(np.isfinite(tr.kf.P))
+            dead |= not math.isfinite(float(tr.kf.x.sum()) + float(tr.kf.P.sum()))
             if dead:
                 events.append(f"track {tr.track_id}: died")
             else:

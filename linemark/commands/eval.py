@@ -33,7 +33,6 @@ def run(args) -> int:
     from linemark.data.sequence import Sequence
     from linemark.eval import NoGroundTruthError, evaluate_sequence, format_report, merge, report_json
     from linemark.eval.report import save_plot
-
     from linemark.scale.cli import eval_command, wants_sharded
     if wants_sharded(args):  # --executor local|ray: sharded, same numbers (linemark/scale, docs/scale.md)
         return eval_command(args)

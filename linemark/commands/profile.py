@@ -48,7 +48,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="override a platform constant (repeatable), e.g. --set gpu_dense_efficiency=0.3")
     p.add_argument("--input-shape", action="append", default=[], metavar="NAME=DxDxDxD",
-                   help="fix a dynamic graph input for counting, e.g. --input-shape fisheye=4x3x960x1280")
+                   help="fix a dynamic input of the .onnx files in --configs for counting, "
+                        "e.g. --input-shape fisheye=4x3x960x1280")
     p.add_argument("--block-depth", type=int, default=1, metavar="N",
                    help="module-path depth of the per-block table (1 = sv_encoder, bev_encoder, ...)")
     p.add_argument("--constants", action="store_true", help="print the platform constants table and exit")
@@ -107,9 +108,10 @@ def _simulate(args: argparse.Namespace, platform, measured) -> tuple[dict, dict]
     from linemark.profile.opcount import count_model
     from linemark.profile.simulate import CPU_STAGES, simulate_pipeline
 
-    cpu_ms = None
+    cpu_ms, share = None, 1.0
     if measured is not None:
         cpu_ms = {s: measured.median_ms(s) for s in CPU_STAGES if measured.median_ms(s) is not None}
+        share = measured.main_thread_cpu_share
     shapes = _parse_shapes(args.input_shape)
     sims, counts = {}, {}
     names = [c.strip() for c in args.configs.split(",") if c.strip()]
@@ -123,19 +125,21 @@ def _simulate(args: argparse.Namespace, platform, measured) -> tuple[dict, dict]
         except ExportUnavailable as exc:  # e.g. 'paper' without torch: the other configs are still shown
             print(f"warning: {exc}; skipped", file=sys.stderr)
             continue
-        gc = count_model(src.path, input_shapes={k: v for k, v in shapes.items()} or None)
+        own = shapes if name.endswith(".onnx") else {}  # --input-shape is for the user's files, not the registry
+        gc = count_model(src.path, input_shapes=own or None)
         for issue in gc.issues:
             print(f"warning: {issue}", file=sys.stderr)
         fish, bev = src.fisheye_size, src.bev_size
-        if "fisheye" in shapes and len(shapes["fisheye"]) == 4:
-            fish = (shapes["fisheye"][3], shapes["fisheye"][2])
-        if "bev" in shapes and len(shapes["bev"]) == 4:
-            bev = (shapes["bev"][2], shapes["bev"][3])
+        if len(own.get("fisheye", ())) == 4:
+            fish = (own["fisheye"][3], own["fisheye"][2])
+        if len(own.get("bev", ())) == 4:
+            bev = (own["bev"][2], own["bev"][3])
         if fish is None or bev is None:
             print(f"warning: {src.path}: graph inputs: no fixed-size 'fisheye' [4,3,H,W] / 'bev' [1,3,H,W] input; "
                   "the pre-process and stitch stages omit it (pass --input-shape)", file=sys.stderr)
         sims[src.name] = simulate_pipeline(gc, platform, args.unit, config=src.name, fisheye_size=fish,
-                                           bev_size=bev, measured_cpu_ms=cpu_ms, block_depth=args.block_depth)
+                                           bev_size=bev, measured_cpu_ms=cpu_ms, cpu_share=share,
+                                           block_depth=args.block_depth)
         counts[src.name] = gc
     if not sims:
         raise ConfigError(f"--configs {args.configs}: none of them could be simulated (see the warnings)")

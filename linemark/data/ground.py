@@ -245,6 +245,16 @@ def build_ceiling(world: World, rng: np.random.Generator, lighting: str) -> Rast
         for yp in (y0 - 0.4, y1 + 0.4):
             y = int((yp - origin[1]) / m)
             tone[max(0, y - 2) : y + 2, :] *= 0.55
+    # ducts above the rows (lighter, wide), thin sprinkler pipes across every 3 m
+    for r in world.rows:
+        yd = int(((r.y_entrance + r.y_back) / 2 - origin[1]) / m)
+        x0, x1 = int((r.x_range[0] - origin[0]) / m), int((r.x_range[1] - origin[0]) / m)
+        half = int(rng.uniform(0.2, 0.4) / m)
+        tone[max(0, yd - half) : yd + half, x0:x1] *= float(rng.uniform(1.1, 1.3))
+        tone[max(0, yd - half - 1) : yd - half + 1, x0:x1] *= 0.6
+    for xp in np.arange(1.5, world.size_m[0], 3.0):
+        x = int((xp - origin[0]) / m)
+        tone[:, x : x + 1] *= 0.8
     rgb = np.repeat(tone[..., None], 3, axis=2) * np.array([0.98, 0.99, 1.0], np.float32)
     for li in world.lights:
         a = ((np.asarray(li.a) - origin) / m).astype(int)

@@ -173,8 +173,9 @@ def vehicles_in_ego(vehicles: list[tuple[Vehicle, tuple[float, float, float]]], 
 
 
 def vehicle_boundary_lines(vehicles: list[GtVehicle], x_range_m: tuple[float, float],
-                           max_lateral_m: float = 12.0, footprint: EgoFootprint = EgoFootprint()) -> list[GtLine]:
+                           max_lateral_m: float = 12.0, footprint: EgoFootprint | None = None) -> list[GtLine]:
     """The stationary-vehicle boundary lines (one per side with parked cars), in ego metres."""
+    footprint = footprint or EgoFootprint()
     out = []
     for side, vid in ((+1, VB_LEFT_ID), (-1, VB_RIGHT_ID)):
         cands = []
@@ -190,11 +191,8 @@ def vehicle_boundary_lines(vehicles: list[GtVehicle], x_range_m: tuple[float, fl
             edges = [(fp[k], fp[(k + 1) % 4]) for k in range(4)]
             centre = fp.mean(axis=0)
             # lane-facing edge: the one whose outward normal points most towards the ego (-side in y)
-            def facing(e):
-                mid = (e[0] + e[1]) / 2
-                n = mid - centre
-                return side * n[1] / max(np.linalg.norm(n), 1e-9)
-            e = min(edges, key=facing)
+            outward = [(e[0] + e[1]) / 2 - centre for e in edges]
+            e = edges[int(np.argmin([side * n[1] / max(np.linalg.norm(n), 1e-9) for n in outward]))]
             mid = (e[0] + e[1]) / 2
             cands.append((side * mid[1], mid, e))
         if not cands:

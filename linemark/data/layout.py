@@ -78,7 +78,8 @@ def _car(rng, ids, x, y, yaw, row_id, parked=True, **kw) -> Vehicle:
     return Vehicle(ids(), (float(x), float(y)), float(yaw), size, colour, style, parked, row_id=row_id, **kw)
 
 
-def _row(rng, ids, cfg, world_parts, row_id: int, kind: str, y_ent: float, facing: int, x_range, pillars: bool):
+def _row(rng, ids, cfg, world_parts, row_id: int, kind: str, y_ent: float, facing: int, x_range, pillars: bool,
+         style: dict):
     """Paint one row of slots whose entrance is at ``y_ent`` and which extends towards ``facing``
     (+1: slots lie at larger y than the entrance), and park cars in it."""
     strokes, texts, solids, vehicles = world_parts
@@ -87,23 +88,30 @@ def _row(rng, ids, cfg, world_parts, row_id: int, kind: str, y_ent: float, facin
     x0, x1 = x_range
     n = int((x1 - x0) // slot_w)
     xs = x0 + (x1 - x0 - n * slot_w) / 2 + slot_w * np.arange(n + 1)
-    strokes.append(_stroke(rng, ids, cfg, LandmarkType.PARKING, [[xs[0], y_ent], [xs[-1], y_ent]], role="longitudinal"))
+    pw = style["parking_w"]
+    strokes.append(_stroke(rng, ids, cfg, LandmarkType.PARKING, [[xs[0], y_ent], [xs[-1], y_ent]], pw, role="longitudinal"))
     if kind != "parallel":
-        strokes.append(_stroke(rng, ids, cfg, LandmarkType.PARKING, [[xs[0], y_back], [xs[-1], y_back]], role="longitudinal"))
+        strokes.append(_stroke(rng, ids, cfg, LandmarkType.PARKING, [[xs[0], y_back], [xs[-1], y_back]], pw,
+                               role="longitudinal"))
     lean = np.deg2rad(30.0) if kind == "angled" else 0.0
     for xd in xs:
         if kind == "parallel":
             pts = [[xd, y_ent], [xd, y_ent + facing * 0.6]]
         else:
             pts = [[xd, y_ent], [xd + depth * np.tan(lean), y_back]]
-        strokes.append(_stroke(rng, ids, cfg, LandmarkType.PARKING, pts, role="divider"))
+        strokes.append(_stroke(rng, ids, cfg, LandmarkType.PARKING, pts, pw, role="divider"))
     for k in range(n):
         xc = (xs[k] + xs[k + 1]) / 2
         if kind != "parallel" and rng.random() < 0.7:
             texts.append(TextMark(f"{rng.integers(1, 400):03d}", (xc + 0.6 * depth * np.tan(lean), y_back - facing * 0.8),
                                   0.0 if facing > 0 else np.pi, 0.45))
+        if kind == "perpendicular" and style["wheel_stops"]:
+            # wheel stop (black/yellow concrete bar) 0.8 m inside the slot end
+            solids.append(Solid("wheelstop", (float(xc), float(y_back - facing * 0.8)), (1.5, 0.15, 0.12), 0.0,
+                                (0.75, 0.6, 0.1), stripe=True))
         if pillars and k % 3 == 0 and k > 0:
-            solids.append(Solid("pillar", (float(xs[k]), float(y_back + facing * 0.35)), (0.7, 0.7, 3.0), 0.0,
+            ps = style["pillar_m"]
+            solids.append(Solid("pillar", (float(xs[k]), float(y_back + facing * (ps / 2 + 0.0))), (ps, ps, 3.0), 0.0,
                                 (0.0, 0.0, 0.0), stripe=True))
         if rng.random() >= cfg.occupancy:
             continue
@@ -129,6 +137,10 @@ def _car_at(car: Vehicle, x: float, y: float, yaw: float) -> Vehicle:
 def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
     """A lot of ``cfg.num_aisles`` aisles with slot rows between them (see the module docstring)."""
     ids = _Ids()
+    # per-lot paint and pillar style (real garages paint 10-30 cm lines)
+    style = {"parking_w": float(rng.uniform(0.10, 0.20)), "lane_w": float(rng.uniform(0.12, 0.20)),
+             "median_w": float(rng.uniform(0.15, 0.30)), "median_double_w": float(rng.uniform(0.10, 0.15)),
+             "pillar_m": float(rng.uniform(0.6, 0.9)), "wheel_stops": bool(rng.random() < 0.6)}
     strokes: list[PaintStroke] = []
     texts: list[TextMark] = []
     solids: list[Solid] = []
@@ -150,8 +162,8 @@ def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
         kind_lo = row_kinds[2 * a]
         depth_lo = _SLOT_GEOM[kind_lo][1]
         y_ent = y + depth_lo
-        for b, xr in enumerate(blocks):
-            rows.append(_row(rng, ids, cfg, parts, len(rows), kind_lo, y_ent, -1, xr, pillars=True))
+        for xr in blocks:
+            rows.append(_row(rng, ids, cfg, parts, len(rows), kind_lo, y_ent, -1, xr, True, style))
         ka = aisle_kinds[a]
         width = 4 * LANE_M + 0.3 if ka == "four" else 2 * LANE_M + 0.3
         y0, y1 = y_ent, y_ent + width
@@ -162,31 +174,34 @@ def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
             xa, xb = xa + 1.0, xb - 1.0
             if ka in ("median", "four"):
                 if rng.random() < 0.7:
-                    for off in (-0.12, 0.12):
+                    for off in (-style["median_double_w"], style["median_double_w"]):
                         strokes.append(_stroke(rng, ids, cfg, LandmarkType.MEDIAN, [[xa, yc + off], [xb, yc + off]],
-                                               width=0.12, colour="yellow"))
+                                               width=style["median_double_w"], colour="yellow"))
                 else:
-                    strokes.append(_stroke(rng, ids, cfg, LandmarkType.MEDIAN, [[xa, yc], [xb, yc]], width=0.15, colour="yellow"))
+                    strokes.append(_stroke(rng, ids, cfg, LandmarkType.MEDIAN, [[xa, yc], [xb, yc]],
+                                           width=style["median_w"], colour="yellow"))
             else:
-                strokes.append(_stroke(rng, ids, cfg, LandmarkType.LANE, [[xa, yc], [xb, yc]], dashed=True,
+                strokes.append(_stroke(rng, ids, cfg, LandmarkType.LANE, [[xa, yc], [xb, yc]], style["lane_w"], dashed=True,
                                        dash=(float(rng.choice([2.0, 3.0, 4.0])), float(rng.choice([2.0, 3.0, 4.0])))))
             if ka == "four":
                 for off in (-LANE_M - 0.05, LANE_M + 0.05):
-                    strokes.append(_stroke(rng, ids, cfg, LandmarkType.LANE, [[xa, yc + off], [xb, yc + off]], dashed=True))
+                    strokes.append(_stroke(rng, ids, cfg, LandmarkType.LANE, [[xa, yc + off], [xb, yc + off]], style["lane_w"],
+                                           dashed=True))
             for xm in np.arange(xa + 6.0, xb - 4.0, 18.0):
                 markings.append(_arrow(xm, yc - LANE_M / 2, +1))
                 markings.append(_arrow(xm + 9.0, yc + LANE_M / 2, -1))
         # row above the aisle
         kind_hi = row_kinds[2 * a + 1]
         for xr in blocks:
-            rows.append(_row(rng, ids, cfg, parts, len(rows), kind_hi, y1, +1, xr, pillars=True))
+            rows.append(_row(rng, ids, cfg, parts, len(rows), kind_hi, y1, +1, xr, True, style))
         y = y1 + _SLOT_GEOM[kind_hi][1] + (0.0 if a == cfg.num_aisles - 1 else 0.8)  # gap between back lines
     size_y = y + 0.6
     if cfg.lines_through_cross_aisle:
         # the parking lines continue across the cross aisle so the ego crosses them at right angles
         for r0, r1 in zip(rows[::2], rows[1::2], strict=True):
             strokes.append(_stroke(rng, ids, cfg, LandmarkType.PARKING, [[r0.x_range[1], r0.y_entrance],
-                                   [r1.x_range[0], r1.y_entrance]], colour=parking_colour, role="longitudinal"))
+                                   [r1.x_range[0], r1.y_entrance]], style["parking_w"], colour=parking_colour,
+                                   role="longitudinal"))
     for s in (  # walls (thin boxes)
         Solid("wall", (size_x / 2, 0.15), (size_x, 0.3, 3.2), 0.0, _WALLS[0]),
         Solid("wall", (size_x / 2, size_y - 0.15), (size_x, 0.3, 3.2), 0.0, _WALLS[0]),
@@ -194,6 +209,10 @@ def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
         Solid("wall", (size_x - 0.15, size_y / 2), (size_y, 0.3, 3.2), np.pi / 2, _WALLS[0]),
     ):
         solids.append(s)
+    # kerbs along the two long walls (the wall rows' slot ends), in 1 m pieces
+    for yk in (0.45, size_y - 0.45):
+        for xk in np.arange(0.5, size_x - 0.5, 1.0):
+            solids.append(Solid("kerb", (float(xk + 0.5), float(yk)), (1.0, 0.3, 0.15), 0.0, (0.75, 0.6, 0.1), stripe=True))
     wall_colour = _WALLS[int(rng.integers(len(_WALLS)))]
     solids = [Solid(s.kind, s.center_w, s.size_m, s.yaw_rad, wall_colour if s.kind in ("wall", "pillar") else s.colour,
                     s.stripe) for s in solids]
@@ -218,7 +237,7 @@ def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
         car = _car(rng, ids, 0, 0, 0, -1)
         vehicles.append(Vehicle(car.track_id, (0.0, 0.0), 0.0, car.size_m, car.colour, car.style, False,
                                 path, float(rng.uniform(0, size_x * 0.8)), float(rng.uniform(1.5, 3.5))))
-    floor_grey = rng.uniform(0.38, 0.55)
+    floor_grey = rng.uniform(0.33, 0.52)
     palette = {
         "floor": tuple(float(x) for x in floor_grey * rng.uniform([0.98, 0.99, 0.98], [1.02, 1.01, 1.03])),
         "floor_green": bool(rng.random() < 0.2),

@@ -20,14 +20,22 @@ from linemark.data.layout import build_world
 from linemark.data.mesh import FaceSet, Part, solid_parts, vehicle_parts
 from linemark.data.photometric import CameraEffects
 from linemark.data.presets import SynthConfig
-from linemark.data.render import EGO_ID, atlas_spec, build_atlas, build_lut, draw_faces, render_static, silhouette_box
+from linemark.data.render import (
+    EGO_ID,
+    atlas_spec,
+    build_atlas,
+    build_lut,
+    draw_faces,
+    render_static,
+    silhouette_box,
+)
 from linemark.data.trajectory import plan_trajectory
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import CAMERA_ORDER, CameraName
 from linemark.geometry.synthetic_rig import synthetic_rig
 from linemark.structures import VehicleBoxes
 
-DRAW_RANGE_M = 24.0
+DRAW_RANGE_M = 24.0      # solids farther than this are not drawn (30 m at >= 640 px wide)
 GT_RANGE_M = 20.0
 
 
@@ -76,6 +84,7 @@ class SyntheticScene:
         # scenery and parked cars never move: one face set, its colours computed once
         parts: list[Part] = []
         self._detail = int(image_size[0]) >= 640
+        self._range_m = 30.0 if self._detail else DRAW_RANGE_M
         for sol in self.world.solids:
             parts += solid_parts(sol, self.world.ceiling_h_m, self._detail, (sx / 2, sy / 2))
         for v in self.world.vehicles:
@@ -85,6 +94,7 @@ class SyntheticScene:
         self._static_colours = self._colours(self._static)
         self._static_always = self._static.part_bias > 100  # walls
         self.paint = PaintIndex(self.world.strokes)
+        self._valid_u16 = {c: self.luts[c].valid.astype(np.uint16) for c in CAMERA_ORDER}
 
     def __len__(self) -> int:
         return len(self.trajectory.timestamps_s)
@@ -113,7 +123,7 @@ class SyntheticScene:
         present, moving_parts = [], []
         for v, pose in self.world.vehicles_at(t):
             d = np.asarray(pose[:2]) - ego_xy
-            if np.hypot(*d) > DRAW_RANGE_M:
+            if np.hypot(*d) > self._range_m:
                 continue
             # moving cars never drive through the ego: drop them while they would overlap it
             if not v.parked:
@@ -121,7 +131,7 @@ class SyntheticScene:
                     continue
                 moving_parts += vehicle_parts(v, *pose, detail=self._detail)
             present.append((v, pose))
-        near = self._static_always | (np.linalg.norm(self._static.part_centroids[:, :2] - ego_xy, axis=1) < DRAW_RANGE_M)
+        near = self._static_always | (np.linalg.norm(self._static.part_centroids[:, :2] - ego_xy, axis=1) < self._range_m)
         fs = self._static.select_parts(near)
         colours = self._static_colours[near[self._static.part]]
         if moving_parts:
@@ -143,7 +153,7 @@ class SyntheticScene:
             flat_r, flat_i = rad.reshape(-1, 3), ids.reshape(-1)
             flat_r[lut.ego_idx] = np.clip(lut.ego_rgb * (255.0 * ego_light), 0, 255).astype(np.uint8)
             flat_i[lut.ego_idx] = EGO_ID
-            ids[~lut.valid] = 0  # outside the image circle nothing is seen
+            ids *= self._valid_u16[cam]  # outside the image circle nothing is seen
             counts = np.bincount(flat_i, minlength=EGO_ID + 1)
             min_px = max(6, int(2e-4 * w * h))
             face_obj = fs.object_id[drawn]

@@ -27,7 +27,12 @@ import numpy as np
 from linemark.data.frame_io import IMAGE_EXTS, VIDEO_EXTS, VideoStream, looks_intact, read_image
 from linemark.data.ground_truth import FrameGroundTruth, GtLine, GtVehicle
 from linemark.data.sequence_writer import (
-    ODOMETRY_FORMAT, SEQUENCE_FORMAT, SEQUENCE_VERSION, SequenceWriter, bev_spec_from_dict, frame_stem,
+    ODOMETRY_FORMAT,
+    SEQUENCE_FORMAT,
+    SEQUENCE_VERSION,
+    SequenceWriter,
+    bev_spec_from_dict,
+    frame_stem,
 )
 from linemark.errors import ImageError, LineMarkError, SequenceError
 from linemark.geometry.bev import BevSpec

@@ -59,9 +59,22 @@ def _check_args(frames: int, seed: int, image_size) -> tuple[int, int]:
     return w, h
 
 
+def generator_code_hash() -> str:
+    """Short hash of the generator's source (linemark/data/*.py): a cached sequence made by other
+    code is a different sequence (its bytes would differ)."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for f in sorted(Path(__file__).parent.glob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def sequence_meta(frames: int, seed: int, preset: str, image_size, bev_spec: BevSpec) -> dict:
     cfg = get_preset(preset)
-    return {"generator": "linemark.synth", "generator_version": GENERATOR_VERSION, "preset": preset, "seed": seed,
+    return {"generator": "linemark.synth", "generator_version": GENERATOR_VERSION,
+            "generator_code": generator_code_hash(), "preset": preset, "seed": seed,
             "frames": frames, "image_size": list(image_size), "bev_spec": bev_spec_to_dict(bev_spec),
             "fps": cfg.fps, "config": cfg.to_dict()}
 

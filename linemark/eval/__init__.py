@@ -2,7 +2,14 @@
 
 from linemark.eval import metrics
 from linemark.eval.matching import MatchRule, gt_segments, match_frame
-from linemark.eval.report import NoGroundTruthError, SequenceEval, evaluate_sequence, format_report, merge, report_json
+from linemark.eval.report import (
+           NoGroundTruthError,
+           SequenceEval,
+           evaluate_sequence,
+           format_report,
+           merge,
+           report_json,
+)
 
 __all__ = ["MatchRule", "NoGroundTruthError", "SequenceEval", "evaluate_sequence", "format_report", "gt_segments",
            "match_frame", "merge", "metrics", "report_json"]

@@ -63,7 +63,7 @@ def clip_polyline(points_m: np.ndarray, spec: BevSpec, step_m: float) -> np.ndar
     seg = np.diff(pts, axis=0)
     lens = np.linalg.norm(seg, axis=1)
     samples = [pts[:1]]
-    for a, d, l in zip(pts[:-1], seg, lens):
+    for a, d, l in zip(pts[:-1], seg, lens, strict=True):
         n = max(int(np.ceil(l / step_m)), 1)
         samples.append(a + d * (np.arange(1, n + 1) / n)[:, None])
     s = np.concatenate(samples)

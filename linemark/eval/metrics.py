@@ -38,7 +38,8 @@ class TypeCounts:
         return 100.0 * self.missed / self.gt_lines if self.gt_lines else None
 
     def to_json(self) -> dict:
-        r = lambda x: None if x is None else round(x, 4)
+        def r(x):
+            return None if x is None else round(x, 4)
         return {"fd_pct": r(self.fd_pct), "md_pct": r(self.md_pct), "detections": self.detections,
                 "false_detections": self.false_detections, "gt_lines": self.gt_lines, "missed": self.missed}
 
@@ -52,9 +53,9 @@ def _gt_params(gt: GtSegment, spec: BevSpec) -> tuple[str, np.ndarray]:
 
 
 def pair_param_errors(dets: LineDetections, match: FrameMatch, spec: BevSpec,
-                      rule: MatchRule = MatchRule()) -> list[tuple[int, int, float, float]]:
+                      rule: MatchRule | None = None) -> list[tuple[int, int, float, float]]:
     """(type, gt instance id, dC0, dC1) of every detection matched to an eligible ground-truth line."""
-    eligible = match.eligible(rule)
+    eligible = match.eligible(rule or MatchRule())
     out = []
     for i in np.nonzero(match.det_gt >= 0)[0]:
         j = int(match.det_gt[i])
@@ -100,7 +101,8 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     lt = np.maximum(a[:, None, :2], b[None, :, :2])
     rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
     inter = np.prod(np.clip(rb - lt, 0, None), axis=2)
-    area = lambda x: np.prod(np.clip(x[:, 2:] - x[:, :2], 0, None), axis=1)
+    def area(x):
+        return np.prod(np.clip(x[:, 2:] - x[:, :2], 0, None), axis=1)
     union = area(a)[:, None] + area(b)[None] - inter
     return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
 

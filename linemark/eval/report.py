@@ -45,8 +45,9 @@ class SequenceEval:
 
 
 def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, frames: list[int] | None = None,
-                      progress: bool = True, rule: MatchRule = MatchRule(), runtime=None) -> SequenceEval:
+                      progress: bool = True, rule: MatchRule | None = None, runtime=None) -> SequenceEval:
     """Run the pipeline over an opened ``Sequence`` (or a path) and score every frame."""
+    rule = rule or MatchRule()
     from linemark.data.sequence import Sequence
     from linemark.pipeline import NetPerception, Pipeline, PipelineConfig, make_perception, run_sequence
 
@@ -201,7 +202,7 @@ def format_report(d: dict) -> str:
                      f"{_f(c['raw']['dC0']['p95'])} -> {_f(c['filtered']['dC0']['p95'])}, dC1 {_f(c['raw']['dC1']['p95'])} -> "
                      f"{_f(c['filtered']['dC1']['p95'])}: reduction dC0 {rc['dC0']}%  dC1 {rc['dC1']}%")
     v = d["vehicles"]
-    fmt = lambda x: "-" if x is None else f"{x:.4f}"
+    fmt = _f
     lines += ["", f"vehicles: AP@0.7 {fmt(v['ap_iou0.7'])}  AR@0.7 {fmt(v['ar_iou0.7'])}  ({v['gt_boxes']} gt boxes)",
               "segmentation IoU: " + "  ".join(f"{k} {fmt(x)}" for k, x in d["segmentation_iou"].items()),
               "stage ms (mean): " + "  ".join(f"{k} {x:.2f}" for k, x in d["stage_ms_mean"].items())]

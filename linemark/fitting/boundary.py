@@ -1,6 +1,6 @@
 """The stationary-vehicle boundary line (paper §3.2.3 and §3.3.1 multi-view consistency).
 
-1. key point of every (parked, confident) vehicle box: the mid-point of its bottom edge, whose ego
+1. key point of every (parked, confident) vehicle box not cut by the image border: the mid-point of its bottom edge, whose ego
    coordinates are (x, y, 0) — placed on the ground with the fisheye IPM
    (:func:`linemark.geometry.ipm.pixel_to_ground`, tabulated: :class:`GroundLut`). Known limitation,
    measured on the synthetic garage: under fisheye distortion this point is not the car's contact point
@@ -83,6 +83,9 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
         if not np.any(sel):
             continue
         b = v.boxes_xyxy[sel].astype(np.float64)
+        # a box cut by the image border has no true bottom mid-point (the car continues outside)
+        w, h = rig[cam].image_size
+        b = b[(b[:, 3] < h - 1.5) & (b[:, 0] > 0.5) & (b[:, 2] < w - 1.5)]
         g = _lut(rig, cam)(np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1))
         good = np.all(np.isfinite(g), axis=1)
         pts.append(g[good])
@@ -106,7 +109,7 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -
     if n > 1:
         d = np.linalg.norm(points_m[:, None] - points_m[None], axis=2)
         ii, jj = np.nonzero((d < radius_m) & (camera[:, None] != camera[None]))
-        for i, j in zip(ii, jj):
+        for i, j in zip(ii, jj, strict=True):
             if i < j:
                 parent[find(i)] = find(j)
     roots = np.array([find(i) for i in range(n)], np.int64)

@@ -8,6 +8,8 @@ all-background mask gives no lines.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from linemark.fitting.boundary import fit_boundary
@@ -62,10 +64,11 @@ def aisle_heading(lines: list[FittedLine]) -> float:
 
 
 def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: BevSpec,
-              cfg: FittingConfig = FittingConfig(), aisle_heading_rad: float | None = None) -> LineDetections:
+              cfg: FittingConfig | None = None, aisle_heading_rad: float | None = None) -> LineDetections:
     """All line landmarks of one frame. ``masks`` at ``spec``; ``vehicles`` in the rig's fisheye pixels
     (``rig`` None skips the vehicle boundary line); ``aisle_heading_rad``: prior aisle angle in this ego
     frame for the parking lines when no lane/median line is visible (see :func:`fit_painted`)."""
+    cfg = cfg or FittingConfig()
     labels = masks.labels
     if labels.shape != spec.shape:
         raise ValueError(f"masks {labels.shape} do not match the BEV spec {spec.shape}")
@@ -73,5 +76,5 @@ def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: Be
     if rig is not None and len(vehicles):
         boxes_ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
         lines.extend(fit_boundary(vehicles[boxes_ok], rig, spec, cfg))
-    lines = [ln for ln in lines if np.all(np.isfinite(ln.point_px)) and np.all(np.isfinite(ln.direction_px))]
+    lines = [ln for ln in lines if math.isfinite(float(ln.point_px.sum() + ln.direction_px.sum()) + ln.t0 + ln.t1)]
     return to_detections(lines, spec)

@@ -47,7 +47,7 @@ class FittedLine:
 
     def endpoints_px(self) -> np.ndarray:
         """(2, 2) the two ends of the visible extent, (u, v)."""
-        return np.stack([self.point_px + self.t0 * self.direction_px, self.point_px + self.t1 * self.direction_px])
+        return self.point_px + np.array([[self.t0], [self.t1]]) * self.direction_px
 
 
 def fit_u_of_v(u: np.ndarray, v: np.ndarray) -> tuple[float, float]:

@@ -74,7 +74,7 @@ def group_by_angle(angle: np.ndarray, elong: np.ndarray, area: np.ndarray, tol_r
         z = np.exp(2j * angle[i])
         g = int(np.argmin([abs(np.angle(z / (c / abs(c)))) for c in centres]))
         members[g].append(i)
-    return [(np.array(m, np.int64), float(np.mod(np.angle(c) / 2, np.pi))) for m, c in zip(members, centres)]
+    return [(np.array(m, np.int64), float(np.mod(np.angle(c) / 2, np.pi))) for m, c in zip(members, centres, strict=True)]
 
 
 def rotation_to_vertical(axis_angle: float, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:

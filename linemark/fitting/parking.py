@@ -30,11 +30,13 @@ def _axis_angle_of_heading(heading_rad: float) -> float:
     return float(np.mod(np.arctan2(-np.cos(heading_rad), -np.sin(heading_rad)), np.pi))
 
 
-def longitudinal_runs(mask: np.ndarray, axis_angle: float, min_run_px: int
+def longitudinal_runs(mask: np.ndarray, axis_angle: float, min_run_px: int, row_step: int = 1
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rotate ``mask`` (H, W) bool so ``axis_angle`` is vertical and keep vertical runs >= ``min_run_px``.
-    Returns (kept rotated mask, R, o) with rotated points ``p' = R p + o``. Only the bounding box of
-    the mask is rotated (speed); no rotation at all within 0.5 degree of vertical."""
+    Returns (kept rotated mask, R, o) with rotated points ``p' = R p + o``; the kept mask holds every
+    ``row_step``-th row of the rotated mask (row k of it is rotated row ``k * row_step``). Only the
+    bounding box of the mask is rotated (speed); within 4 degrees of vertical it is not rotated at all:
+    a line of width w tilted by d has vertical runs of w / sin(d), still longer than ``min_run_px``."""
     vs = np.nonzero(mask.any(axis=1))[0]
     us = np.nonzero(mask.any(axis=0))[0]
     v0, v1, u0, u1 = vs[0], vs[-1] + 1, us[0], us[-1] + 1
@@ -46,11 +48,11 @@ def longitudinal_runs(mask: np.ndarray, axis_angle: float, min_run_px: int
         R, oc, size = rotation_to_vertical(axis_angle, crop.shape)
         o = oc - R @ shift
         rot = cv2.warpAffine(crop, np.hstack([R, oc[:, None]]), size, flags=cv2.INTER_NEAREST)
-    kernel = np.ones((max(int(min_run_px), 1), 1), np.uint8)
-    return cv2.morphologyEx(rot, cv2.MORPH_OPEN, kernel) > 0, R, o
+    kernel = np.ones((max(int(np.ceil(min_run_px / row_step)), 1), 1), np.uint8)
+    return cv2.morphologyEx(np.ascontiguousarray(rot[::row_step]), cv2.MORPH_OPEN, kernel) > 0, R, o
 
 
-def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConfig) -> list[FittedLine]:
+def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConfig, row_step: int) -> list[FittedLine]:
     cols = np.nonzero(kept.any(axis=0))[0]
     if len(cols) == 0:
         return []
@@ -58,10 +60,10 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     lines = []
     for group in np.split(cols, splits):
         sub = kept[:, group[0]: group[-1] + 1]
-        vs, us = np.nonzero(sub[:: cfg.scan_interval_px // 2 or 1])
+        vs, us = np.nonzero(sub)
         if len(vs) < 2:
             continue
-        vs = vs * (cfg.scan_interval_px // 2 or 1)
+        vs = vs * row_step
         us = us + group[0]
         if vs.max() - vs.min() < 1:
             continue
@@ -86,9 +88,10 @@ def fit_parking(mask: np.ndarray, cfg: FittingConfig, m_per_px: float,
     min_run = int(round(cfg.parking_min_run_m / m_per_px))
     angle = _axis_angle_of_heading(heading_rad)
     lines: list[FittedLine] = []
+    step = max(cfg.scan_interval_px // 2, 1)
     for _ in range(2):
-        kept, R, o = longitudinal_runs(mask, angle, min_run)
-        lines = _fit_groups(kept, R, o, cfg)
+        kept, R, o = longitudinal_runs(mask, angle, min_run, step)
+        lines = _fit_groups(kept, R, o, cfg, step)
         if not lines:
             return []
         w = np.array([ln.n_points for ln in lines], np.float64)

@@ -26,7 +26,8 @@ def inv_T(T: np.ndarray) -> np.ndarray:
 def apply_T(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply (4, 4) ``T`` to (N, 3) points."""
     p = np.asarray(points, dtype=np.float64)
-    return p @ T[:3, :3].T + T[:3, 3]
+    # einsum, not matmul: (N,3)@(3,3) goes through threaded BLAS, 3-5x slower on a busy 2-core box
+    return np.einsum("ij,nj->ni", T[:3, :3], p) + T[:3, 3]
 
 
 def rot_x(a: float) -> np.ndarray:

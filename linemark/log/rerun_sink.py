@@ -75,10 +75,10 @@ class RerunSink:
     """Logs results to ``path`` (.rrd). Use as a context manager or call :meth:`close`."""
 
     def __init__(self, path: str | Path, rig: Rig, spec: BevSpec, application_id: str = "linemark",
-                 recording_id: str | None = None, log_images: bool = True, rule: MatchRule = MatchRule()) -> None:
+                 recording_id: str | None = None, log_images: bool = True, rule: MatchRule | None = None) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.rig, self.spec, self.log_images, self.rule = rig, spec, log_images, rule
+        self.rig, self.spec, self.log_images, self.rule = rig, spec, log_images, rule or MatchRule()
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self.rec.save(str(self.path), default_blueprint=build_blueprint())
         self._log_static()
@@ -106,7 +106,7 @@ class RerunSink:
             r.log("bev/image", rr.Image(res.bev).compress(jpeg_quality=80))
         r.log("bev/mask", rr.SegmentationImage(res.masks.labels))
         for kind, lines in (("raw", res.raw_lines), ("filtered", res.filtered_lines)):
-            labels = [f"{LandmarkType(int(t)).slug} #{k}" for t, k in zip(lines.type, lines.track_id)]
+            labels = [f"{LandmarkType(int(t)).slug} #{k}" for t, k in zip(lines.type, lines.track_id, strict=True)]
             r.log(f"bev/lines/{kind}", rr.LineStrips2D(_strips_bev(lines, self.spec), colors=_colours(lines),
                                                        labels=labels, radii=2.0 if kind == "filtered" else 1.0))
             r.log(f"world/ego/lines/{kind}", rr.LineStrips3D(_strips_ego(lines), colors=_colours(lines)))
@@ -174,7 +174,7 @@ def read_scalars(path: str | Path, prefix: str = "/plots/") -> dict[str, dict[in
         frames = rb.column("frame").to_pylist()
         vals = rb.column("Scalars:scalars").to_pylist()
         d = out.setdefault(ent, {})
-        for fr, v in zip(frames, vals):
+        for fr, v in zip(frames, vals, strict=True):
             if v:
                 d[int(fr)] = float(v[0])
     return out

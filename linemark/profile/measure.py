@@ -145,6 +145,9 @@ class MeasuredProfile:
     wall_s: float
     model: str
     host: dict[str, Any] = field(default_factory=host_info)
+    # CPU time the calling thread got / wall time over the counted frames: ~1 on an idle machine, well
+    # below 1 when other processes compete for the cores (then every wall-clock time above is inflated)
+    main_thread_cpu_share: float = float("nan")
 
     def median_ms(self, stage: str) -> float | None:
         s = self.stages.get(stage)
@@ -162,11 +165,24 @@ def measure_run(process: Callable[[Any], Any], frames: Iterable[Any], *, warmup:
 
     samples: list[dict[str, float]] = []
     t0 = time.perf_counter()
-    for i, frame in enumerate(tqdm(frames, total=total, desc="profile", unit="frame", disable=not progress)):
+    counted_wall = counted_cpu = 0.0
+    it = iter(tqdm(frames, total=total, desc="profile", unit="frame", disable=not progress))
+    i = 0
+    while True:
+        w, c = time.perf_counter(), time.thread_time()
+        try:
+            frame = next(it)  # a generator may do the work here (``run_sequence``)
+        except StopIteration:
+            break
         res = process(frame)
         stage_ms = res if isinstance(res, Mapping) else res.stage_ms
         if i >= warmup:
             samples.append({k: float(v) for k, v in stage_ms.items()})
+            counted_wall += time.perf_counter() - w
+            counted_cpu += time.thread_time() - c
+        i += 1
     wall = time.perf_counter() - t0
+    share = counted_cpu / counted_wall if counted_wall > 0 else float("nan")
     return MeasuredProfile(stages=summarize(samples), frames=len(samples), warmup=warmup,
-                           peak_rss_mb=peak_rss_mb(), wall_s=wall, model=model)
+                           peak_rss_mb=peak_rss_mb(), wall_s=wall, model=model,
+                           main_thread_cpu_share=min(share, 1.0))

@@ -43,13 +43,15 @@ def measured_table(mp: MeasuredProfile) -> str:
     load, cores = mp.host.get("loadavg_1m"), mp.host.get("cores") or 1
     if load is not None and load > cores:
         head += (f"\nwarning: load average {load:g} on {cores} cores: other processes compete for the CPU and "
-                 "inflate these times (and the simulated CPU stages derived from them)")
+                 f"inflate these wall times (this thread got {mp.main_thread_cpu_share:.0%} of a core; the "
+                 "simulated CPU stages remove that share)")
     return head + "\n" + _table(["stage", "median ms", "p95 ms", "max ms"], rows)
 
 
 def measured_json(mp: MeasuredProfile) -> dict[str, Any]:
     return {"label": MEASURED_LABEL, "host": mp.host, "model": mp.model, "frames": mp.frames,
             "warmup": mp.warmup, "wall_s": mp.wall_s, "peak_rss_mb": mp.peak_rss_mb,
+            "main_thread_cpu_share": mp.main_thread_cpu_share,
             "stages": {k: v.to_dict() for k, v in mp.stages.items()}}
 
 
@@ -105,6 +107,7 @@ def sim_config_json(sim: PipelineSim, gc: GraphCount) -> dict[str, Any]:
         "stages": {s.name: {"ms": s.ms, "model": s.model} for s in sim.stages},
         "detection_ms": sim.detection_ms, "total_ms": sim.total_ms,
         "inference_ms_by_unit": sim.inference_ms_by_unit, "inference_ms_eff_x2": sim.inference_ms_eff_x2,
+        "cpu_share": sim.cpu_share,
         "blocks": {k: {"ms": v * 1e3, "gmac": cnt.get(k, {}).get("macs", 0) / 1e9,
                        "mb": cnt.get(k, {}).get("bytes", 0) / 1e6} for k, v in sim.graph.by("block").items()},
         "op_types": {k: {"ms": v * 1e3} for k, v in sim.graph.by("op_type").items()},
@@ -169,7 +172,7 @@ def sim_markdown(sims: Mapping[str, PipelineSim], platform: Platform) -> str:
 def measured_markdown(mp: MeasuredProfile) -> str:
     rows = [f"**{MEASURED_LABEL}** — {mp.host.get('cpu')} ({mp.host.get('cores')} cores, 1-min load "
             f"{mp.host.get('loadavg_1m')}), {mp.model}, {mp.frames} frames after {mp.warmup} warm-up, "
-            f"peak RSS {mp.peak_rss_mb:.0f} MiB", "",
+            f"peak RSS {mp.peak_rss_mb:.0f} MiB, main thread got {mp.main_thread_cpu_share:.0%} of a core", "",
             "| stage | median ms | p95 ms | max ms |", "|---|---:|---:|---:|"]
     rows += [f"| {k} | {_f(s.median_ms)} | {_f(s.p95_ms)} | {_f(s.max_ms)} |" for k, s in mp.stages.items()]
     return "\n".join(rows)

@@ -54,6 +54,7 @@ class PipelineSim:
     graph: GraphTime
     inference_ms_by_unit: dict[str, float]
     inference_ms_eff_x2: float = float("nan")  # sensitivity: the unit's dense efficiency doubled
+    cpu_share: float = 1.0  # contention correction applied to the measured CPU stages
     notes: tuple[str, ...] = field(default=())
 
     def stage_ms(self, name: str) -> float:
@@ -78,12 +79,14 @@ def _mem_ms(nbytes: float, p: Platform) -> float:
 def simulate_pipeline(gc: GraphCount, platform: Platform, unit: str, *, config: str,
                       fisheye_size: tuple[int, int] | None, bev_size: tuple[int, int] | None,
                       camera_size: tuple[int, int] = (1280, 960),
-                      measured_cpu_ms: Mapping[str, float] | None = None,
+                      measured_cpu_ms: Mapping[str, float] | None = None, cpu_share: float = 1.0,
                       block_depth: int = 1) -> PipelineSim:
     """Simulate one frame of the pipeline for the counted graph ``gc`` with the network on ``unit``.
 
     ``fisheye_size`` (W, H) and ``bev_size`` (H, W) are the network's inputs; ``camera_size`` (W, H) is
-    what the cameras deliver (the paper's 1280x960); ``measured_cpu_ms`` maps CPU stages to host medians.
+    what the cameras deliver (the paper's 1280x960); ``measured_cpu_ms`` maps CPU stages to host medians;
+    ``cpu_share`` (<= 1) is the CPU share the measuring thread got (:class:`MeasuredProfile`), used to
+    remove the contention from busy-machine wall times before scaling to the Kryo core.
     """
     units = compute_units(platform)
     u = units[unit]
@@ -107,19 +110,23 @@ def simulate_pipeline(gc: GraphCount, platform: Platform, unit: str, *, config: 
     stages.append(StageSim("inference", graph.total_s * 1e3,
                            f"roofline: {graph.kernels} kernels on {u.label}"))
     slow = platform["host_to_kryo_slowdown"]
+    share = cpu_share if math.isfinite(cpu_share) and 0 < cpu_share < 1 else 1.0
     for name in CPU_STAGES:
         host = None if measured_cpu_ms is None else measured_cpu_ms.get(name)
         if host is None or not math.isfinite(host):
             stages.append(StageSim(name, None, "CPU stage: not measured on this host (run without --no-measure)"))
         else:
-            stages.append(StageSim(name, host * slow, f"CPU: host median {host:.2f} ms x {slow:g} (Kryo 2.15 GHz)"))
+            corr = f" x CPU share {share:.2f} (contention removed)" if share < 1 else ""
+            stages.append(StageSim(name, host * share * slow,
+                                   f"CPU: host median {host:.2f} ms{corr} x {slow:g} (one Kryo core at 2.15 GHz)"))
     by_unit = {k: simulate_graph(gc, v, block_depth).total_s * 1e3 for k, v in units.items()}
     eff_key = "hvx_dense_efficiency" if unit.startswith("dsp") else "gpu_dense_efficiency"
     doubled = platform.with_overrides({eff_key: min(1.0, 2 * platform[eff_key])}, "sensitivity")
     eff_x2_ms = simulate_graph(gc, compute_units(doubled)[unit], block_depth).total_s * 1e3
     sim = PipelineSim(config=config, unit=unit, macs=gc.total_macs, weight_bytes=gc.total_weight_bytes,
                       fisheye_size=(fw, fh), bev_size=(bh, bw), stages=tuple(stages),
-                      graph=graph, inference_ms_by_unit=by_unit, inference_ms_eff_x2=eff_x2_ms)
+                      graph=graph, inference_ms_by_unit=by_unit, inference_ms_eff_x2=eff_x2_ms,
+                      cpu_share=share)
     return PipelineSim(**{**sim.__dict__, "notes": tuple(explain(sim, platform))})
 
 
@@ -138,7 +145,8 @@ def explain(sim: PipelineSim, p: Platform) -> list[str]:
     room = paper_det - (det - inf)
     if room <= 0:
         room = paper_det
-        notes.append(f"The CPU stages alone (postprocess + fitting + backend = {cpu:.1f} ms, host medians x "
+        corr = f" x CPU share {sim.cpu_share:.2f}" if sim.cpu_share < 1 else ""
+        notes.append(f"The CPU stages alone (postprocess + fitting + backend = {cpu:.1f} ms: host medians{corr} x "
                      f"{p['host_to_kryo_slowdown']:g}) exceed the paper's {paper_det:g} ms; below, the network "
                      f"is given all {paper_det:g} ms.")
     if inf > 2 * room:

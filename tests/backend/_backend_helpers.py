@@ -44,7 +44,8 @@ def visible(segments, half_len=8.0):
         lo, hi = max(min(x0, x1), -half_len), min(max(x0, x1), half_len)
         if hi - lo < 1.0:
             continue
-        f = lambda x: y0 + (y1 - y0) * (x - x0) / (x1 - x0)
+        def f(x, x0=x0, y0=y0, x1=x1, y1=y1):
+            return y0 + (y1 - y0) * (x - x0) / (x1 - x0)
         out.append((t, (lo, f(lo)), (hi, f(hi))))
     return out
 

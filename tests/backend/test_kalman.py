@@ -5,7 +5,12 @@ import pytest
 from _backend_helpers import SPEC, dets_from_ego
 
 from linemark.backend.kalman import (
-    choose_axis, inconsistency, measurement, predict_state, state_to_line, switch_axis,
+    choose_axis,
+    inconsistency,
+    measurement,
+    predict_state,
+    state_to_line,
+    switch_axis,
 )
 from linemark.geometry.transforms import se2_to_T
 

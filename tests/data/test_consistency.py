@@ -6,8 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from linemark.data.consistency import (alone_silhouette_boxes, bev_line_offsets, box_iou_vs_silhouette,
-                                       fisheye_line_offsets, iou_xyxy, silhouette_boxes)
+from linemark.data.consistency import (
+    alone_silhouette_boxes,
+    bev_line_offsets,
+    box_iou_vs_silhouette,
+    fisheye_line_offsets,
+    iou_xyxy,
+    silhouette_boxes,
+)
 from linemark.geometry.rig import CAMERA_ORDER
 
 FRAMES = (0, 20)

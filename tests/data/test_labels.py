@@ -7,8 +7,15 @@ import numpy as np
 import pytest
 
 from linemark.data.ground_truth import GtVehicle
-from linemark.data.labels import (VB_LEFT_ID, VB_RIGHT_ID, bev_mask, clip_polyline, fill_convex_exact, painted_lines,
-                                  vehicle_boundary_lines)
+from linemark.data.labels import (
+    VB_LEFT_ID,
+    VB_RIGHT_ID,
+    bev_mask,
+    clip_polyline,
+    fill_convex_exact,
+    painted_lines,
+    vehicle_boundary_lines,
+)
 from linemark.data.world import PaintStroke
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.transforms import se2_to_T

@@ -6,8 +6,14 @@ import cv2
 import numpy as np
 
 from linemark.data.ground import Raster, fill_convex_aa, stroke_quad
-from linemark.data.render import (GROUND_LEVELS, AtlasSpec, build_atlas, build_lut, project_clamped,
-                                  unproject_fast)
+from linemark.data.render import (
+    GROUND_LEVELS,
+    AtlasSpec,
+    build_atlas,
+    build_lut,
+    project_clamped,
+    unproject_fast,
+)
 from linemark.geometry.synthetic_rig import synthetic_rig
 from linemark.geometry.transforms import inv_T, se2_to_T
 

@@ -49,7 +49,7 @@ def test_steep_lines_identical_to_paper():
     a = fit_scanlines(m, LANE, FittingConfig()).lines
     b = fit_oriented(m, LANE, FittingConfig())
     assert len(a) == len(b) == 2
-    for x, y in zip(a, b):
+    for x, y in zip(a, b, strict=True):
         assert np.allclose(x.point_px, y.point_px) and np.allclose(x.direction_px, y.direction_px)
 
 

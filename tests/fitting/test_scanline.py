@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from _fitting_masks import line_mask
 
 from linemark.fitting.config import FittingConfig
 from linemark.fitting.scanline import fit_scanlines, most_frequent_count, scan_runs
 from linemark.landmarks import LandmarkType
-from _fitting_masks import line_mask
 
 SHAPE = (600, 480)
 LANE = LandmarkType.LANE

@@ -73,3 +73,13 @@ def line_fit_rms(v: np.ndarray, u: np.ndarray, reject_px: float = 5.0) -> tuple[
     coef, *_ = np.linalg.lstsq(A[keep], u[keep], rcond=None)
     r = u[keep] - A[keep] @ coef
     return float(coef[0]), float(coef[1]), float(np.sqrt(np.mean(r * r))), float(keep.mean())
+
+
+def realdata_set(root, name: str):
+    """``root / name``, or skip the test (with the reason) when that real data set is absent."""
+    import pytest
+
+    d = root / name
+    if not d.is_dir():
+        pytest.skip(f"real data set '{name}' not present")
+    return d

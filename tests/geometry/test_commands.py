@@ -7,7 +7,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from conftest import realdata_set
+from _geometry_realdata import realdata_set
 from test_stitch import RIG, rendered_frames
 
 from linemark.cli import main

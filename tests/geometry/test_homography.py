@@ -102,7 +102,7 @@ class TestPose:
 @pytest.mark.realdata
 def test_real_chessboard_drone_pair(realdata):
     """dyfcalid: a drone top view and the undistorted back camera of the same chessboard."""
-    from conftest import realdata_set
+    from _geometry_realdata import realdata_set
 
     d = realdata_set(realdata, "dyfcalid_garage") / "extrinsic_calib_data"
     src = cv2.imread(str(d / "img_src_back.jpg"), cv2.IMREAD_GRAYSCALE)

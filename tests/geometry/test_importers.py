@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from conftest import realdata_set
+from _geometry_realdata import realdata_set
 
 from linemark.errors import CalibrationError
 from linemark.geometry.camera import FisheyeCamera, OcamCamera

@@ -16,8 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from _geometry_realdata import edge_positions, line_centres, line_fit_rms
-from conftest import realdata_set
+from _geometry_realdata import edge_positions, line_centres, line_fit_rms, realdata_set
 
 from linemark.geometry.importers import import_rig
 from linemark.geometry.stitch import Stitcher

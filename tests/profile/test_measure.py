@@ -62,6 +62,21 @@ def test_measure_run_skips_warmup():
     assert mp.frames == 4 and mp.stages["inference"].max_ms == 4.0
     assert mp.median_ms("inference") == 2.5 and mp.median_ms("nope") is None
     assert mp.peak_rss_mb == pytest.approx(peak_rss_mb(), rel=0.5) and mp.peak_rss_mb > 10
+    assert 0 <= mp.main_thread_cpu_share <= 1
+
+
+def test_cpu_share_sees_sleeping():
+    import time
+
+    class R:
+        stage_ms = {"x": 1.0}
+
+    def sleepy(_):
+        time.sleep(0.02)  # wall time without CPU time: like waiting for a busy core
+        return R()
+
+    mp = measure_run(sleepy, range(4), warmup=1, progress=False)
+    assert mp.main_thread_cpu_share < 0.5
 
 
 def test_measured_table_warns_under_load():

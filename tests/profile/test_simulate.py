@@ -84,3 +84,11 @@ def test_network_slightly_over_its_share_is_not_called_a_fit():
     s = _sim(_huge(int(2.5 * 10**9)), unit="gpu-fp16")  # ~34 ms inference > 27.3 - other stages
     text = "\n".join(s.notes)
     assert "fits the" not in text and "per side would fit" in text
+
+
+def test_contention_share_scales_cpu_stages():
+    gc = count_model(tiny_net())
+    s = _sim(gc, cpu={"fitting": 10.0}, cpu_share=0.25)
+    assert s.stage_ms("fitting") == pytest.approx(10.0 * 0.25 * 3)
+    assert "contention removed" in next(st.model for st in s.stages if st.name == "fitting")
+    assert _sim(gc, cpu={"fitting": 10.0}, cpu_share=float("nan")).stage_ms("fitting") == pytest.approx(30.0)

@@ -11,15 +11,19 @@ import pytest
 from browser import Browser, bev_screen, drag, fisheye_screen, shot, wait_camera, wait_until
 
 from linemark_studio.app import StudioApp
+from linemark_studio.runner import StudioParams
 from linemark_studio.source import SequenceSource
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+# The UI tests pin the ground-truth perception: they test the studio, not the network (and stay fast).
+GT_RUNS = {"A": StudioParams(filtering=True, perception="gt"), "B": StudioParams(filtering=False, perception="gt")}
 
 
 @pytest.fixture(scope="module")
 def app(demo_or_tiny, tmp_path_factory):
     a = StudioApp(SequenceSource.open(demo_or_tiny), annotations_root=tmp_path_factory.mktemp("labels"),
-                  roots=[demo_or_tiny], port=0)
+                  roots=[demo_or_tiny], port=0, runs=GT_RUNS)
     yield a
     a.stop()
 
@@ -45,6 +49,16 @@ def test_loads_on_demo_shows_panels_and_stepping_changes_bev(app, browser):
     time.sleep(1.0)
     shot(page, "02_stepped")
     assert np.abs(s.drawer.last_bev.astype(int) - bev0.astype(int)).mean() > 0.5
+    # the 3D scene of the same frame: ego car, lines and vehicles in metres
+    page.get_by_role("tab", name="Inspect").click()
+    _set_dropdown(page, "View", "3d")
+    wait_camera(s, "3d")
+    time.sleep(1.5)
+    shot(page, "02b_scene3d")
+    assert s.drawer.scene3d._vehicles or app.source.view(1).gt is None
+    _set_dropdown(page, "View", "board")
+    wait_camera(s, "board")
+    page.close()
 
 
 def _set_dropdown(page, label: str, value: str) -> None:
@@ -222,3 +236,33 @@ def test_vertex_drag_brush_and_eraser(app, browser):
     time.sleep(0.8)
     shot(page, "13_edit_brush_eraser")
     page.close()
+
+
+def test_two_clients_conflict_is_detected_not_overwritten(app, browser):
+    page, s = browser.page(app)
+    page2, s2 = browser.page(app)
+    frame = 20
+    for sess in (s, s2):
+        sess.post("goto", frame)
+    wait_until(lambda: s.state.frame == frame and s2.state.frame == frame, 20, "both on frame 20")
+    for sess in (s, s2):
+        wait_camera(sess, "board")
+    page.keyboard.press("r")  # box tool on client 1
+    wait_until(lambda: s.state.tool == "box", 10, "box tool")
+    w, h = app.source.image_size
+    drag(page, fisheye_screen(page, s, "rear", (0.2 * w, 0.3 * h)), fisheye_screen(page, s, "rear", (0.5 * w, 0.6 * h)))
+    wait_until(lambda: app.store.get(frame).boxes, 20, "client 1's box")
+    x0 = app.store.get(frame).boxes[0].xyxy[0]
+    page2.keyboard.press("v")  # client 2 moves that box with the edit tool
+    wait_until(lambda: s2.state.tool == "edit", 10, "edit tool on client 2")
+    drag(page2, fisheye_screen(page2, s2, "rear", (0.35 * w, 0.45 * h)), fisheye_screen(page2, s2, "rear", (0.45 * w, 0.45 * h)))
+    wait_until(lambda: app.store.get(frame).boxes[0].xyxy[0] > x0 + 0.05 * w, 20, "client 2 moved the box")
+    moved = _labels_json(app, frame)
+    page.keyboard.press("Control+z")  # client 1's undo would delete client 2's work: refused and said
+    wait_until(lambda: s.last_error and "changed since" in s.last_error, 20, "conflict reported to client 1")
+    assert _labels_json(app, frame) == moved
+    wait_until(lambda: page.get_by_text("Conflict").first.is_visible(), 10, "conflict toast on client 1")
+    shot(page, "14_conflict_client1")
+    shot(page2, "15_conflict_client2_moved_box")
+    page.close()
+    page2.close()

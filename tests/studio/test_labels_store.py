@@ -124,3 +124,44 @@ def test_bad_label_fields_named():
         L.labels_from_dict(bad, schema, "f.json")
     assert L.labels_from_dict(base, schema, "f.json").lines[0].points_px == ((1, 1), (2, 2))
     assert np.isfinite(base["bev"]["ego_u"])
+
+
+_EDITOR = r"""
+import sys
+from annotations import load_schema
+from linemark.geometry.bev import BevSpec
+from linemark_studio import labels as L
+from linemark_studio.labels_store import LabelStore
+store = LabelStore(sys.argv[1], "seq", load_schema(), BevSpec(120, 100, 0.03), num_frames=5)
+print("ready", flush=True)
+k = 0
+while True:
+    f = k % 5
+    store.apply(f, lambda x: L.add_line(x, 1 + k % 3, [(k % 90, 5), (k % 90 + 5, 100)], 0.15)[0])
+    k += 1
+"""
+
+
+def test_kill_during_autosave_never_corrupts_a_file(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import cv2
+
+    p = subprocess.Popen([sys.executable, "-c", _EDITOR, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "ready"
+    time.sleep(1.5)
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=10)
+    store = LabelStore(tmp_path, "seq", load_schema(), SPEC, num_frames=5)
+    assert store.errors() == {}
+    total = 0
+    for f in range(5):
+        lab = store.get(f)
+        total += len(lab.lines)
+        assert lab.revision == len(lab.lines)  # every saved revision is complete
+        m = cv2.imread(str(store.mask_path(f)), cv2.IMREAD_UNCHANGED)
+        assert m is not None and m.shape == SPEC.shape
+    assert total >= 5

@@ -11,13 +11,16 @@ from linemark_studio import labels as L
 from linemark_studio.app import StudioApp
 from linemark_studio.exports import export_all, import_all
 from linemark_studio.rerun_viewer import read_curves, write_recording
+from linemark_studio.runner import StudioParams
 from linemark_studio.source import SequenceSource, SourceError, check_sequence_path
+
+GT_RUNS = {"A": StudioParams(filtering=True, perception="gt"), "B": StudioParams(filtering=False, perception="gt")}
 
 
 @pytest.fixture(scope="module")
 def app(tiny_sequence, tmp_path_factory):
     a = StudioApp(SequenceSource.open(tiny_sequence), annotations_root=tmp_path_factory.mktemp("labels"),
-                  roots=[tiny_sequence], port=0)
+                  roots=[tiny_sequence], port=0, runs=GT_RUNS)
     yield a
     a.stop()
 

@@ -64,7 +64,8 @@ def test_worker_caches_and_reruns_on_param_change(tiny_sequence):
     from linemark_studio.worker import PipelineWorker
 
     src = SequenceSource.open(tiny_sequence)
-    w = PipelineWorker(src, {"A": StudioParams(), "B": StudioParams(filtering=False)}, make_runner)
+    w = PipelineWorker(src, {"A": StudioParams(perception="gt"), "B": StudioParams(filtering=False, perception="gt")},
+                       make_runner)
     w.prefetch = False
     w.start()
     try:
@@ -90,7 +91,7 @@ def test_preannotate_from_result(tiny_sequence):
     from linemark_studio.source import SequenceSource
 
     src = SequenceSource.open(tiny_sequence)
-    run = PipelineRunner(src, StudioParams(filtering=False))
+    run = PipelineRunner(src, StudioParams(filtering=False, perception="gt"))
     res = run.process(src.frame(0))
     lab = labels_from_result(L.FrameLabels(frame=0), res, src, load_schema())
     assert len(lab.lines) == int(res.filtered_lines.accepted.sum()) >= 2
@@ -113,3 +114,14 @@ def test_fisheye_projection_of_ground_line(tiny_sequence):
     p = pieces[0][0]
     w, h = cam.image_size
     assert (p[:, 0] >= -w).all() and (p[:, 1] < 2 * h).all()
+
+
+def test_perception_auto_switches_to_the_net_when_the_model_exists(monkeypatch, tmp_path):
+    from linemark.net import runtime
+    from linemark_studio import runner
+
+    monkeypatch.setattr(runtime, "resolve_model_path", lambda p: tmp_path / "small.onnx")
+    assert runner.resolve_perception("auto") == "gt"
+    (tmp_path / "small.onnx").write_bytes(b"onnx")
+    assert runner.resolve_perception("auto") == "net"
+    assert runner.resolve_perception("gt") == "gt"
