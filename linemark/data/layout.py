@@ -209,10 +209,10 @@ def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
         Solid("wall", (size_x - 0.15, size_y / 2), (size_y, 0.3, 3.2), np.pi / 2, _WALLS[0]),
     ):
         solids.append(s)
-    # kerbs along the two long walls (the wall rows' slot ends), in 1 m pieces
+    # kerbs along the two long walls (the wall rows' slot ends), in 2 m pieces
     for yk in (0.45, size_y - 0.45):
-        for xk in np.arange(0.5, size_x - 0.5, 1.0):
-            solids.append(Solid("kerb", (float(xk + 0.5), float(yk)), (1.0, 0.3, 0.15), 0.0, (0.75, 0.6, 0.1), stripe=True))
+        for xk in np.arange(0.5, size_x - 2.5, 2.0):
+            solids.append(Solid("kerb", (float(xk + 1.0), float(yk)), (2.0, 0.3, 0.15), 0.0, (0.75, 0.6, 0.1), stripe=True))
     wall_colour = _WALLS[int(rng.integers(len(_WALLS)))]
     solids = [Solid(s.kind, s.center_w, s.size_m, s.yaw_rad, wall_colour if s.kind in ("wall", "pillar") else s.colour,
                     s.stripe) for s in solids]

@@ -140,10 +140,10 @@ def solid_parts(s: Solid, ceiling_h: float, detail: bool = True, lot_centre=None
         # low concrete bars painted in black/yellow bands (kerb pieces alternate as a whole)
         h = s.size_m[2]
         if s.kind == "kerb":
-            stripe = int(round(x)) % 2 == 0
+            stripe = int(round(x / 2)) % 2 == 0
             c = _HAZARD_YELLOW if stripe else (0.35, 0.35, 0.34)
             return [Part(_place(box_faces((l, w, h)), x, y, s.yaw_rad), np.tile(c, (6, 1)))]
-        n = 4 if detail else 1
+        n = 3 if detail else 1
         out = []
         for k in range(n):
             a0 = -l / 2 + k * l / n

@@ -86,6 +86,8 @@ class SyntheticScene:
         self._detail = int(image_size[0]) >= 640
         self._range_m = 30.0 if self._detail else DRAW_RANGE_M
         for sol in self.world.solids:
+            if sol.kind == "wheelstop" and not self._detail:
+                continue  # a 12 cm bar is about a pixel tall below 640 px: not worth its faces
             parts += solid_parts(sol, self.world.ceiling_h_m, self._detail, (sx / 2, sy / 2))
         for v in self.world.vehicles:
             if v.parked:

@@ -121,18 +121,26 @@ def _common_pairs(raw: LineScorer, filt: LineScorer) -> dict:
     the same lines in the same frames (filtering also keeps lines the raw fits miss, which would
     otherwise enter only one side of the comparison)."""
     def best(errors):
-        d: dict[tuple[int, int], tuple[float, float]] = {}
-        for fr, _t, gid, d0, d1 in errors:
-            k = (int(fr), int(gid))
+        d: dict[tuple[int, int, int], tuple[float, float]] = {}
+        for fr, t, gid, d0, d1 in errors:
+            k = (int(fr), int(gid), int(t))
             d[k] = min(d.get(k, (np.inf, np.inf)), (d0, d1), key=lambda x: x[1])
         return d
     a, b = best(raw.errors), best(filt.errors)
     keys = sorted(set(a) & set(b))
-    ra = np.array([a[k] for k in keys]).reshape(-1, 2)
-    rb = np.array([b[k] for k in keys]).reshape(-1, 2)
-    out = {"raw": {"dC0": error_stats(ra[:, 0]), "dC1": error_stats(ra[:, 1])},
-           "filtered": {"dC0": error_stats(rb[:, 0]), "dC1": error_stats(rb[:, 1])}}
-    out["p95_reduction_pct"] = _reduction({"all": out["raw"]}, {"all": out["filtered"]})
+
+    def stats(sel_keys):
+        ra = np.array([a[k] for k in sel_keys]).reshape(-1, 2)
+        rb = np.array([b[k] for k in sel_keys]).reshape(-1, 2)
+        o = {"raw": {"dC0": error_stats(ra[:, 0]), "dC1": error_stats(ra[:, 1])},
+             "filtered": {"dC0": error_stats(rb[:, 0]), "dC1": error_stats(rb[:, 1])}}
+        o["p95_reduction_pct"] = _reduction({"all": o["raw"]}, {"all": o["filtered"]})
+        return o
+
+    out = stats(keys)
+    out["per_type"] = {t.slug: stats([k for k in keys if k[2] == int(t)]) for t in LandmarkType}
+    painted = [k for k in keys if k[2] != int(LandmarkType.VEHICLE_BOUNDARY)]
+    out["painted"] = stats(painted)
     return out
 
 
@@ -201,6 +209,10 @@ def format_report(d: dict) -> str:
         lines.append(f"  on the {c['raw']['dC0']['n']} (frame, line) pairs matched both ways: p95 dC0 "
                      f"{_f(c['raw']['dC0']['p95'])} -> {_f(c['filtered']['dC0']['p95'])}, dC1 {_f(c['raw']['dC1']['p95'])} -> "
                      f"{_f(c['filtered']['dC1']['p95'])}: reduction dC0 {rc['dC0']}%  dC1 {rc['dC1']}%")
+        for name, cc in [("painted lines", c["painted"])] + [(t, v) for t, v in c["per_type"].items()]:
+            if cc["raw"]["dC0"]["n"]:
+                r2 = cc["p95_reduction_pct"]
+                lines.append(f"    {name:17s} n={cc['raw']['dC0']['n']:5d}  p95 reduction dC0 {r2['dC0']}%  dC1 {r2['dC1']}%")
     v = d["vehicles"]
     fmt = _f
     lines += ["", f"vehicles: AP@0.7 {fmt(v['ap_iou0.7'])}  AR@0.7 {fmt(v['ar_iou0.7'])}  ({v['gt_boxes']} gt boxes)",

@@ -35,7 +35,7 @@ def pool():
         yield ex
 
 
-@pytest.mark.parametrize("shard_frames", [10, 7, 500])
+@pytest.mark.parametrize("shard_frames", [10, pytest.param(7, marks=pytest.mark.slow), 500])
 def test_eval_equals_serial_for_any_shard_size(synth_seqs, serial_report, pool, shard_frames):
     res = eval_sequences(synth_seqs, CONFIG, "gt-noisy", executor=pool, shard_frames=shard_frames, progress=False)
     assert res.failed == [] and res.notes == []
@@ -44,7 +44,7 @@ def test_eval_equals_serial_for_any_shard_size(synth_seqs, serial_report, pool, 
     assert serial_report["lines"]["parking"]["detections"] > 0  # something was actually scored
 
 
-@pytest.mark.parametrize("mode", ["kill", "raise"])
+@pytest.mark.parametrize("mode", ["kill", pytest.param("raise", marks=pytest.mark.slow)])
 def test_eval_survives_a_killed_worker(synth_seqs, serial_report, pool, tmp_path, mode):
     target = f"{Path(synth_seqs[0]).name}[10:20]"
     fn = FailFirst(perceive_frames, target=target, marker_dir=str(tmp_path), mode=mode, times=1, key=shard_key)
