@@ -282,9 +282,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--schema", metavar="PATH", default=None, help="label schema JSON (default: the packaged one)")
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if busy)")
-    p.add_argument("--perception", choices=("auto", "net", "gt"), default="auto",
-                   help="perception of the live pipeline: the shipped network, the ground-truth oracle, or "
-                        "auto (network if present)")
+    p.add_argument("--perception", choices=("auto", "net", "gt", "gt-noisy"), default="auto",
+                   help="perception of the live pipeline: the shipped network, the ground-truth oracle (gt), "
+                        "the oracle with seeded noise (gt-noisy), or auto (network if present, else gt)")
     p.add_argument("--profile", metavar="FILE", default=None,
                    help="profiler JSON (linemark profile --sim 820a --json FILE) for the Profile tab's simulated table")
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")

@@ -38,6 +38,9 @@ def chromium_path() -> str:
 
 
 def wait_until(cond, timeout: float = 30.0, what: str = "condition", interval: float = 0.05):
+    """Poll ``cond`` until truthy (returned). ``timeout`` is scaled by ``$LINEMARK_TEST_TIMEOUT_SCALE``
+    (default 3): the waits return as soon as the condition holds, a loaded CI machine just needs longer."""
+    timeout *= float(os.environ.get("LINEMARK_TEST_TIMEOUT_SCALE", "3"))
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         v = cond()
@@ -61,7 +64,7 @@ class Browser:
             ("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:")) else route.abort())
         self.console: list[str] = []
 
-    def page(self, app, timeout: float = 60.0):
+    def page(self, app, timeout: float = 180.0):
         """A new tab on ``app``; returns (page, session) once the session drew its first frame."""
         before = set(app.sessions)
         pg = self._ctx.new_page()

@@ -41,7 +41,9 @@ class Panels:
         tl = self.timeline
         if tl.slider.value != st.frame:
             tl.slider.value = st.frame
-        tl.play.options = ("◀ Prev", "⏸ Pause" if st.playing else "▶ Play", "Next ▶")
+        opts = ("◀ Prev", "⏸ Pause" if st.playing else "▶ Play", "Next ▶")
+        if tuple(tl.play.options) != opts:
+            tl.play.options = opts
         n = len(app.source)
         fd = app.source.view(st.frame)
         res = s.result()
@@ -62,7 +64,9 @@ class Panels:
             lines.append(f"**label file unreadable (read-only):** {err}")
         if app.messages:
             lines.append("**messages:** " + " · ".join(app.messages[-3:]))
-        tl.status.content = "  \n".join(lines)
+        text = "  \n".join(lines)
+        if tl.status.content != text:
+            tl.status.content = text
         if dirty & {"labels", "progress", "frame"}:
             lab = app.store.get(st.frame)
             self.annotate.progress.content = (

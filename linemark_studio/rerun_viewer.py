@@ -82,7 +82,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def open_rerun(app, wait_s: float = 120.0) -> str:
+def open_rerun(app, wait_s: float = 300.0) -> str:
     """Finish both runs (up to ``wait_s``), write the recording, serve it and the web viewer; returns a message."""
     import rerun as rr
 

@@ -28,7 +28,8 @@ class StudioParams:
     ``sigma_threshold`` (BEV px): lines with inconsistency above it are rejected (paper eq. 10);
     ``lambdas``: weights of the centre, intercept and slope terms of sigma (paper: 1, 1, 1);
     ``scan_interval_px``: rows between scan lines (Algorithm 1); ``score_threshold``: minimum vehicle
-    box score; ``filtering``: the Kalman backend on/off; ``perception``: 'auto', 'net' or 'gt'.
+    box score; ``filtering``: the Kalman backend on/off; ``perception``: 'auto' (the shipped network if
+    its file exists, else 'gt'), 'net', 'gt' (ground-truth oracle) or 'gt-noisy' (oracle + seeded noise).
     """
 
     sigma_threshold: float = 8.0

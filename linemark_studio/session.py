@@ -199,7 +199,7 @@ class ClientSession:
             return self._goto(nxt)
         if kind == "result":
             run, frame = a
-            if frame == st.frame and run in (st.run, "A", "B"):
+            if frame == st.frame and (run == st.run or st.view == "compare"):
                 return {"result"}
             return {"gui"} if frame % 5 == 0 else set()
         if kind == "labels_changed":

@@ -21,7 +21,8 @@ TARGET_MEAN = {"day": 0.46, "dim": 0.38, "night": 0.26}
 
 @dataclass
 class CameraEffects:
-    """Per-camera effects. ``rng`` draws the per-sequence look (white balance, noise bank); each frame
+    """Per-camera effects. ``vignette`` (H, W) float32 is the per-pixel gain (lens vignetting times
+    any light gain fixed to the camera, e.g. the ego's shadow and headlights). ``rng`` draws the per-sequence look (white balance, noise bank); each frame
     passes its own generator to :meth:`apply`, so frames are independent (renderable in parallel)."""
 
     cfg: SynthConfig
@@ -44,22 +45,24 @@ class CameraEffects:
         ring = np.exp(-dist / max(2.0, 0.01 * w))
         rim = (255 * (0.02 + 0.08 * ring) * (~self.valid)).astype(np.uint8)
         self._rim = np.repeat(rim[..., None], 3, axis=2)
-        vig = np.clip(self.vignette * self.valid * 255, 0, 255).astype(np.uint8)
+        # per-pixel gain x 64 (vignette x floor light gain; up to ~4 at night under the headlights)
+        vig = np.clip(self.vignette * self.valid * 64, 0, 255).astype(np.uint8)
         self._vig = np.repeat(vig[..., None], 3, axis=2)
         self._sample_mask = self.valid[::8, ::8]
+        self._sample_gain = self.vignette[::8, ::8][self._sample_mask].astype(np.float32)
         self._wb_phase = self.rng.uniform(0, 2 * np.pi, 3)
 
     def apply(self, radiance: np.ndarray, t_s: float, rng: np.random.Generator) -> np.ndarray:
         """(H, W, 3) uint8 radiance (255 = nominal white) at time ``t_s`` -> (H, W, 3) uint8 RGB frame."""
         c = self.cfg
-        sample = radiance[::8, ::8][self._sample_mask]
-        mean = float(sample.mean()) / 255.0 if sample.size else 0.5
+        sample = radiance[::8, ::8][self._sample_mask]  # AE meters what reaches the sensor (gain applied)
+        mean = float((sample.mean(axis=1) * self._sample_gain).mean()) / 255.0 if sample.size else 0.5
         # auto-exposure towards a target mean (partial correction, like a slow AE loop), plus jitter
         want = (TARGET_MEAN[c.lighting] / max(mean, 1e-3)) ** 0.8
         gain = float(np.clip(want, 0.4, 4.0 if c.lighting == "night" else 2.5)) * 2.0 ** rng.normal(0, c.exposure_jitter * 0.3)
         wb = self.wb * (1 + 0.015 * np.sin(2 * np.pi * t_s / 40.0 + self._wb_phase)).astype(np.float32)
         g = wb / float(wb.mean()) * gain
-        img = cv2.multiply(radiance, self._vig, scale=1.0 / 255)
+        img = cv2.multiply(radiance, self._vig, scale=1.0 / 64)
         # exposure x white balance x tone curve as one per-channel 8-bit table
         x = np.arange(256, dtype=np.float32)[:, None] / 255.0
         table = np.clip(255 * np.clip(x * g[None, :], 0, 1) ** 0.92 + 0.5, 0, 255).astype(np.uint8)

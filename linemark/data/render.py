@@ -162,7 +162,7 @@ class CameraLut:
     valid: np.ndarray          # (H, W) bool inside the lens FOV
     maps: tuple                # fixed-point remap tables (floor + ceiling)
     mirror_maps: tuple         # remap tables of the mirrored ceiling (black elsewhere)
-    floor_gain: np.ndarray     # (H, W, 3) uint8, gain x 128: ego contact shadow, headlights
+    floor_gain: np.ndarray     # (H, W) float32 light gain (ego contact shadow, headlights), 1 off the floor
     mirror_gain: np.ndarray    # (H, W, 3) uint8, reflection weight x 255
     ego_idx: np.ndarray        # flat indices of ego-body pixels
     ego_rgb: np.ndarray        # (n, 3) float32 shaded ego body colour 0..1
@@ -265,7 +265,7 @@ def build_lut(cam: RigCamera, spec: AtlasSpec, ceiling_h: float, ego_colour, lig
         gain = gain * (1.0 + 2.5 * head + rev)
     fg = np.full(len(d), 1.0, np.float32)
     fg[fi] = gain
-    floor_gain = np.repeat(np.clip(fg * 128, 0, 255).astype(np.uint8).reshape(h, w, 1), 3, axis=2)
+    floor_gain = fg.reshape(h, w)
     mirror_gain = np.repeat(np.clip(mw * 255, 0, 255).astype(np.uint8).reshape(h, w, 1), 3, axis=2)
     # ego body shading: colour x (ambient + top light + a sky-like gradient)
     bi = np.flatnonzero(body)
@@ -280,13 +280,14 @@ def build_lut(cam: RigCamera, spec: AtlasSpec, ceiling_h: float, ego_colour, lig
 
 
 def render_static(lut: CameraLut, atlas: np.ndarray) -> np.ndarray:
-    """Floor (with the ceiling mirrored in it and the ego shadow) and ceiling: (H, W, 3) uint8."""
+    """Floor (with the ceiling mirrored in it) and ceiling: (H, W, 3) uint8. ``lut.floor_gain`` is
+    applied later, together with the vignette (``photometric.CameraEffects``)."""
     base = cv2.remap(atlas, lut.maps[0], lut.maps[1], cv2.INTER_LINEAR)
     mir = cv2.remap(atlas, lut.mirror_maps[0], lut.mirror_maps[1], cv2.INTER_LINEAR)
     if mir.shape[:2] != base.shape[:2]:
         mir = cv2.resize(mir, (base.shape[1], base.shape[0]), interpolation=cv2.INTER_LINEAR)
-    out = cv2.multiply(base, lut.floor_gain, scale=1.0 / 128)
-    return cv2.add(out, cv2.multiply(mir, lut.mirror_gain, scale=1.0 / 255))
+    # the floor light gain (ego shadow, headlights) is applied with the vignette by the camera effects
+    return cv2.add(base, cv2.multiply(mir, lut.mirror_gain, scale=1.0 / 255))
 
 
 # -------------------------------------------------------------------------------- solids

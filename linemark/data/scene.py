@@ -74,7 +74,8 @@ class SyntheticScene:
         self.luts = {c: build_lut(self.rig[c], self.atlas_spec, self.world.ceiling_h_m, ego_colour, cfg.lighting, gloss)
                      for c in CAMERA_ORDER}
         fx_seeds = streams[4].spawn(len(CAMERA_ORDER))
-        self.effects = {c: CameraEffects(cfg, self.rig[c].image_size, self.luts[c].valid, self.luts[c].vignette,
+        self.effects = {c: CameraEffects(cfg, self.rig[c].image_size, self.luts[c].valid,
+                                         self.luts[c].vignette * self.luts[c].floor_gain,
                                          np.random.default_rng(s)) for c, s in zip(CAMERA_ORDER, fx_seeds, strict=True)}
         m = 0.25
         sx, sy = self.world.size_m

@@ -37,7 +37,7 @@ def browser():
 
 def test_loads_on_demo_shows_panels_and_stepping_changes_bev(app, browser):
     page, s = browser.page(app)
-    wait_until(lambda: app.worker.result("A", 0) is not None, 60, "pipeline result of frame 0")
+    wait_until(lambda: app.worker.result("A", 0) is not None, 300, "pipeline result of frame 0")
     for text in ("Timeline", "Inspect", "Annotate", "Compare", "Profile", "Frame"):
         assert page.get_by_text(text, exact=True).first.is_visible(), text
     time.sleep(1.0)
@@ -144,24 +144,37 @@ def test_polyline_and_box_save_to_disk_undo_and_two_clients(app, browser):
 
 def test_filtering_toggle_changes_shown_lines(app, browser):
     page, s = browser.page(app)
-    frame = 5
-    s.post("goto", frame)
-    wait_until(lambda: s.result() is not None and s.state.frame == frame, 60, "result of frame 5")
-    before = s.result().filtered_lines
-    bev_before = s.drawer.last_bev.copy()
-    shot(page, "08_filter_on")
     page.get_by_role("tab", name="Inspect").click()
+    _set_dropdown(page, "Perception", "gt-noisy")  # the noisy oracle: filtering has something to reject
+    wait_until(lambda: app.worker.params("A").perception == "gt-noisy", 10, "noisy perception")
+    n = len(app.source)
+    app.worker.want("test", n - 1, "A")
+    assert app.worker.wait_for("A", n - 1, timeout=300) is not None
+    app.worker.forget("test")
+    m = app.metrics("A")
+    frame = int(np.nanargmax(m["rejected"]))
+    assert m["rejected"][frame] >= 1
+    s.post("goto", frame)
+    wait_until(lambda: s.state.frame == frame and s.result() is not None, 60, "the frame with rejections")
+    before = s.result().filtered_lines
+    s.post("refresh", ["frame"])
+    time.sleep(1.0)
+    bev_before = s.drawer.last_bev.copy()
+    shot(page, "08_filter_on_rejections")
     page.get_by_label("Filtering (Kalman backend)").first.click()
     wait_until(lambda: not app.worker.params("A").filtering, 10, "filtering off")
-    wait_until(lambda: s.result() is not None and not np.array_equal(s.drawer.last_bev, bev_before), 60,
+    wait_until(lambda: s.result() is not None and not np.array_equal(s.drawer.last_bev, bev_before), 300,
                "redrawn without filtering")
     after = s.result().filtered_lines
     time.sleep(0.8)
     shot(page, "09_filter_off")
-    # filtering on publishes the backend's tracks; off publishes the raw fits (no track ids)
+    # filtering on shows the backend's tracks with rejected lines (red, crossed); off shows every raw fit
+    assert (~before.accepted).sum() >= 1 and after.accepted.all()
     assert (before.track_id >= 0).any() and (after.track_id < 0).all()
     page.get_by_label("Filtering (Kalman backend)").first.click()
     wait_until(lambda: app.worker.params("A").filtering, 10, "filtering back on")
+    _set_dropdown(page, "Perception", "gt")
+    wait_until(lambda: app.worker.params("A").perception == "gt", 10, "gt perception again")
     page.close()
 
 
@@ -176,15 +189,18 @@ def test_compare_rerun_viewer_and_profiler(app, browser):
     page.get_by_role("tab", name="Inspect").click()
     _set_dropdown(page, "View", "compare")
     wait_camera(s, "compare")
-    wait_until(lambda: app.worker.result("B", 8) is not None, 60, "run B at frame 8")
+    wait_until(lambda: app.worker.result("B", 8) is not None, 300, "run B at frame 8")
     s.post("refresh", ["frame"])
     time.sleep(1.0)
     shot(page, "10_compare_side_by_side")
     assert s.drawer.handles["bev_b"].visible
     page.get_by_role("tab", name="Compare").click()
-    time.sleep(0.5)
+    for run in ("A", "B"):  # the button finishes both runs itself; waiting here keeps its own wait short
+        app.worker.want("test", n - 1)
+        assert app.worker.wait_for(run, n - 1, timeout=400) is not None
+    app.worker.forget("test")
     page.get_by_role("button", name="Open Rerun viewer (sigma, dC0/dC1 of A and B)").click()
-    wait_until(lambda: app.rerun_url is not None, 240, "the Rerun viewer")
+    wait_until(lambda: app.rerun_url is not None, 300, "the Rerun viewer")
     html = urllib.request.urlopen(app.rerun_url.split("?")[0], timeout=10).read().decode()
     assert "Rerun" in html
     curves = read_curves(app.rerun_path)
