@@ -36,6 +36,7 @@ def main() -> None:
     ap.add_argument("sequence")
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--perception", default="gt", choices=("gt", "gt-noisy", "net"))
+    ap.add_argument("--model", default=None, help="network for --perception net (default: the shipped model)")
     ap.add_argument("--pipeline-frames", type=int, default=50, help="frames for the whole-pipeline timing")
     ap.add_argument("--repeat", type=int, default=3,
                     help="fitting is timed this many times per frame and the fastest kept (contention filter); "
@@ -46,7 +47,7 @@ def main() -> None:
     seq = Sequence.open(a.sequence)
     n = min(a.frames, len(seq))
     cfg = PipelineConfig()
-    perc = make_perception(a.perception)
+    perc = make_perception(a.perception, model=a.model)
     # 1. fitting + backend alone
     inputs = []
     for i in range(n):

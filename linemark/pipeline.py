@@ -168,13 +168,16 @@ class NetPerception:
         return out.masks, out.vehicles, dict(out.timings_ms)
 
 
-def make_perception(name: str, seed: int = 0, score_threshold: float = 0.3) -> Perception:
-    """'net' | 'gt' | 'gt-noisy' -> a perception stage."""
+def make_perception(name: str, seed: int = 0, score_threshold: float = 0.3, model: str | None = None) -> Perception:
+    """'net' | 'gt' | 'gt-noisy' -> a perception stage (``model``: the network, default the shipped one)."""
     if name == "gt":
         return GtPerception()
     if name == "gt-noisy":
         return NoisyGtPerception(seed)
     if name == "net":
+        if model is not None:
+            from linemark.net.runtime import LineMarkRuntime
+            return NetPerception(LineMarkRuntime.load(model), score_threshold=score_threshold)
         return NetPerception(score_threshold=score_threshold)
     raise ConfigError(f"perception: field 'perception' is {name!r}, expected one of {', '.join(PERCEPTIONS)}")
 

@@ -34,13 +34,15 @@ def run(args) -> int:
     from linemark.eval import NoGroundTruthError, evaluate_sequence, format_report, merge, report_json
     from linemark.eval.report import save_plot
     from linemark.scale.cli import eval_command, wants_sharded
+    if getattr(args, "model", None) is not None:
+        args.executor = "serial"
     if wants_sharded(args):  # --executor local|ray: sharded, same numbers (linemark/scale, docs/scale.md)
         return eval_command(args)
     config = config_from_args(args)
     runtime = None
     if args.perception == "net":
         from linemark.net.runtime import LineMarkRuntime
-        runtime = LineMarkRuntime.load(None)
+        runtime = LineMarkRuntime.load(getattr(args, "model", None))
     evals, unscored = [], []
     for path in args.sequences:
         seq = Sequence.open(path)

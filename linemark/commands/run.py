@@ -33,6 +33,9 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scan-interval", type=int, default=None, metavar="PX", help="rows between scan lines (default 4)")
     p.add_argument("--sigma-threshold", type=float, default=None, metavar="PX",
                    help="reject detections whose inconsistency sigma exceeds this (default 8 px)")
+    p.add_argument("--model", default=None, metavar="NAME|PATH",
+                   help="with --perception net: the model (a registry name or an .onnx with its sidecar; default: "
+                        "the shipped model); runs in this process (--executor serial)")
     p.add_argument("--seed", type=int, default=0, help="seed of the gt-noisy perception (default 0)")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -67,6 +70,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     from linemark.scale.cli import run_command, wants_sharded
+    if getattr(args, "model", None) is not None:
+        args.executor = "serial"
     if wants_sharded(args):  # --executor local|ray: sharded, same files (linemark/scale, docs/scale.md)
         return run_command(args)
     from tqdm import tqdm
@@ -79,7 +84,8 @@ def run(args) -> int:
         raise ConfigError(f"{args.sequence}: perception '{args.perception}' needs ground truth and this sequence has none "
                           f"(sequence.json field 'has_ground_truth'); use --perception net")
     config = config_from_args(args)
-    pipe = Pipeline(seq.rig, seq.bev_spec, config, make_perception(args.perception, args.seed, config.score_threshold))
+    pipe = Pipeline(seq.rig, seq.bev_spec, config, make_perception(args.perception, args.seed, config.score_threshold,
+                                                                    model=getattr(args, "model", None)))
     sink = None
     if args.rerun is not None:
         from linemark.log.rerun_sink import RerunSink

@@ -143,14 +143,9 @@ def solid_parts(s: Solid, ceiling_h: float, detail: bool = True, lot_centre=None
             stripe = int(round(x / 2)) % 2 == 0
             c = _HAZARD_YELLOW if stripe else (0.35, 0.35, 0.34)
             return [Part(_place(box_faces((l, w, h)), x, y, s.yaw_rad), np.tile(c, (6, 1)))]
-        n = 3 if detail else 1
-        out = []
-        for k in range(n):
-            a0 = -l / 2 + k * l / n
-            c = _HAZARD_YELLOW if (k % 2 == 0 and detail) else ((0.4, 0.33, 0.1) if not detail else _HAZARD_BLACK)
-            piece = _offset(box_faces((l / n, w, h)), a0 + l / (2 * n), 0.0)
-            out.append(Part(_place(piece, x, y, s.yaw_rad), np.tile(c, (6, 1))))
-        return out
+        # one box (faces: bottom, top, -y, +x, +y, -x): yellow top and sides, black ends
+        alb = np.array([_HAZARD_BLACK, _HAZARD_YELLOW, _HAZARD_YELLOW, _HAZARD_BLACK, _HAZARD_YELLOW, _HAZARD_BLACK])
+        return [Part(_place(box_faces((l, w, h)), x, y, s.yaw_rad), alb)]
     parts = [Part(_place(box_faces((l, w, ceiling_h - 1.0), z0=1.0), x, y, s.yaw_rad), np.tile(col, (6, 1)))]
     if s.stripe and not detail:
         mix = (np.asarray(_HAZARD_YELLOW) + np.asarray(_HAZARD_BLACK)) / 2

@@ -169,6 +169,29 @@ class CameraLut:
     vignette: np.ndarray       # (H, W) float32
     floor_mask: np.ndarray     # (H, W) bool pixels that see the floor
     subdiv: int
+    ego_box: tuple[int, int, int, int] = (0, 0, 0, 0)  # rows r0:r1, cols c0:c1 holding the ego body
+    ego_crop: np.ndarray | None = None                 # (r1-r0, c1-c0, 3) uint8 body colour at half light
+    ego_crop_mask: np.ndarray | None = None            # (r1-r0, c1-c0) bool
+
+    def __post_init__(self) -> None:
+        w, h = self.cam.image_size
+        if len(self.ego_idx) and self.ego_crop is None:
+            rows, cols = np.divmod(self.ego_idx, w)
+            r0, r1, c0, c1 = int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1
+            crop = np.zeros((r1 - r0, c1 - c0, 3), np.uint8)
+            mask = np.zeros((r1 - r0, c1 - c0), bool)
+            crop[rows - r0, cols - c0] = np.clip(self.ego_rgb * 127.5, 0, 255).astype(np.uint8)
+            mask[rows - r0, cols - c0] = True
+            self.ego_box, self.ego_crop, self.ego_crop_mask = (r0, r1, c0, c1), crop, mask
+
+    def paint_ego(self, image: np.ndarray, ids: np.ndarray, light: float, ego_id: int) -> None:
+        """Overwrite the ego body's pixels: colour x ``light`` into ``image``, ``ego_id`` into ``ids``."""
+        if self.ego_crop is None:
+            return
+        r0, r1, c0, c1 = self.ego_box
+        lit = cv2.multiply(self.ego_crop, (2.0 * light,) * 3 + (0.0,))
+        np.copyto(image[r0:r1, c0:c1], lit, where=self.ego_crop_mask[..., None])
+        np.copyto(ids[r0:r1, c0:c1], np.uint16(ego_id), where=self.ego_crop_mask)
 
     @property
     def size(self) -> tuple[int, int]:

@@ -153,9 +153,8 @@ class SyntheticScene:
             rad = render_static(lut, atlas)
             ids = np.zeros((h, w), np.uint16)
             drawn, uv = draw_faces(lut, fs, T, rad, ids, colours)
-            flat_r, flat_i = rad.reshape(-1, 3), ids.reshape(-1)
-            flat_r[lut.ego_idx] = np.clip(lut.ego_rgb * (255.0 * ego_light), 0, 255).astype(np.uint8)
-            flat_i[lut.ego_idx] = EGO_ID
+            lut.paint_ego(rad, ids, ego_light, EGO_ID)
+            flat_i = ids.reshape(-1)
             ids *= self._valid_u16[cam]  # outside the image circle nothing is seen
             counts = np.bincount(flat_i, minlength=EGO_ID + 1)
             min_px = max(6, int(2e-4 * w * h))

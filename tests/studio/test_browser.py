@@ -24,6 +24,7 @@ GT_RUNS = {"A": StudioParams(filtering=True, perception="gt"), "B": StudioParams
 def app(demo_or_tiny, tmp_path_factory):
     a = StudioApp(SequenceSource.open(demo_or_tiny), annotations_root=tmp_path_factory.mktemp("labels"),
                   roots=[demo_or_tiny], port=0, runs=GT_RUNS)
+    a.worker.prefetch = False  # compute only what a test looks at: less CPU taken from the browser on CI
     yield a
     a.stop()
 
