@@ -58,18 +58,25 @@ def test_every_subcommand_has_help():
         assert "usage: linemark" in out.stdout and len(out.stdout) > 200, (name, out.stdout)
 
 
+def _repo_files(root: Path) -> list[Path]:
+    """Tracked + untracked-not-ignored files (what a commit would hold); all files outside git."""
+    try:
+        out = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=root, capture_output=True,
+                             text=True, timeout=60, check=True).stdout
+        return [root / line for line in out.splitlines() if line]
+    except (OSError, subprocess.SubprocessError):
+        return [p for p in root.rglob("*") if ".git" not in p.parts]
+
+
 def test_no_machine_paths_in_repository():
     root = PKG.parent
     needles = ("/work/", "/root/", "pypi.org", "files.pythonhosted")
     hits = []
-    for path in root.rglob("*"):
-        if path == Path(__file__).resolve() or not path.is_file() or any(p in {".git", "__pycache__", "artifacts", ".pytest_cache"} for p in path.parts):
+    for path in _repo_files(root):
+        if path.resolve() == Path(__file__).resolve() or not path.is_file():
             continue
-        if path.suffix not in {".py", ".md", ".toml", ".json", ".yaml", ".yml", ".txt", ".cfg", ""}:
+        if path.suffix not in {".py", ".md", ".toml", ".json", ".yaml", ".yml", ".txt", ".cfg", ".sh", ""}:
             continue
-        try:
-            text = path.read_text(errors="ignore")
-        except OSError:
-            continue
+        text = path.read_text(errors="ignore")
         hits += [f"{path.relative_to(root)}: {n}" for n in needles if n in text]
     assert not hits, hits

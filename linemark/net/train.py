@@ -2,7 +2,8 @@
 
 One call generates the synthetic data it needs (if absent), caches the stitched BEVs, then trains with
 AdamW and a cosine learning rate over the wall-clock budget. Every epoch it validates on held-out
-sequences (other seeds) and writes ``ckpt/last.pt`` (and ``ckpt/best.pt`` on the best validation score);
+sequences (other seeds) and writes ``ckpt/epoch_NNN.pt`` and ``ckpt/last.pt`` (``ckpt/best.pt`` on the best
+validation score, ``ckpt/final.pt`` when the budget ends);
 ``ckpt/last.pt`` is also refreshed every ``save_every_s``. Running the same command again resumes.
 ``log.jsonl`` holds one JSON line per log interval and per validation.
 """
@@ -207,7 +208,8 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
             state["best"] = metrics["score"]
             checkpoint(out / "ckpt" / "best.pt", metrics)
         checkpoint(last, metrics)
-        checkpoint(out / "ckpt" / f"epoch_{state['epoch']:03d}.pt", metrics)
+        # a full epoch gets its own file; the budget ending mid-epoch gives final.pt
+        checkpoint(out / "ckpt" / (f"epoch_{state['epoch']:03d}.pt" if not done else "final.pt"), metrics)
         last_save = time.monotonic()
     bar.close()
     log({"event": "done", **state, **metrics})

@@ -101,9 +101,26 @@ def summarize(frames: Iterable[Mapping[str, float]]) -> dict[str, StageStats]:
 
 
 def peak_rss_mb() -> float:
-    """Peak resident set size of this process so far (MiB)."""
-    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
-    return kb / 1024.0
+    """Peak resident set size of this process (MiB) since start or the last :func:`reset_peak_rss`."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux, never reset
+
+
+def reset_peak_rss() -> bool:
+    """Restart the peak-RSS high-water mark at the current RSS (Linux >= 4.0); False where unsupported.
+    Lets a run report its own peak, not that of earlier work in the process (e.g. generating the demo)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
 
 
 def current_rss_mb() -> float:
@@ -164,6 +181,7 @@ def measure_run(process: Callable[[Any], Any], frames: Iterable[Any], *, warmup:
     from tqdm import tqdm
 
     samples: list[dict[str, float]] = []
+    reset_peak_rss()
     t0 = time.perf_counter()
     counted_wall = counted_cpu = 0.0
     it = iter(tqdm(frames, total=total, desc="profile", unit="frame", disable=not progress))

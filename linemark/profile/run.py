@@ -40,6 +40,16 @@ def _cycle(pipe, seq, n_frames: int) -> Iterator:
             return
 
 
+def _short(path: Path) -> str:
+    """A repo-relative name for files inside the checkout (reports carry no machine paths)."""
+    from linemark.paths import REPO_ROOT
+
+    try:
+        return str(path.resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        return str(path)
+
+
 def measure_pipeline(model: str | None = "small", frames: int = 30, sequence: str | Path | None = None,
                      perception: str = "net", warmup: int = 1, progress: bool = True) -> MeasuredProfile:
     """Time ``frames`` frames (after ``warmup`` more) of the pipeline with ``model`` on ``sequence``.
@@ -61,7 +71,7 @@ def measure_pipeline(model: str | None = "small", frames: int = 30, sequence: st
         runtime = LineMarkRuntime.load(model)
         runtime.check_compatible(tuple(next(iter(seq.rig)).image_size), seq.bev_spec.shape, str(seq_path))
         perc = NetPerception(runtime, score_threshold=config.score_threshold)
-        label = str(runtime.path)
+        label = _short(Path(runtime.path))
     elif perception in ("gt", "gt-noisy"):
         if not seq.has_ground_truth:
             raise ConfigError(f"{seq_path}: perception '{perception}' needs ground truth (sequence.json field "

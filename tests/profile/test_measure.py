@@ -88,3 +88,16 @@ def test_measured_table_warns_under_load():
     quiet = MeasuredProfile(st, 1, 1, 100.0, 1.0, "m", host={"cpu": "x", "cores": 2, "loadavg_1m": 0.5})
     assert "warning: load average 9.5 on 2 cores" in measured_table(busy)
     assert "warning" not in measured_table(quiet) and "fitting" in measured_table(quiet)
+
+
+def test_peak_rss_reset():
+    import numpy as np
+
+    from linemark.profile.measure import reset_peak_rss
+
+    big = np.ones(100 * 2**20 // 8)  # 100 MiB touched
+    before = peak_rss_mb()
+    del big
+    if not reset_peak_rss():
+        pytest.skip("peak RSS cannot be reset on this OS")
+    assert peak_rss_mb() < before - 50
