@@ -39,8 +39,8 @@ def chromium_path() -> str:
 
 def wait_until(cond, timeout: float = 30.0, what: str = "condition", interval: float = 0.05):
     """Poll ``cond`` until truthy (returned). ``timeout`` is scaled by ``$LINEMARK_TEST_TIMEOUT_SCALE``
-    (default 3): the waits return as soon as the condition holds, a loaded CI machine just needs longer."""
-    timeout *= float(os.environ.get("LINEMARK_TEST_TIMEOUT_SCALE", "3"))
+    (default 2): the waits return as soon as the condition holds, a loaded CI machine just needs longer."""
+    timeout *= float(os.environ.get("LINEMARK_TEST_TIMEOUT_SCALE", "2"))
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         v = cond()

@@ -167,8 +167,12 @@ class ClientSession:
             st.sel_line = st.sel_vertex = st.sel_box = None
             st.drag = None
         st.frame = frame
-        self.app.worker.want(self.cid, frame, None if st.view == "compare" else st.run)
+        self._want(frame)
         return {"frame"}
+
+    def _want(self, frame: int) -> None:
+        """Tell the worker what this client waits for: the shown run, or both runs in the compare view."""
+        self.app.worker.want(self.cid, frame, None if self.state.view == "compare" else self.state.run)
 
     def result(self, run: str | None = None):
         return self.app.worker.result(run or self.state.run, self.state.frame)
@@ -193,7 +197,7 @@ class ClientSession:
                 st.playing = False
                 return {"gui"}
             if app.worker.result(st.run, nxt) is None and app.worker_enabled:
-                app.worker.want(self.cid, nxt, None if st.view == "compare" else st.run)
+                self._want(nxt)
                 self._next_tick = time.perf_counter() + 0.005  # pipeline not there yet: wait for it
                 return set()
             return self._goto(nxt)
@@ -214,6 +218,7 @@ class ClientSession:
             return set()
         if kind == "view":
             st.view = a[0]
+            self._want(st.frame)
             self._set_camera()
             return {"frame"}
         if kind == "overlays":
@@ -221,6 +226,7 @@ class ClientSession:
             return {"frame"}
         if kind == "run":
             st.run = a[0]
+            self._want(st.frame)
             return {"frame"}
         if kind == "tool":
             st.tool = a[0]

@@ -89,8 +89,8 @@ def export_onnx(model: LineMarkNet, out_path: str | os.PathLike, training: dict 
         so.intra_op_num_threads = 2
         sess = ort.InferenceSession(str(out_path), so, providers=["CPUExecutionProvider"])
         got = sess.run(None, {"fisheye": fish.numpy(), "bev": bev.numpy()})
-        diff = max(float(np.abs(a - r.numpy()).max()) for a, r in zip(got, ref))
-    outputs = {n: list(r.shape) for n, r in zip(wrapper.names, ref)}
+        diff = max(float(np.abs(a - r.numpy()).max()) for a, r in zip(got, ref, strict=False))
+    outputs = {n: list(r.shape) for n, r in zip(wrapper.names, ref, strict=False)}
     prov = {"exporter": f"torch {torch.__version__} torch.onnx (TorchScript), opset {OPSET}",
             "python": platform.python_version(), "params": count_parameters(model), "parity_max_abs_diff": diff}
     write_sidecar(out_path, cfg, {"fisheye": [4, 3, H, W], "bev": [1, 3, bh, bw]}, outputs, training, prov)

@@ -40,7 +40,7 @@ def overlay(images: list[np.ndarray], bev: np.ndarray, out: NetOutputs, scale: i
         v = cv2.resize(im, (320, int(round(320 * im.shape[0] / im.shape[1]))), interpolation=cv2.INTER_AREA)
         s = v.shape[1] / im.shape[1]
         sel = out.vehicles.camera == k
-        for b, sc in zip(out.vehicles.boxes_xyxy[sel] * s, out.vehicles.scores[sel]):
+        for b, sc in zip(out.vehicles.boxes_xyxy[sel] * s, out.vehicles.scores[sel], strict=False):
             cv2.rectangle(v, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), (0, 255, 0), 2)
             cv2.putText(v, f"{sc:.2f}", (int(b[0]), max(10, int(b[1]) - 2)), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 255, 0), 1)
         views.append(v)

@@ -143,7 +143,7 @@ class LineMarkRuntime:
         x_fish = to_network(np.stack([_resize(v, (W, H)) for v in views]), self.config.mean, self.config.std)
         x_bev = to_network(_resize(bev, (bw, bh))[None], self.config.mean, self.config.std)
         t1 = time.perf_counter()
-        outs = dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev})))
+        outs = dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))
         t2 = time.perf_counter()
         if "seg_probs" in outs:
             masks = bev_masks(outs["seg_probs"][0], bev.shape[:2])
@@ -166,4 +166,4 @@ class LineMarkRuntime:
 
     def run_raw(self, x_fish: np.ndarray, x_bev: np.ndarray) -> dict[str, np.ndarray]:
         """The graph on already normalised tensors (benchmarks, parity tests)."""
-        return dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev})))
+        return dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))

@@ -54,7 +54,7 @@ def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[
     camera = np.asarray(camera).reshape(-1)
     ign = np.zeros(len(camera), bool) if ignore is None else np.asarray(ignore, bool).reshape(-1)
     hm_ignore = np.zeros((num_views, 1, h, w), np.float32)
-    for (x0, y0, x1, y1), cam in zip(boxes_xyxy[ign] / stride, camera[ign]):
+    for (x0, y0, x1, y1), cam in zip(boxes_xyxy[ign] / stride, camera[ign], strict=False):
         c0, r0 = max(0, int(np.floor(x0))), max(0, int(np.floor(y0)))
         c1, r1 = min(w, int(np.ceil(x1))), min(h, int(np.ceil(y1)))
         if c1 > c0 and r1 > r0:
@@ -65,7 +65,7 @@ def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[
     wh = np.zeros((num_views, 2, h, w), np.float32)
     mask = np.zeros((num_views, 1, h, w), np.float32)
     b = np.asarray(boxes_xyxy, np.float32).reshape(-1, 4) / stride
-    for (x0, y0, x1, y1), cam in zip(b, np.asarray(camera).reshape(-1)):
+    for (x0, y0, x1, y1), cam in zip(b, np.asarray(camera).reshape(-1), strict=False):
         bw, bh = x1 - x0, y1 - y0
         if bw <= 0.5 or bh <= 0.5:
             continue

@@ -29,7 +29,7 @@ def make_fake_cache(root, n: int = 6, config: str = "nano", seed: int = 0):
     boxes, meta = [], []
     for i in range(n):
         bev[i] = 90 + rng.integers(0, 20)
-        for cls, col in ((1, (230, 230, 230)), (2, (230, 200, 40)), (3, (240, 240, 60))):
+        for cls in (1, 2, 3):
             u = int(rng.integers(4, bw - 8))
             cv2.line(mask[i], (u, 0), (u + int(rng.integers(-10, 10)), bh - 1), cls, 3)
         for cls, col in ((1, (230, 230, 230)), (2, (230, 200, 40)), (3, (250, 250, 70))):

@@ -38,7 +38,7 @@ def browser():
 
 def test_loads_on_demo_shows_panels_and_stepping_changes_bev(app, browser):
     page, s = browser.page(app)
-    wait_until(lambda: app.worker.result("A", 0) is not None, 300, "pipeline result of frame 0")
+    wait_until(lambda: app.worker.result("A", 0) is not None, 150, "pipeline result of frame 0")
     for text in ("Timeline", "Inspect", "Annotate", "Compare", "Profile", "Frame"):
         assert page.get_by_text(text, exact=True).first.is_visible(), text
     time.sleep(1.0)
@@ -190,7 +190,7 @@ def test_compare_rerun_viewer_and_profiler(app, browser):
     page.get_by_role("tab", name="Inspect").click()
     _set_dropdown(page, "View", "compare")
     wait_camera(s, "compare")
-    wait_until(lambda: app.worker.result("B", 8) is not None, 300, "run B at frame 8")
+    wait_until(lambda: app.worker.result("B", 8) is not None, 150, "run B at frame 8")
     s.post("refresh", ["frame"])
     time.sleep(1.0)
     shot(page, "10_compare_side_by_side")
@@ -198,10 +198,10 @@ def test_compare_rerun_viewer_and_profiler(app, browser):
     page.get_by_role("tab", name="Compare").click()
     for run in ("A", "B"):  # the button finishes both runs itself; waiting here keeps its own wait short
         app.worker.want("test", n - 1)
-        assert app.worker.wait_for(run, n - 1, timeout=400) is not None
+        assert app.worker.wait_for(run, n - 1, timeout=300) is not None
     app.worker.forget("test")
     page.get_by_role("button", name="Open Rerun viewer (sigma, dC0/dC1 of A and B)").click()
-    wait_until(lambda: app.rerun_url is not None, 300, "the Rerun viewer")
+    wait_until(lambda: app.rerun_url is not None, 150, "the Rerun viewer")
     html = urllib.request.urlopen(app.rerun_url.split("?")[0], timeout=10).read().decode()
     assert "Rerun" in html
     curves = read_curves(app.rerun_path)
