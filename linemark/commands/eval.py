@@ -32,7 +32,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args) -> int:
     from linemark.data.sequence import Sequence
     from linemark.eval import NoGroundTruthError, evaluate_sequence, format_report, merge, report_json
-    from linemark.eval.report import save_plot
     from linemark.scale.cli import eval_command, wants_sharded
     if getattr(args, "model", None) is not None:
         args.executor = "serial"
@@ -59,10 +58,17 @@ def run(args) -> int:
     d = report_json(ev)
     d["unscored"] = unscored
     print(format_report(d))
+    write_outputs(ev, d, args)
+    return 0
+
+
+def write_outputs(ev, report: dict, args) -> None:
+    """Write ``--json`` (the report dict, atomically) and ``--plot`` (the dC0/dC1 figure) if asked."""
     if args.json is not None:
-        atomic_write_text(args.json, json.dumps(d, indent=1))
+        atomic_write_text(args.json, json.dumps(report, indent=1))
         print(f"json: {args.json}")
     if args.plot is not None:
+        from linemark.eval.report import save_plot  # matplotlib: only when a plot is asked for
+
         save_plot(ev, args.plot)
         print(f"plot: {args.plot}")
-    return 0

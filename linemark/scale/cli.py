@@ -11,7 +11,6 @@ against, and the only mode ``run --rerun`` supports, since one Rerun recording i
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from linemark.errors import ConfigError, ExecutorError
@@ -121,8 +120,6 @@ def eval_command(args) -> int:
     """Body of ``linemark eval`` for ``--executor local|ray`` (same report as the serial loop)."""
     from linemark.commands.run import config_from_args
     from linemark.eval import NoGroundTruthError, format_report, merge, report_json
-    from linemark.eval.report import save_plot
-    from linemark.fileio import atomic_write_text
     from linemark.scale.batch import eval_sequences
 
     config = config_from_args(args)
@@ -145,12 +142,9 @@ def eval_command(args) -> int:
     print(format_report(d))
     print(f"{res.shards} shard(s) on {ex.name}: {ev.frames} frames in {res.wall_s:.1f} s "
           f"({ev.frames / max(res.wall_s, 1e-9):.1f} frames/s)")
-    if args.json is not None:
-        atomic_write_text(args.json, json.dumps(d, indent=1))
-        print(f"json: {args.json}")
-    if args.plot is not None:
-        save_plot(ev, args.plot)
-        print(f"plot: {args.plot}")
+    from linemark.commands.eval import write_outputs
+
+    write_outputs(ev, d, args)
     _fail_if_shards_failed(res)
     return 0
 
