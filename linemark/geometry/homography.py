@@ -205,6 +205,33 @@ def _ground_residual(T: np.ndarray, M_inv: np.ndarray, g: np.ndarray) -> np.ndar
     return (back - g).reshape(-1)
 
 
+
+def _levenberg_marquardt(resid, n_params: int, iters: int, step_tol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Minimise ``|resid(p)|^2`` from p = 0 with a forward-difference Jacobian (step 1e-7) and
+    Marquardt damping. Returns (p (n_params,), residual at p). Used by the small pose/intrinsics fits."""
+    p = np.zeros(n_params)
+    r = resid(p)
+    mu = 1e-3
+    for _ in range(iters):
+        J = np.empty((r.size, n_params))
+        for k in range(n_params):
+            dp = np.zeros(n_params)
+            dp[k] = 1e-7
+            J[:, k] = (resid(p + dp) - r) / 1e-7
+        JtJ = J.T @ J
+        step = np.linalg.solve(JtJ + mu * np.diag(np.diag(JtJ) + 1e-12), -J.T @ r)
+        r_new = resid(p + step)
+        if np.all(np.isfinite(r_new)) and r_new @ r_new < r @ r:
+            p, r, mu = p + step, r_new, mu * 0.3
+            if np.abs(step).max() < step_tol:
+                break
+        else:
+            mu *= 10
+            if mu > 1e8:
+                break
+    return p, r
+
+
 def refine_pose_to_homography(T_cam_ground: np.ndarray, M: np.ndarray, ground_xy: np.ndarray,
                               iters: int = 50) -> tuple[np.ndarray, float]:
     """Levenberg-Marquardt on the 6-DoF pose so that it reproduces the homography ``M`` (ground ->
@@ -223,26 +250,7 @@ def refine_pose_to_homography(T_cam_ground: np.ndarray, M: np.ndarray, ground_xy
         T[:3, 3] = T0[:3, 3] + p[3:]
         return T
 
-    p = np.zeros(6)
-    r = _ground_residual(make(p), M_inv, g)
-    mu = 1e-3
-    for _ in range(iters):
-        J = np.empty((r.size, 6))
-        for k in range(6):
-            dp = np.zeros(6)
-            dp[k] = 1e-7
-            J[:, k] = (_ground_residual(make(p + dp), M_inv, g) - r) / 1e-7
-        JtJ, Jtr = J.T @ J, J.T @ r
-        step = np.linalg.solve(JtJ + mu * np.diag(np.diag(JtJ) + 1e-12), -Jtr)
-        r_new = _ground_residual(make(p + step), M_inv, g)
-        if np.all(np.isfinite(r_new)) and r_new @ r_new < r @ r:
-            p, r, mu = p + step, r_new, mu * 0.3
-            if np.abs(step).max() < 1e-12:
-                break
-        else:
-            mu *= 10
-            if mu > 1e8:
-                break
+    p, r = _levenberg_marquardt(lambda q: _ground_residual(make(q), M_inv, g), 6, iters, step_tol=1e-12)
     return make(p), float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2 @ np.ones(2))))
 
 
@@ -269,28 +277,9 @@ def refine_fisheye_to_pixels(model: FisheyeCamera, T_cam_ego: np.ndarray, ground
         m, T = build(p)
         return (m.project(g3 @ T[:3, :3].T + T[:3, 3]) - target_px).reshape(-1)
 
-    p = np.zeros(10)
-    r = resid(p)
-    if not np.all(np.isfinite(r)):
+    if not np.all(np.isfinite(resid(np.zeros(10)))):
         return model, T_cam_ego, float("nan")
-    mu = 1e-3
-    for _ in range(iters):
-        J = np.empty((r.size, 10))
-        for k in range(10):
-            dp = np.zeros(10)
-            dp[k] = 1e-7
-            J[:, k] = (resid(p + dp) - r) / 1e-7
-        JtJ = J.T @ J
-        step = np.linalg.solve(JtJ + mu * np.diag(np.diag(JtJ) + 1e-12), -J.T @ r)
-        r_new = resid(p + step)
-        if np.all(np.isfinite(r_new)) and r_new @ r_new < r @ r:
-            p, r, mu = p + step, r_new, mu * 0.3
-            if np.abs(step).max() < 1e-10:
-                break
-        else:
-            mu *= 10
-            if mu > 1e8:
-                break
+    p, r = _levenberg_marquardt(resid, 10, iters, step_tol=1e-10)
     m, T = build(p)
     return m, T, float(np.sqrt(np.mean(np.sum(r.reshape(-1, 2) ** 2, axis=1))))
 
