@@ -144,7 +144,8 @@ class NoisyGtPerception:
         vb = gt.vehicles_2d
         keep = rng.random(len(vb)) >= nz.box_drop_p
         boxes = vb.boxes_xyxy[keep] + rng.normal(0, nz.box_std_px, (int(keep.sum()), 4)).astype(np.float32)
-        vb2 = VehicleBoxes(boxes, vb.scores[keep], vb.camera[keep], vb.track_id[keep], vb.parked[keep])
+        kp = vb.contact_uv[keep] + rng.normal(0, nz.box_std_px, (int(keep.sum()), 2)).astype(np.float32)
+        vb2 = VehicleBoxes(boxes, vb.scores[keep], vb.camera[keep], vb.track_id[keep], vb.parked[keep], kp)
         return BevMasks.from_labels(lab.astype(np.uint8)), vb2, {}
 
 

@@ -62,7 +62,8 @@ class FrameResult:
             "raw_lines": lines_to_json(self.raw_lines),
             "filtered_lines": lines_to_json(self.filtered_lines),
             "vehicles": [{"camera": int(vb.camera[i]), "box_xyxy": vb.boxes_xyxy[i].round(2).tolist(),
-                          "score": round(float(vb.scores[i]), 4)} for i in range(len(vb))],
+                          "score": round(float(vb.scores[i]), 4),
+                          "contact_uv": [_num(v, 2) for v in vb.contact_uv[i]]} for i in range(len(vb))],
             "events": list(self.events),
         }
 

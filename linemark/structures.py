@@ -49,7 +49,11 @@ class VehicleBoxes:
 
     ``boxes_xyxy``: (N, 4) float32 pixels; ``scores``: (N,) float32 in [0, 1] (1 for ground truth);
     ``camera``: (N,) int8 index into :data:`~linemark.geometry.rig.CAMERA_ORDER`;
-    ``track_id``: (N,) int32 (-1 if unknown); ``parked``: (N,) bool (True if known parked).
+    ``track_id``: (N,) int32 (-1 if unknown); ``parked``: (N,) bool (True if known parked);
+    ``contact_uv``: (N, 2) float32 pixels of the car's *ground contact key point* (the middle of its
+    footprint edge facing the ego, on the ground, projected into this view; it may lie outside the box
+    or the image), NaN where unknown. Ground truth carries it; LineMarkNet regresses it (CenterNet
+    keypoint offset); the boundary-line fit places it on the ground with the IPM.
     """
 
     boxes_xyxy: np.ndarray
@@ -57,6 +61,7 @@ class VehicleBoxes:
     camera: np.ndarray
     track_id: np.ndarray = field(default=None)  # type: ignore[assignment]
     parked: np.ndarray = field(default=None)  # type: ignore[assignment]
+    contact_uv: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         b = np.asarray(self.boxes_xyxy, dtype=np.float32).reshape(-1, 4)
@@ -68,6 +73,9 @@ class VehicleBoxes:
         object.__setattr__(self, "track_id", tid)
         pk = np.ones(n, bool) if self.parked is None else np.asarray(self.parked, bool).reshape(n)
         object.__setattr__(self, "parked", pk)
+        kp = (np.full((n, 2), np.nan, np.float32) if self.contact_uv is None
+              else np.asarray(self.contact_uv, np.float32).reshape(n, 2))
+        object.__setattr__(self, "contact_uv", kp)
 
     def __len__(self) -> int:
         return len(self.boxes_xyxy)
@@ -77,7 +85,8 @@ class VehicleBoxes:
         return cls(np.zeros((0, 4), np.float32), np.zeros(0, np.float32), np.zeros(0, np.int8))
 
     def __getitem__(self, idx) -> VehicleBoxes:
-        return VehicleBoxes(self.boxes_xyxy[idx], self.scores[idx], self.camera[idx], self.track_id[idx], self.parked[idx])
+        return VehicleBoxes(self.boxes_xyxy[idx], self.scores[idx], self.camera[idx], self.track_id[idx], self.parked[idx],
+                            self.contact_uv[idx])
 
     def for_camera(self, cam: CameraName | str) -> VehicleBoxes:
         return self[self.camera == CAMERA_ORDER.index(CameraName(cam))]

@@ -23,13 +23,15 @@ def add_parser(sub) -> argparse.ArgumentParser:
         epilog="example: linemark train --config small --out runs/small --minutes 45 --data-seed 1000")
     p.add_argument("--config", default="small", help="registry config: nano, small, paper (default small)")
     p.add_argument("--out", default="runs/small", help="run folder (data, checkpoints, log.jsonl)")
-    p.add_argument("--minutes", type=float, default=45.0, help="optimisation wall-clock budget (default 45)")
+    p.add_argument("--minutes", type=float, default=45.0, help="wall-clock cap of the optimisation (default 45)")
+    p.add_argument("--steps", type=int, default=0,
+                   help="optimisation steps; the LR schedule runs over them (reproducible). 0: over --minutes")
     p.add_argument("--data-seed", type=int, default=1000, help="base seed of the training sequences (default 1000)")
     p.add_argument("--tasks", default="seg,det", help="heads to train: seg, det or seg,det (ablation)")
     p.add_argument("--batch", type=int, default=2, help="frames per step (default 2)")
     p.add_argument("--lr", type=float, default=2e-3, help="peak AdamW learning rate (cosine over the budget)")
-    p.add_argument("--seqs-per-preset", type=int, default=4, help="training sequences per preset (default 4)")
-    p.add_argument("--frames", type=int, default=80, help="frames per training sequence (default 80)")
+    p.add_argument("--seqs-per-preset", type=int, default=8, help="training sequences per preset (default 8)")
+    p.add_argument("--frames", type=int, default=50, help="frames per training sequence (default 50)")
     p.add_argument("--data-root", default=None, help="share generated data between runs (default OUT/data)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -49,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     get_config(args.config)  # unknown names fail before torch loads
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from linemark.net.train import TrainOptions, train
-    opts = TrainOptions(config=args.config, out=args.out, minutes=args.minutes, data_seed=args.data_seed,
+    opts = TrainOptions(config=args.config, out=args.out, minutes=args.minutes, steps=args.steps, data_seed=args.data_seed,
                         batch=args.batch, lr=args.lr, tasks=tasks, seqs_per_preset=args.seqs_per_preset,
                         frames=args.frames, threads=args.threads, data_root=args.data_root)
     metrics = train(opts, progress=not args.no_progress)

@@ -152,6 +152,8 @@ class FrameGroundTruth:
                 {"camera": int(vb.camera[i]), "box_xyxy": np.round(vb.boxes_xyxy[i].astype(float), 3).tolist(),
                  "track_id": int(vb.track_id[i]), "parked": bool(vb.parked[i]),
                  "occlusion": round(float(self.occlusion[i]), 4),
+                 "contact_uv": (None if np.isnan(vb.contact_uv[i]).any()
+                                else np.round(vb.contact_uv[i].astype(float), 3).tolist()),
                  "visible_xyxy": (None if np.isnan(self.visible_xyxy[i]).any()
                                   else np.round(self.visible_xyxy[i].astype(float), 3).tolist())}
                 for i in range(len(vb))
@@ -172,7 +174,8 @@ class FrameGroundTruth:
             cams = np.array([x["camera"] for x in v2], np.int8)
             vb = VehicleBoxes(boxes, np.ones(len(v2), np.float32), cams,
                               np.array([x["track_id"] for x in v2], np.int32),
-                              np.array([x.get("parked", True) for x in v2], bool))
+                              np.array([x.get("parked", True) for x in v2], bool),
+                              np.array([x.get("contact_uv") or [np.nan] * 2 for x in v2], np.float32).reshape(-1, 2))
             occ = np.array([x.get("occlusion", 0.0) for x in v2], np.float32)
             vis = np.array([x.get("visible_xyxy") or [np.nan] * 4 for x in v2], np.float32).reshape(-1, 4)
         except (KeyError, TypeError, ValueError) as exc:

@@ -18,9 +18,10 @@ from linemark.data.ground import stroke_quad
 from linemark.data.ground_truth import GtLine, GtVehicle
 from linemark.data.world import PaintStroke, Vehicle
 from linemark.geometry.bev import BevSpec
-from linemark.geometry.rig import EgoFootprint
+from linemark.geometry.rig import CAMERA_ORDER, EgoFootprint
 from linemark.geometry.transforms import inv_T
 from linemark.landmarks import LandmarkType, MaskClass
+from linemark.structures import VehicleBoxes
 
 VB_LEFT_ID = 1_000_001
 VB_RIGHT_ID = 1_000_002
@@ -172,6 +173,39 @@ def vehicles_in_ego(vehicles: list[tuple[Vehicle, tuple[float, float, float]]], 
     return out
 
 
+def facing_edge(v: GtVehicle, side: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The footprint edge of ``v`` facing the ego laterally: the one whose outward normal points most
+    towards the ego's x axis. ``side`` +1 (car on the left, y > 0) / -1 (right); default: the side of
+    the car's centre. Returns the edge's two ground corners (x, y) in ego metres."""
+    fp = v.footprint_m()
+    side = side if side is not None else (1 if v.center_m[1] >= 0 else -1)
+    edges = [(fp[k], fp[(k + 1) % 4]) for k in range(4)]
+    centre = fp.mean(axis=0)
+    outward = [(e[0] + e[1]) / 2 - centre for e in edges]
+    return edges[int(np.argmin([side * n[1] / max(np.linalg.norm(n), 1e-9) for n in outward]))]
+
+
+def contact_point_m(v: GtVehicle) -> np.ndarray:
+    """(2,) ego metres: the ground contact key point of a vehicle, the middle of its ego-facing
+    footprint edge (the point the stationary-vehicle boundary line runs through)."""
+    e = facing_edge(v)
+    return (e[0] + e[1]) / 2
+
+
+def box_contact_pixels(rig, boxes: VehicleBoxes, vehicles: list[GtVehicle]) -> np.ndarray:
+    """(N, 2) float32 pixels: each box's contact key point projected into its camera (NaN when its
+    track has no 3D box or the point is outside the camera's field of view)."""
+    by_id = {v.track_id: v for v in vehicles}
+    out = np.full((len(boxes), 2), np.nan, np.float32)
+    for k in range(len(boxes)):
+        v = by_id.get(int(boxes.track_id[k]))
+        if v is None:
+            continue
+        p = contact_point_m(v)
+        out[k] = rig[CAMERA_ORDER[int(boxes.camera[k])]].project_ego(np.array([[p[0], p[1], 0.0]]))[0]
+    return out
+
+
 def vehicle_boundary_lines(vehicles: list[GtVehicle], x_range_m: tuple[float, float],
                            max_lateral_m: float = 12.0, footprint: EgoFootprint | None = None) -> list[GtLine]:
     """The stationary-vehicle boundary lines (one per side with parked cars), in ego metres."""
@@ -188,11 +222,7 @@ def vehicle_boundary_lines(vehicles: list[GtVehicle], x_range_m: tuple[float, fl
                 continue
             if fp[:, 0].max() < x_range_m[0] or fp[:, 0].min() > x_range_m[1]:
                 continue
-            edges = [(fp[k], fp[(k + 1) % 4]) for k in range(4)]
-            centre = fp.mean(axis=0)
-            # lane-facing edge: the one whose outward normal points most towards the ego (-side in y)
-            outward = [(e[0] + e[1]) / 2 - centre for e in edges]
-            e = edges[int(np.argmin([side * n[1] / max(np.linalg.norm(n), 1e-9) for n in outward]))]
+            e = facing_edge(v, side)
             mid = (e[0] + e[1]) / 2
             cands.append((side * mid[1], mid, e))
         if not cands:
@@ -208,4 +238,4 @@ def vehicle_boundary_lines(vehicles: list[GtVehicle], x_range_m: tuple[float, fl
     return out
 
 
-__all__ = ["MaskClass", "PaintIndex", "bev_mask", "painted_lines", "vehicle_boundary_lines", "vehicles_in_ego", "fill_convex_exact"]
+__all__ = ["MaskClass", "PaintIndex", "bev_mask", "box_contact_pixels", "contact_point_m", "facing_edge", "painted_lines", "vehicle_boundary_lines", "vehicles_in_ego", "fill_convex_exact"]

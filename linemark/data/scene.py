@@ -15,7 +15,14 @@ import numpy as np
 
 from linemark.data.ground import build_ceiling, build_ground, light_field
 from linemark.data.ground_truth import FrameGroundTruth
-from linemark.data.labels import PaintIndex, bev_mask, painted_lines, vehicle_boundary_lines, vehicles_in_ego
+from linemark.data.labels import (
+    PaintIndex,
+    bev_mask,
+    box_contact_pixels,
+    painted_lines,
+    vehicle_boundary_lines,
+    vehicles_in_ego,
+)
 from linemark.data.layout import build_world
 from linemark.data.mesh import FaceSet, Part, solid_parts, vehicle_parts
 from linemark.data.photometric import CameraEffects
@@ -187,6 +194,7 @@ class SyntheticScene:
         lines += vehicle_boundary_lines(v3, (x_min, x_max), footprint=self.rig.footprint)
         vb = VehicleBoxes(np.array(boxes, np.float32).reshape(-1, 4), np.ones(len(boxes), np.float32),
                           np.array(cams, np.int8), np.array(tids, np.int32), np.array(parked, bool))
+        vb = VehicleBoxes(vb.boxes_xyxy, vb.scores, vb.camera, vb.track_id, vb.parked, box_contact_pixels(self.rig, vb, v3))
         gt = FrameGroundTruth(lines, bev_mask(self.paint, T, self.bev_spec), vb, np.array(occ, np.float32), v3,
                               np.array(visible, np.float32).reshape(-1, 4))
         return RenderedFrame(i, t, T, images, gt, ids_out, fs)

@@ -20,7 +20,7 @@ from linemark.errors import ConfigError
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.synthetic_rig import synthetic_rig
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: vehicles_2d carry contact_uv
 
 
 @dataclass(frozen=True)

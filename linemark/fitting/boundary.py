@@ -1,11 +1,13 @@
 """The stationary-vehicle boundary line (paper §3.2.3 and §3.3.1 multi-view consistency).
 
-1. key point of every (parked, confident) vehicle box not cut by the image border: the mid-point of its bottom edge, whose ego
-   coordinates are (x, y, 0) — placed on the ground with the fisheye IPM
-   (:func:`linemark.geometry.ipm.pixel_to_ground`, tabulated: :class:`GroundLut`). Known limitation,
-   measured on the synthetic garage: under fisheye distortion this point is not the car's contact point
-   (the box's mid column is not where the lane-facing edge touches the bottom row), typically 0.4-1.5 m
-   towards the ego for side cameras (see ``docs/fitting.md``);
+1. key point of every (parked, confident) vehicle box: its ground-contact key point ``contact_uv``
+   (the middle of the footprint edge facing the ego; ground truth carries it, LineMarkNet regresses it
+   from the box centre), placed on the ground with the fisheye IPM
+   (:func:`linemark.geometry.ipm.pixel_to_ground`, tabulated: :class:`GroundLut`). Boxes without one
+   fall back to the paper's key point, the mid-point of the bottom edge, when the box is not cut by the
+   image border. Under fisheye distortion that point is not on the car's contact line (the box's mid
+   column is not where the facing edge touches the bottom row): 0.4-1.5 m towards the ego for side
+   cameras on the synthetic garage, which is why the contact key point exists (``docs/fitting.md``);
 2. multi-view association: two key points from *different* cameras are the same car when they are
    within ``boundary_assoc_m`` (25 cm, paper §3.3.1); associated points are averaged;
 3. per side (left y > 0, right y < 0), among the cars outside the ego's width and inside the BEV: the
@@ -71,34 +73,94 @@ def _lut(rig: Rig, cam) -> GroundLut:
     return _LUTS[key]
 
 
+class _RigLut:
+    """The :class:`GroundLut` of every camera of a rig in one flat table, so that the key points of all
+    cameras are looked up in one vectorised call (the same bilinear interpolation, value for value)."""
+
+    def __init__(self, rig: Rig) -> None:
+        self.luts = [_lut(rig, cam) for cam in CAMERA_ORDER]
+        self.flat = np.concatenate([lt.table.reshape(-1, 2) for lt in self.luts])
+        sizes = [lt.table.shape[0] * lt.table.shape[1] for lt in self.luts]
+        self.offset = np.concatenate(([0], np.cumsum(sizes)[:-1])).astype(np.int64)
+        self.nxy = np.array([(lt.table.shape[1], lt.table.shape[0]) for lt in self.luts], np.int64)
+        self.corner = np.array([0, 0, 1, 1])                  # the 4 cells c00, c10, c01, c11: row offset
+        self.corner_u = np.array([0, 1, 0, 1])                # and column offset
+        self.step = np.array([lt.step for lt in self.luts], np.float64)
+        self.image_wh = np.array([rig[cam].image_size for cam in CAMERA_ORDER], np.float64)
+
+    def valid_for(self, rig: Rig) -> bool:
+        return all(lt.cam is rig.cameras[cam] for lt, cam in zip(self.luts, CAMERA_ORDER, strict=True))
+
+    def __call__(self, pixels: np.ndarray, camera: np.ndarray) -> np.ndarray:
+        """(N, 2) pixels of cameras ``camera`` (N,) (indices into CAMERA_ORDER) -> (N, 2) ground (x, y), as
+        ``GroundLut.__call__`` per camera."""
+        nxy = self.nxy[camera]                                  # (N, 2) table size (nx, ny)
+        f = pixels / self.step[camera][:, None]
+        i0 = np.clip(np.floor(f).astype(int), 0, nxy - 2)
+        a = np.clip(f - i0, 0, 1)
+        nx = nxy[:, :1]
+        base = (self.offset[camera][:, None] + i0[:, 1:] * nx + i0[:, :1]) + self.corner * nx + self.corner_u
+        c = self.flat[base]                                     # (N, 4, 2): c00, c10, c01, c11
+        au, av = a[:, :1], a[:, 1:]
+        out = ((1 - au) * (1 - av) * c[:, 0] + au * (1 - av) * c[:, 1]
+               + (1 - au) * av * c[:, 2] + au * av * c[:, 3])
+        outside = ~np.all((f >= 0) & (f <= nxy - 1), axis=1)
+        out[outside] = np.nan
+        return out
+
+
+_RIG_LUTS: dict[int, _RigLut] = {}
+
+
+def _rig_lut(rig: Rig) -> _RigLut:
+    lut = _RIG_LUTS.get(id(rig))
+    if lut is None or not lut.valid_for(rig):
+        lut = _RIG_LUTS[id(rig)] = _RigLut(rig)
+    return lut
+
+
 def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Ground key points of the usable boxes -> ((M, 2) ego x, y metres, (M,) camera index)."""
-    ok = vehicles.scores >= cfg.boundary_min_score
+    """Ground key points of the usable boxes -> ((M, 2) ego x, y metres, (M,) camera index), camera by
+    camera in ``CAMERA_ORDER``, boxes in their order within a camera (all cameras in one vectorised pass)."""
+    cam = vehicles.camera.astype(np.int64)
+    ok = (vehicles.scores >= cfg.boundary_min_score) & (cam >= 0) & (cam < len(CAMERA_ORDER))
     if cfg.boundary_parked_only:
         ok &= vehicles.parked
-    v = vehicles[ok]
-    pts, cams = [], []
-    for ci, cam in enumerate(CAMERA_ORDER):
-        sel = v.camera == ci
-        if not np.any(sel):
-            continue
-        b = v.boxes_xyxy[sel].astype(np.float64)
-        # a box cut by the image border has no true bottom mid-point (the car continues outside)
-        w, h = rig[cam].image_size
-        b = b[(b[:, 3] < h - 1.5) & (b[:, 0] > 0.5) & (b[:, 2] < w - 1.5)]
-        g = _lut(rig, cam)(np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1))
-        good = np.all(np.isfinite(g), axis=1)
-        pts.append(g[good])
-        cams.append(np.full(int(good.sum()), ci, np.int8))
-    if not pts:
+    idx = np.flatnonzero(ok)
+    if len(idx) == 0:
         return np.zeros((0, 2)), np.zeros(0, np.int8)
-    return np.concatenate(pts), np.concatenate(cams)
+    idx = idx[np.argsort(cam[idx], kind="stable")]          # camera by camera, box order within a camera
+    cam = cam[idx]
+    b = vehicles.boxes_xyxy[idx].astype(np.float64)
+    kp = vehicles.contact_uv[idx].astype(np.float64)
+    lut = _rig_lut(rig)
+    w, h = lut.image_wh[cam, 0], lut.image_wh[cam, 1]
+    has_kp = np.all(np.isfinite(kp), axis=1)
+    # a box cut by the image border has no true bottom mid-point (the car continues outside)
+    uncut = (b[:, 3] < h - 1.5) & (b[:, 0] > 0.5) & (b[:, 2] < w - 1.5)
+    px = np.where(has_kp[:, None], kp, np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1))
+    use = has_kp | uncut
+    px, cam = px[use], cam[use]
+    g = lut(px, cam)
+    good = np.all(np.isfinite(g), axis=1)
+    return g[good], cam[good].astype(np.int8)
 
 
 def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -> np.ndarray:
-    """Merge key points of different cameras closer than ``radius_m`` (union-find) -> (K, 2) cars."""
+    """Merge key points of different cameras closer than ``radius_m`` (union-find) -> (K, 2) cars, in the
+    order of their union-find roots."""
     n = len(points_m)
-    parent = np.arange(n)
+    if n < 2:
+        return np.asarray(points_m, np.float64).reshape(-1, 2).copy()
+    x, y = points_m[:, 0], points_m[:, 1]
+    dx, dy = x[:, None] - x[None], y[:, None] - y[None]
+    close = (np.sqrt(dx * dx + dy * dy) < radius_m) & (camera[:, None] != camera[None])    # = np.linalg.norm
+    ii, jj = np.divmod(np.flatnonzero(close), n)       # row-major (flat: numpy's 2-D nonzero is slow)
+    upper = ii < jj                                     # each pair once, i < j
+    if not upper.any():                    # nothing to merge: every key point is a car
+        return np.asarray(points_m, np.float64).copy()
+    ii, jj = ii[upper], jj[upper]
+    parent = list(range(n))
 
     def find(i: int) -> int:
         while parent[i] != i:
@@ -106,14 +168,11 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -
             i = parent[i]
         return i
 
-    if n > 1:
-        d = np.linalg.norm(points_m[:, None] - points_m[None], axis=2)
-        ii, jj = np.nonzero((d < radius_m) & (camera[:, None] != camera[None]))
-        for i, j in zip(ii, jj, strict=True):
-            if i < j:
-                parent[find(i)] = find(j)
-    roots = np.array([find(i) for i in range(n)], np.int64)
-    _, lab = np.unique(roots, return_inverse=True)
+    for i, j in zip(ii.tolist(), jj.tolist(), strict=True):
+        parent[find(i)] = find(j)
+    roots = [find(i) for i in range(n)]
+    index = {r: k for k, r in enumerate(sorted(set(roots)))}
+    lab = np.array([index[r] for r in roots], np.int64)
     cnt = np.bincount(lab).astype(np.float64)
     return np.stack([np.bincount(lab, points_m[:, 0]) / cnt, np.bincount(lab, points_m[:, 1]) / cnt], axis=1)
 
@@ -141,7 +200,7 @@ def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingCo
         x1 = min(float(sel[:, 0].max()) + cfg.boundary_extent_pad_m, x_max)
         if x1 <= x0:
             continue
-        p = spec.ego_to_bev_px(np.array([[(x0 + x1) / 2, y]]))[0]
+        p = np.array([spec.ego_u - y / spec.m_per_px, spec.ego_v - (x0 + x1) / 2 / spec.m_per_px])   # ego_to_bev_px
         half = (x1 - x0) / 2 / spec.m_per_px
         lines.append(FittedLine(LandmarkType.VEHICLE_BOUNDARY, p, np.array([0.0, -1.0]), -half, half, len(sel)))
     return lines

@@ -15,8 +15,10 @@ import numpy as np
 LEFT, RIGHT = 2, 3  # CAMERA_ORDER indices
 
 
-def mirror(fisheye: np.ndarray, bev: np.ndarray, mask: np.ndarray, boxes: np.ndarray, cams: np.ndarray):
-    """Mirror a sample: fisheye (4, H, W, 3), bev (Hb, Wb, 3), mask (Hb, Wb), boxes (K, 4) XYXY, cams (K,)."""
+def mirror(fisheye: np.ndarray, bev: np.ndarray, mask: np.ndarray, boxes: np.ndarray, cams: np.ndarray,
+           contact: np.ndarray | None = None):
+    """Mirror a sample: fisheye (4, H, W, 3), bev (Hb, Wb, 3), mask (Hb, Wb), boxes (K, 4) XYXY, cams (K,),
+    contact key points (K, 2) (returned as a sixth item when given)."""
     W = fisheye.shape[2]
     f = fisheye[:, :, ::-1]
     f = f[[0, 1, RIGHT, LEFT]]
@@ -24,7 +26,12 @@ def mirror(fisheye: np.ndarray, bev: np.ndarray, mask: np.ndarray, boxes: np.nda
     b[:, 0], b[:, 2] = W - boxes[:, 2], W - boxes[:, 0]
     c = cams.copy()
     c[cams == LEFT], c[cams == RIGHT] = RIGHT, LEFT
-    return np.ascontiguousarray(f), np.ascontiguousarray(bev[:, ::-1]), np.ascontiguousarray(mask[:, ::-1]), b, c
+    res = (np.ascontiguousarray(f), np.ascontiguousarray(bev[:, ::-1]), np.ascontiguousarray(mask[:, ::-1]), b, c)
+    if contact is None:
+        return res
+    k = np.asarray(contact, np.float32).copy()
+    k[:, 0] = W - k[:, 0]
+    return (*res, k)
 
 
 def _lut(rng: np.random.Generator, strength: float) -> np.ndarray:

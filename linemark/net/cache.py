@@ -6,6 +6,13 @@ cheap. A cache is a folder of ``.npy`` files (memory-mapped on read) plus ``cach
 
     fisheye.npy (N, 4, Hs, Ws, 3) uint8   bev.npy (N, Hb, Wb, 3) uint8   mask.npy (N, Hb, Wb) uint8
     boxes.npy (M, 4) float32 XYXY at (Ws, Hs)   box_meta.npy (M, 3) float32 (frame, camera, occlusion)
+    contact.npy (M, 2) float32 ground-contact key points at (Ws, Hs), NaN where unknown
+
+The BEV is prepared exactly as at inference (:func:`network_bev`): stitched at the sequence's own
+BevSpec from the full-resolution views, then area-resized to the network's BEV size. The label mask at
+the network size keeps a line class where it covers >= ``LABEL_MIN_COVER`` of a pixel's area; line
+pixels that the stitched BEV shows covered by a vehicle (the camera's ray meets the car's 3D box first)
+are ``IGNORE`` (255): not trained, not scored.
 
 Torch-free (numpy + cv2): the evaluation uses it too.
 """
@@ -24,9 +31,12 @@ from tqdm import tqdm
 from linemark.errors import SequenceError
 from linemark.fileio import atomic_write_text
 from linemark.geometry.rig import CAMERA_ORDER
+from linemark.net.preprocess import network_bev
 
 CACHE_FORMAT = "linemark.netcache"
-CACHE_VERSION = 1
+CACHE_VERSION = 2
+LABEL_MIN_COVER = 0.3
+IGNORE = 255  # label of line pixels hidden behind a vehicle in the stitched BEV (neither class nor background)
 
 
 @dataclass
@@ -39,6 +49,7 @@ class NetCache:
     mask: np.ndarray
     boxes: np.ndarray
     box_meta: np.ndarray
+    contact: np.ndarray
     meta: dict
 
     def __len__(self) -> int:
@@ -49,58 +60,110 @@ class NetCache:
         sel = self.box_meta[:, 0] == i
         return self.boxes[sel], self.box_meta[sel, 1].astype(np.int64), self.box_meta[sel, 2]
 
+    def frame_contacts(self, i: int) -> np.ndarray:
+        """(K, 2) contact key points of frame ``i``'s boxes (same order as :meth:`frame_boxes`)."""
+        return self.contact[self.box_meta[:, 0] == i]
+
+
+def hidden_by_vehicles(ground_xy: np.ndarray, cam_xyz: np.ndarray, vehicles) -> np.ndarray:
+    """(N,) bool: the segment from camera centre ``cam_xyz`` (N, 3) to ground point ``ground_xy`` (N, 2)
+    (z = 0) passes through one of ``vehicles`` (:class:`~linemark.data.ground_truth.GtVehicle` boxes),
+    i.e. that ground point shows the vehicle in the stitched BEV, not the paint (slab test per box)."""
+    n = len(ground_xy)
+    hidden = np.zeros(n, bool)
+    if n == 0:
+        return hidden
+    g = np.concatenate([ground_xy, np.zeros((n, 1))], 1)
+    for v in vehicles:
+        c, s = np.cos(v.yaw_rad), np.sin(v.yaw_rad)
+        R = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1.0]])      # ego -> box axes
+        o = (cam_xyz - v.center_m) @ R.T
+        d = (g - v.center_m) @ R.T - o
+        half = v.size_m / 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t0, t1 = (-half - o) / d, (half - o) / d
+        lo = np.nanmax(np.minimum(t0, t1), axis=1)
+        hi = np.nanmin(np.maximum(t0, t1), axis=1)
+        hidden |= (hi >= np.maximum(lo, 0.0)) & (lo <= 0.999)
+    return hidden
+
+
+def network_labels(mask: np.ndarray, bev_size: tuple[int, int], num_classes: int = 4,
+                   min_cover: float = LABEL_MIN_COVER) -> np.ndarray:
+    """(H, W) class mask -> (bev_size) labels: per output pixel the line class with the largest covered
+    area fraction, if that fraction is >= ``min_cover``; background otherwise."""
+    bh, bw = bev_size
+    if mask.shape == (bh, bw):
+        return mask
+    frac = np.stack([cv2.resize((mask == c).astype(np.float32), (bw, bh), interpolation=cv2.INTER_AREA)
+                     for c in range(1, num_classes)])
+    best = frac.argmax(0)
+    return np.where(frac.max(0) >= min_cover, best + 1, 0).astype(np.uint8)
+
 
 def build_cache(seq_dir: str | os.PathLike, cache_dir: str | os.PathLike, fisheye_size: tuple[int, int],
                 bev_size: tuple[int, int], progress: bool = True) -> NetCache:
     """Stitch every frame of the sequence at ``seq_dir`` into ``cache_dir`` (skipped if already complete).
 
-    ``fisheye_size`` (W, H) of the network input; ``bev_size`` (H, W): the BEV is stitched at the
-    sequence's BEV extent scaled to this size; masks of another size are resized (nearest).
+    ``fisheye_size`` (W, H) of the network input (views area-resized); ``bev_size`` (H, W) of the
+    network BEV (see :func:`network_bev`, :func:`network_labels`).
     """
     from linemark.data.sequence import Sequence  # sibling module being written in parallel
     from linemark.geometry.stitch import Stitcher
 
     cache_dir = Path(cache_dir)
     if (cache_dir / "cache.json").is_file():
-        c = load_cache(cache_dir)
-        if tuple(c.meta["fisheye_size"]) == tuple(fisheye_size) and tuple(c.meta["bev_size"]) == tuple(bev_size):
+        try:
+            c = load_cache(cache_dir)
+        except SequenceError:   # an older cache format: rebuilt below
+            c = None
+        if c is not None and tuple(c.meta["fisheye_size"]) == tuple(fisheye_size) and tuple(c.meta["bev_size"]) == tuple(bev_size):
             return c
     seq = Sequence.open(seq_dir)
     if not seq.has_ground_truth:
         raise SequenceError(f"{seq_dir}: sequence.json field 'has_ground_truth' is false; training needs ground truth")
     W, H = fisheye_size
     bh, bw = bev_size
-    rig = seq.rig if tuple(seq.image_size) == (W, H) else seq.rig.scaled((W, H))
-    spec = seq.bev_spec if seq.bev_spec.shape == (bh, bw) else seq.bev_spec.scaled_to(bh, bw)
-    stitcher = Stitcher(rig, spec)
+    stitcher = Stitcher(seq.rig, seq.bev_spec)   # full resolution, as the pipeline stitches
+    net_spec = seq.bev_spec.scaled_to(bh, bw)
+    dominant = Stitcher(seq.rig, net_spec).weights.argmax(0)   # (bh, bw) camera each BEV pixel shows most
+    cam_xyz = np.stack([seq.rig[c].T_ego_cam[:3, 3] for c in CAMERA_ORDER])
     frames = seq.intact_frames
     n = len(frames)
     cache_dir.mkdir(parents=True, exist_ok=True)
     fish = np.lib.format.open_memmap(cache_dir / "fisheye.npy", "w+", np.uint8, (n, 4, H, W, 3))
     bev = np.lib.format.open_memmap(cache_dir / "bev.npy", "w+", np.uint8, (n, bh, bw, 3))
     mask = np.lib.format.open_memmap(cache_dir / "mask.npy", "w+", np.uint8, (n, bh, bw))
-    boxes, meta = [], []
+    boxes, meta, contact = [], [], []
     sx, sy = W / seq.image_size[0], H / seq.image_size[1]
     for k, i in enumerate(tqdm(frames, desc=f"cache {Path(seq_dir).name}", disable=not progress, leave=False)):
         fr = seq[i]
-        imgs = fr.images_list()
-        if (W, H) != tuple(seq.image_size):
-            imgs = [cv2.resize(im, (W, H), interpolation=cv2.INTER_AREA) for im in imgs]
+        full = fr.images_list()
+        bev[k] = network_bev(stitcher.stitch(full), (bh, bw))
+        imgs = full if (W, H) == tuple(seq.image_size) else [cv2.resize(im, (W, H), interpolation=cv2.INTER_AREA)
+                                                           for im in full]
         fish[k] = np.stack(imgs)
-        bev[k] = stitcher.stitch(imgs)
-        m = fr.gt.bev_mask
-        mask[k] = m if m.shape == (bh, bw) else cv2.resize(m, (bw, bh), interpolation=cv2.INTER_NEAREST)
+        lab = network_labels(fr.gt.bev_mask, (bh, bw))
+        vv, uu = np.nonzero(lab)
+        if len(vv):
+            cam = dominant[vv, uu]
+            hid = hidden_by_vehicles(net_spec.bev_px_to_ego(np.stack([uu, vv], 1).astype(np.float64))[:, :2],
+                                     cam_xyz[cam], fr.gt.vehicles_3d)
+            lab[vv[hid], uu[hid]] = IGNORE
+        mask[k] = lab
         vb = fr.gt.vehicles_2d
         if len(vb):
             boxes.append(vb.boxes_xyxy * np.array([sx, sy, sx, sy], np.float32))
+            contact.append(vb.contact_uv * np.array([sx, sy], np.float32))
             meta.append(np.stack([np.full(len(vb), k), vb.camera, fr.gt.occlusion], 1).astype(np.float32))
     fish.flush(), bev.flush(), mask.flush()
     np.save(cache_dir / "boxes.npy", np.concatenate(boxes) if boxes else np.zeros((0, 4), np.float32))
     np.save(cache_dir / "box_meta.npy", np.concatenate(meta) if meta else np.zeros((0, 3), np.float32))
+    np.save(cache_dir / "contact.npy", np.concatenate(contact) if contact else np.zeros((0, 2), np.float32))
     info = {"format": CACHE_FORMAT, "version": CACHE_VERSION, "source": Path(seq_dir).name, "frames": n,
             "fisheye_size": [W, H], "bev_size": [bh, bw], "preset": seq.meta.get("preset"),
             "seed": seq.meta.get("seed"), "camera_order": [c.value for c in CAMERA_ORDER],
-            "m_per_px": spec.m_per_px}
+            "m_per_px": seq.bev_spec.m_per_px * seq.bev_spec.height_px / bh}
     atomic_write_text(cache_dir / "cache.json", json.dumps(info, indent=1))
     return load_cache(cache_dir)
 
@@ -116,4 +179,4 @@ def load_cache(cache_dir: str | os.PathLike) -> NetCache:
         raise SequenceError(f"{p}: field 'format'/'version' is not {CACHE_FORMAT} v{CACHE_VERSION}")
     arr = {k: np.load(root / f"{k}.npy", mmap_mode="r") for k in ("fisheye", "bev", "mask")}
     return NetCache(root, arr["fisheye"], arr["bev"], arr["mask"], np.load(root / "boxes.npy"),
-                    np.load(root / "box_meta.npy"), meta)
+                    np.load(root / "box_meta.npy"), np.load(root / "contact.npy"), meta)

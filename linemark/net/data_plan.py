@@ -32,8 +32,8 @@ class DataPlan:
     """Training/validation data of one run. ``seqs_per_preset`` x ``frames`` per preset for training."""
 
     data_seed: int = 1000
-    seqs_per_preset: int = 4
-    frames: int = 80
+    seqs_per_preset: int = 8
+    frames: int = 50
     val_frames: int = 20
     presets: tuple[str, ...] = PRESET_NAMES
 
@@ -52,6 +52,9 @@ def test_plan(presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2, frames: in
             for i, p in enumerate(presets) for k in range(seqs)]
 
 
+RENDER_SIZE = (640, 480)
+
+
 def network_bev_spec(bev_size: tuple[int, int]) -> BevSpec:
     """The default BEV extent (18 m x 14.4 m) at the network's BEV size (H, W)."""
     return BevSpec().scaled_to(*bev_size)
@@ -65,9 +68,12 @@ def _complete(path: Path, frames: int) -> bool:
     return bool(d.get("complete", True)) and d.get("num_frames") == frames
 
 
-def ensure_sequences(specs: list[SeqSpec], root: Path, image_size: tuple[int, int], bev_size: tuple[int, int],
-                     progress: bool = True) -> list[Path]:
-    """Generate the sequences of ``specs`` under ``root`` unless already complete; returns their folders."""
+def ensure_sequences(specs: list[SeqSpec], root: Path, image_size: tuple[int, int] = RENDER_SIZE,
+                     bev_spec: BevSpec | None = None, progress: bool = True) -> list[Path]:
+    """Generate the sequences of ``specs`` under ``root`` unless already complete; returns their folders.
+
+    Sequences are rendered like the ones the pipeline runs on (``image_size`` views, the default
+    600x480 BevSpec at 3 cm/px); the network cache resizes them (:mod:`linemark.net.cache`)."""
     from linemark.data.synth import generate_sequence  # the data module (written in parallel)
 
     out = []
@@ -75,6 +81,6 @@ def ensure_sequences(specs: list[SeqSpec], root: Path, image_size: tuple[int, in
         d = root / s.name
         if not _complete(d / "sequence.json", s.frames):
             generate_sequence(d, frames=s.frames, seed=s.seed, preset=s.preset, image_size=tuple(image_size),
-                              bev_spec=network_bev_spec(bev_size), force=True, progress=progress)
+                              bev_spec=bev_spec or BevSpec(), force=True, progress=progress)
         out.append(d)
     return out

@@ -39,16 +39,17 @@ class LineMarkDataset(Dataset):
         c = self.caches[ci]
         fish, bev, mask = np.asarray(c.fisheye[i]), np.asarray(c.bev[i]), np.asarray(c.mask[i])
         boxes, cams, occ = c.frame_boxes(i)
+        contact = c.frame_contacts(i)
         # mostly hidden or tiny (far) cars are ignore regions, neither positives nor negatives
         ignore = (occ > self.max_occlusion) | (boxes[:, 3] - boxes[:, 1] < self.min_height_frac * fish.shape[1])
         if self.augment:
             if self.rng.random() < 0.5:
-                fish, bev, mask, boxes, cams = mirror(fish, bev, mask, boxes, cams)
+                fish, bev, mask, boxes, cams, contact = mirror(fish, bev, mask, boxes, cams, contact)
             fish, bev = photometric(fish, bev, self.rng)
         cfg = self.config
         W, H = cfg.fisheye_size
         s = cfg.det_stride
-        t = centernet_targets(boxes, cams, (H // s, W // s), s, ignore=ignore)
+        t = centernet_targets(boxes, cams, (H // s, W // s), s, ignore=ignore, contact_uv=contact)
         out = {"fisheye": torch.from_numpy(to_network(fish, cfg.mean, cfg.std)),
                "bev": torch.from_numpy(to_network(bev, cfg.mean, cfg.std)),
                "mask": torch.from_numpy(mask.astype(np.int64))}
@@ -61,7 +62,7 @@ def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     out = {}
     for k in samples[0]:
         x = torch.stack([s[k] for s in samples])
-        if k in ("fisheye", "hm", "off", "wh", "reg_mask", "hm_ignore"):
+        if k in ("fisheye", "hm", "off", "wh", "reg_mask", "hm_ignore", "kp", "kp_mask"):
             x = x.reshape(-1, *x.shape[2:])
         out[k] = x
     return out

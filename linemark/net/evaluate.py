@@ -56,7 +56,7 @@ def evaluate_presets(rt: LineMarkRuntime, root: Path, presets: tuple[str, ...] =
     """Per-preset metrics on the held-out test plan (generated under ``root`` if absent)."""
     by_preset: dict[str, list[NetCache]] = defaultdict(list)
     for s in test_plan(presets, seqs, frames):
-        d = ensure_sequences([s], root / "seq", rt.input_size, rt.bev_shape, progress)[0]
+        d = ensure_sequences([s], root / "seq", progress=progress)[0]
         by_preset[s.preset].append(build_cache(d, root / "cache" / d.name, rt.input_size, rt.bev_shape, progress))
     return {p: evaluate_caches(rt, cs, progress=progress) for p, cs in by_preset.items()}
 

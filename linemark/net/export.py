@@ -31,7 +31,7 @@ class ExportWrapper(torch.nn.Module):
         super().__init__()
         self.model = model
         self.names = (["seg_probs"] if model.seg_head is not None else []) + \
-                     (["heatmap", "offset", "wh"] if model.det_head is not None else [])
+                     (["heatmap", "offset", "wh", "contact"] if model.det_head is not None else [])
 
     def forward(self, fisheye: torch.Tensor, bev: torch.Tensor):
         o = self.model(fisheye, bev)
@@ -39,7 +39,7 @@ class ExportWrapper(torch.nn.Module):
         if "seg" in o:
             res.append(torch.softmax(o["seg"], 1))
         if "hm" in o:
-            res += [torch.sigmoid(o["hm"]), o["off"], o["wh"]]
+            res += [torch.sigmoid(o["hm"]), o["off"], o["wh"], o["kp"]]
         return tuple(res)
 
 

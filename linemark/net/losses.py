@@ -1,6 +1,6 @@
 """Training losses (paper §3.2.3; CenterNet for detection): focal + L1 for the heads, CE + dice for the BEV.
 
-``total = lambda_seg * (CE_w + dice) + lambda_det * (focal + L1_off + 0.1 * L1_wh)``, lambdas 1 as in the
+``total = lambda_seg * (CE_w + dice) + lambda_det * (focal + L1_off + 0.1 * L1_wh + 0.2 * L1_contact)``, lambdas 1 as in the
 paper (§4.1.2). Tasks missing from the outputs contribute nothing (single-task ablations).
 """
 
@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+
+IGNORE = 255  # hidden line pixels (linemark.net.cache.IGNORE): no loss
 
 # Background is ~95 % of BEV pixels; the lines are 1-3 px wide: weight them up.
 DEFAULT_CLASS_WEIGHTS = (0.5, 2.0, 2.0, 2.0)
@@ -37,9 +39,10 @@ def masked_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> t
 def dice_loss(logits: torch.Tensor, labels: torch.Tensor, classes: tuple[int, ...] = (1, 2, 3)) -> torch.Tensor:
     """1 - mean soft dice over ``classes``; ``logits`` ``[B, C, H, W]``, ``labels`` ``[B, H, W]`` long."""
     prob = torch.softmax(logits, 1)
+    keep = (labels != IGNORE).to(prob.dtype)
     losses = []
     for c in classes:
-        p = prob[:, c]
+        p = prob[:, c] * keep
         g = (labels == c).float()
         inter = (p * g).sum()
         losses.append(1 - (2 * inter + 1.0) / (p.sum() + g.sum() + 1.0))
@@ -53,15 +56,17 @@ def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
     parts: dict[str, torch.Tensor] = {}
     if "seg" in out:
         w = torch.tensor(class_weights, dtype=out["seg"].dtype, device=out["seg"].device)
-        parts["ce"] = F.cross_entropy(out["seg"], batch["mask"], weight=w)
+        parts["ce"] = F.cross_entropy(out["seg"], batch["mask"], weight=w, ignore_index=IGNORE)
         parts["dice"] = dice_loss(out["seg"], batch["mask"])
     if "hm" in out:
         parts["focal"] = focal_loss(out["hm"], batch["hm"], ignore=batch.get("hm_ignore"))
         parts["off"] = masked_l1(out["off"], batch["off"], batch["reg_mask"])
         parts["wh"] = masked_l1(out["wh"], batch["wh"], batch["reg_mask"])
+        if "kp" in out and "kp" in batch:
+            parts["kp"] = masked_l1(out["kp"], batch["kp"], batch["kp_mask"])
     total = out[next(iter(out))].new_zeros(())
     if "ce" in parts:
         total = total + lambda_seg * (parts["ce"] + parts["dice"])
     if "focal" in parts:
-        total = total + lambda_det * (parts["focal"] + parts["off"] + 0.1 * parts["wh"])
+        total = total + lambda_det * (parts["focal"] + parts["off"] + 0.1 * parts["wh"] + 0.2 * parts.get("kp", 0.0))
     return total, {k: float(v.detach()) for k, v in parts.items()}

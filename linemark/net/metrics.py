@@ -1,7 +1,8 @@
 """Evaluation metrics of the network (numpy, torch-free): per-class IoU and box AP/AR at an IoU threshold.
 
 * IoU per class, accumulated over a set: ``sum |P & G| / sum |P | G|`` (classes absent from both count
-  as NaN, not 1).
+  as NaN, not 1). Ground-truth pixels labelled 255 (paint hidden behind a car in the stitched BEV,
+  :data:`linemark.net.cache.IGNORE`) are left out of both.
 * AP (VOC all-point interpolation over the precision/recall curve) and AR (recall at the threshold and at
   all scores kept) of vehicle boxes per view at IoU >= 0.7, the paper's Table 6 criterion. As in KITTI,
   ground-truth boxes that are mostly hidden (occlusion > 0.5) or tiny (box height < 1/16 of the image
@@ -51,9 +52,10 @@ class SegMeter:
         self.union = np.zeros(self.num_classes, np.int64)
 
     def add(self, pred: np.ndarray, gt: np.ndarray) -> None:
-        """(H, W) predicted and ground-truth class ids."""
+        """(H, W) predicted and ground-truth class ids; ground truth 255 (hidden paint) is not scored."""
+        keep = gt != 255
         for c in range(self.num_classes):
-            p, g = pred == c, gt == c
+            p, g = (pred == c) & keep, gt == c
             self.inter[c] += int(np.count_nonzero(p & g))
             self.union[c] += int(np.count_nonzero(p | g))
 

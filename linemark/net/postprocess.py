@@ -21,12 +21,13 @@ def max_pool3x3(heat: np.ndarray) -> np.ndarray:
 
 def decode_centernet(heat: np.ndarray, off: np.ndarray, wh: np.ndarray, stride: int, top_k: int = 50,
                      score_threshold: float = 0.3, scale_xy: tuple[float, float] = (1.0, 1.0),
-                     image_wh: tuple[int, int] | None = None) -> VehicleBoxes:
+                     image_wh: tuple[int, int] | None = None, contact: np.ndarray | None = None) -> VehicleBoxes:
     """Heads of V views -> boxes.
 
     ``heat`` (V, 1, h, w) sigmoid scores, ``off``/``wh`` (V, 2, h, w); ``stride`` network output stride;
     ``scale_xy`` multiplies the box coordinates (network input -> caller's image pixels);
-    ``image_wh`` clips to the caller's image. Returns :class:`VehicleBoxes` (camera = view index),
+    ``image_wh`` clips to the caller's image; ``contact`` (V, 2, h, w) the key-point offset head (from
+    the peak cell, output-stride pixels) gives each box's ``contact_uv`` (NaN without it). Returns :class:`VehicleBoxes` (camera = view index),
     sorted by camera then descending score.
     """
     parts = []
@@ -48,7 +49,11 @@ def decode_centernet(heat: np.ndarray, off: np.ndarray, wh: np.ndarray, stride: 
         if image_wh is not None:
             b[:, 0::2] = np.clip(b[:, 0::2], 0, image_wh[0])
             b[:, 1::2] = np.clip(b[:, 1::2], 0, image_wh[1])
-        parts.append(VehicleBoxes(b.astype(np.float32), sc, np.full(len(sc), v, np.int8)))
+        kp = None
+        if contact is not None:
+            kp = np.stack([(xs + contact[v, 0, ys, xs]) * stride * scale_xy[0],
+                           (ys + contact[v, 1, ys, xs]) * stride * scale_xy[1]], 1).astype(np.float32)
+        parts.append(VehicleBoxes(b.astype(np.float32), sc, np.full(len(sc), v, np.int8), contact_uv=kp))
     return VehicleBoxes.concat(parts)
 
 

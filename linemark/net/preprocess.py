@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 
@@ -10,3 +11,13 @@ def to_network(images: np.ndarray, mean: tuple[float, ...], std: tuple[float, ..
     x = np.asarray(images, dtype=np.float32) * (1.0 / 255.0)
     x = (x - np.asarray(mean, np.float32)) / np.asarray(std, np.float32)
     return np.ascontiguousarray(np.moveaxis(x, -1, -3))
+
+
+def network_bev(bev: np.ndarray, bev_size: tuple[int, int]) -> np.ndarray:
+    """A stitched BEV (H, W, 3) -> the network's BEV input (bev_size (H, W)): area-resized when shrinking,
+    bilinear when growing. The runtime and the training cache both use this one function."""
+    bh, bw = bev_size
+    if bev.shape[:2] == (bh, bw):
+        return bev
+    shrink = bev.shape[0] > bh or bev.shape[1] > bw
+    return cv2.resize(bev, (bw, bh), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)

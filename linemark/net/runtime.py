@@ -20,7 +20,7 @@ import numpy as np
 
 from linemark.errors import ModelError
 from linemark.net.postprocess import bev_masks, decode_centernet
-from linemark.net.preprocess import to_network
+from linemark.net.preprocess import network_bev, to_network
 from linemark.net.registry import REGISTRY, NetConfig
 from linemark.net.sidecar import read_sidecar
 from linemark.structures import BevMasks, VehicleBoxes
@@ -141,7 +141,7 @@ class LineMarkRuntime:
             self.check_compatible((v.shape[1], v.shape[0]), (bh, bw), source=f"fisheye[{i}]")
         self.check_compatible((W, H), bev.shape[:2], source="bev")
         x_fish = to_network(np.stack([_resize(v, (W, H)) for v in views]), self.config.mean, self.config.std)
-        x_bev = to_network(_resize(bev, (bw, bh))[None], self.config.mean, self.config.std)
+        x_bev = to_network(network_bev(bev, (bh, bw))[None], self.config.mean, self.config.std)
         t1 = time.perf_counter()
         outs = dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))
         t2 = time.perf_counter()
@@ -153,10 +153,11 @@ class LineMarkRuntime:
             parts = []
             for i, v in enumerate(views):
                 sx, sy = v.shape[1] / W, v.shape[0] / H
+                kp = outs["contact"][i:i + 1] if "contact" in outs else None
                 d = decode_centernet(outs["heatmap"][i:i + 1], outs["offset"][i:i + 1], outs["wh"][i:i + 1],
                                      self.config.det_stride, top_k, score_threshold, (sx, sy),
-                                     (v.shape[1], v.shape[0]))
-                parts.append(VehicleBoxes(d.boxes_xyxy, d.scores, np.full(len(d), i, np.int8)))
+                                     (v.shape[1], v.shape[0]), contact=kp)
+                parts.append(VehicleBoxes(d.boxes_xyxy, d.scores, np.full(len(d), i, np.int8), contact_uv=d.contact_uv))
             vehicles = VehicleBoxes.concat(parts)
         else:
             vehicles = VehicleBoxes.empty()

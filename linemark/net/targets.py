@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+KP_MAX_REACH = 1.5  # contact key points further than this many box sizes from the centre are not learnt
+
 
 def gaussian_radius(h: float, w: float, min_overlap: float = 0.7) -> float:
     """CornerNet radius (output pixels) such that corners moved by it keep IoU >= ``min_overlap``."""
@@ -41,13 +43,17 @@ def draw_gaussian(heatmap: np.ndarray, cx: int, cy: int, radius: int) -> None:
 
 
 def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[int, int], stride: int,
-                      num_views: int = 4, ignore: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                      num_views: int = 4, ignore: np.ndarray | None = None,
+                      contact_uv: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Boxes (N, 4) XYXY in input pixels with camera index (N,) -> dense targets for ``num_views`` views.
 
     ``ignore`` (N,) bool marks boxes that are neither positives nor negatives (tiny or mostly hidden
     cars): their rectangle goes into ``hm_ignore`` where no positive Gaussian is.
-    Returns ``hm`` (V, 1, h, w) float32, ``off`` and ``wh`` (V, 2, h, w) float32 (output-stride pixels),
-    ``reg_mask`` (V, 1, h, w) float32 (1 at box centres), ``hm_ignore`` (V, 1, h, w) float32.
+    ``contact_uv`` (N, 2) input pixels (NaN = unknown): the ground-contact key point of each box; its
+    target ``kp`` is the offset from the box's centre cell to it (output-stride pixels, like CenterNet's
+    keypoint offsets), with ``kp_mask`` where it is known and within ``KP_MAX_REACH`` box sizes.
+    Returns ``hm`` (V, 1, h, w) float32, ``off``, ``wh`` and ``kp`` (V, 2, h, w) float32 (output-stride
+    pixels), ``reg_mask``/``kp_mask`` (V, 1, h, w) float32 (1 at box centres), ``hm_ignore`` (V, 1, h, w).
     """
     h, w = out_hw
     boxes_xyxy = np.asarray(boxes_xyxy, np.float32).reshape(-1, 4)
@@ -59,13 +65,17 @@ def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[
         c1, r1 = min(w, int(np.ceil(x1))), min(h, int(np.ceil(y1)))
         if c1 > c0 and r1 > r0:
             hm_ignore[cam, 0, r0:r1, c0:c1] = 1.0
-    boxes_xyxy, camera = boxes_xyxy[~ign], camera[~ign]
+    kp_all = (np.full((len(camera), 2), np.nan, np.float32) if contact_uv is None
+              else np.asarray(contact_uv, np.float32).reshape(-1, 2))
+    boxes_xyxy, camera, kp_all = boxes_xyxy[~ign], camera[~ign], kp_all[~ign] / stride
     hm = np.zeros((num_views, 1, h, w), np.float32)
     off = np.zeros((num_views, 2, h, w), np.float32)
     wh = np.zeros((num_views, 2, h, w), np.float32)
     mask = np.zeros((num_views, 1, h, w), np.float32)
+    kp = np.zeros((num_views, 2, h, w), np.float32)
+    kp_mask = np.zeros((num_views, 1, h, w), np.float32)
     b = np.asarray(boxes_xyxy, np.float32).reshape(-1, 4) / stride
-    for (x0, y0, x1, y1), cam in zip(b, np.asarray(camera).reshape(-1), strict=False):
+    for (x0, y0, x1, y1), cam, q in zip(b, np.asarray(camera).reshape(-1), kp_all, strict=False):
         bw, bh = x1 - x0, y1 - y0
         if bw <= 0.5 or bh <= 0.5:
             continue
@@ -78,5 +88,9 @@ def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[
         off[cam, :, ci[1], ci[0]] = c - ci
         wh[cam, :, ci[1], ci[0]] = (bw, bh)
         mask[cam, 0, ci[1], ci[0]] = 1.0
+        d = q - ci
+        if np.all(np.isfinite(d)) and np.all(np.abs(d) <= KP_MAX_REACH * np.array([bw, bh]) + 1.0):
+            kp[cam, :, ci[1], ci[0]] = d
+            kp_mask[cam, 0, ci[1], ci[0]] = 1.0
     hm_ignore[hm > 1e-2] = 0.0
-    return {"hm": hm, "off": off, "wh": wh, "reg_mask": mask, "hm_ignore": hm_ignore}
+    return {"hm": hm, "off": off, "wh": wh, "reg_mask": mask, "hm_ignore": hm_ignore, "kp": kp, "kp_mask": kp_mask}

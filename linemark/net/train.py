@@ -35,18 +35,21 @@ from linemark.net.registry import NetConfig, get_config
 
 @dataclass(frozen=True)
 class TrainOptions:
-    """Options of one run (the CLI maps onto these). ``minutes``: wall-clock budget of the optimisation."""
+    """Options of one run (the CLI maps onto these). ``steps``: optimisation steps (the learning-rate
+    schedule runs over them, so a run is reproducible on any machine); ``minutes``: a wall-clock cap
+    (with ``steps`` 0, the schedule runs over the wall clock instead)."""
 
     config: str = "small"
     out: str = "runs/small"
     minutes: float = 55.0
+    steps: int = 0
     data_seed: int = 1000
     batch: int = 2
     lr: float = 2e-3
     weight_decay: float = 1e-4
     tasks: tuple[str, ...] = ("seg", "det")
-    seqs_per_preset: int = 4
-    frames: int = 80
+    seqs_per_preset: int = 8
+    frames: int = 50
     val_frames: int = 20
     threads: int = 2
     seed: int = 0
@@ -111,7 +114,7 @@ def prepare_datasets(opts: TrainOptions, cfg: NetConfig, progress: bool = True):
     plan = DataPlan(opts.data_seed, opts.seqs_per_preset, opts.frames, opts.val_frames)
     caches = {}
     for split, specs in (("train", plan.train()), ("val", plan.val())):
-        dirs = ensure_sequences(specs, data_root / split, cfg.fisheye_size, cfg.bev_size, progress)
+        dirs = ensure_sequences(specs, data_root / split, progress=progress)
         caches[split] = [build_cache(d, data_root / "cache" / split / d.name, cfg.fisheye_size, cfg.bev_size, progress)
                          for d in dirs]
     train_ds = LineMarkDataset(caches["train"], cfg, augment=True, seed=opts.seed)
@@ -166,20 +169,23 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
     metrics: dict = {}
     t_start = time.monotonic() - state["elapsed_s"]
     last_save = time.monotonic()
-    done = state["elapsed_s"] >= budget
-    bar = tqdm(total=int(budget), initial=int(state["elapsed_s"]), unit="s", desc=f"train {cfg.name}",
-               disable=not progress)
+    done = state["elapsed_s"] >= budget or bool(opts.steps and state["step"] >= opts.steps)
+    bar = (tqdm(total=opts.steps, initial=state["step"], unit="step", desc=f"train {cfg.name}", disable=not progress)
+           if opts.steps else
+           tqdm(total=int(budget), initial=int(state["elapsed_s"]), unit="s", desc=f"train {cfg.name}",
+                disable=not progress))
     while not done:
         loader = DataLoader(train_ds, batch_size=opts.batch, shuffle=True, collate_fn=collate, drop_last=True,
                             generator=torch.Generator().manual_seed(opts.seed + state["epoch"]))
         run_loss, n_loss = 0.0, 0
         for batch in loader:
             elapsed = time.monotonic() - t_start
-            if elapsed >= budget:
+            if elapsed >= budget or (opts.steps and state["step"] >= opts.steps):
                 done = True
                 break
+            frac = state["step"] / opts.steps if opts.steps else elapsed / budget
             for g in optim.param_groups:
-                g["lr"] = _lr_at(elapsed / budget, opts.lr)
+                g["lr"] = _lr_at(frac, opts.lr)
             out_d = model(batch["fisheye"], batch["bev"])
             loss, parts = linemark_loss(out_d, batch)
             optim.zero_grad(set_to_none=True)
@@ -190,7 +196,7 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
             run_loss += float(loss.detach())
             n_loss += 1
             state["elapsed_s"] = time.monotonic() - t_start
-            bar.n = int(min(budget, state["elapsed_s"]))
+            bar.n = state["step"] if opts.steps else int(min(budget, state["elapsed_s"]))
             bar.set_postfix(loss=f"{run_loss / n_loss:.3f}", ep=state["epoch"], step=state["step"])
             if state["step"] % opts.log_every == 0:
                 log({"event": "train", "step": state["step"], "epoch": state["epoch"], "t": round(state["elapsed_s"], 1),
@@ -199,6 +205,8 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
             if time.monotonic() - last_save > opts.save_every_s:
                 checkpoint(last)
                 last_save = time.monotonic()
+        if opts.steps and state["step"] >= opts.steps:
+            done = True
         if not done:
             state["epoch"] += 1
         metrics = validate(model, val_ds, opts.batch)

@@ -11,7 +11,9 @@ from linemark.data.labels import (
     VB_LEFT_ID,
     VB_RIGHT_ID,
     bev_mask,
+    box_contact_pixels,
     clip_polyline,
+    contact_point_m,
     fill_convex_exact,
     painted_lines,
     vehicle_boundary_lines,
@@ -74,6 +76,29 @@ def test_angled_slots_use_the_lane_facing_edge_mid_point():
     expected = min(edge_mids, key=lambda m: m[1])  # the edge facing the ego (lowest y on the left)
     ln = vehicle_boundary_lines([c], X_RANGE)[0]
     np.testing.assert_allclose(ln.points_m[0, 1], expected[1])
+
+
+def test_contact_point_is_the_ego_facing_edge_middle():
+    # perpendicular on the left: the facing edge is the car's rear (y = 3); angled on the right
+    assert contact_point_m(car(1, 2.0, 5.3, np.pi / 2)) == pytest.approx([2.0, 3.0])
+    assert contact_point_m(car(2, -1.0, -4.0, 0.0)) == pytest.approx([-1.0, -3.1])
+    v = car(3, 0.0, -5.0, np.deg2rad(60))
+    p = contact_point_m(v)
+    # at 60 deg the short (front) edge faces the ego: its middle is half a length from the centre
+    assert p[1] > -5.0 and abs(np.linalg.norm(p - v.center_m[:2]) - 0.5 * 4.6) < 1e-9
+
+
+def test_box_contact_pixels_project_into_the_box_camera():
+    from linemark.geometry.synthetic_rig import synthetic_rig
+    from linemark.structures import VehicleBoxes
+
+    rig = synthetic_rig((640, 480))
+    cars = [car(7, 1.0, 4.0, 0.0)]
+    vb = VehicleBoxes(np.zeros((2, 4)), np.ones(2), np.array([2, 0]), np.array([7, 99]))
+    kp = box_contact_pixels(rig, vb, cars)
+    want = rig["left"].project_ego(np.array([[1.0, 3.1, 0.0]]))[0]
+    np.testing.assert_allclose(kp[0], want, atol=1e-3)
+    assert np.isnan(kp[1]).all()                                 # no 3D box for track 99
 
 
 def test_clip_polyline_to_box():

@@ -35,6 +35,17 @@ def test_keypoints_are_ipm_of_bottom_mid():
     assert cams.tolist() == [2]
 
 
+def test_contact_keypoint_wins_over_bottom_mid_and_works_on_cut_boxes():
+    vb = boxes_at({"left": [[0.5, 3.0], [2.0, 4.0]]})
+    kp = ground_to_pixel(RIG["left"], np.array([[0.5, 2.5], [2.0, 3.2]]))
+    kp[1] = np.nan                                            # unknown: falls back to the bottom mid-point
+    b = vb.boxes_xyxy.copy()
+    b[0, 3] = 480                                             # cut by the image border: only the contact is usable
+    vb = VehicleBoxes(b, vb.scores, vb.camera, parked=vb.parked, contact_uv=kp)
+    pts, _ = vehicle_keypoints(vb, RIG, FittingConfig())
+    assert pts == pytest.approx(np.array([[0.5, 2.5], [2.0, 4.0]]), abs=0.02)
+
+
 def test_multiview_association_25cm():
     pts = np.array([[1.0, 3.0], [1.1, 3.1], [1.0, 3.0], [5.0, 3.0]])
     cams = np.array([2, 0, 2, 2])

@@ -26,7 +26,7 @@ def make_fake_cache(root, n: int = 6, config: str = "nano", seed: int = 0):
     fish = np.zeros((n, 4, H, W, 3), np.uint8)
     bev = np.zeros((n, bh, bw, 3), np.uint8)
     mask = np.zeros((n, bh, bw), np.uint8)
-    boxes, meta = [], []
+    boxes, meta, contact = [], [], []
     for i in range(n):
         bev[i] = 90 + rng.integers(0, 20)
         for cls in (1, 2, 3):
@@ -40,11 +40,13 @@ def make_fake_cache(root, n: int = 6, config: str = "nano", seed: int = 0):
             x1, y1 = x0 + int(rng.integers(W // 6, W // 2)), y0 + int(rng.integers(H // 6, H // 2))
             cv2.rectangle(fish[i, v], (x0, y0), (x1 - 1, y1 - 1), (200, 40, 40), -1)
             boxes.append([x0, y0, x1, y1])
+            contact.append([(x0 + x1) / 2, y1] if v != 1 else [np.nan, np.nan])   # rear view: unknown
             meta.append([i, v, 0.0])
     for k, a in (("fisheye", fish), ("bev", bev), ("mask", mask)):
         np.save(root / f"{k}.npy", a)
     np.save(root / "boxes.npy", np.asarray(boxes, np.float32))
     np.save(root / "box_meta.npy", np.asarray(meta, np.float32))
+    np.save(root / "contact.npy", np.asarray(contact, np.float32))
     (root / "cache.json").write_text(json.dumps({
         "format": CACHE_FORMAT, "version": CACHE_VERSION, "frames": n, "fisheye_size": [W, H], "bev_size": [bh, bw]}))
     return load_cache(root)

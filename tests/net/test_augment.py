@@ -22,6 +22,10 @@ def test_mirror_swaps_sides_and_flips_boxes():
     f2, b2, m2, bx2, c2 = mirror(f, b, m, bx, c)  # involution
     np.testing.assert_array_equal(f2, fish)
     np.testing.assert_allclose(bx2, boxes)
+    kp = np.array([[2.0, 5.0], [np.nan, np.nan]], np.float32)
+    *_, kp2 = mirror(fish, bev, mask, boxes, cams, kp)
+    np.testing.assert_allclose(kp2[0], [6.0, 5.0])
+    assert np.isnan(kp2[1]).all()
 
 
 def test_photometric_changes_but_keeps_shape_and_dtype():

@@ -51,7 +51,7 @@ def test_single_task_export(tmp_path):
     model = build_model(get_config("nano").with_tasks(("det",))).eval()
     export_onnx(model, tmp_path / "det.onnx")
     sess = ort.InferenceSession(str(tmp_path / "det.onnx"), providers=["CPUExecutionProvider"])
-    assert [o.name for o in sess.get_outputs()] == ["heatmap", "offset", "wh"]
+    assert [o.name for o in sess.get_outputs()] == ["heatmap", "offset", "wh", "contact"]
 
 
 def test_bad_checkpoint_is_a_model_error(tmp_path):

@@ -24,6 +24,18 @@ def test_decode_inverts_targets():
     np.testing.assert_allclose(d.boxes_xyxy, boxes, atol=1e-4)
 
 
+def test_decode_recovers_contact_keypoints():
+    boxes = np.array([[40.0, 20.0, 84.0, 62.0], [4.0, 50.0, 30.0, 90.0]], np.float32)
+    contact = np.array([[70.0, 66.0], [np.nan, np.nan]], np.float32)
+    t = centernet_targets(boxes, np.array([0, 2]), (24, 32), 4, contact_uv=contact)
+    assert t["kp_mask"].sum() == 1  # the unknown key point is not a target
+    d = decode_centernet(t["hm"], t["off"], t["wh"], stride=4, score_threshold=0.5, contact=t["kp"],
+                         scale_xy=(2.0, 2.0))
+    np.testing.assert_allclose(d.contact_uv[0], contact[0] * 2, atol=1e-4)
+    # without the head the key points are unknown
+    assert np.isnan(decode_centernet(t["hm"], t["off"], t["wh"], stride=4).contact_uv).all()
+
+
 def test_threshold_topk_and_scale():
     hm = np.zeros((1, 1, 10, 10), np.float32)
     hm[0, 0, 2, 2], hm[0, 0, 7, 7], hm[0, 0, 2, 3] = 0.9, 0.4, 0.8  # (2,3) is not a peak (next to 0.9)

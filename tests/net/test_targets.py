@@ -22,6 +22,14 @@ def test_subpixel_offset():
     np.testing.assert_allclose(t["off"][0, :, ys[0], xs[0]], [(41 + 83) / 8 - xs[0], (21 + 63) / 8 - ys[0]])
 
 
+def test_contact_offset_target_and_reach():
+    boxes = np.array([[40.0, 20.0, 80.0, 60.0], [0.0, 0.0, 20.0, 20.0]])
+    contact = np.array([[62.0, 66.0], [120.0, 10.0]])    # the second is > 1.5 box sizes away: not learnt
+    t = centernet_targets(boxes, np.array([1, 0]), (24, 32), 4, contact_uv=contact)
+    np.testing.assert_allclose(t["kp"][1, :, 10, 15], [62 / 4 - 15, 66 / 4 - 10])
+    assert t["kp_mask"][1, 0, 10, 15] == 1 and t["kp_mask"].sum() == 1
+
+
 def test_boxes_outside_or_degenerate_are_skipped():
     t = centernet_targets(np.array([[-50.0, -50, -10, -10], [5, 5, 5.2, 9]]), np.array([0, 1]), (24, 32), 4)
     assert t["hm"].max() == 0 and t["reg_mask"].sum() == 0

@@ -20,6 +20,7 @@ def test_dataset_sample_layout(fake_cache):
     assert b["fisheye"].shape == (8, 3, H, W) and b["bev"].shape == (2, 3, *cfg.bev_size)
     assert b["mask"].shape == (2, *cfg.bev_size) and b["mask"].dtype == torch.int64
     assert b["hm"].shape == (8, 1, H // 4, W // 4) and b["reg_mask"].sum() == 8  # one car per view
+    assert b["kp"].shape == (8, 2, H // 4, W // 4) and b["kp_mask"].sum() == 6  # rear views: no key point
 
 
 def test_losses_prefer_the_truth():
@@ -41,6 +42,26 @@ def test_single_task_loss_has_only_its_parts(fake_cache):
     out = {"seg": torch.zeros(1, 4, *cfg.bev_size, requires_grad=True)}
     loss, parts = linemark_loss(out, b)
     assert set(parts) == {"ce", "dice"} and loss.requires_grad
+
+
+def test_hidden_paint_is_ignored_by_the_losses():
+    lab = torch.zeros(1, 8, 8, dtype=torch.long)
+    lab[0, :, 3] = 1
+    logits = torch.nn.functional.one_hot(lab, 4).permute(0, 3, 1, 2).float() * 20
+    lab2 = lab.clone()
+    lab2[0, :, 5] = 255                     # hidden paint where the prediction says background
+    b = {"mask": lab2}
+    _, parts = linemark_loss({"seg": logits}, b)
+    assert parts["ce"] < 1e-3 and parts["dice"] < 0.5
+
+
+def test_step_budget_stops_at_steps(fake_cache, tmp_path):
+    cfg = get_config("nano")
+    tr = LineMarkDataset([fake_cache], cfg, augment=False)
+    opts = TrainOptions(config="nano", out=str(tmp_path / "run"), minutes=5, steps=4, log_every=2)
+    fit(opts, cfg, tr, LineMarkDataset([fake_cache], cfg), progress=False)
+    state = torch.load(tmp_path / "run" / "ckpt" / "last.pt", weights_only=False)["state"]
+    assert state["step"] == 4 and (tmp_path / "run" / "ckpt" / "final.pt").is_file()
 
 
 def test_lr_schedule_warms_up_and_decays():

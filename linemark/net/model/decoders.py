@@ -57,10 +57,14 @@ class SegmentationDecoder(nn.Module):
 
 
 class CenterNetHead(nn.Module):
-    """Fused per-view features ``[N, Cin, h, w]`` -> (heatmap logits ``[N,1,h,w]``, offset ``[N,2,h,w]``, wh ``[N,2,h,w]``).
+    """Fused per-view features ``[N, Cin, h, w]`` -> (heatmap logits ``[N,1,h,w]``, offset ``[N,2,h,w]``,
+    wh ``[N,2,h,w]``, contact ``[N,2,h,w]``).
 
-    CenterNet's three heads; here they share their first 3x3 conv (a third of the head cost on CPU).
-    ``wh`` is in units of output-stride pixels (CenterNet convention).
+    CenterNet's three heads plus a key-point offset head (as CenterNet's pose variant regresses joints
+    from the centre): the offset from the centre cell to the car's ground-contact point, which the
+    stationary-vehicle boundary line needs (a box's bottom mid-point is not on the ground under fisheye
+    distortion). They share their first 3x3 conv (a third of the head cost on CPU). ``wh`` and
+    ``contact`` are in units of output-stride pixels (CenterNet convention).
     """
 
     def __init__(self, cin: int, ch: int) -> None:
@@ -69,8 +73,9 @@ class CenterNetHead(nn.Module):
         self.heatmap = nn.Conv2d(ch, 1, 1)
         self.offset = nn.Conv2d(ch, 2, 1)
         self.wh = nn.Conv2d(ch, 2, 1)
+        self.contact = nn.Conv2d(ch, 2, 1)
         nn.init.constant_(self.heatmap.bias, -2.19)  # CenterNet prior ~0.1
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         y = self.shared(x)
-        return self.heatmap(y), self.offset(y), self.wh(y)
+        return self.heatmap(y), self.offset(y), self.wh(y), self.contact(y)

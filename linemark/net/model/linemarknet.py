@@ -53,7 +53,7 @@ class LineMarkNet(nn.Module):
             out["seg"] = self.seg_head(torch.cat([fb, fs_on_bev], 1), bev)
         if self.det_head is not None:
             fb_on_views = resize_to(fb, fs).repeat_interleave(NUM_VIEWS, dim=0)
-            out["hm"], out["off"], out["wh"] = self.det_head(torch.cat([fs, fb_on_views], 1))
+            out["hm"], out["off"], out["wh"], out["kp"] = self.det_head(torch.cat([fs, fb_on_views], 1))
         return out
 
 

@@ -1,0 +1,37 @@
+"""Network cache helpers (linemark/net/cache.py, preprocess.py): labels at the network size, hidden paint."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from linemark.data.ground_truth import GtVehicle
+from linemark.net.cache import IGNORE, hidden_by_vehicles, network_labels
+from linemark.net.preprocess import network_bev
+
+
+def test_network_labels_keep_thin_lines_by_area_cover():
+    m = np.zeros((50, 40), np.uint8)
+    m[:, 10:12] = 1         # 2 px at full size: 0.8 px after a 2.5x shrink, covers >= 30 % of a column
+    m[20:22, :] = 3
+    lab = network_labels(m, (20, 16))
+    assert lab.shape == (20, 16)
+    assert (lab[:, 4] == 1).sum() >= 15 and set(np.unique(lab)) <= {0, 1, 3}
+    assert (lab[8] == 3).sum() >= 14
+    assert network_labels(m, (50, 40)) is m
+
+
+def test_hidden_by_vehicles_slab_test():
+    cam = np.array([[0.0, 1.0, 1.0]])
+    car = GtVehicle(1, [0.0, 4.0, 0.75], [4.0, 1.8, 1.5], 0.0)
+    g = np.array([[0.0, 6.0], [0.0, 2.5], [6.0, 1.0], [0.0, 4.0]])   # behind the car, before it, aside, under it
+    hid = hidden_by_vehicles(g, np.repeat(cam, 4, 0), [car])
+    assert hid.tolist() == [True, False, False, True]
+    assert hidden_by_vehicles(np.zeros((0, 2)), np.zeros((0, 3)), [car]).shape == (0,)
+    assert IGNORE == 255
+
+
+def test_network_bev_shrinks_by_area():
+    bev = np.zeros((600, 480, 3), np.uint8)
+    bev[:, ::5] = 250                     # 1 px stripes every 5 px average to 50
+    out = network_bev(bev, (240, 192))
+    assert out.shape == (240, 192, 3) and abs(float(out.mean()) - 50) < 2
