@@ -52,6 +52,7 @@ class StudioApp:
         self._params_panels: list = []
         self._tasks = ThreadPoolExecutor(max_workers=1, thread_name_prefix="studio-task")
         self._metrics_cache: dict[str, tuple[tuple, dict]] = {}
+        self._segments_cache: dict[tuple[int, int], list] = {}
         self._make_runner = make_runner_fn
         self._runs = dict(runs or DEFAULT_RUNS)
         self.worker_enabled = worker_enabled
@@ -163,9 +164,21 @@ class StudioApp:
                 return arrays
             new = self.worker.results(run)[upto:done]
             arrays = run_metrics(new, lambda i: self.source.view(i).gt, self.source.bev_spec, len(self.source),
-                                 out=None if arrays is None else {k: v.copy() for k, v in arrays.items()})
+                                 out=None if arrays is None else {k: v.copy() for k, v in arrays.items()},
+                                 segments=self._gt_segments)
             self._metrics_cache[run] = (key, arrays, upto + len(new))
             return arrays
+
+    def _gt_segments(self, frame: int):
+        """The GT segments of ``frame`` for matching (cached per sequence: both runs and every re-run
+        score against them)."""
+        key = (id(self.source), int(frame))
+        seg = self._segments_cache.get(key)
+        if seg is None:
+            from linemark_studio.metrics import gt_segments_of
+
+            seg = self._segments_cache[key] = gt_segments_of(self.source.view(frame).gt, self.source.bev_spec)
+        return seg
 
     # ------------------------------------------------------------- tasks (off the callbacks)
     def _task(self, session, title: str, fn) -> None:
@@ -213,6 +226,7 @@ class StudioApp:
         old.stop()
         self._runs = {r: old.params(r) for r in old.run_names}
         self._metrics_cache.clear()
+        self._segments_cache.clear()
         self._attach(source)
         for s in list(self.sessions.values()):
             s.post("sequence_opened")

@@ -21,7 +21,10 @@ from linemark_studio.views_fisheye import densify, render_fisheye
 
 LABEL_BOX_COLOR = (255, 0, 255)
 SELECT_COLOR = (255, 255, 255)
-JPEG_Q = 88
+JPEG_Q = 75  # viser's default; decode cost in the browser depends on pixels, hardly on quality
+# The board images lie flat on z = 0 with nothing above them: no shadows to cast or receive (with the
+# defaults each of them is drawn again into the default light's shadow cascades at every render).
+IMAGE_OPTS = dict(format="jpeg", jpeg_quality=JPEG_Q, cast_shadow=False, receive_shadow=False)
 
 
 def label_boxes_as_vehicles(labels, camera_index: dict[str, int]) -> VehicleBoxes:
@@ -74,6 +77,11 @@ class BoardDrawer:
         self.last_bev: np.ndarray | None = None
         self.last_fisheye: dict = {}
         self.redraw_ms: list[float] = []
+        # cumulative CPU seconds of this client's session thread, by part (benchmarks/bench_studio.py):
+        # compose = overlays drawn into the images (cache misses only), upload = JPEG encoding and
+        # queueing the five images, panels = GUI updates, flush = handing the messages to the websocket
+        self.cpu_s: dict[str, float] = {"compose": 0.0, "upload": 0.0, "panels": 0.0, "flush": 0.0}
+        self.composed = 0
         self._cache: dict = {}
         self.build()
 
@@ -83,7 +91,7 @@ class BoardDrawer:
         lay = s.layout
         app = s.app
         blank = np.zeros((lay.bev.px_h, lay.bev.px_w, 3), np.uint8)
-        h = sc.add_image(lay.bev.name, blank, lay.bev.w, lay.bev.h, format="jpeg", position=(lay.bev.cx, lay.bev.cy, 0.0))
+        h = sc.add_image(lay.bev.name, blank, lay.bev.w, lay.bev.h, position=(lay.bev.cx, lay.bev.cy, 0.0), **IMAGE_OPTS)
         self.handles["bev"] = h
 
         @h.on_click
@@ -100,7 +108,7 @@ class BoardDrawer:
         for cam in CAMERA_ORDER:
             p = lay.fisheye[cam]
             blank = np.zeros((p.px_h, p.px_w, 3), np.uint8)
-            fh = sc.add_image(p.name, blank, p.w, p.h, format="jpeg", position=(p.cx, p.cy, 0.0))
+            fh = sc.add_image(p.name, blank, p.w, p.h, position=(p.cx, p.cy, 0.0), **IMAGE_OPTS)
             self.handles[cam.value] = fh
             scale = app.source.display_scale()
 
@@ -118,7 +126,7 @@ class BoardDrawer:
 
         b = lay.bev
         self.handles["bev_b"] = sc.add_image("/board/bev_b", np.zeros((b.px_h, b.px_w, 3), np.uint8), b.w, b.h,
-                                             format="jpeg", position=(b.cx + b.w + 0.15, b.cy, 0.0), visible=False)
+                                             position=(b.cx + b.w + 0.15, b.cy, 0.0), visible=False, **IMAGE_OPTS)
         self.handles["label_a"] = sc.add_label("/board/label_a", "A", position=(b.cx - b.w / 2, b.cy + b.h / 2 + 0.1, 0),
                                                visible=False)
         self.handles["label_b"] = sc.add_label("/board/label_b", "B", position=(b.cx + b.w / 2 + 0.15, b.cy + b.h / 2 + 0.1, 0),
@@ -138,11 +146,16 @@ class BoardDrawer:
     def redraw(self, dirty: set[str]) -> None:
         t0 = time.perf_counter()
         s = self.s
+        cpu = self.cpu_s
         with s.client.atomic():
             if dirty & {"frame", "result", "labels"}:
                 self._draw_images(full=bool(dirty & {"frame", "result"}))
+            c0 = time.thread_time()
             s.panels.update(dirty)
+            c1 = time.thread_time()
+            cpu["panels"] += c1 - c0
         s.client.flush()
+        cpu["flush"] += time.thread_time() - c1
         self.redraw_ms.append((time.perf_counter() - t0) * 1e3)
 
     # ------------------------------------------------------------- composing (cached)
@@ -166,6 +179,14 @@ class BoardDrawer:
         hit = self._cache.get(key)
         if hit is not None:
             return hit
+        c0 = time.thread_time()
+        try:
+            return self._compose(frame, key)
+        finally:
+            self.cpu_s["compose"] += time.thread_time() - c0
+            self.composed += 1
+
+    def _compose(self, frame: int, key) -> dict:
         s = self.s
         app, st = s.app, s.state
         ov = st.overlays
@@ -241,9 +262,16 @@ class BoardDrawer:
         return True
 
     def _draw_images(self, full: bool) -> None:
+        imgs = self.compose(self.s.state.frame)
+        c0 = time.thread_time()
+        try:
+            self._upload(imgs, full)
+        finally:
+            self.cpu_s["upload"] += time.thread_time() - c0
+
+    def _upload(self, imgs: dict, full: bool) -> None:
         s = self.s
         app, st = s.app, s.state
-        imgs = self.compose(st.frame)
         self.handles["bev"].image = to_scene_image(imgs["bev"])
         self.last_bev = imgs["bev"]
         if "bev_b" in imgs:
@@ -258,6 +286,8 @@ class BoardDrawer:
             if cam.value in imgs:
                 self.handles[cam.value].image = to_scene_image(imgs[cam.value])
                 self.last_fisheye[cam.value] = imgs[cam.value]
+        if self.scene3d is not None:  # the 3D scene is drawn (and rendered by the browser) in its view only
+            self.scene3d.frame.visible = st.view == "3d"
         if full and self.scene3d is not None and st.view == "3d":
             res = s.result()
             self.scene3d.update(res.filtered_lines if res is not None else None, app.source.view(st.frame).gt,

@@ -28,20 +28,32 @@ def gt_line_params(points_m: np.ndarray, spec: BevSpec) -> tuple[float, float] |
     return float(a), float(c)
 
 
-def frame_errors(filtered, gt, spec: BevSpec) -> tuple[float, float]:
+def gt_segments_of(gt, spec: BevSpec):
+    """The frame's ground-truth segments as ``linemark.eval`` matches against (None without the
+    library's matching). They depend on the frame only: callers cache them per frame (both runs and
+    every re-run score against the same ones)."""
+    try:
+        from linemark.eval.matching import gt_segments
+    except ImportError:
+        return None
+    return gt_segments(gt.lines, gt.bev_mask, spec)
+
+
+def frame_errors(filtered, gt, spec: BevSpec, segments=None) -> tuple[float, float]:
     """(mean dC0 = |slope error|, mean dC1 = |intercept error| px) of the accepted ``filtered`` lines against ``gt`` (NaN, NaN if nothing matches),
-    with the library's matching and parameter errors (``linemark.eval``) when present."""
+    with the library's matching and parameter errors (``linemark.eval``) when present. ``segments``:
+    :func:`gt_segments_of` of this frame, if the caller has them already."""
     if gt is None or filtered is None or not len(filtered):
         return float("nan"), float("nan")
     try:
-        from linemark.eval.matching import gt_segments, match_frame
+        from linemark.eval.matching import match_frame
         from linemark.eval.metrics import pair_param_errors
     except ImportError:
         return _own_errors(filtered, gt, spec)
     dets = filtered[filtered.accepted]
     if not len(dets):
         return float("nan"), float("nan")
-    match = match_frame(dets, gt_segments(gt.lines, gt.bev_mask, spec))
+    match = match_frame(dets, segments if segments is not None else gt_segments_of(gt, spec))
     errs = pair_param_errors(dets, match, spec)
     if not errs:
         return float("nan"), float("nan")
@@ -72,18 +84,21 @@ def _own_errors(filtered, gt, spec: BevSpec) -> tuple[float, float]:
     return float(np.mean(d0)), float(np.mean(d1))
 
 
-def run_metrics(results, gts, spec: BevSpec, n: int, out: dict[str, np.ndarray] | None = None
-                ) -> dict[str, np.ndarray]:
+def run_metrics(results, gts, spec: BevSpec, n: int, out: dict[str, np.ndarray] | None = None,
+                segments=None) -> dict[str, np.ndarray]:
     """Arrays of length ``n`` (NaN where not computed): sigma, rejected, dC0, dC1 and gt_error (= dC1,
     the intercept error in BEV px, what the timeline's "GT error" jumps by). ``out``: arrays to fill
-    in place (incremental updates: pass only the new results)."""
+    in place (incremental updates: pass only the new results); ``segments``: frame -> its cached
+    :func:`gt_segments_of` (None: computed here)."""
     if out is None:
         out = {k: np.full(n, np.nan) for k in ("sigma", "rejected", "gt_error", "dC0", "dC1")}
     for r in results:
         i = r.index
         out["sigma"][i] = r.max_sigma
         out["rejected"][i] = r.num_rejected
-        e0, e1 = frame_errors(r.filtered_lines, gts(i), spec)
+        g = gts(i)
+        seg = segments(i) if (segments is not None and g is not None and len(r.filtered_lines)) else None
+        e0, e1 = frame_errors(r.filtered_lines, g, spec, seg)
         out["dC0"][i], out["dC1"][i] = e0, e1
         out["gt_error"][i] = e1
     return out

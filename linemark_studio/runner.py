@@ -2,6 +2,23 @@
 'net' when the shipped ONNX model is present, else the ground-truth oracle 'gt'), adapted into the
 small :class:`StudioResult` the views draw (no probabilities kept: labels only, to keep the cache small).
 
+Per frame the work is split in two so that the worker can overlap frames (see ``worker.py``):
+
+* :meth:`PipelineRunner.prepare` -- the *stateless* perception stage (the network, or the oracle) on the
+  frame's images and the BEV the source stitched once for display and network alike. It may run
+  ahead, in another thread, for the next frame;
+* :meth:`PipelineRunner.process` -- ``Pipeline.process`` (fitting with the aisle prior, the stateful
+  backend), in frame order, handed that perception output through :class:`_PreparedPerception`.
+
+The outputs are those of a plain ``Pipeline(rig, spec, config, perception).process(frame)``: the same
+perception object gets the same inputs (the source's stitcher is the pipeline's default ``Stitcher``),
+only where and when it runs differs (``tests/studio/test_tools.py`` checks the equality).
+
+Perception objects (and the ONNX session) are shared by all runners of the process: a parameter
+change no longer reloads the model. The studio's onnxruntime session keeps the library's options
+(``LineMarkRuntime.load``: 2 intra-op threads) but turns thread spinning off: spinning burns a
+second core while the worker, the drawing and the browser need it, and does not change a result.
+
 If ``linemark.pipeline`` is not importable, a fallback runs the library's line fitting on the
 ground-truth mask and boxes (no filtering); the UI says which one is live.
 """
@@ -10,6 +27,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import threading
 import time
 from dataclasses import dataclass
 from dataclasses import replace as dc_replace
@@ -108,6 +126,77 @@ def resolve_perception(choice: str) -> str:
     return "net" if _net_available() else "gt"
 
 
+ORT_THREADS = 2  # as LineMarkRuntime.load; results do not depend on it (checked: bit-identical outputs)
+_shared_lock = threading.Lock()
+_shared_perceptions: dict[tuple, object] = {}
+
+
+def _studio_runtime(model=None):
+    """The network runtime with onnxruntime's intra-op spinning off (same graph, same threads, same
+    outputs; no busy-waiting thread competing with the studio's own threads)."""
+    from linemark.net.runtime import LineMarkRuntime
+
+    return LineMarkRuntime.load(model, threads=ORT_THREADS, spinning=False)
+
+
+def _model_stamp() -> tuple:
+    """(mtime, size) of the shipped model file: a model replaced on disk is loaded by the next runner."""
+    try:
+        from linemark.net.runtime import resolve_model_path
+
+        st = resolve_model_path(None).stat()
+        return (st.st_mtime_ns, st.st_size)
+    except Exception:
+        return ()
+
+
+def shared_perception(mod, name: str, score_threshold: float):
+    """One perception stage per (perception, score threshold, model file) for the whole process. All
+    of them are stateless per frame (the noisy oracle is seeded by the frame index); the ONNX session
+    is thread-safe, so runs A and B and the prepare threads share it."""
+    key = (name, float(score_threshold), _model_stamp() if name == "net" else ())
+    with _shared_lock:
+        p = _shared_perceptions.get(key)
+        if p is None:
+            if name == "net":
+                p = mod.NetPerception(_studio_runtime(), score_threshold=score_threshold)
+            else:
+                p = mod.make_perception(name, score_threshold=score_threshold)
+            _shared_perceptions[key] = p
+        return p
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """The perception output of frame ``index`` (what ``Perception.__call__`` returns) and the key of
+    the perception that made it."""
+
+    index: int
+    key: tuple
+    masks: object
+    vehicles: object
+    timings_ms: dict
+
+
+class _PreparedPerception:
+    """What the studio's ``Pipeline`` calls as its perception stage: the prepared output of the frame
+    being processed. ``needs_images`` is False so that the pipeline does not stitch a second BEV: the
+    runner prepared the perception on the source's BEV (the same ``Stitcher`` and inputs)."""
+
+    needs_images = False
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.name = inner.name
+        self.next: Prepared | None = None
+
+    def __call__(self, frame, bev, spec):
+        p, self.next = self.next, None
+        if p is None or p.index != frame.index:
+            raise RuntimeError(f"frame {frame.index}: no prepared perception output")
+        return p.masks, p.vehicles, p.timings_ms
+
+
 def make_pipeline_config(mod, params: StudioParams):
     """StudioParams -> the library's ``PipelineConfig`` (fitting, backend, filtering, score threshold)."""
     from linemark.backend import BackendConfig
@@ -131,10 +220,14 @@ class PipelineRunner:
         self._mod = _pipeline_module()
         self._pipe = None
         self._shadow = None
+        self._perception = None
+        self.perception_key: tuple | None = None  # equal keys: interchangeable prepare() outputs
         if self._mod is not None:
             cfg = make_pipeline_config(self._mod, params)
-            perception = self._mod.make_perception(self.perception, score_threshold=params.score_threshold)
-            self._pipe = self._mod.Pipeline(source.rig, source.bev_spec, config=cfg, perception=perception)
+            self._perception = shared_perception(self._mod, self.perception, params.score_threshold)
+            self.perception_key = (self.perception, float(params.score_threshold), id(self._perception))
+            self._stage = _PreparedPerception(self._perception)
+            self._pipe = self._mod.Pipeline(source.rig, source.bev_spec, config=cfg, perception=self._stage)
             if not params.filtering:
                 # Filtering off publishes the raw fits; a shadow tracker still measures their sigma
                 # (never acting on it) so that Compare can plot sigma for both runs.
@@ -152,14 +245,34 @@ class PipelineRunner:
     def kind(self) -> str:
         return "pipeline" if self._pipe is not None else "fitting-only"
 
-    def process(self, fd) -> StudioResult:
+    @property
+    def can_prepare(self) -> bool:
+        return self._pipe is not None
+
+    @staticmethod
+    def _frame(fd):
+        from linemark.data.sequence import Frame
+
+        return Frame(fd.index, fd.timestamp_s, fd.images or {}, fd.T_world_ego, fd.gt)
+
+    def prepare(self, fd) -> Prepared:
+        """The perception stage of frame ``fd`` (stateless: any thread, any order). A perception
+        error (``LineMarkError``) propagates, as it would from ``Pipeline.process``."""
+        t0 = time.perf_counter()
+        masks, vehicles, pt = self._perception(self._frame(fd), fd.bev, self.source.bev_spec)
+        pt = dict(pt) if pt else {"inference": (time.perf_counter() - t0) * 1e3}  # as Pipeline.process times it
+        return Prepared(fd.index, self.perception_key, masks, vehicles, pt)
+
+    def process(self, fd, prepared: Prepared | None = None) -> StudioResult:
+        """The frame through ``Pipeline.process`` (frames in order); ``prepared``: its perception output
+        from :meth:`prepare` (computed here when None or made by another perception)."""
         if fd.error:
             return StudioResult.failed(fd.index, fd.error)
         if self._pipe is not None:
-            from linemark.data.sequence import Frame
-
-            frame = Frame(fd.index, fd.timestamp_s, fd.images or {}, fd.T_world_ego, fd.gt)
-            r = self._pipe.process(frame, decode_ms=fd.decode_ms)
+            if prepared is None or prepared.index != fd.index or prepared.key != self.perception_key:
+                prepared = self.prepare(fd)
+            self._stage.next = prepared
+            r = self._pipe.process(self._frame(fd), decode_ms=fd.decode_ms)
             filtered = r.filtered_lines
             if self._shadow is not None and len(r.raw_lines):
                 shadow = self._shadow.step(r.raw_lines, fd.T_world_ego, fd.timestamp_s).raw
@@ -167,7 +280,7 @@ class PipelineRunner:
                     filtered = dc_replace(filtered, sigma=shadow.sigma)
             masks = getattr(r, "masks", None)
             return StudioResult(
-                index=fd.index, bev=getattr(r, "bev", None),
+                index=fd.index, bev=getattr(r, "bev", None),  # None: the source's BEV (the one perceived)
                 mask_labels=None if masks is None else np.asarray(masks.labels, np.uint8),
                 vehicles=r.vehicles if r.vehicles is not None else VehicleBoxes.empty(),
                 raw_lines=r.raw_lines if r.raw_lines is not None else LineDetections.empty(),
@@ -177,8 +290,8 @@ class PipelineRunner:
 
     @staticmethod
     def _stages(stage_ms: dict, fd) -> dict[str, float]:
-        """The pipeline's stage times; the studio stitches the BEV itself when the pipeline does not
-        (perception 'gt' needs no BEV), so that time is reported as the stitch stage."""
+        """The pipeline's stage times; the studio stitches the BEV once, in the source, for the display
+        and the perception alike, so that time is reported as the stitch stage."""
         ms = dict(stage_ms or {})
         if not ms.get("stitch") and fd.stitch_ms:
             ms["stitch"] = float(fd.stitch_ms)

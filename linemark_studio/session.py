@@ -63,6 +63,7 @@ class ClientSession:
         self.remote_edit: str | None = None  # the last label edit another client made on this frame
         self._alive = True
         self._next_tick = 0.0
+        self._waiting_for: int | None = None  # the frame playback waits for the pipeline to compute
         self.layout = BoardLayout.make(app.source.bev_spec.size_wh, app.source.display_size)
         self.drawer = BoardDrawer(self)
         from linemark_studio.panels import build_panels
@@ -198,11 +199,16 @@ class ClientSession:
                 return {"gui"}
             if app.worker.result(st.run, nxt) is None and app.worker_enabled:
                 self._want(nxt)
-                self._next_tick = time.perf_counter() + 0.005  # pipeline not there yet: wait for it
+                # pipeline not there yet: its "result" intent ticks again (the timeout is a safety net)
+                self._waiting_for = nxt
+                self._next_tick = time.perf_counter() + 0.05
                 return set()
+            self._waiting_for = None
             return self._goto(nxt)
         if kind == "result":
             run, frame = a
+            if st.playing and run == st.run and frame == self._waiting_for:
+                self._next_tick = time.perf_counter()  # the frame playback waits for: show it now
             if frame == st.frame and (run == st.run or st.view == "compare"):
                 return {"result"}
             return {"gui"} if frame % 5 == 0 else set()

@@ -130,6 +130,7 @@ class SequenceSource:
         self._view_cache_frames = view_cache_frames
         self._lock = threading.Lock()
         self._stitcher = None
+        self._stitch_lock = threading.Lock()
         self.report: list[str] = list(getattr(seq, "report", []))
 
     @classmethod
@@ -141,10 +142,14 @@ class SequenceSource:
 
     @property
     def stitcher(self):
+        """The one ``Stitcher(rig, bev_spec)`` (the pipeline's default) of this sequence: its BEV is
+        shown and is the network's input, so every frame is stitched once."""
         if self._stitcher is None:
-            from linemark.geometry.stitch import Stitcher
+            with self._stitch_lock:
+                if self._stitcher is None:
+                    from linemark.geometry.stitch import Stitcher
 
-            self._stitcher = Stitcher(self.rig, self.bev_spec)
+                    self._stitcher = Stitcher(self.rig, self.bev_spec)
         return self._stitcher
 
     def frame(self, i: int) -> FrameData:

@@ -39,7 +39,8 @@ def project_polylines(cam: RigCamera, polylines: list[np.ndarray], scale: float,
     ``step_m`` None: the polylines are already densified (see :func:`densify`).
 
     All points of all polylines go through one :func:`ground_to_pixel` call (one per camera and
-    frame keeps a redraw cheap); pieces split where points leave the field of view.
+    frame keeps a redraw cheap); pieces split where points leave the field of view, found for all
+    polylines at once (runs of visible points, never across two polylines).
     """
     dense = polylines if step_m is None else [densify(p, step_m) for p in polylines]
     if not dense or sum(len(d) for d in dense) == 0:
@@ -48,17 +49,20 @@ def project_polylines(cam: RigCamera, polylines: list[np.ndarray], scale: float,
     px = ground_to_pixel(cam, allp) * scale
     w, h = cam.image_size[0] * scale, cam.image_size[1] * scale
     ok = np.all(np.isfinite(px), axis=1) & (px[:, 0] > -w) & (px[:, 0] < 2 * w) & (px[:, 1] > -h) & (px[:, 1] < 2 * h)
-    out, k = [], 0
-    for d in dense:
-        q, good = px[k:k + len(d)], ok[k:k + len(d)]
-        k += len(d)
-        pieces = []
-        if good.any():
-            edges = np.flatnonzero(np.diff(np.concatenate([[0], good.astype(np.int8), [0]])))
-            for a, b in zip(edges[::2], edges[1::2], strict=True):
-                if b - a >= 2:
-                    pieces.append(q[a:b])
-        out.append(pieces)
+    lens = np.array([len(d) for d in dense])
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    # visible flags with a False between consecutive polylines: runs cannot cross a boundary
+    flags = np.zeros(len(ok) + len(dense) + 1, np.int8)
+    pos = np.arange(len(ok)) + np.repeat(np.arange(len(dense)), lens) + 1
+    flags[pos] = ok
+    edges = np.flatnonzero(np.diff(flags)) + 1
+    a, b = edges[::2], edges[1::2]  # runs [a, b) of flag positions
+    keep = b - a >= 2
+    a, b = a[keep], b[keep]
+    owner = np.searchsorted(starts + np.arange(len(dense)) + 1, a, side="right") - 1
+    out: list[list[np.ndarray]] = [[] for _ in dense]
+    for k, i0, i1 in zip(owner.tolist(), (a - owner - 1).tolist(), (b - owner - 1).tolist(), strict=True):
+        out[k].append(px[i0:i1])
     return out
 
 
@@ -98,10 +102,15 @@ def render_fisheye(display: np.ndarray, cam: RigCamera, scale: float, schema: La
         for k in range(len(lines)):
             polys.append(dense[k])
             styles.append((schema.by_id(int(lines.type[k])).color if lines.accepted[k] else (255, 40, 40), 2))
-    for pieces, (col, th) in zip(project_polylines(cam, polys, scale, step_m=None), styles, strict=True):
-        if pieces:
-            cv2.polylines(img, [p.round().astype(np.int32).reshape(-1, 1, 2) for p in pieces], False, col, th,
-                          cv2.LINE_AA if th > 1 else cv2.LINE_8)
+    # consecutive polylines of one style go in one cv2.polylines call (same drawing order, same pixels)
+    batch: list[np.ndarray] = []
+    style = None
+    for pieces, st in zip([*project_polylines(cam, polys, scale, step_m=None), []], [*styles, None], strict=True):
+        if st != style or st is None:
+            if batch:
+                cv2.polylines(img, batch, False, style[0], style[1], cv2.LINE_AA if style[1] > 1 else cv2.LINE_8)
+            batch, style = [], st
+        batch.extend(p.round().astype(np.int32).reshape(-1, 1, 2) for p in pieces)
     if show_gt and gt_boxes is not None:
         draw_boxes(img, gt_boxes, scale, GT_BOX_COLOR, 1, label=False)
     if show_boxes and boxes is not None:

@@ -8,6 +8,14 @@ frame; until the worker gets there the views show the newest frame available and
 
 The worker processes, in priority order: frames some client is waiting for, then the rest of the
 sequence (prefetch), so stepping through cached frames costs only drawing.
+
+Frames overlap: while the worker thread runs frame k through the stateful part of the pipeline
+(fitting, the backend), two *prepare* threads decode and stitch frames k + 1 and k + 2 and run their
+perception stage (the network; onnxruntime, cv2 and most of numpy release the GIL), so a 2-core
+machine keeps both cores busy. Every frame still goes through the whole pipeline, in order; a
+prepared output is used only for the frame and perception it was made for (else the perception runs
+inline). Frames are prepared only for the run and frames the worker computes next (with ``prefetch``
+off: only up to what a client waits for).
 """
 
 from __future__ import annotations
@@ -15,7 +23,9 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 from linemark.errors import LineMarkError
@@ -51,9 +61,15 @@ class PipelineWorker:
         self._stop = False
         self._paused = False
         self.prefetch = True
+        # frames prepared ahead (decode, stitch, perception), each in its own prepare thread: two, so
+        # that the perception of two frames overlaps and no single thread bounds the frame rate; 0: off
+        self.ahead = 2
         self.busy_s = 0.0
         self.busy_cpu_s = 0.0  # CPU time of the worker thread (independent of other load on the machine)
+        self.prepare_cpu_s = 0.0  # CPU time of the prepare threads (decode, stitch, perception ahead)
         self.frames_done = 0
+        self._prepared: OrderedDict[tuple, Future] = OrderedDict()  # (perception key, frame) -> (fd, Prepared)
+        self._pool: ThreadPoolExecutor | None = None
         self._thread = threading.Thread(target=self._loop, name="linemark-studio-worker", daemon=True)
 
     # ------------------------------------------------------------- lifecycle
@@ -67,6 +83,8 @@ class PipelineWorker:
             self._cv.notify_all()
         if self._thread.is_alive():
             self._thread.join(timeout=10)
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
 
     def add_listener(self, fn: ResultListener) -> None:
         self._listeners.append(fn)
@@ -143,16 +161,16 @@ class PipelineWorker:
             self._cv.notify_all()
 
     # ------------------------------------------------------------- the thread
+    def _wanted_by(self, name: str) -> int:
+        return max((f for f, run in self._wanted.values() if run in (None, name)), default=-1)
+
     def _pick(self) -> tuple[str, int, int] | None:
         """(run, frame, generation) to compute next, or None when idle."""
         n = len(self.source)
         behind = [(name, r) for name, r in self._runs.items() if r.next_frame < n]
         if not behind:
             return None
-
-        def wanted(name: str) -> int:
-            return max((f for f, run in self._wanted.values() if run in (None, name)), default=-1)
-
+        wanted = self._wanted_by
         urgent = [(name, r) for name, r in behind if r.next_frame <= wanted(name)]
         if urgent:
             name, r = min(urgent, key=lambda nr: nr[1].next_frame)
@@ -162,6 +180,37 @@ class PipelineWorker:
         # prefetch: the runs clients look at first (so playback is never slowed by the other run)
         name, r = min(behind, key=lambda nr: (wanted(nr[0]) < 0, nr[1].next_frame))
         return name, r.next_frame, r.generation
+
+    # ------------------------------------------------------------- preparing ahead
+    def _prepare_job(self, runner, frame: int):
+        """Prepare thread: decode + stitch frame ``frame`` (source cache) and run its perception."""
+        c0 = time.thread_time()
+        try:
+            fd = self.source.frame(frame)
+            return fd, (None if fd.error else runner.prepare(fd))
+        finally:
+            with self._cv:
+                self.prepare_cpu_s += time.thread_time() - c0
+
+    def _prepare_ahead(self, name: str, runner, frame: int) -> None:
+        """Start preparing ``frame`` of run ``name`` if the worker will compute it next (called with
+        the lock held). Never more than :attr:`ahead` jobs in flight or kept."""
+        if self.ahead <= 0 or not getattr(runner, "can_prepare", False) or frame >= len(self.source):
+            return
+        if not (self.prefetch or frame <= self._wanted_by(name)):
+            return  # nobody will ask for it: do not spend CPU on it
+        key = (runner.perception_key, frame)
+        if key in self._prepared:
+            return
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max(1, self.ahead), thread_name_prefix="linemark-studio-prepare")
+        self._prepared[key] = self._pool.submit(self._prepare_job, runner, frame)
+        while len(self._prepared) > self.ahead + 1:  # + 1: the one being taken now
+            _, old = self._prepared.popitem(last=False)
+            old.cancel()
+
+    def _take_prepared(self, runner, frame: int) -> Future | None:
+        return self._prepared.pop((getattr(runner, "perception_key", None), frame), None)
 
     def _loop(self) -> None:
         while True:
@@ -175,11 +224,18 @@ class PipelineWorker:
                 if r.runner is None or frame == 0:
                     r.runner = self._make_runner(self.source, r.params)
                 runner = r.runner
+                fut = self._take_prepared(runner, frame)
+                for k in range(1, self.ahead + 1):  # the next frames of this run, while this one is fitted
+                    self._prepare_ahead(name, runner, frame + k)
             t0 = time.perf_counter()
             c0 = time.thread_time()
             try:
-                fd = self.source.frame(frame)
-                res = runner.process(fd)
+                prepared = None
+                if fut is not None and not fut.cancelled():
+                    fd, prepared = fut.result()
+                else:
+                    fd = self.source.frame(frame)
+                res = runner.process(fd, prepared) if prepared is not None else runner.process(fd)
             except LineMarkError as exc:
                 log.error("run %s frame %d: %s", name, frame, exc)
                 res = StudioResult.failed(frame, str(exc))

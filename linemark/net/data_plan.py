@@ -60,12 +60,17 @@ def network_bev_spec(bev_size: tuple[int, int]) -> BevSpec:
     return BevSpec().scaled_to(*bev_size)
 
 
-def _complete(path: Path, frames: int) -> bool:
+def _complete(path: Path, frames: int, image_size: tuple[int, int]) -> bool:
+    """A finished sequence of ``frames`` frames made by this generator version at ``image_size``."""
+    from linemark.data.synth import GENERATOR_VERSION
+
     try:
         d = json.loads(path.read_text())
     except (OSError, ValueError):
         return False
-    return bool(d.get("complete", True)) and d.get("num_frames") == frames
+    return (bool(d.get("complete", True)) and d.get("num_frames") == frames
+            and (d.get("meta") or {}).get("generator_version") == GENERATOR_VERSION
+            and list(d.get("image_size", [])) == list(image_size))
 
 
 def ensure_sequences(specs: list[SeqSpec], root: Path, image_size: tuple[int, int] = RENDER_SIZE,
@@ -79,7 +84,7 @@ def ensure_sequences(specs: list[SeqSpec], root: Path, image_size: tuple[int, in
     out = []
     for s in specs:
         d = root / s.name
-        if not _complete(d / "sequence.json", s.frames):
+        if not _complete(d / "sequence.json", s.frames, image_size):
             generate_sequence(d, frames=s.frames, seed=s.seed, preset=s.preset, image_size=tuple(image_size),
                               bev_spec=bev_spec or BevSpec(), force=True, progress=progress)
         out.append(d)

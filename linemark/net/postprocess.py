@@ -62,4 +62,16 @@ def bev_masks(probs: np.ndarray, out_hw: tuple[int, int] | None = None) -> BevMa
     p = np.asarray(probs, np.float32)
     if out_hw is not None and tuple(out_hw) != p.shape[1:]:
         p = np.stack([cv2.resize(c, (out_hw[1], out_hw[0]), interpolation=cv2.INTER_LINEAR) for c in p])
-    return BevMasks(probs=np.ascontiguousarray(p), labels=p.argmax(0).astype(np.uint8))
+    return BevMasks(probs=np.ascontiguousarray(p), labels=argmax_classes(p))
+
+
+def argmax_classes(p: np.ndarray) -> np.ndarray:
+    """(C, H, W) -> (H, W) uint8 index of the largest value, the first on ties: ``p.argmax(0)`` without
+    its strided reduction over the class axis (several times faster for a few classes)."""
+    lab = np.zeros(p.shape[1:], np.uint8)
+    best = p[0].copy()
+    for c in range(1, p.shape[0]):
+        better = p[c] > best
+        lab[better] = c
+        np.maximum(best, p[c], out=best)
+    return lab

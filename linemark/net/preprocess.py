@@ -8,9 +8,13 @@ import numpy as np
 
 def to_network(images: np.ndarray, mean: tuple[float, ...], std: tuple[float, ...]) -> np.ndarray:
     """(..., H, W, 3) uint8 RGB -> (..., 3, H, W) float32 ``(x / 255 - mean) / std``."""
-    x = np.asarray(images, dtype=np.float32) * (1.0 / 255.0)
-    x = (x - np.asarray(mean, np.float32)) / np.asarray(std, np.float32)
-    return np.ascontiguousarray(np.moveaxis(x, -1, -3))
+    # channels first while still uint8 (a quarter of the bytes to move), then the arithmetic in place:
+    # the same float32 operations in the same order as (x * (1/255) - mean) / std
+    x = np.ascontiguousarray(np.moveaxis(np.asarray(images), -1, -3), dtype=np.float32)
+    x *= np.float32(1.0 / 255.0)
+    x -= np.asarray(mean, np.float32)[:, None, None]
+    x /= np.asarray(std, np.float32)[:, None, None]
+    return x
 
 
 def network_bev(bev: np.ndarray, bev_size: tuple[int, int]) -> np.ndarray:

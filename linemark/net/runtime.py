@@ -78,8 +78,12 @@ class LineMarkRuntime:
         self.output_names = [o.name for o in session.get_outputs()]
 
     @classmethod
-    def load(cls, path_or_name: str | os.PathLike | None = None, threads: int = 2) -> LineMarkRuntime:
-        """Open a model (see :func:`resolve_model_path`); :class:`ModelError` on a missing/corrupt file."""
+    def load(cls, path_or_name: str | os.PathLike | None = None, threads: int = 2,
+             spinning: bool = True) -> LineMarkRuntime:
+        """Open a model (see :func:`resolve_model_path`); :class:`ModelError` on a missing/corrupt file.
+
+        ``spinning`` False turns onnxruntime's intra-op busy-waiting off: the same outputs, a little
+        slower alone, but no thread burning a core between runs (interactive use, shared machines)."""
         import onnxruntime as ort
 
         path = resolve_model_path(path_or_name)
@@ -90,6 +94,8 @@ class LineMarkRuntime:
         so.intra_op_num_threads = threads
         so.inter_op_num_threads = 1
         so.log_severity_level = 3
+        if not spinning:
+            so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own exception types

@@ -35,3 +35,20 @@ def test_network_bev_shrinks_by_area():
     bev[:, ::5] = 250                     # 1 px stripes every 5 px average to 50
     out = network_bev(bev, (240, 192))
     assert out.shape == (240, 192, 3) and abs(float(out.mean()) - 50) < 2
+
+
+def test_data_plan_regenerates_sequences_of_another_generator_or_size(tmp_path):
+    import json
+
+    from linemark.data.synth import GENERATOR_VERSION
+    from linemark.net.data_plan import _complete
+
+    p = tmp_path / "sequence.json"
+    meta = {"num_frames": 30, "complete": True, "image_size": [640, 480], "meta": {"generator_version": GENERATOR_VERSION}}
+    p.write_text(json.dumps(meta))
+    assert _complete(p, 30, (640, 480))
+    assert not _complete(p, 30, (256, 192)) and not _complete(p, 40, (640, 480))
+    p.write_text(json.dumps({**meta, "meta": {"generator_version": GENERATOR_VERSION - 1}}))
+    assert not _complete(p, 30, (640, 480))
+    p.write_text("{broken")
+    assert not _complete(p, 30, (640, 480))

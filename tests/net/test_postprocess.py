@@ -56,3 +56,22 @@ def test_bev_masks_resize_and_argmax():
     m = bev_masks(p, (12, 8))
     assert m.probs.shape == (4, 12, 8) and m.labels.shape == (12, 8)
     assert (m.labels[:, 0] == 0).all() and (m.labels[:, -1] == 2).all()
+
+
+def test_argmax_classes_matches_numpy_with_first_max_on_ties():
+    from linemark.net.postprocess import argmax_classes
+
+    rng = np.random.default_rng(3)
+    p = rng.random((4, 30, 20)).astype(np.float32)
+    p[2, :4] = p[1, :4]            # ties: the first class wins, as in argmax
+    np.testing.assert_array_equal(argmax_classes(p), p.argmax(0))
+
+
+def test_to_network_is_the_documented_normalisation():
+    from linemark.net.preprocess import to_network
+
+    im = np.random.default_rng(4).integers(0, 256, (2, 6, 8, 3), dtype=np.uint8)
+    x = to_network(im, (0.4, 0.5, 0.6), (0.2, 0.25, 0.3))
+    ref = (im.astype(np.float32) * np.float32(1 / 255) - np.array([0.4, 0.5, 0.6], np.float32)) / np.array([0.2, 0.25, 0.3], np.float32)
+    assert x.shape == (2, 3, 6, 8) and x.flags["C_CONTIGUOUS"]
+    np.testing.assert_array_equal(x, np.moveaxis(ref, -1, -3))

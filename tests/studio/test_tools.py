@@ -125,3 +125,69 @@ def test_perception_auto_switches_to_the_net_when_the_model_exists(monkeypatch, 
     (tmp_path / "small.onnx").write_bytes(b"onnx")
     assert runner.resolve_perception("auto") == "net"
     assert runner.resolve_perception("gt") == "gt"
+
+
+def _same(a, b) -> bool:
+    import dataclasses
+
+    return all(np.array_equal(getattr(a, f.name), getattr(b, f.name), equal_nan=getattr(a, f.name).dtype.kind == "f")
+               for f in dataclasses.fields(a))
+
+
+def test_worker_results_equal_the_plain_pipeline(tiny_sequence):
+    """The studio stitches once (source), prepares the perception ahead in another thread and shares
+    the ONNX session: the results must still be those of ``Pipeline.process`` frame by frame."""
+    from dataclasses import replace
+
+    from linemark.pipeline import Pipeline, make_perception
+    from linemark_studio.runner import StudioParams, _net_available, make_pipeline_config, make_runner
+    from linemark_studio.source import SequenceSource
+    from linemark_studio.worker import PipelineWorker
+
+    perception = "net" if _net_available() else "gt-noisy"
+    src = SequenceSource.open(tiny_sequence)
+    n = len(src)
+    params = StudioParams(perception=perception, sigma_threshold=4.0)
+    w = PipelineWorker(src, {"A": params}, make_runner)
+    w.start()
+    try:
+        w.want("t", n - 1)
+        assert w.wait_for("A", n - 1, timeout=300) is not None
+        got = w.results("A")
+    finally:
+        w.stop()
+    assert w.prepare_cpu_s > 0  # frames were prepared ahead in the prepare thread
+    import linemark.pipeline as mod
+
+    cfg = replace(make_pipeline_config(mod, params), stitch=True)
+    pipe = Pipeline(src.rig, src.bev_spec, cfg, make_perception(perception, score_threshold=params.score_threshold))
+    for i in range(n):
+        ref = pipe.process(src.seq[i])
+        r = got[i]
+        assert r.error is None and r.perception == perception
+        assert np.array_equal(r.mask_labels, ref.masks.labels), i
+        assert _same(r.vehicles, ref.vehicles), i
+        assert _same(r.raw_lines, ref.raw_lines) and _same(r.filtered_lines, ref.filtered_lines), i
+        assert np.array_equal(src.view(i).bev, ref.bev)  # the one stitched BEV is the pipeline's
+
+
+def test_project_polylines_pieces_match_a_per_polyline_split(tiny_sequence):
+    """The vectorised split into visible pieces gives what splitting each polyline on its own gives."""
+    from linemark.geometry.ipm import ground_to_pixel
+    from linemark_studio.source import SequenceSource
+    from linemark_studio.views_fisheye import densify, project_polylines
+
+    src = SequenceSource.open(tiny_sequence)
+    polys = [np.array([[-9.0, 2.2], [9.0, 2.2]]), np.array([[-50.0, 0.0], [-40.0, 0.0]]), np.array([[1.0, 1.0]]),
+             np.array([[0.5, -8.0], [0.5, 8.0], [6.0, 8.0]]), np.array([[2.0, 3.0], [2.1, 3.0]])]
+    for cam in (src.rig[c] for c in ("front", "rear", "left", "right")):
+        got = project_polylines(cam, polys, 0.5)
+        assert len(got) == len(polys)
+        for poly, pieces in zip(polys, got, strict=True):
+            d = densify(poly, 0.2)
+            q = ground_to_pixel(cam, d) * 0.5
+            w, h = cam.image_size[0] * 0.5, cam.image_size[1] * 0.5
+            good = np.all(np.isfinite(q), 1) & (q[:, 0] > -w) & (q[:, 0] < 2 * w) & (q[:, 1] > -h) & (q[:, 1] < 2 * h)
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], good.astype(np.int8), [0]])))
+            ref = [q[a:b] for a, b in zip(edges[::2], edges[1::2], strict=True) if b - a >= 2]
+            assert len(pieces) == len(ref) and all(np.array_equal(a, b) for a, b in zip(pieces, ref, strict=True))
