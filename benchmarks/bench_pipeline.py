@@ -112,7 +112,8 @@ def main() -> None:
         print(f"fitting + backend per frame ({len(fit_ms)} frames): median {fb['median']:.3f} ms, "
               f"p95 {fb['p95']:.3f} ms, max {fb['max']:.3f} ms  (fitting median {out['fitting_ms']['median']:.3f}, "
               f"backend median {out['backend_ms']['median']:.3f}); CPU time median "
-              f"{out['fitting_plus_backend_cpu_ms']['median']:.3f} ms; best of {a.repeat} per frame: median "
+              f"{out['fitting_plus_backend_cpu_ms']['median']:.3f} ms, p95 "
+              f"{out['fitting_plus_backend_cpu_ms']['p95']:.3f} ms; best of {a.repeat} per frame: median "
               f"{out['fitting_plus_backend_best_of_repeat_ms']['median']:.3f} ms, p95 "
               f"{out['fitting_plus_backend_best_of_repeat_ms']['p95']:.3f} ms; load average {out['load_average'][0]:.1f} "
               f"on {out['cpus']} CPUs")

@@ -7,6 +7,7 @@ The assignment minimises the summed cost (Hungarian algorithm, ``scipy.optimize.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,10 +31,18 @@ def assign(cost: np.ndarray, gate: float) -> Assignment:
     n_t, n_d = cost.shape
     if n_t == 0 or n_d == 0:
         return Assignment(np.zeros((0, 2), np.int64), np.arange(n_t), np.arange(n_d))
-    c = np.where(np.isfinite(cost) & (cost <= gate), cost, _FORBIDDEN)
-    rows, cols = linear_sum_assignment(c)
-    ok = c[rows, cols] < _FORBIDDEN
-    pairs = np.stack([rows[ok], cols[ok]], axis=1).astype(np.int64)
+    # allowed partners of each track (finite cost <= gate; NaN and inf compare False)
+    allowed = [[j for j, v in enumerate(row) if -math.inf < v <= gate] for row in cost.tolist()]
+    cols = [j for row in allowed for j in row]
+    if all(len(row) <= 1 for row in allowed) and len(set(cols)) == len(cols):
+        # every track and every detection has at most one allowed partner: the optimum is exactly those
+        # pairs (the common case; the same result as the Hungarian algorithm below, rows ascending)
+        pairs = np.array([(i, row[0]) for i, row in enumerate(allowed) if row], np.int64).reshape(-1, 2)
+    else:
+        c = np.where(np.isfinite(cost) & (cost <= gate), cost, _FORBIDDEN)
+        rows, cols_ = linear_sum_assignment(c)
+        ok = c[rows, cols_] < _FORBIDDEN
+        pairs = np.stack([rows[ok], cols_[ok]], axis=1).astype(np.int64)
     mt, md = set(pairs[:, 0].tolist()), set(pairs[:, 1].tolist())
     return Assignment(pairs, np.array([i for i in range(n_t) if i not in mt], np.int64),
                       np.array([j for j in range(n_d) if j not in md], np.int64))

@@ -38,16 +38,21 @@ def choose_axis(heading_rad: float) -> str:
 
 def measurement(center_m: np.ndarray, heading_rad: float, axis: str, spec: BevSpec) -> np.ndarray:
     """A detection (centre (2,) ego m, heading rad) -> state-space measurement z (4,) for ``axis``."""
-    m = spec.m_per_px
+    return np.array(measurement_f(float(center_m[0]), float(center_m[1]), float(heading_rad), axis, spec.m_per_px))
+
+
+def measurement_f(cx: float, cy: float, heading_rad: float, axis: str, m_per_px: float
+                  ) -> tuple[float, float, float, float]:
+    """:func:`measurement` on plain floats (centre ``cx, cy`` ego m) -> z as a tuple."""
     # BEV of the centre relative to the ego pixel: (u - ego_u, v - ego_v) = (-y/m, -x/m)
-    du_c, dv_c = -float(center_m[1]) / m, -float(center_m[0]) / m
+    du_c, dv_c = -cy / m_per_px, -cx / m_per_px
     du, dv = -math.sin(heading_rad), -math.cos(heading_rad)     # BEV direction of the heading
     if axis == "v":
         p, q, dp, dq = dv_c, du_c, dv, du
     else:
         p, q, dp, dq = du_c, dv_c, du, dv
     beta = dq / dp if abs(dp) > 1e-12 else math.copysign(1e12, dq)
-    return np.array([p, q, q - beta * p, beta])
+    return p, q, q - beta * p, beta
 
 
 def motion_2d(T_curr_prev: np.ndarray) -> tuple[float, np.ndarray]:
@@ -59,21 +64,53 @@ def predict_state(x: np.ndarray, psi: float, t_m: np.ndarray, axis: str, m_per_p
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Move the line state by the ego motion (points p_curr = R(psi) p_prev + t) -> (x' (4,), F (4, 4))."""
     if axis == "v":
-        pe, tau = psi, np.array([t_m[0], t_m[1]]) / m_per_px
+        pe, tau0, tau1 = psi, float(t_m[0]) / m_per_px, float(t_m[1]) / m_per_px
     else:
-        pe, tau = -psi, np.array([t_m[1], t_m[0]]) / m_per_px
+        pe, tau0, tau1 = -psi, float(t_m[1]) / m_per_px, float(t_m[0]) / m_per_px
     # centred BEV coordinates are -ego/m, so the translation enters with a minus sign
-    c, s = np.cos(pe), np.sin(pe)
-    cp, cq, theta, beta = x
+    # (scalar math: this runs once per track and frame, numpy's per-call cost would dominate)
+    c, s = math.cos(pe), math.sin(pe)
+    cp, cq, theta, beta = (float(v) for v in x)
     denom = c - s * beta
     if abs(denom) < 1e-9:
         denom = 1e-9
     beta2 = (s + c * beta) / denom
-    p0, q0 = -s * theta - tau[0], c * theta - tau[1]
+    p0, q0 = -s * theta - tau0, c * theta - tau1
     theta2 = q0 - beta2 * p0
     dbeta = (1 + beta2 * beta2) / (1 + beta * beta)
-    x2 = np.array([c * cp - s * cq - tau[0], s * cp + c * cq - tau[1], theta2, beta2])
+    x2 = np.array([c * cp - s * cq - tau0, s * cp + c * cq - tau1, theta2, beta2])
     F = np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, c + beta2 * s, -p0 * dbeta], [0.0, 0.0, 0.0, dbeta]])
+    return x2, F
+
+
+def predict_states(x: np.ndarray, psi: float, t_m: np.ndarray, axis_u: np.ndarray, m_per_px: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`predict_state` of N tracks at once: ``x`` (N, 4), ``axis_u`` (N,) bool (True: axis 'u')
+    -> (x' (N, 4), F (N, 4, 4)); row i equals ``predict_state(x[i], ..., 'u' if axis_u[i] else 'v', ...)``
+    (the same float operations, element by element)."""
+    x = np.asarray(x, np.float64).reshape(-1, 4)
+    t0, t1 = float(t_m[0]) / m_per_px, float(t_m[1]) / m_per_px
+    # per axis: psi_e = psi (v) / -psi (u); tau = (t_x, t_y) / m (v) / (t_y, t_x) / m (u)
+    axis_u = np.asarray(axis_u, bool).reshape(len(x))
+    if not axis_u.any():
+        c, s, tau0, tau1 = math.cos(psi), math.sin(psi), t0, t1
+    elif axis_u.all():
+        c, s, tau0, tau1 = math.cos(-psi), math.sin(-psi), t1, t0
+    else:
+        c = np.where(axis_u, math.cos(-psi), math.cos(psi))
+        s = np.where(axis_u, math.sin(-psi), math.sin(psi))
+        tau0, tau1 = np.where(axis_u, t1, t0), np.where(axis_u, t0, t1)
+    cp, cq, theta, beta = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
+    denom = c - s * beta
+    denom = np.where(np.abs(denom) < 1e-9, 1e-9, denom)
+    beta2 = (s + c * beta) / denom
+    p0, q0 = -s * theta - tau0, c * theta - tau1
+    theta2 = q0 - beta2 * p0
+    dbeta = (1 + beta2 * beta2) / (1 + beta * beta)
+    x2 = np.stack([c * cp - s * cq - tau0, s * cp + c * cq - tau1, theta2, beta2], axis=1)
+    F = np.zeros((len(x), 4, 4))
+    F[:, 0, 0], F[:, 0, 1], F[:, 1, 0], F[:, 1, 1] = c, -s, s, c
+    F[:, 2, 2], F[:, 2, 3], F[:, 3, 3] = c + beta2 * s, -p0 * dbeta, dbeta
     return x2, F
 
 
@@ -95,19 +132,27 @@ def anchor_center(z: np.ndarray, x_pred: np.ndarray) -> np.ndarray:
 
 def inconsistency(z: np.ndarray, x_pred: np.ndarray, lambdas: tuple[float, float, float]) -> float:
     """sigma (px) of measurement ``z`` against the predicted state ``x_pred`` (paper eq. 4)."""
-    th, b = float(x_pred[2]), float(x_pred[3])
-    zp, zq = float(z[0]), float(z[1])
+    return inconsistency_f(float(z[0]), float(z[1]), float(z[2]), float(z[3]), float(x_pred[2]), float(x_pred[3]), lambdas)
+
+
+def inconsistency_f(zp: float, zq: float, zth: float, zb: float, th: float, b: float,
+                    lambdas: tuple[float, float, float]) -> float:
+    """:func:`inconsistency` on plain floats (measurement ``zp, zq, zth, zb``, predicted ``th, b``)."""
     across = abs(zq - b * zp - th) / math.hypot(1.0, b)     # ||c - c~||: distance to the predicted line
-    return lambdas[0] * across + lambdas[1] * abs(float(z[2]) - th) + lambdas[2] * abs(float(z[3]) - b)
+    return lambdas[0] * across + lambdas[1] * abs(zth - th) + lambdas[2] * abs(zb - b)
 
 
 def state_to_line(x: np.ndarray, axis: str, spec: BevSpec) -> tuple[np.ndarray, np.ndarray]:
     """State -> (point (2,) BEV px (u, v): the centre's foot on the line, unit BEV direction (2,))."""
-    foot = anchor_center(x, x)
+    cp, cq, th, b = (float(v) for v in x)
+    n = math.hypot(1.0, b)
+    t = (cp + (cq - th) * b) / (n * n)          # anchor_center(x, x): the foot of the centre on the line
+    fp, fq = t, th + t * b
     if axis == "v":
-        point = np.array([foot[1] + spec.ego_u, foot[0] + spec.ego_v])
-        d = np.array([-x[3], -1.0])
+        point = np.array([fq + spec.ego_u, fp + spec.ego_v])
+        du, dv = -b, -1.0
     else:
-        point = np.array([foot[0] + spec.ego_u, foot[1] + spec.ego_v])
-        d = np.array([1.0, x[3]])
-    return point, d / np.linalg.norm(d)
+        point = np.array([fp + spec.ego_u, fq + spec.ego_v])
+        du, dv = 1.0, b
+    nd = math.sqrt(du * du + dv * dv)           # = np.linalg.norm
+    return point, np.array([du / nd, dv / nd])

@@ -24,6 +24,7 @@ Per frame (:meth:`LineTracker.step`):
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 
@@ -33,16 +34,15 @@ from filterpy.kalman import KalmanFilter
 from linemark.backend.association import assign
 from linemark.backend.config import BackendConfig
 from linemark.backend.kalman import (
-    anchor_center,
     choose_axis,
     inconsistency,
-    measurement,
+    inconsistency_f,
+    measurement_f,
     motion_2d,
-    predict_state,
-    state_to_line,
+    predict_states,
     switch_axis,
 )
-from linemark.fitting.lines import FittedLine, to_detections
+from linemark.fitting.lines import detections_from_lines
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.transforms import inv_T
 from linemark.landmarks import LandmarkType
@@ -89,6 +89,7 @@ class LineTracker:
         self._R = np.diag([c.meas_std_center_px, c.meas_std_center_px, c.meas_std_intercept_px, c.meas_std_slope]) ** 2
         self._Q = np.diag([c.proc_std_center_px, c.proc_std_center_px, c.proc_std_intercept_px, c.proc_std_slope]) ** 2
         self._lambdas = (c.lambda_center, c.lambda_intercept, c.lambda_slope)
+        self._zcache: dict[tuple[int, str], np.ndarray] | None = None
         self.reset()
 
     def reset(self, keep_ids: bool = False) -> None:
@@ -130,8 +131,7 @@ class LineTracker:
         events: list[str] = []
         T_cp, qscale = self._motion(T_world_ego, timestamp_s, events)
         psi, t_m = motion_2d(T_cp)
-        for tr in self.tracks:
-            self._predict(tr, psi, t_m, T_cp, qscale)
+        self._predict_tracks(psi, t_m, T_cp, qscale)
         n = len(detections)
         sigma = np.full(n, np.nan)
         track_id = np.full(n, -1, np.int32)
@@ -140,77 +140,137 @@ class LineTracker:
             & np.all(np.isfinite(detections.extent_m.reshape(n, 4)), axis=1)
         matched_tracks: set[int] = set()
         challengers: list[int] = []
-        for t in np.unique(detections.type[valid]) if n else []:
-            det_idx = np.nonzero(valid & (detections.type == t))[0]
-            trk_idx = [i for i, tr in enumerate(self.tracks) if int(tr.type) == int(t)]
-            cost = np.array([[inconsistency(self._z(detections, d, self.tracks[i].axis), self.tracks[i].kf.x.reshape(4), self._lambdas)
-                              for d in det_idx] for i in trk_idx]).reshape(len(trk_idx), len(det_idx))
+        updates: list[tuple[Track, int]] = []
+        self._zcache = {}            # measurements of this frame's detections per axis (see _z)
+        lam = self._lambdas
+        det_type, det_valid = detections.type.tolist(), valid.tolist()
+        trk_type = [int(tr.type) for tr in self.tracks]
+        for t in sorted({k for k, ok in zip(det_type, det_valid, strict=True) if ok}):
+            det_idx = [i for i, (k, ok) in enumerate(zip(det_type, det_valid, strict=True)) if ok and k == t]
+            trk_idx = [i for i, k in enumerate(trk_type) if k == t]
+            cost = np.empty((len(trk_idx), len(det_idx)))
+            for r, i in enumerate(trk_idx):
+                tr = self.tracks[i]
+                th, b = float(tr.kf.x[2, 0]), float(tr.kf.x[3, 0])
+                for k, d in enumerate(det_idx):
+                    zp, zq, zth, zb = self._z(detections, d, tr.axis)
+                    cost[r, k] = inconsistency_f(zp, zq, zth, zb, th, b, lam)
             a = assign(cost, self.config.gate_sigma)
-            for ti, di in a.pairs:
+            for ti, di in a.pairs.tolist():
                 tr, d = self.tracks[trk_idx[ti]], det_idx[di]
                 matched_tracks.add(id(tr))
                 s = float(cost[ti, di])
                 sigma[d], track_id[d] = s, tr.track_id
                 tr.sigma = s
                 if s <= self.config.sigma_threshold:
-                    self._update(tr, detections, d)
+                    self._accept(tr, detections, d)
+                    updates.append((tr, d))
                     accepted[d] = True
                 else:
                     tr.accepted = False
                     tr.misses += 1
                     events.append(f"track {tr.track_id}: rejected detection, sigma {s:.1f}")
                     challengers.append(d)
-            for di in a.unmatched_detections:
+            for di in a.unmatched_detections.tolist():
                 d = det_idx[di]
                 tr = self._birth(detections, d)
                 track_id[d], accepted[d] = tr.track_id, True
                 matched_tracks.add(id(tr))
-                events.append(f"track {tr.track_id}: born ({LandmarkType(int(t)).slug})")
+                events.append(f"track {tr.track_id}: born ({LandmarkType(t).slug})")
             for d in challengers:   # a rejected detection starts a tentative challenger (not published yet)
                 tr = self._birth(detections, d, challenger=True)
                 matched_tracks.add(id(tr))
-                events.append(f"track {tr.track_id}: born as challenger ({LandmarkType(int(t)).slug})")
+                events.append(f"track {tr.track_id}: born as challenger ({LandmarkType(t).slug})")
             challengers = []
+        # the Kalman updates of the accepted detections (independent per track, so all at once, after the
+        # association: no track's state is read again before the lifecycle)
+        self._update_tracks(updates, detections)
         for tr in self.tracks:
             if id(tr) not in matched_tracks:
                 tr.misses += 1
                 tr.sigma, tr.accepted = float("nan"), False
+        self._zcache = None
         self._lifecycle(events)
         self._fresh = False
-        raw = LineDetections(**{**_fields(detections), "sigma": sigma, "track_id": track_id, "accepted": accepted})
+        raw = _with_fields(detections, sigma=sigma, track_id=track_id, accepted=accepted)
         return BackendOutput(raw, self.published(), tuple(events))
 
     # ------------------------------------------------------------------ helpers
-    def _z(self, det: LineDetections, i: int, axis: str) -> np.ndarray:
-        return measurement(det.center_m[i], float(det.heading_rad[i]), axis, self.spec)
+    def _z(self, det: LineDetections, i: int, axis: str) -> tuple[float, float, float, float]:
+        """The state-space measurement (:func:`measurement`) of detection ``i`` for ``axis``, as a tuple
+        (cached for this frame)."""
+        cache = self._zcache
+        key = (int(i), axis)
+        if cache is not None and key in cache:
+            return cache[key]
+        (cx, cy), h = det.center_m[i].tolist(), float(det.heading_rad[i])
+        z = measurement_f(cx, cy, h, axis, self.spec.m_per_px)
+        if cache is not None:
+            cache[key] = z
+        return z
 
-    def _predict(self, tr: Track, psi: float, t_m: np.ndarray, T_cp: np.ndarray, qscale: float) -> None:
-        x, F = predict_state(tr.kf.x.reshape(4), psi, t_m, tr.axis, self.spec.m_per_px)
-        P = F @ tr.kf.P @ F.T + self._Q * qscale
-        if abs(x[3]) > 1.0:           # the line turned past 45 deg: use the other parametrisation
-            x, P, tr.axis = switch_axis(x, P, tr.axis)
-        tr.kf.x, tr.kf.P = x.reshape(4, 1), 0.5 * (P + P.T)
-        tr.kf.x_prior, tr.kf.P_prior = tr.kf.x.copy(), tr.kf.P.copy()
-        tr.extent_m = tr.extent_m @ T_cp[:2, :2].T + T_cp[:2, 3]
-        tr.age += 1
+    def _predict_tracks(self, psi: float, t_m: np.ndarray, T_cp: np.ndarray, qscale: float) -> None:
+        """EKF prediction of every track (:func:`predict_states`: all tracks in one vectorised pass, the
+        same equations as :func:`predict_state` per track): ``x' = f(x)``, ``P' = F P F^T + Q * qscale``,
+        a track whose slope passed 45 deg switches axis; P symmetrised; ``x_prior`` / ``P_prior`` kept."""
+        trs = self.tracks
+        if not trs:
+            return
+        X = np.array([tr.kf.x.reshape(4) for tr in trs])
+        P = np.array([tr.kf.P for tr in trs])
+        axis_u = np.array([tr.axis == "u" for tr in trs])
+        X2, F = predict_states(X, psi, t_m, axis_u, self.spec.m_per_px)
+        P2 = F @ P @ F.transpose(0, 2, 1) + self._Q * qscale
+        switch = np.abs(X2[:, 3]) > 1.0        # the line turned past 45 deg: use the other parametrisation
+        for i in np.flatnonzero(switch).tolist():
+            X2[i], P2[i], trs[i].axis = switch_axis(X2[i], P2[i], trs[i].axis)
+        P2 = 0.5 * (P2 + P2.transpose(0, 2, 1))
+        Xc, Pc = X2[:, :, None], P2.copy()
+        Xp = Xc.copy()
+        E = np.array([tr.extent_m for tr in trs]) @ T_cp[:2, :2].T + T_cp[:2, 3]
+        for i, tr in enumerate(trs):
+            kf = tr.kf
+            kf.x, kf.P = Xc[i], P2[i]
+            kf.x_prior, kf.P_prior = Xp[i], Pc[i]
+            tr.extent_m = E[i]
+            tr.age += 1
 
-    def _update(self, tr: Track, det: LineDetections, i: int) -> None:
-        z = self._z(det, i, tr.axis)
-        x = tr.kf.x.reshape(4).copy()
-        x[:2] = anchor_center(z, x)      # along-line position of the centre is not a landmark property
-        tr.kf.x = x.reshape(4, 1)
-        tr.kf.update(z)
-        tr.kf.P = 0.5 * (tr.kf.P + tr.kf.P.T)
+    def _accept(self, tr: Track, det: LineDetections, i: int) -> None:
+        """Bookkeeping of an accepted detection (the state update is :meth:`_update_tracks`)."""
         tr.extent_m = det.extent_m[i].copy()
         tr.hits += 1
         tr.misses = 0
         tr.accepted = True
         tr.score = float(det.score[i])
 
+    def _update_tracks(self, updates: list[tuple[Track, int]], det: LineDetections) -> None:
+        """Kalman update of each (track, detection) pair: the predicted centre is first re-anchored on the
+        predicted line next to the measured centre (:func:`anchor_center`: the along-line position of the
+        centre is not a landmark property), then filterpy's linear update with H = I
+        (:func:`kf_update_batch`), then P is symmetrised."""
+        if not updates:
+            return
+        Z = np.empty((len(updates), 4))
+        X = np.empty((len(updates), 4))
+        for k, (tr, d) in enumerate(updates):
+            z = self._z(det, d, tr.axis)
+            Z[k] = z
+            th, b = float(tr.kf.x[2, 0]), float(tr.kf.x[3, 0])
+            nn = math.hypot(1.0, b)
+            t = (z[0] + (z[1] - th) * b) / (nn * nn)     # anchor_center(z, x)
+            X[k] = (t, th + t * b, th, b)
+        filters = [tr.kf for tr, _ in updates]
+        for kf, x in zip(filters, X[:, :, None], strict=True):
+            kf.x = x
+        P = kf_update_batch(filters, Z)
+        P = 0.5 * (P + P.transpose(0, 2, 1))
+        for kf, Pk in zip(filters, P, strict=True):
+            kf.P = Pk
+
     def _birth(self, det: LineDetections, i: int, challenger: bool = False) -> Track:
         axis = choose_axis(float(det.heading_rad[i]))
         kf = KalmanFilter(dim_x=4, dim_z=4)
-        kf.x = self._z(det, i, axis).reshape(4, 1)
+        kf.x = np.array(self._z(det, i, axis)).reshape(4, 1)
         kf.F = np.eye(4)
         kf.H = np.eye(4)
         kf.R = self._R.copy()
@@ -226,12 +286,15 @@ class LineTracker:
 
     def _lifecycle(self, events: list[str]) -> None:
         alive = []
-        for tr in self.tracks:
+        # a track whose state became non-finite dies (x and P of all tracks checked at once)
+        finite = np.isfinite(np.array([tr.kf.x for tr in self.tracks]).reshape(-1, 4).sum(axis=1)
+                             + np.array([tr.kf.P for tr in self.tracks]).reshape(-1, 16).sum(axis=1)).tolist()
+        for tr, ok in zip(self.tracks, finite, strict=True):
             if tr.status == TENTATIVE and tr.hits >= self.config.confirm_hits:
                 tr.status = CONFIRMED
                 events.append(f"track {tr.track_id}: confirmed")
             dead = tr.misses > self.config.max_misses or (tr.status == TENTATIVE and tr.misses > 0)
-            dead |= not math.isfinite(float(tr.kf.x.sum()) + float(tr.kf.P.sum()))
+            dead |= not ok
             if dead:
                 events.append(f"track {tr.track_id}: died")
             else:
@@ -248,25 +311,37 @@ class LineTracker:
             o.type == tr.type and inconsistency(o.kf.x.reshape(4) if o.axis == tr.axis else switch_axis(
                 o.kf.x.reshape(4), o.kf.P, o.axis)[0], tr.kf.x.reshape(4), self._lambdas) <= self.config.gate_sigma
             for o in live)]
-        lines, kept = [], []
         h, w = self.spec.shape
+        eu, ev, m = self.spec.ego_u, self.spec.ego_v, self.spec.m_per_px
+        kept, points, dirs, extents = [], [], [], []
         for tr in pub:
-            point, d = state_to_line(tr.kf.x.reshape(4), tr.axis, self.spec)
-            ends_px = self.spec.ego_to_bev_px(tr.extent_m)
-            t = (ends_px - point) @ d
+            # the posterior line (state_to_line, in scalar math)
+            cp, cq, th, b = tr.kf.x[:, 0].tolist()
+            nn = math.hypot(1.0, b)
+            t = (cp + (cq - th) * b) / (nn * nn)                # anchor_center(x, x): the centre's foot
+            if tr.axis == "v":
+                pu, pv, du, dv = th + t * b + eu, t + ev, -b, -1.0
+            else:
+                pu, pv, du, dv = t + eu, th + t * b + ev, 1.0, b
+            nd = math.sqrt(du * du + dv * dv)
+            du, dv = du / nd, dv / nd
+            # the extent's ends in BEV px (ego_to_bev_px), projected on the line
+            (x0, y0), (x1, y1) = tr.extent_m.tolist()
+            ta = (eu - y0 / m - pu) * du + (ev - x0 / m - pv) * dv
+            tb = (eu - y1 / m - pu) * du + (ev - x1 / m - pv) * dv
             # only the part inside the BEV is a visible landmark (a coasting track slides out of view)
-            t0, t1 = _clip_to_rect(point, d, float(t.min()), float(t.max()), w, h)
-            if (t1 - t0) * self.spec.m_per_px < self.config.min_published_length_m:
+            t0, t1 = _clip_to_rect((pu, pv), (du, dv), min(ta, tb), max(ta, tb), w, h)
+            if (t1 - t0) * m < self.config.min_published_length_m:
                 continue
-            lines.append(FittedLine(tr.type, point, d, t0, t1, tr.hits, tr.score))
             kept.append(tr)
-        pub = kept
-        out = to_detections(lines, self.spec)
-        if not pub:
-            return out
-        return LineDetections(**{**_fields(out), "sigma": np.array([tr.sigma for tr in pub]),
-                                 "track_id": np.array([tr.track_id for tr in pub]),
-                                 "accepted": np.array([tr.accepted for tr in pub])})
+            points.append((pu, pv))
+            dirs.append((du, dv))
+            extents.append((t0, t1))
+        if not kept:
+            return LineDetections.empty()
+        return detections_from_lines(
+            [int(tr.type) for tr in kept], points, dirs, extents, self.spec, score=[tr.score for tr in kept],
+            sigma=[tr.sigma for tr in kept], track_id=[tr.track_id for tr in kept], accepted=[tr.accepted for tr in kept])
 
 
 def _clip_to_rect(p: np.ndarray, d: np.ndarray, t0: float, t1: float, w: int, h: int) -> tuple[float, float]:
@@ -282,5 +357,44 @@ def _clip_to_rect(p: np.ndarray, d: np.ndarray, t0: float, t1: float, w: int, h:
     return t0, t1
 
 
-def _fields(det: LineDetections) -> dict:
-    return {k: getattr(det, k) for k in det.__dataclass_fields__}
+def kf_update_batch(filters: list[KalmanFilter], z: np.ndarray) -> np.ndarray:
+    """``kf.update(z[i])`` for each filterpy :class:`~filterpy.kalman.KalmanFilter` ``filters[i]`` of this
+    model (``H = I``, ``dim_x = dim_z = 4``, as :meth:`LineTracker._birth` makes them), written out and stacked over the filters: filterpy's equations
+    in filterpy's order (``y = z - H x``, ``S = H P H^T + R``, ``K = P H^T S^-1``, ``x += K y``, Joseph form
+    ``P = (I - K H) P (I - K H)^T + K R K^T``) with the products by the identity ``H`` left out (they are
+    exact), and the same attributes set (``y, S, SI, K, x, P, z, x_post, P_post``; the cached likelihoods
+    reset). One stacked ``inv`` and matmul per equation instead of filterpy's dozen numpy calls per filter
+    (its per-call overhead was most of the backend's time); the result equals ``kf.update`` (tested).
+    Returns the posterior covariances stacked, (N, 4, 4)."""
+    if not filters:
+        return np.zeros((0, 4, 4))
+    Z = np.asarray(z, np.float64).reshape(len(filters), 4, 1)
+    X = np.array([kf.x for kf in filters]).reshape(len(filters), 4, 1)
+    P = np.array([kf.P for kf in filters])
+    R = np.array([kf.R for kf in filters])
+    y = Z - X
+    S = P + R
+    SI = np.linalg.inv(S)
+    K = P @ SI
+    X = X + K @ y
+    I_K = np.eye(4) - K
+    Kt = K.transpose(0, 2, 1)
+    P = (I_K @ P) @ I_K.transpose(0, 2, 1) + (K @ R) @ Kt
+    Zc, Xc, Pc = Z.copy(), X.copy(), P.copy()
+    for i, kf in enumerate(filters):
+        kf._log_likelihood = kf._likelihood = kf._mahalanobis = None
+        kf.y, kf.S, kf.SI, kf.K = y[i], S[i], SI[i], K[i]
+        kf.x, kf.P = X[i], P[i]
+        kf.z, kf.x_post, kf.P_post = Zc[i], Xc[i], Pc[i]
+    return P
+
+
+def _with_fields(det: LineDetections, **fields: np.ndarray) -> LineDetections:
+    """``det`` with some fields replaced by arrays already of the right dtype and length (a shallow copy:
+    ``dataclasses.replace`` would re-validate every field, a noticeable part of the step on a handful of
+    lines)."""
+    out = copy.copy(det)
+    for name, value in fields.items():
+        object.__setattr__(out, name, value)
+    return out
+

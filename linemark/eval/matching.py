@@ -7,10 +7,14 @@ A detected line is **correct** when it is matched, one to one, to a ground-truth
   the ground-truth line that lies between the detection's two ends (projected on the ground truth), and
 * angle difference <= ``max_angle_deg`` (3 deg),
 
-and the common extent is at least ``min_overlap_m`` long. Matching is not one-to-one: a detection is
-correct when it meets the rule with some ground-truth line, a ground-truth line is found when some
-detection meets it (a fitted line may cover collinear pieces the ground truth keeps apart, e.g. a line
-interrupted by a cross aisle). A ground-truth line is **eligible** (counts for MD) when at least
+and the common extent is at least ``min_overlap_m`` long. Matching is **one-to-one per landmark type and
+frame**: among the pairs that meet the rule, an optimal assignment (Hungarian algorithm,
+``scipy.optimize.linear_sum_assignment``) matches as many pairs as possible and, among those, minimises the
+summed mean lateral distance; each ground-truth line is matched to at most one detection and each detection
+to at most one ground-truth line. So a second detection of an already matched ground-truth line is a false
+detection. A matched detection also *covers* every other ground-truth line it meets the rule for: a fitted
+line over two collinear pieces (a line interrupted by a cross aisle) or over the two strokes of a double
+line finds both, as the paper counts landmarks, not paint strokes. A ground-truth line is **eligible** (counts for MD) when at least
 ``min_visible_m`` (2 m) of it is visible in the BEV: inside the BEV rectangle and, for painted lines,
 on pixels of its class in the ground-truth mask (so dash gaps and paint hidden under cars do not count).
 Parking dividers (``role == "divider"``) are labelled but not landmarks: they are left out.
@@ -21,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from linemark.geometry.bev import BevSpec
 from linemark.landmarks import LandmarkType
@@ -132,27 +137,50 @@ class FrameMatch:
 
 
 def match_frame(dets: LineDetections, gts: list[GtSegment], rule: MatchRule = MatchRule()) -> FrameMatch:
-    """One-to-one matching of a frame's detections to its ground-truth segments."""
+    """One-to-one matching of a frame's detections to its ground-truth segments, per landmark type.
+
+    Candidate pairs: same type, common extent >= ``min_overlap_m``, mean lateral distance <=
+    ``max_mean_dist_m`` and angle difference <= ``max_angle_deg``. Per type, the assignment maximises the
+    number of matched candidate pairs and, among the assignments with that many, minimises the summed mean
+    lateral distance (Hungarian algorithm; a non-candidate pair costs more than any set of candidates)."""
     n, g = len(dets), len(gts)
     dist = np.full((n, g), np.inf)
     ang = np.full((n, g), np.inf)
+    gt_type = np.array([int(gt.type) for gt in gts], np.int64)
     for i in range(n):
         if not (np.isfinite(dets.heading_rad[i]) and np.all(np.isfinite(dets.extent_m[i]))):
             continue
         for j, gt in enumerate(gts):
-            if int(gt.type) != int(dets.type[i]):
+            if gt_type[j] != int(dets.type[i]):
                 continue
             d, a, ov = pair_errors(dets.extent_m[i], float(dets.heading_rad[i]), gt, rule.sample_step_m)
             if ov >= rule.min_overlap_m:
                 dist[i, j], ang[i, j] = d, a
     ok = (dist <= rule.max_mean_dist_m) & (ang <= np.deg2rad(rule.max_angle_deg))
-    # a detection is correct when it meets the rule with *some* ground-truth line of its type; a ground-truth
-    # line is found when *some* detection meets it (one fitted line may cover collinear pieces that the
-    # ground truth keeps apart, e.g. a line interrupted by a cross aisle); each points at its closest partner
-    dm = np.where(ok, dist, np.inf)
-    det_gt = np.where(ok.any(axis=1), np.argmin(dm, axis=1), -1) if g else np.full(n, -1)
-    gt_det = np.where(ok.any(axis=0), np.argmin(dm, axis=0), -1) if n else np.full(g, -1)
-    rows = np.arange(n)
-    md = np.where(det_gt >= 0, dist[rows, np.maximum(det_gt, 0)] if g else np.nan, np.nan)
-    ma = np.where(det_gt >= 0, ang[rows, np.maximum(det_gt, 0)] if g else np.nan, np.nan)
-    return FrameMatch(gts, det_gt.astype(np.int64), gt_det.astype(np.int64), md, ma)
+    det_gt = np.full(n, -1, np.int64)
+    gt_det = np.full(g, -1, np.int64)
+    for t in np.unique(dets.type[ok.any(axis=1)]) if n and g else []:
+        rows = np.flatnonzero(dets.type == t)
+        cols = np.flatnonzero(gt_type == int(t))
+        sub_ok = ok[np.ix_(rows, cols)]
+        # forbidden (non-candidate) pairs cost more than all candidate pairs together, so the optimum
+        # first has the most candidate pairs, then the smallest summed distance
+        forbidden = 1.0 + rule.max_mean_dist_m * (min(len(rows), len(cols)) + 1)
+        cost = np.where(sub_ok, dist[np.ix_(rows, cols)], forbidden)
+        r, c = linear_sum_assignment(cost)
+        keep = sub_ok[r, c]
+        det_gt[rows[r[keep]]] = cols[c[keep]]
+        gt_det[cols[c[keep]]] = rows[r[keep]]
+    # a matched detection also *covers* the other ground-truth lines it meets the rule for (the pieces of
+    # one line interrupted by a cross aisle, the two strokes of a double line): those are found, not
+    # missed. Detections stay one-to-one: a second detection of a ground-truth line is still false.
+    for j in np.flatnonzero(gt_det < 0):
+        cand = np.flatnonzero(ok[:, j] & (det_gt >= 0))
+        if len(cand):
+            gt_det[j] = cand[np.argmin(dist[cand, j])]
+    matched = det_gt >= 0
+    md = np.full(n, np.nan)
+    ma = np.full(n, np.nan)
+    md[matched] = dist[np.flatnonzero(matched), det_gt[matched]]
+    ma[matched] = ang[np.flatnonzero(matched), det_gt[matched]]
+    return FrameMatch(gts, det_gt, gt_det, md, ma)

@@ -3,9 +3,9 @@
 1. key point of every (parked, confident) vehicle box: its ground-contact key point ``contact_uv``
    (the middle of the footprint edge facing the ego; ground truth carries it, LineMarkNet regresses it
    from the box centre), placed on the ground with the fisheye IPM
-   (:func:`linemark.geometry.ipm.pixel_to_ground`, tabulated: :class:`GroundLut`). Boxes without one
-   fall back to the paper's key point, the mid-point of the bottom edge, when the box is not cut by the
-   image border. Under fisheye distortion that point is not on the car's contact line (the box's mid
+   (:func:`linemark.geometry.ipm.pixel_to_ground`, tabulated: :class:`GroundLut`). When the source gives
+   no contact points at all (an older sequence or model), the paper's key point is used instead: the
+   mid-point of the bottom edge of every box not cut by the image border. Under fisheye distortion that point is not on the car's contact line (the box's mid
    column is not where the facing edge touches the bottom row): 0.4-1.5 m towards the ego for side
    cameras on the synthetic garage, which is why the contact key point exists (``docs/fitting.md``);
 2. multi-view association: two key points from *different* cameras are the same car when they are
@@ -139,7 +139,10 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
     # a box cut by the image border has no true bottom mid-point (the car continues outside)
     uncut = (b[:, 3] < h - 1.5) & (b[:, 0] > 0.5) & (b[:, 2] < w - 1.5)
     px = np.where(has_kp[:, None], kp, np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1))
-    use = has_kp | uncut
+    # a source that gives contact points at all (ground truth v2, LineMarkNet) is trusted alone: its boxes
+    # without one (the contact outside the view) are skipped, not replaced by the biased bottom mid-point
+    legacy = not np.isfinite(vehicles.contact_uv).any()
+    use = has_kp | (uncut & legacy)
     px, cam = px[use], cam[use]
     g = lut(px, cam)
     good = np.all(np.isfinite(g), axis=1)
@@ -182,22 +185,23 @@ def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingCo
     pts, cams = vehicle_keypoints(vehicles, rig, cfg)
     if len(pts) == 0:
         return []
-    cars = associate_views(pts, cams, cfg.boundary_assoc_m)
+    cars = associate_views(pts, cams, cfg.boundary_assoc_m).tolist()
     x_min, x_max, y_min, y_max = spec.extent_m
     half_width = rig.footprint.width_m / 2
-    lat_abs = np.abs(cars[:, 1])
-    near = (lat_abs <= min(cfg.boundary_max_lateral_m, max(-y_min, y_max))) & (lat_abs > half_width)
-    near &= (cars[:, 0] >= x_min - cfg.boundary_extent_pad_m) & (cars[:, 0] <= x_max + cfg.boundary_extent_pad_m)
+    lat_max = min(cfg.boundary_max_lateral_m, max(-y_min, y_max))
+    pad = cfg.boundary_extent_pad_m
+    # the cars outside the ego's width and inside the BEV (scalar math: a frame has a few dozen)
+    near = [(x, y) for x, y in cars if half_width < abs(y) <= lat_max and x_min - pad <= x <= x_max + pad]
     lines = []
     for side in (1.0, -1.0):
-        c = cars[near & (np.sign(cars[:, 1]) == side)]
-        if len(c) == 0:
+        c = [(x, y) for x, y in near if (y > 0) == (side > 0)]
+        if not c:
             continue
-        lat = np.abs(c[:, 1])
-        sel = c[lat <= lat.min() + cfg.boundary_lateral_tol_m]
-        y = float(np.mean(sel[:, 1]))
-        x0 = max(float(sel[:, 0].min()) - cfg.boundary_extent_pad_m, x_min)
-        x1 = min(float(sel[:, 0].max()) + cfg.boundary_extent_pad_m, x_max)
+        lat_min = min(abs(y) for _, y in c)
+        sel = [(x, y) for x, y in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
+        y = float(np.mean([y for _, y in sel]))
+        x0 = max(min(x for x, _ in sel) - pad, x_min)
+        x1 = min(max(x for x, _ in sel) + pad, x_max)
         if x1 <= x0:
             continue
         p = np.array([spec.ego_u - y / spec.m_per_px, spec.ego_v - (x0 + x1) / 2 / spec.m_per_px])   # ego_to_bev_px

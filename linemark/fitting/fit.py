@@ -14,10 +14,10 @@ import numpy as np
 
 from linemark.fitting.boundary import fit_boundary
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.lines import FittedLine, to_detections
-from linemark.fitting.oriented import fit_oriented
+from linemark.fitting.lines import FittedLine, detections_from_lines
+from linemark.fitting.oriented import all_steep, fit_oriented
 from linemark.fitting.parking import fit_parking
-from linemark.fitting.scanline import fit_scanlines
+from linemark.fitting.scanline import fit_scanlines, scan_runs
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import Rig
 from linemark.landmarks import LandmarkType, MaskClass
@@ -41,10 +41,16 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
     the last frames' aisle angle carried by odometry), else along the ego heading."""
     out: list[FittedLine] = []
     for t in (LandmarkType.LANE, LandmarkType.MEDIAN):
-        m = labels == int(t.mask_class)
-        if not m.any():
+        cls = int(t.mask_class)
+        # the scan-line runs first (only the scan lines are compared with the class id); the whole class
+        # mask is made only when some group needs rotating
+        runs = scan_runs(labels, cfg.scan_interval_px, cfg.min_run_px, class_id=cls)
+        if len(runs.run_scan) == 0:         # nothing on the scan lines: no line (as Algorithm 1 on the mask)
             continue
-        out.extend(fit_oriented(m, t, cfg) if cfg.method == "oriented" else fit_scanlines(m, t, cfg).lines)
+        if cfg.method == "paper":
+            out.extend(fit_scanlines(None, t, cfg, runs=runs).lines)
+        else:
+            out.extend(fit_oriented(None if all_steep(runs, cfg) else labels == cls, t, cfg, runs=runs))
     out = [ln for ln in out if ln.length_px * m_per_px >= cfg.min_line_length_m]
     heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
     park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
@@ -58,7 +64,8 @@ def aisle_heading(lines: list[FittedLine]) -> float:
         return 0.0
     w = np.array([ln.length_px for ln in lines])
     # ego heading of BEV direction (du, dv): atan2(-du, -dv); doubled angles make it sign-free
-    h = np.array([np.arctan2(-ln.direction_px[0], -ln.direction_px[1]) for ln in lines])
+    d = np.array([ln.direction_px for ln in lines])
+    h = np.arctan2(-d[:, 0], -d[:, 1])
     z = np.sum(w * np.exp(2j * h))
     return float(np.angle(z) / 2) if abs(z) > 0 else 0.0
 
@@ -75,6 +82,18 @@ def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: Be
     lines = fit_painted(labels, cfg, spec.m_per_px, aisle_heading_rad)
     if rig is not None and len(vehicles):
         boxes_ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
-        lines.extend(fit_boundary(vehicles[boxes_ok], rig, spec, cfg))
-    lines = [ln for ln in lines if math.isfinite(float(ln.point_px.sum() + ln.direction_px.sum()) + ln.t0 + ln.t1)]
-    return to_detections(lines, spec)
+        lines.extend(fit_boundary(vehicles if boxes_ok.all() else vehicles[boxes_ok], rig, spec, cfg))
+    # lines with a non-finite value are dropped; the rest -> LineDetections (as to_detections)
+    types, points, dirs, extents, scores = [], [], [], [], []
+    for ln in lines:
+        (pu, pv), (du, dv) = ln.point_px.tolist(), ln.direction_px.tolist()
+        t0, t1 = float(ln.t0), float(ln.t1)
+        if math.isfinite(pu + pv + du + dv + t0 + t1):
+            types.append(int(ln.type))
+            points.append((pu, pv))
+            dirs.append((du, dv))
+            extents.append((t0, t1))
+            scores.append(ln.score)
+    if not types:
+        return LineDetections.empty()
+    return detections_from_lines(types, points, dirs, extents, spec, score=scores)

@@ -17,6 +17,7 @@ intercept in this form: they are NaN there, and ``heading`` / ``center_m`` / ``e
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,24 +82,42 @@ def to_detections(lines: list[FittedLine], spec: BevSpec) -> LineDetections:
     """List of :class:`FittedLine` (BEV px at ``spec``) -> :class:`LineDetections` (raw: sigma NaN)."""
     if not lines:
         return LineDetections.empty()
-    m = spec.m_per_px
-    pts = np.array([ln.point_px for ln in lines], np.float64)
-    dirs = np.array([ln.direction_px for ln in lines], np.float64)
-    # ego direction (dx, dy) = (-dv, -du) * m; fold to heading in (-pi/2, pi/2]
-    heading = np.arctan2(-dirs[:, 0], -dirs[:, 1])
-    heading = np.where(heading > np.pi / 2, heading - np.pi, heading)
-    heading = np.where(heading <= -np.pi / 2, heading + np.pi, heading)
-    du, dv = dirs[:, 0], dirs[:, 1]
-    perpendicular = np.abs(dv) < _PERPENDICULAR_EPS
-    with np.errstate(divide="ignore", invalid="ignore"):
-        slope = np.where(perpendicular, np.nan, du / dv)
-        intercept = np.where(perpendicular, np.nan, pts[:, 0] + (spec.ego_v - pts[:, 1]) * slope)
-    lateral = (spec.ego_u - intercept) * m
-    ends_px = np.array([ln.endpoints_px() for ln in lines])                  # (N, 2, 2) (u, v)
-    ends_m = spec.bev_px_to_ego(ends_px.reshape(-1, 2))[:, :2].reshape(-1, 2, 2)
-    center = ends_m.mean(axis=1)
-    return LineDetections(
-        type=np.array([int(ln.type) for ln in lines]), slope_px_per_px=slope, intercept_px=intercept,
-        lateral_m=lateral, heading_rad=heading, center_m=center, extent_m=ends_m,
-        score=np.array([ln.score for ln in lines]),
-    )
+    return detections_from_lines(
+        [int(ln.type) for ln in lines], [(float(ln.point_px[0]), float(ln.point_px[1])) for ln in lines],
+        [(float(ln.direction_px[0]), float(ln.direction_px[1])) for ln in lines],
+        [(float(ln.t0), float(ln.t1)) for ln in lines], spec, score=[ln.score for ln in lines])
+
+
+def detections_from_lines(types: list[int], points: list[tuple[float, float]], directions: list[tuple[float, float]],
+                          extents: list[tuple[float, float]], spec: BevSpec, **extra) -> LineDetections:
+    """:func:`to_detections` of N lines given as plain floats: point (u, v) and unit direction (du, dv) in
+    BEV px, extent (t0, t1) along the direction; ``extra``: further :class:`LineDetections` fields
+    (``score``, ``sigma``, ``track_id``, ``accepted``). Scalar math per line (a frame has a handful of
+    lines: numpy's per-call cost would dominate), the same formulas as the module docstring."""
+    m, eu, ev = spec.m_per_px, spec.ego_u, spec.ego_v
+    half_pi = math.pi / 2
+    nan = float("nan")
+    slope, intercept, lateral, heading, center, extent = [], [], [], [], [], []
+    for (pu, pv), (du, dv), (t0, t1) in zip(points, directions, extents, strict=True):
+        # ego direction (dx, dy) = (-dv, -du) * m; fold to heading in (-pi/2, pi/2]
+        h = math.atan2(-du, -dv)
+        if h > half_pi:
+            h -= math.pi
+        if h <= -half_pi:
+            h += math.pi
+        if abs(dv) < _PERPENDICULAR_EPS:
+            a = c = nan
+        else:
+            a = du / dv
+            c = pu + (ev - pv) * a
+        # the ends (endpoints_px) in ego metres (bev_px_to_ego: x = (ego_v - v) m, y = (ego_u - u) m)
+        u0, v0, u1, v1 = pu + t0 * du, pv + t0 * dv, pu + t1 * du, pv + t1 * dv
+        x0, y0, x1, y1 = (ev - v0) * m, (eu - u0) * m, (ev - v1) * m, (eu - u1) * m
+        slope.append(a)
+        intercept.append(c)
+        lateral.append((eu - c) * m)
+        heading.append(h)
+        center.append(((x0 + x1) / 2, (y0 + y1) / 2))
+        extent.append(((x0, y0), (x1, y1)))
+    return LineDetections(type=types, slope_px_per_px=slope, intercept_px=intercept, lateral_m=lateral,
+                          heading_rad=heading, center_m=center, extent_m=extent, **extra)

@@ -90,7 +90,7 @@ def rotation_to_vertical(axis_angle: float, shape: tuple[int, int]) -> tuple[np.
     return R, o, (side, side)
 
 
-def _peel(mask: np.ndarray, landmark: LandmarkType, cfg: FittingConfig,
+def _peel(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,
           runs: ScanRuns | None = None) -> list[FittedLine]:
     """Algorithm 1, repeated on the scan-line runs not explained by the lines found so far."""
     if runs is None:
@@ -103,14 +103,7 @@ def _peel(mask: np.ndarray, landmark: LandmarkType, cfg: FittingConfig,
         if not fit.lines:
             break
         out.extend(fit.lines)
-        pts = runs.centres_uv()
-        explained = np.zeros(len(pts), bool)
-        for ln in fit.lines:
-            rel = pts - ln.point_px
-            t = rel @ ln.direction_px
-            dist = np.abs(rel[:, 0] * ln.direction_px[1] - rel[:, 1] * ln.direction_px[0])
-            pad = cfg.scan_interval_px
-            explained |= (dist <= cfg.extent_tolerance_px) & (t >= ln.t0 - pad) & (t <= ln.t1 + pad)
+        explained = fit.explained       # runs near a fitted line, within its extent (padded by a scan interval)
         if not explained.any():
             break
         keep = ~explained
@@ -118,14 +111,24 @@ def _peel(mask: np.ndarray, landmark: LandmarkType, cfg: FittingConfig,
     return out
 
 
-def fit_oriented(mask: np.ndarray, landmark: LandmarkType, cfg: FittingConfig) -> list[FittedLine]:
+def all_steep(runs: ScanRuns, cfg: FittingConfig) -> bool:
+    """True when no scan-line run is longer than ``steep_run_px`` (every line crosses the rows steeply)."""
+    return not np.any(runs.end_u - runs.start_u + 1 > cfg.steep_run_px)
+
+
+def fit_oriented(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,
+                 runs: ScanRuns | None = None) -> list[FittedLine]:
     """Orientation-robust Algorithm 1 on one class mask (H, W) bool -> fitted lines (BEV px).
 
     Fast path: when no scan-line run is longer than ``steep_run_px`` every line crosses the scan lines
-    steeply, so no rotation is needed and the component analysis is skipped."""
-    runs = scan_runs(mask, cfg.scan_interval_px, cfg.min_run_px)
-    if not np.any(runs.end_u - runs.start_u + 1 > cfg.steep_run_px):
+    steeply, so no rotation is needed and the component analysis is skipped. ``runs``: the scan-line
+    runs of ``mask`` when the caller has them; ``mask`` may then be None if :func:`all_steep` holds."""
+    if runs is None:
+        runs = scan_runs(mask, cfg.scan_interval_px, cfg.min_run_px)
+    if all_steep(runs, cfg):
         return _peel(mask, landmark, cfg, runs)
+    if mask is None:
+        raise ValueError("fit_oriented: the mask is needed when some lines are not steep")
     labels, ids, angle, elong, area = component_axes(mask, cfg.min_component_px)
     n_components = int(labels.max())
     if len(ids) == 0:

@@ -15,11 +15,13 @@ The angle is refined once from the fitted lines themselves when it was off by mo
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.lines import FittedLine, fit_u_of_v
+from linemark.fitting.lines import FittedLine
 from linemark.fitting.oriented import rotation_to_vertical
 from linemark.landmarks import LandmarkType
 
@@ -35,48 +37,130 @@ def longitudinal_runs(mask: np.ndarray, axis_angle: float, min_run_px: int, row_
     """Rotate ``mask`` (H, W) bool so ``axis_angle`` is vertical and keep vertical runs >= ``min_run_px``.
     Returns (kept rotated mask, R, o) with rotated points ``p' = R p + o``; the kept mask holds every
     ``row_step``-th row of the rotated mask (row k of it is rotated row ``k * row_step``). Only the
-    bounding box of the mask is rotated (speed); within 4 degrees of vertical it is not rotated at all:
+    bounding box of the mask is rotated (speed); within 0.5 degrees of vertical it is not rotated at all:
     a line of width w tilted by d has vertical runs of w / sin(d), still longer than ``min_run_px``."""
-    vs = np.nonzero(mask.any(axis=1))[0]
-    us = np.nonzero(mask.any(axis=0))[0]
-    v0, v1, u0, u1 = vs[0], vs[-1] + 1, us[0], us[-1] + 1
+    kept, (k0, c0), R, o, (n_rows, n_cols) = _longitudinal_runs(mask, _bbox(mask), axis_angle, min_run_px, row_step)
+    full = np.zeros((n_rows, n_cols), bool)
+    full[k0:k0 + kept.shape[0], c0:c0 + kept.shape[1]] = kept > 0
+    return full, R, o
+
+
+def _bbox(mask: np.ndarray) -> tuple[int, int, int, int]:
+    """(v0, v1, u0, u1): rows v0..v1-1 and columns u0..u1-1 hold every pixel of ``mask`` (not empty)."""
+    u0, v0, w, h = cv2.boundingRect(mask.view(np.uint8))
+    return v0, v0 + h, u0, u0 + w
+
+
+def _longitudinal_runs(mask: np.ndarray, bbox: tuple[int, int, int, int], axis_angle: float, min_run_px: int,
+                       row_step: int) -> tuple[np.ndarray, tuple[int, int], np.ndarray, np.ndarray, tuple[int, int]]:
+    """:func:`longitudinal_runs` without the work on canvas rows and columns that are empty anyway: returns
+    (kept (K, S) uint8 0/1 = rows ``k0 ..`` and columns ``c0 ..`` of the kept mask, (k0, c0), R, o, the
+    (rows, columns) of the whole kept mask).
+
+    Exactly the same pixels: the nearest-neighbour warp computes every output pixel on its own, so leaving
+    out the canvas rows below and the columns right of the rotated crop changes nothing; the vertical
+    1 x L opening only mixes pixels of one column within L rows, so it is run on the columns of the rotated
+    crop and its rows plus L empty rows above and below (where the canvas border is nearer, it is the
+    border as before)."""
+    v0, v1, u0, u1 = bbox
     crop = mask[v0:v1, u0:u1].view(np.uint8)
-    shift = np.array([u0, v0], np.float64)
+    length = max(int(np.ceil(min_run_px / row_step)), 1)
+    kernel = np.ones((length, 1), np.uint8)
     if abs((np.pi / 2 - axis_angle + np.pi / 2) % np.pi - np.pi / 2) < np.deg2rad(0.5):
-        R, o, rot = np.eye(2), -shift, crop
-    else:
-        R, oc, size = rotation_to_vertical(axis_angle, crop.shape)
-        o = oc - R @ shift
-        rot = cv2.warpAffine(crop, np.hstack([R, oc[:, None]]), size, flags=cv2.INTER_NEAREST)
-    kernel = np.ones((max(int(np.ceil(min_run_px / row_step)), 1), 1), np.uint8)
-    return cv2.morphologyEx(np.ascontiguousarray(rot[::row_step]), cv2.MORPH_OPEN, kernel) > 0, R, o
+        R, o = np.eye(2), -np.array([u0, v0], np.float64)
+        sub = crop[::row_step]
+        return cv2.morphologyEx(sub, cv2.MORPH_OPEN, kernel), (0, 0), R, o, sub.shape
+    R, oc, (side, _) = rotation_to_vertical(axis_angle, crop.shape)
+    o = oc - R @ np.array([u0, v0], np.float64)
+    n_rows = -(-side // row_step)
+    # canvas rows / columns that can hold a crop pixel: the rotated crop's corners +- 1 (nearest neighbour: 0.5)
+    h, w = crop.shape
+    (r00, r01), (r10, r11) = R.tolist()
+    corners = [(x, y) for x in (0, w - 1) for y in (0, h - 1)]
+    xs = [r00 * x + r01 * y + float(oc[0]) for x, y in corners]
+    ys = [r10 * x + r11 * y + float(oc[1]) for x, y in corners]
+    c0 = max(int(np.floor(min(xs) - 1)), 0)
+    c1 = min(int(np.ceil(max(xs) + 1)) + 1, side)
+    y1 = min(int(np.ceil(max(ys) + 1)) + 1, side)                 # rows y1 .. of the canvas are empty
+    k0 = max(int(np.floor(min(ys) - 1)) // row_step - length, 0)
+    k1 = min((y1 - 1) // row_step + 1 + length, n_rows)
+    # the canvas rows 0 .. k1 * row_step - 1 (the warp writes rows 0 .. y1 - 1, the rest stays empty)
+    rot = np.zeros((min(k1 * row_step, side), c1), np.uint8)
+    cv2.warpAffine(crop, np.hstack([R, oc[:, None]]), (c1, y1), dst=rot[:y1], flags=cv2.INTER_NEAREST)
+    kept = cv2.morphologyEx(rot[k0 * row_step::row_step, c0:], cv2.MORPH_OPEN, kernel)
+    return kept, (k0, c0), R, o, (n_rows, side)
 
 
-def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConfig, row_step: int) -> list[FittedLine]:
-    cols = np.nonzero(kept.any(axis=0))[0]
+def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConfig, row_step: int,
+                k0: int = 0, c0: int = 0) -> list[FittedLine]:
+    """Group the kept pixels (``kept`` (K, S) bool or 0/1 uint8: rows ``k0 ..`` and columns ``c0 ..`` of the
+    kept mask, rotated row ``v' = k * row_step``, column ``u'``) by column and fit each group by least squares
+    ``u' = a v' + c``; the lines are
+    rotated back with ``p = R^T (p' - o)``. Per group, the sums of the least squares are the image moments
+    of the group's columns (exact integer sums), and the visible extent (min / max of the
+    position t along the line over the pixels) is looked for only in the first and last rows of the
+    group that can hold it: one row further down lowers t by ``row_step / |d|`` while the columns can
+    change it by at most ``|a| * width / |d|``."""
+    kept = kept.view(np.uint8)
+    cols = np.flatnonzero(kept.max(axis=0))      # (max, not any: no cast of the image to bool)
     if len(cols) == 0:
         return []
-    splits = np.nonzero(np.diff(cols) > cfg.parking_group_gap_px)[0] + 1
+    o = (float(o[0]) - c0, float(o[1]))          # columns of ``kept`` are u' - c0
+    splits = np.flatnonzero(np.diff(cols) > cfg.parking_group_gap_px) + 1
+    starts = cols[np.concatenate(([0], splits))].tolist()
+    ends = cols[np.concatenate((splits - 1, [len(cols) - 1]))].tolist()
+    (r00, r01), (r10, r11) = R.tolist()
+    o0, o1 = float(o[0]), float(o[1])
     lines = []
-    for group in np.split(cols, splits):
-        sub = kept[:, group[0]: group[-1] + 1]
-        vs, us = np.nonzero(sub)
-        if len(vs) < 2:
+    col_index = np.arange(kept.shape[1], dtype=np.float32)
+    for g0, g1 in zip(starts, ends, strict=True):
+        sub = kept[:, g0: g1 + 1]
+        # the image moments of the group (exact integer sums): per row the pixel count and the sum of the
+        # columns (float32 is exact for these integers), then over the rows
+        per_row = cv2.reduce(sub, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[:, 0]
+        rows = np.flatnonzero(per_row)
+        k_min, k_max = int(rows[0]), int(rows[-1])
+        count = per_row[k_min: k_max + 1].astype(np.float64)
+        n = int(count.sum())
+        if n < 2 or (k_max - k_min) * row_step < 1:
             continue
-        vs = vs * row_step
-        us = us + group[0]
-        if vs.max() - vs.min() < 1:
-            continue
-        a, c = fit_u_of_v(us.astype(np.float64), vs.astype(np.float64))
-        # rotated frame: line u' = a v' + c, direction (a, 1) -> pointing to smaller v' is (-a, -1)
-        d_rot = np.array([-a, -1.0]) / np.hypot(a, 1.0)
-        v_mid = (vs.min() + vs.max()) / 2.0
-        p_rot = np.array([a * v_mid + c, v_mid])
-        t = (np.stack([us, vs], axis=1) - p_rot) @ d_rot
-        p = R.T @ (p_rot - o)
-        d = R.T @ d_rot
-        lines.append(FittedLine(LandmarkType.PARKING, p, d, float(t.min()), float(t.max()), int(len(vs))))
+        col_sum = (sub[k_min: k_max + 1] @ col_index[: g1 - g0 + 1]).astype(np.float64)
+        k = np.arange(k_min, k_max + 1, dtype=np.float64)
+        m10, m01 = float(col_sum.sum()), float(k @ count)
+        m11, m02 = float(k @ col_sum), float((k * k) @ count)
+        # least squares u' = a v' + c over the pixels u' = g0 + column, v' = (k0 + row) * row_step:
+        # a = mu11 / (row_step mu02) with the central moments mu11 = m11 - m10 m01 / n, mu02 = m02 - m01^2 / n
+        cy = m01 / n
+        a = (m11 - m10 * cy) / (row_step * (m02 - m01 * cy))
+        c = (g0 + m10 / n) - a * (row_step * (k0 + cy))
+        # rotated frame: direction (a, 1) -> pointing to smaller v' is (-a, -1)
+        hh = math.hypot(a, 1.0)
+        d0, d1 = -a / hh, -1.0 / hh
+        v_mid = ((k0 + k_min) * row_step + (k0 + k_max) * row_step) / 2.0
+        p_u, p_v = a * v_mid + c, v_mid
+        reach = int(abs(a) * (g1 - g0) / row_step) + 1
+        k_top, k_bottom = min(k_min + reach, k_max), max(k_max - reach, k_min)
+        t_hi = max(_t_ends(sub[k_min: k_top + 1], k0 + k_min, g0, row_step, p_u, p_v, d0, d1))
+        t_lo = min(_t_ends(sub[k_bottom: k_max + 1], k0 + k_bottom, g0, row_step, p_u, p_v, d0, d1))
+        pu, pv = p_u - o0, p_v - o1
+        lines.append(FittedLine(LandmarkType.PARKING, np.array([r00 * pu + r10 * pv, r01 * pu + r11 * pv]),
+                                np.array([r00 * d0 + r10 * d1, r01 * d0 + r11 * d1]), float(t_lo), float(t_hi), n))
     return lines
+
+
+def _t_ends(rows: np.ndarray, k_first: int, g0: int, row_step: int, p_u: float, p_v: float, d0: float,
+            d1: float) -> list[float]:
+    """Position t along the line of the first and the last set pixel of each row of ``rows`` (rows
+    ``k_first ..`` of the kept mask): t is linear in the column, so a row's extremes are at those two."""
+    out = []
+    for r, row in enumerate(rows.tolist()):
+        cols = [i for i, v in enumerate(row) if v]
+        if not cols:
+            continue
+        dv = ((k_first + r) * row_step - p_v) * d1
+        out.append(((cols[0] + g0) - p_u) * d0 + dv)
+        out.append(((cols[-1] + g0) - p_u) * d0 + dv)
+    return out
 
 
 def fit_parking(mask: np.ndarray, cfg: FittingConfig, m_per_px: float,
@@ -89,13 +173,15 @@ def fit_parking(mask: np.ndarray, cfg: FittingConfig, m_per_px: float,
     angle = _axis_angle_of_heading(heading_rad)
     lines: list[FittedLine] = []
     step = max(cfg.scan_interval_px // 2, 1)
+    bbox = _bbox(mask)
     for _ in range(2):
-        kept, R, o = longitudinal_runs(mask, angle, min_run, step)
-        lines = _fit_groups(kept, R, o, cfg, step)
+        kept, (k0, c0), R, o, _ = _longitudinal_runs(mask, bbox, angle, min_run, step)
+        lines = _fit_groups(kept, R, o, cfg, step, k0, c0)
         if not lines:
             return []
         w = np.array([ln.n_points for ln in lines], np.float64)
-        z = np.sum(w * np.exp(2j * np.array([np.arctan2(ln.direction_px[1], ln.direction_px[0]) for ln in lines])))
+        d = np.array([ln.direction_px for ln in lines])
+        z = np.sum(w * np.exp(2j * np.arctan2(d[:, 1], d[:, 0])))
         refined = float(np.mod(np.angle(z) / 2, np.pi))
         diff = abs((refined - angle + np.pi / 2) % np.pi - np.pi / 2)
         if diff <= np.deg2rad(1.0) or diff > np.deg2rad(15.0):

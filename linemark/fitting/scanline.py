@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.lines import FittedLine, extent_along, fit_u_of_v, line_from_u_of_v
+from linemark.fitting.lines import FittedLine
 from linemark.landmarks import LandmarkType
 
 
@@ -52,56 +52,96 @@ class ScanFit:
     runs: ScanRuns
     c_star: int
     kept_rows: np.ndarray
+    explained: np.ndarray | None = None   # (R,) bool: runs explained by a line (see oriented._peel); None: no line
 
 
-def scan_runs(mask: np.ndarray, interval_px: int, min_run_px: int = 1) -> ScanRuns:
-    """Step 1: the runs of ``mask`` (H, W) bool on rows ``interval/2, interval/2 + interval, ...``."""
+def scan_runs(mask: np.ndarray, interval_px: int, min_run_px: int = 1, class_id: int | None = None) -> ScanRuns:
+    """Step 1: the runs of ``mask`` (H, W) bool on rows ``interval/2, interval/2 + interval, ...``.
+    With ``class_id``, ``mask`` is a class-id image and the runs are those of ``mask == class_id`` (only
+    the scan lines are compared)."""
     h, w = mask.shape
     rows = np.arange(interval_px // 2, h, interval_px)
-    sub = np.zeros((len(rows), w + 2), np.int8)
-    sub[:, 1:-1] = mask[rows]
-    # each run gives +1 at its first pixel and -1 after its last: in row-major order they alternate
-    nz = np.flatnonzero(np.diff(sub, axis=1))
-    starts, ends = nz[0::2], nz[1::2]
-    rs, us, ue = starts // (w + 1), starts % (w + 1), ends % (w + 1) - 1
-    keep = (ue - us + 1) >= min_run_px
-    return ScanRuns(rows, rs[keep], us[keep].astype(np.float64), ue[keep].astype(np.float64))
+    sub = mask[rows] if class_id is None else mask[rows] == class_id
+    # the set pixels of the scan lines in row-major order; a run is a stretch of consecutive columns
+    # (flat index over rows padded by one column, so a run never continues on the next scan line)
+    # (flatnonzero + divmod: numpy's 2-D nonzero is ~10x slower on these sizes)
+    flat = np.flatnonzero(sub)
+    if len(flat) == 0:
+        e = np.zeros(0, np.float64)
+        return ScanRuns(rows, np.zeros(0, np.intp), e, e)
+    r, u = np.divmod(flat, w)
+    brk = np.flatnonzero(np.diff(flat + r) != 1)        # flat + r = r * (w + 1) + u
+    first = np.concatenate(([0], brk + 1))
+    last = np.concatenate((brk, [len(flat) - 1]))
+    rs, us, ue = r[first], u[first], u[last]
+    if min_run_px > 1:
+        keep = (ue - us + 1) >= min_run_px
+        rs, us, ue = rs[keep], us[keep], ue[keep]
+    return ScanRuns(rows, rs, us.astype(np.float64), ue.astype(np.float64))
 
 
 def most_frequent_count(counts: np.ndarray) -> int:
     """Step 2: the most frequent non-zero intersection count (ties -> the larger); 0 if none."""
-    nz = counts[counts > 0]
-    if len(nz) == 0:
+    freq = np.bincount(np.asarray(counts, np.int64))
+    if len(freq) < 2:
         return 0
-    values, freq = np.unique(nz, return_counts=True)
+    freq[0] = 0                     # a scan line that meets nothing carries no information
     best = freq.max()
-    return int(values[freq == best].max())
+    if best == 0:
+        return 0
+    return int(len(freq) - 1 - np.argmax(freq[::-1] == best))    # the largest count with the top frequency
 
 
-def fit_scanlines(mask: np.ndarray, landmark: LandmarkType, cfg: FittingConfig,
+def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,
                   runs: ScanRuns | None = None) -> ScanFit:
-    """Algorithm 1 on one class mask (H, W) bool -> the ``c*/2`` fitted lines (BEV px)."""
+    """Algorithm 1 on one class mask (H, W) bool -> the ``c*/2`` fitted lines (BEV px). ``runs``: the
+    mask's scan-line runs (:func:`scan_runs`) when the caller has them (``mask`` is then not read).
+
+    Step 5 is solved for all ``c*/2`` lines at once (the same least squares as
+    :func:`~linemark.fitting.lines.fit_u_of_v` per line: every line has the same rows), and so is the
+    visible extent (:func:`~linemark.fitting.lines.extent_along` per line)."""
     if runs is None:
         runs = scan_runs(mask, cfg.scan_interval_px, cfg.min_run_px)
     counts = runs.counts
     c_star = most_frequent_count(counts)
-    kept = np.nonzero(counts == c_star)[0] if c_star else np.zeros(0, np.int64)
+    is_kept = counts == c_star
+    kept = np.flatnonzero(is_kept) if c_star else np.zeros(0, np.int64)
     if c_star == 0 or len(kept) < cfg.min_scan_rows:
         return ScanFit([], runs, c_star, runs.rows[kept])
-    sel = np.isin(runs.run_scan, kept)
+    sel = is_kept[runs.run_scan]
     n_lines = c_star // 2
     starts = runs.start_u[sel].reshape(len(kept), n_lines)
     ends = runs.end_u[sel].reshape(len(kept), n_lines)
     v_rows = runs.rows[kept].astype(np.float64)
-    centres = runs.centres_uv()
+    # step 5, per line k: least squares u = a v + c through {(start_ik, v_i), (end_ik, v_i)} over kept rows i
+    v_mean = float(v_rows.sum()) / len(v_rows)          # = v_rows.mean()
+    u_mean = (starts.sum(axis=0) + ends.sum(axis=0)) / (2 * len(kept))
+    dv = v_rows - v_mean
+    denom = 2.0 * float(dv @ dv)
+    a = (dv @ (starts + ends - 2.0 * u_mean)) / denom if denom > 0 else np.zeros(n_lines)
+    c = u_mean - a * v_mean
+    # line k: point (a v_mean + c, v_mean), unit direction (-a, -1) / |.| (towards smaller v)
+    pu = a * v_mean + c
+    norm = np.hypot(a, 1.0)
+    du, dvv = -a / norm, -1.0 / norm
+    # visible extent: the run centres of all scan lines within extent_tolerance_px of the line
+    cu = (runs.start_u + runs.end_u) / 2.0
+    cv = runs.rows[runs.run_scan].astype(np.float64)
+    ru = cu[:, None] - pu[None, :]
+    rv = (cv - v_mean)[:, None]
+    t = ru * du + rv * dvv
+    near = np.abs(ru * dvv - rv * du) <= cfg.extent_tolerance_px
+    any_near = near.any(axis=0)
+    t0 = np.where(near, t, np.inf).min(axis=0)
+    t1 = np.where(near, t, -np.inf).max(axis=0)
     lines: list[FittedLine] = []
     for k in range(n_lines):
-        u_pts = np.concatenate([starts[:, k], ends[:, k]])
-        v_pts = np.concatenate([v_rows, v_rows])
-        a, c = fit_u_of_v(u_pts, v_pts)
-        point, direction = line_from_u_of_v(a, c, float(v_rows.mean()))
-        t0, t1, n = extent_along(point, direction, centres, cfg.extent_tolerance_px)
-        if n == 0:
+        if not any_near[k]:
             continue
-        lines.append(FittedLine(landmark, point, direction, t0, t1, n_points=len(kept)))
-    return ScanFit(lines, runs, c_star, v_rows.astype(np.int64))
+        lines.append(FittedLine(landmark, np.array([pu[k], v_mean]), np.array([du[k], dvv[k]]),
+                                float(t0[k]), float(t1[k]), n_points=len(kept)))
+    # the runs a fitted line explains: centre within extent_tolerance_px, inside its extent padded by one scan
+    # interval (a line without near runs has t0 = inf and explains nothing)
+    pad = cfg.scan_interval_px
+    explained = (near & (t >= t0 - pad) & (t <= t1 + pad)).any(axis=1)
+    return ScanFit(lines, runs, c_star, v_rows.astype(np.int64), explained)

@@ -38,12 +38,16 @@ def test_keypoints_are_ipm_of_bottom_mid():
 def test_contact_keypoint_wins_over_bottom_mid_and_works_on_cut_boxes():
     vb = boxes_at({"left": [[0.5, 3.0], [2.0, 4.0]]})
     kp = ground_to_pixel(RIG["left"], np.array([[0.5, 2.5], [2.0, 3.2]]))
-    kp[1] = np.nan                                            # unknown: falls back to the bottom mid-point
+    kp[1] = np.nan                                            # unknown: skipped (the source has contacts)
     b = vb.boxes_xyxy.copy()
     b[0, 3] = 480                                             # cut by the image border: only the contact is usable
     vb = VehicleBoxes(b, vb.scores, vb.camera, parked=vb.parked, contact_uv=kp)
     pts, _ = vehicle_keypoints(vb, RIG, FittingConfig())
-    assert pts == pytest.approx(np.array([[0.5, 2.5], [2.0, 4.0]]), abs=0.02)
+    assert pts == pytest.approx(np.array([[0.5, 2.5]]), abs=0.02)
+    # a source without any contact points (older sequences) uses the bottom mid-point of uncut boxes
+    legacy = VehicleBoxes(b, vb.scores, vb.camera, parked=vb.parked)
+    pts, _ = vehicle_keypoints(legacy, RIG, FittingConfig())
+    assert pts == pytest.approx(np.array([[2.0, 4.0]]), abs=0.02)
 
 
 def test_multiview_association_25cm():
