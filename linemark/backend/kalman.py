@@ -60,17 +60,10 @@ def motion_2d(T_curr_prev: np.ndarray) -> tuple[float, np.ndarray]:
     return float(np.arctan2(T_curr_prev[1, 0], T_curr_prev[0, 0])), np.asarray(T_curr_prev[:2, 3], np.float64)
 
 
-def predict_state(x: np.ndarray, psi: float, t_m: np.ndarray, axis: str, m_per_px: float
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Move the line state by the ego motion (points p_curr = R(psi) p_prev + t) -> (x' (4,), F (4, 4))."""
-    if axis == "v":
-        pe, tau0, tau1 = psi, float(t_m[0]) / m_per_px, float(t_m[1]) / m_per_px
-    else:
-        pe, tau0, tau1 = -psi, float(t_m[1]) / m_per_px, float(t_m[0]) / m_per_px
-    # centred BEV coordinates are -ego/m, so the translation enters with a minus sign
-    # (scalar math: this runs once per track and frame, numpy's per-call cost would dominate)
-    c, s = math.cos(pe), math.sin(pe)
-    cp, cq, theta, beta = (float(v) for v in x)
+def _move_line(cp: float, cq: float, theta: float, beta: float, c: float, s: float, tau0: float, tau1: float):
+    """One line state moved by a rotation (c, s) and a translation (tau0, tau1) in centred BEV pixels
+    -> (x' 4-tuple, F 4x4 nested tuples). Scalar math: this runs once per track and frame, where
+    numpy's per-call cost would dominate."""
     denom = c - s * beta
     if abs(denom) < 1e-9:
         denom = 1e-9
@@ -78,40 +71,41 @@ def predict_state(x: np.ndarray, psi: float, t_m: np.ndarray, axis: str, m_per_p
     p0, q0 = -s * theta - tau0, c * theta - tau1
     theta2 = q0 - beta2 * p0
     dbeta = (1 + beta2 * beta2) / (1 + beta * beta)
-    x2 = np.array([c * cp - s * cq - tau0, s * cp + c * cq - tau1, theta2, beta2])
-    F = np.array([[c, -s, 0.0, 0.0], [s, c, 0.0, 0.0], [0.0, 0.0, c + beta2 * s, -p0 * dbeta], [0.0, 0.0, 0.0, dbeta]])
-    return x2, F
+    return ((c * cp - s * cq - tau0, s * cp + c * cq - tau1, theta2, beta2),
+            ((c, -s, 0.0, 0.0), (s, c, 0.0, 0.0), (0.0, 0.0, c + beta2 * s, -p0 * dbeta), (0.0, 0.0, 0.0, dbeta)))
+
+
+def _ego_motion_terms(psi: float, t_m: np.ndarray, axis_u: bool, m_per_px: float) -> tuple[float, float, float, float]:
+    """(cos, sin, tau0, tau1) of the ego motion on a line's axis: psi_e = psi (v) / -psi (u);
+    tau = (t_x, t_y) / m (v) / (t_y, t_x) / m (u). Centred BEV coordinates are -ego/m, so the
+    translation enters :func:`_move_line` with a minus sign."""
+    t0, t1 = float(t_m[0]) / m_per_px, float(t_m[1]) / m_per_px
+    if axis_u:
+        return math.cos(-psi), math.sin(-psi), t1, t0
+    return math.cos(psi), math.sin(psi), t0, t1
+
+
+def predict_state(x: np.ndarray, psi: float, t_m: np.ndarray, axis: str, m_per_px: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Move the line state by the ego motion (points p_curr = R(psi) p_prev + t) -> (x' (4,), F (4, 4))."""
+    x2, F = _move_line(*(float(v) for v in x), *_ego_motion_terms(psi, t_m, axis == "u", m_per_px))
+    return np.array(x2), np.array(F)
 
 
 def predict_states(x: np.ndarray, psi: float, t_m: np.ndarray, axis_u: np.ndarray, m_per_px: float
                    ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`predict_state` of N tracks at once: ``x`` (N, 4), ``axis_u`` (N,) bool (True: axis 'u')
     -> (x' (N, 4), F (N, 4, 4)); row i equals ``predict_state(x[i], ..., 'u' if axis_u[i] else 'v', ...)``
-    (the same float operations, element by element)."""
+    (the same float operations; two arrays at the end: a frame has a handful of tracks)."""
     x = np.asarray(x, np.float64).reshape(-1, 4)
-    t0, t1 = float(t_m[0]) / m_per_px, float(t_m[1]) / m_per_px
-    # per axis: psi_e = psi (v) / -psi (u); tau = (t_x, t_y) / m (v) / (t_y, t_x) / m (u)
-    axis_u = np.asarray(axis_u, bool).reshape(len(x))
-    if not axis_u.any():
-        c, s, tau0, tau1 = math.cos(psi), math.sin(psi), t0, t1
-    elif axis_u.all():
-        c, s, tau0, tau1 = math.cos(-psi), math.sin(-psi), t1, t0
-    else:
-        c = np.where(axis_u, math.cos(-psi), math.cos(psi))
-        s = np.where(axis_u, math.sin(-psi), math.sin(psi))
-        tau0, tau1 = np.where(axis_u, t1, t0), np.where(axis_u, t0, t1)
-    cp, cq, theta, beta = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
-    denom = c - s * beta
-    denom = np.where(np.abs(denom) < 1e-9, 1e-9, denom)
-    beta2 = (s + c * beta) / denom
-    p0, q0 = -s * theta - tau0, c * theta - tau1
-    theta2 = q0 - beta2 * p0
-    dbeta = (1 + beta2 * beta2) / (1 + beta * beta)
-    x2 = np.stack([c * cp - s * cq - tau0, s * cp + c * cq - tau1, theta2, beta2], axis=1)
-    F = np.zeros((len(x), 4, 4))
-    F[:, 0, 0], F[:, 0, 1], F[:, 1, 0], F[:, 1, 1] = c, -s, s, c
-    F[:, 2, 2], F[:, 2, 3], F[:, 3, 3] = c + beta2 * s, -p0 * dbeta, dbeta
-    return x2, F
+    on_v = _ego_motion_terms(psi, t_m, False, m_per_px)
+    on_u = _ego_motion_terms(psi, t_m, True, m_per_px)
+    xs, fs = [], []
+    for row, u in zip(x.tolist(), np.asarray(axis_u, bool).reshape(len(x)).tolist(), strict=True):
+        x2, F = _move_line(*row, *(on_u if u else on_v))
+        xs.append(x2)
+        fs.append(F)
+    return np.array(xs, np.float64).reshape(-1, 4), np.array(fs, np.float64).reshape(-1, 4, 4)
 
 
 def switch_axis(x: np.ndarray, P: np.ndarray, axis: str) -> tuple[np.ndarray, np.ndarray, str]:

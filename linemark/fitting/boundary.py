@@ -86,6 +86,7 @@ class _RigLut:
         self.corner = np.array([0, 0, 1, 1])                  # the 4 cells c00, c10, c01, c11: row offset
         self.corner_u = np.array([0, 1, 0, 1])                # and column offset
         self.step = np.array([lt.step for lt in self.luts], np.float64)
+        self.same_tables = bool(np.all(self.nxy == self.nxy[0]) and np.all(self.step == self.step[0]))
         self.image_wh = np.array([rig[cam].image_size for cam in CAMERA_ORDER], np.float64)
 
     def valid_for(self, rig: Rig) -> bool:
@@ -94,16 +95,20 @@ class _RigLut:
     def __call__(self, pixels: np.ndarray, camera: np.ndarray) -> np.ndarray:
         """(N, 2) pixels of cameras ``camera`` (N,) (indices into CAMERA_ORDER) -> (N, 2) ground (x, y), as
         ``GroundLut.__call__`` per camera."""
-        nxy = self.nxy[camera]                                  # (N, 2) table size (nx, ny)
-        f = pixels / self.step[camera][:, None]
+        if self.same_tables:                                    # the usual case: one table size and step
+            nxy, step = self.nxy[0], self.step[0]
+            nx = int(nxy[0])
+        else:
+            nxy, step = self.nxy[camera], self.step[camera][:, None]
+            nx = nxy[:, :1]
+        f = pixels / step
         i0 = np.clip(np.floor(f).astype(int), 0, nxy - 2)
         a = np.clip(f - i0, 0, 1)
-        nx = nxy[:, :1]
         base = (self.offset[camera][:, None] + i0[:, 1:] * nx + i0[:, :1]) + self.corner * nx + self.corner_u
         c = self.flat[base]                                     # (N, 4, 2): c00, c10, c01, c11
         au, av = a[:, :1], a[:, 1:]
-        out = ((1 - au) * (1 - av) * c[:, 0] + au * (1 - av) * c[:, 1]
-               + (1 - au) * av * c[:, 2] + au * av * c[:, 3])
+        bu, bv = 1 - au, 1 - av
+        out = bu * bv * c[:, 0] + au * bv * c[:, 1] + bu * av * c[:, 2] + au * av * c[:, 3]
         outside = ~np.all((f >= 0) & (f <= nxy - 1), axis=1)
         out[outside] = np.nan
         return out
@@ -131,19 +136,20 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
         return np.zeros((0, 2)), np.zeros(0, np.int8)
     idx = idx[np.argsort(cam[idx], kind="stable")]          # camera by camera, box order within a camera
     cam = cam[idx]
-    b = vehicles.boxes_xyxy[idx].astype(np.float64)
     kp = vehicles.contact_uv[idx].astype(np.float64)
     lut = _rig_lut(rig)
-    w, h = lut.image_wh[cam, 0], lut.image_wh[cam, 1]
-    has_kp = np.all(np.isfinite(kp), axis=1)
-    # a box cut by the image border has no true bottom mid-point (the car continues outside)
-    uncut = (b[:, 3] < h - 1.5) & (b[:, 0] > 0.5) & (b[:, 2] < w - 1.5)
-    px = np.where(has_kp[:, None], kp, np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1))
     # a source that gives contact points at all (ground truth v2, LineMarkNet) is trusted alone: its boxes
     # without one (the contact outside the view) are skipped, not replaced by the biased bottom mid-point
     legacy = not np.isfinite(vehicles.contact_uv).any()
-    use = has_kp | (uncut & legacy)
-    px, cam = px[use], cam[use]
+    if not legacy:
+        has_kp = np.all(np.isfinite(kp), axis=1)
+        px, cam = kp[has_kp], cam[has_kp]
+    else:                                   # no contact points at all: the paper's key point
+        b = vehicles.boxes_xyxy[idx].astype(np.float64)
+        w, h = lut.image_wh[cam, 0], lut.image_wh[cam, 1]
+        # a box cut by the image border has no true bottom mid-point (the car continues outside)
+        uncut = (b[:, 3] < h - 1.5) & (b[:, 0] > 0.5) & (b[:, 2] < w - 1.5)
+        px, cam = np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1)[uncut], cam[uncut]
     g = lut(px, cam)
     good = np.all(np.isfinite(g), axis=1)
     return g[good], cam[good].astype(np.int8)
@@ -199,7 +205,7 @@ def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingCo
             continue
         lat_min = min(abs(y) for _, y in c)
         sel = [(x, y) for x, y in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
-        y = float(np.mean([y for _, y in sel]))
+        y = sum(y for _, y in sel) / len(sel)          # their mean
         x0 = max(min(x for x, _ in sel) - pad, x_min)
         x1 = min(max(x for x, _ in sel) + pad, x_max)
         if x1 <= x0:

@@ -81,12 +81,9 @@ def _longitudinal_runs(mask: np.ndarray, bbox: tuple[int, int, int, int], axis_a
     ys = [r10 * x + r11 * y + float(oc[1]) for x, y in corners]
     c0 = max(int(np.floor(min(xs) - 1)), 0)
     c1 = min(int(np.ceil(max(xs) + 1)) + 1, side)
-    y1 = min(int(np.ceil(max(ys) + 1)) + 1, side)                 # rows y1 .. of the canvas are empty
     k0 = max(int(np.floor(min(ys) - 1)) // row_step - length, 0)
-    k1 = min((y1 - 1) // row_step + 1 + length, n_rows)
-    # the canvas rows 0 .. k1 * row_step - 1 (the warp writes rows 0 .. y1 - 1, the rest stays empty)
-    rot = np.zeros((min(k1 * row_step, side), c1), np.uint8)
-    cv2.warpAffine(crop, np.hstack([R, oc[:, None]]), (c1, y1), dst=rot[:y1], flags=cv2.INTER_NEAREST)
+    k1 = min(int(np.ceil(max(ys) + 1)) // row_step + 1 + length, n_rows)
+    rot = cv2.warpAffine(crop, np.hstack([R, oc[:, None]]), (c1, min(k1 * row_step, side)), flags=cv2.INTER_NEAREST)
     kept = cv2.morphologyEx(rot[k0 * row_step::row_step, c0:], cv2.MORPH_OPEN, kernel)
     return kept, (k0, c0), R, o, (n_rows, side)
 
@@ -105,29 +102,31 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     cols = np.flatnonzero(kept.max(axis=0))      # (max, not any: no cast of the image to bool)
     if len(cols) == 0:
         return []
-    o = (float(o[0]) - c0, float(o[1]))          # columns of ``kept`` are u' - c0
     splits = np.flatnonzero(np.diff(cols) > cfg.parking_group_gap_px) + 1
     starts = cols[np.concatenate(([0], splits))].tolist()
     ends = cols[np.concatenate((splits - 1, [len(cols) - 1]))].tolist()
+    n_groups, lo, hi = len(starts), starts[0], ends[-1] + 1
+    # the image moments of every group at once (exact integer sums): per row and group the pixel count and
+    # the sum of the columns (counted from the group's first one), as one product of the kept columns with
+    # [indicator | column index] per group (float32 is exact for these integers), then over the rows
+    weights = np.zeros((hi - lo, 2 * n_groups), np.float32)
+    for g, (g0, g1) in enumerate(zip(starts, ends, strict=True)):
+        weights[g0 - lo: g1 + 1 - lo, g] = 1.0
+        weights[g0 - lo: g1 + 1 - lo, n_groups + g] = np.arange(g1 - g0 + 1)
+    per_row = (kept[:, lo:hi] @ weights).astype(np.float64)        # (K, 2 G)
+    count, col_sum = per_row[:, :n_groups], per_row[:, n_groups:]
+    occupied = count > 0
+    k_first = occupied.argmax(axis=0).tolist()
+    k_last = (len(kept) - 1 - occupied[::-1].argmax(axis=0)).tolist()
+    k = np.arange(len(kept), dtype=np.float64)
+    moments = np.stack([count.sum(axis=0), col_sum.sum(axis=0), k @ count, k @ col_sum, (k * k) @ count]).T.tolist()
     (r00, r01), (r10, r11) = R.tolist()
-    o0, o1 = float(o[0]), float(o[1])
+    o0, o1 = float(o[0]) - c0, float(o[1])       # columns of ``kept`` are u' - c0
     lines = []
-    col_index = np.arange(kept.shape[1], dtype=np.float32)
-    for g0, g1 in zip(starts, ends, strict=True):
-        sub = kept[:, g0: g1 + 1]
-        # the image moments of the group (exact integer sums): per row the pixel count and the sum of the
-        # columns (float32 is exact for these integers), then over the rows
-        per_row = cv2.reduce(sub, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[:, 0]
-        rows = np.flatnonzero(per_row)
-        k_min, k_max = int(rows[0]), int(rows[-1])
-        count = per_row[k_min: k_max + 1].astype(np.float64)
-        n = int(count.sum())
+    for g0, g1, k_min, k_max, (m00, m10, m01, m11, m02) in zip(starts, ends, k_first, k_last, moments, strict=True):
+        n = int(m00)
         if n < 2 or (k_max - k_min) * row_step < 1:
             continue
-        col_sum = (sub[k_min: k_max + 1] @ col_index[: g1 - g0 + 1]).astype(np.float64)
-        k = np.arange(k_min, k_max + 1, dtype=np.float64)
-        m10, m01 = float(col_sum.sum()), float(k @ count)
-        m11, m02 = float(k @ col_sum), float((k * k) @ count)
         # least squares u' = a v' + c over the pixels u' = g0 + column, v' = (k0 + row) * row_step:
         # a = mu11 / (row_step mu02) with the central moments mu11 = m11 - m10 m01 / n, mu02 = m02 - m01^2 / n
         cy = m01 / n
@@ -140,8 +139,8 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
         p_u, p_v = a * v_mid + c, v_mid
         reach = int(abs(a) * (g1 - g0) / row_step) + 1
         k_top, k_bottom = min(k_min + reach, k_max), max(k_max - reach, k_min)
-        t_hi = max(_t_ends(sub[k_min: k_top + 1], k0 + k_min, g0, row_step, p_u, p_v, d0, d1))
-        t_lo = min(_t_ends(sub[k_bottom: k_max + 1], k0 + k_bottom, g0, row_step, p_u, p_v, d0, d1))
+        t_hi = max(_t_ends(kept[k_min: k_top + 1, g0: g1 + 1], k0 + k_min, g0, row_step, p_u, p_v, d0, d1))
+        t_lo = min(_t_ends(kept[k_bottom: k_max + 1, g0: g1 + 1], k0 + k_bottom, g0, row_step, p_u, p_v, d0, d1))
         pu, pv = p_u - o0, p_v - o1
         lines.append(FittedLine(LandmarkType.PARKING, np.array([r00 * pu + r10 * pv, r01 * pu + r11 * pv]),
                                 np.array([r00 * d0 + r10 * d1, r01 * d0 + r11 * d1]), float(t_lo), float(t_hi), n))

@@ -61,7 +61,7 @@ def scan_runs(mask: np.ndarray, interval_px: int, min_run_px: int = 1, class_id:
     the scan lines are compared)."""
     h, w = mask.shape
     rows = np.arange(interval_px // 2, h, interval_px)
-    sub = mask[rows] if class_id is None else mask[rows] == class_id
+    sub = mask[rows] if class_id is None else mask[interval_px // 2::interval_px] == class_id   # (the rows)
     # the set pixels of the scan lines in row-major order; a run is a stretch of consecutive columns
     # (flat index over rows padded by one column, so a run never continues on the next scan line)
     # (flatnonzero + divmod: numpy's 2-D nonzero is ~10x slower on these sizes)

@@ -59,6 +59,18 @@ def test_scan_runs_equal_reference(seed, interval, min_run):
     assert np.array_equal(runs.start_u, us) and np.array_equal(runs.end_u, ue)
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_scan_runs_of_a_class_id_equal_runs_of_its_mask(seed):
+    rng = np.random.default_rng(seed)
+    labels = np.zeros((600, 480), np.uint8)
+    for k in (1, 2, 3):
+        labels[_random_lines_mask(rng, n=3)] = k
+    for k in (0, 1, 2, 3, 4):
+        a, b = scan_runs(labels, 4, 1, class_id=k), scan_runs(labels == k, 4, 1)
+        assert np.array_equal(a.rows, b.rows) and np.array_equal(a.run_scan, b.run_scan)
+        assert np.array_equal(a.start_u, b.start_u) and np.array_equal(a.end_u, b.end_u)
+
+
 def test_most_frequent_count_equals_unique_mode():
     rng = np.random.default_rng(0)
     for _ in range(200):

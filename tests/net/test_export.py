@@ -39,8 +39,9 @@ def test_onnxruntime_matches_torch(tmp_path):
     got = sess.run(None, {"fisheye": f.numpy(), "bev": b.numpy()})
     with torch.no_grad():
         o = model(f, b)
-    ref = [torch.softmax(o["seg"], 1), torch.sigmoid(o["hm"]), o["off"], o["wh"]]
-    for a, r in zip(got, ref, strict=False):
+    ref = [torch.softmax(o["seg"], 1), torch.sigmoid(o["hm"]), o["off"], o["wh"], o["kp"]]
+    assert len(got) == len(ref)
+    for a, r in zip(got, ref, strict=True):
         assert np.abs(a - r.numpy()).max() <= 1e-4
     side = json.loads((tmp_path / "nano.json").read_text())
     assert side["inputs"] == {"fisheye": [4, 3, H, W], "bev": [1, 3, *cfg.bev_size]}

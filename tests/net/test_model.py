@@ -38,7 +38,7 @@ def test_single_task_heads():
     cfg = get_config("nano")
     with torch.no_grad():
         assert set(build_model(cfg.with_tasks(("seg",))).eval()(*_inputs(cfg))) == {"seg"}
-        assert set(build_model(cfg.with_tasks(("det",))).eval()(*_inputs(cfg))) == {"hm", "off", "wh"}
+        assert set(build_model(cfg.with_tasks(("det",))).eval()(*_inputs(cfg))) == {"hm", "off", "wh", "kp"}
 
 
 def test_views_share_weights_and_frames_are_independent():
