@@ -216,13 +216,12 @@ class LineTracker:
         trs = self.tracks
         if not trs:
             return
-        X = np.array([tr.kf.x.reshape(4) for tr in trs])
+        X = np.concatenate([tr.kf.x for tr in trs], axis=1).T          # (N, 4)
         P = np.array([tr.kf.P for tr in trs])
-        axis_u = np.array([tr.axis == "u" for tr in trs])
-        X2, F = predict_states(X, psi, t_m, axis_u, self.spec.m_per_px)
+        X2, F = predict_states(X, psi, t_m, [tr.axis == "u" for tr in trs], self.spec.m_per_px)
         P2 = F @ P @ F.transpose(0, 2, 1) + self._Q * qscale
-        switch = np.abs(X2[:, 3]) > 1.0        # the line turned past 45 deg: use the other parametrisation
-        for i in np.flatnonzero(switch).tolist():
+        # a line that turned past 45 deg uses the other parametrisation
+        for i in [i for i, b in enumerate(X2[:, 3].tolist()) if abs(b) > 1.0]:
             X2[i], P2[i], trs[i].axis = switch_axis(X2[i], P2[i], trs[i].axis)
         P2 = 0.5 * (P2 + P2.transpose(0, 2, 1))
         Xc, Pc = X2[:, :, None], P2.copy()
@@ -250,19 +249,18 @@ class LineTracker:
         (:func:`kf_update_batch`), then P is symmetrised."""
         if not updates:
             return
-        Z = np.empty((len(updates), 4))
-        X = np.empty((len(updates), 4))
-        for k, (tr, d) in enumerate(updates):
+        zs, xs = [], []
+        for tr, d in updates:
             z = self._z(det, d, tr.axis)
-            Z[k] = z
-            th, b = float(tr.kf.x[2, 0]), float(tr.kf.x[3, 0])
+            zs.append(z)
+            th, b = tr.kf.x[2:, 0].tolist()
             nn = math.hypot(1.0, b)
             t = (z[0] + (z[1] - th) * b) / (nn * nn)     # anchor_center(z, x)
-            X[k] = (t, th + t * b, th, b)
+            xs.append((t, th + t * b, th, b))
         filters = [tr.kf for tr, _ in updates]
-        for kf, x in zip(filters, X[:, :, None], strict=True):
+        for kf, x in zip(filters, np.array(xs).reshape(-1, 4, 1), strict=True):
             kf.x = x
-        P = kf_update_batch(filters, Z)
+        P = kf_update_batch(filters, np.array(zs))
         P = 0.5 * (P + P.transpose(0, 2, 1))
         for kf, Pk in zip(filters, P, strict=True):
             kf.P = Pk

@@ -102,31 +102,29 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     cols = np.flatnonzero(kept.max(axis=0))      # (max, not any: no cast of the image to bool)
     if len(cols) == 0:
         return []
+    o = (float(o[0]) - c0, float(o[1]))          # columns of ``kept`` are u' - c0
     splits = np.flatnonzero(np.diff(cols) > cfg.parking_group_gap_px) + 1
     starts = cols[np.concatenate(([0], splits))].tolist()
     ends = cols[np.concatenate((splits - 1, [len(cols) - 1]))].tolist()
-    n_groups, lo, hi = len(starts), starts[0], ends[-1] + 1
-    # the image moments of every group at once (exact integer sums): per row and group the pixel count and
-    # the sum of the columns (counted from the group's first one), as one product of the kept columns with
-    # [indicator | column index] per group (float32 is exact for these integers), then over the rows
-    weights = np.zeros((hi - lo, 2 * n_groups), np.float32)
-    for g, (g0, g1) in enumerate(zip(starts, ends, strict=True)):
-        weights[g0 - lo: g1 + 1 - lo, g] = 1.0
-        weights[g0 - lo: g1 + 1 - lo, n_groups + g] = np.arange(g1 - g0 + 1)
-    per_row = (kept[:, lo:hi] @ weights).astype(np.float64)        # (K, 2 G)
-    count, col_sum = per_row[:, :n_groups], per_row[:, n_groups:]
-    occupied = count > 0
-    k_first = occupied.argmax(axis=0).tolist()
-    k_last = (len(kept) - 1 - occupied[::-1].argmax(axis=0)).tolist()
-    k = np.arange(len(kept), dtype=np.float64)
-    moments = np.stack([count.sum(axis=0), col_sum.sum(axis=0), k @ count, k @ col_sum, (k * k) @ count]).T.tolist()
     (r00, r01), (r10, r11) = R.tolist()
-    o0, o1 = float(o[0]) - c0, float(o[1])       # columns of ``kept`` are u' - c0
+    o0, o1 = float(o[0]), float(o[1])
     lines = []
-    for g0, g1, k_min, k_max, (m00, m10, m01, m11, m02) in zip(starts, ends, k_first, k_last, moments, strict=True):
-        n = int(m00)
+    col_index = np.arange(kept.shape[1], dtype=np.float32)
+    for g0, g1 in zip(starts, ends, strict=True):
+        sub = kept[:, g0: g1 + 1]
+        # the image moments of the group (exact integer sums): per row the pixel count and the sum of the
+        # columns (float32 is exact for these integers), then over the rows
+        per_row = cv2.reduce(sub, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[:, 0]
+        rows = np.flatnonzero(per_row)
+        k_min, k_max = int(rows[0]), int(rows[-1])
+        count = per_row[k_min: k_max + 1].astype(np.float64)
+        n = int(count.sum())
         if n < 2 or (k_max - k_min) * row_step < 1:
             continue
+        col_sum = (sub[k_min: k_max + 1] @ col_index[: g1 - g0 + 1]).astype(np.float64)
+        k = np.arange(k_min, k_max + 1, dtype=np.float64)
+        m10, m01 = float(col_sum.sum()), float(k @ count)
+        m11, m02 = float(k @ col_sum), float((k * k) @ count)
         # least squares u' = a v' + c over the pixels u' = g0 + column, v' = (k0 + row) * row_step:
         # a = mu11 / (row_step mu02) with the central moments mu11 = m11 - m10 m01 / n, mu02 = m02 - m01^2 / n
         cy = m01 / n
@@ -139,8 +137,8 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
         p_u, p_v = a * v_mid + c, v_mid
         reach = int(abs(a) * (g1 - g0) / row_step) + 1
         k_top, k_bottom = min(k_min + reach, k_max), max(k_max - reach, k_min)
-        t_hi = max(_t_ends(kept[k_min: k_top + 1, g0: g1 + 1], k0 + k_min, g0, row_step, p_u, p_v, d0, d1))
-        t_lo = min(_t_ends(kept[k_bottom: k_max + 1, g0: g1 + 1], k0 + k_bottom, g0, row_step, p_u, p_v, d0, d1))
+        t_hi = max(_t_ends(sub[k_min: k_top + 1], k0 + k_min, g0, row_step, p_u, p_v, d0, d1))
+        t_lo = min(_t_ends(sub[k_bottom: k_max + 1], k0 + k_bottom, g0, row_step, p_u, p_v, d0, d1))
         pu, pv = p_u - o0, p_v - o1
         lines.append(FittedLine(LandmarkType.PARKING, np.array([r00 * pu + r10 * pv, r01 * pu + r11 * pv]),
                                 np.array([r00 * d0 + r10 * d1, r01 * d0 + r11 * d1]), float(t_lo), float(t_hi), n))

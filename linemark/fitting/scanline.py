@@ -65,10 +65,10 @@ def scan_runs(mask: np.ndarray, interval_px: int, min_run_px: int = 1, class_id:
     # the set pixels of the scan lines in row-major order; a run is a stretch of consecutive columns
     # (flat index over rows padded by one column, so a run never continues on the next scan line)
     # (flatnonzero + divmod: numpy's 2-D nonzero is ~10x slower on these sizes)
-    flat = np.flatnonzero(sub)
-    if len(flat) == 0:
+    if not sub.any():                   # (cheaper than counting the pixels of an absent class)
         e = np.zeros(0, np.float64)
         return ScanRuns(rows, np.zeros(0, np.intp), e, e)
+    flat = np.flatnonzero(sub)
     r, u = np.divmod(flat, w)
     brk = np.flatnonzero(np.diff(flat + r) != 1)        # flat + r = r * (w + 1) + u
     first = np.concatenate(([0], brk + 1))
