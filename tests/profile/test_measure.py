@@ -93,11 +93,17 @@ def test_measured_table_warns_under_load():
 def test_peak_rss_reset():
     import numpy as np
 
-    from linemark.profile.measure import reset_peak_rss
+    from linemark.profile.measure import current_rss_mb, reset_peak_rss
 
-    big = np.ones(100 * 2**20 // 8)  # 100 MiB touched
-    before = peak_rss_mb()
+    big = np.ones(100 * 2**20 // 8)  # 100 MiB touched (mmap'd: given back to the OS on del)
+    rss_with = current_rss_mb()
+    assert peak_rss_mb() >= rss_with - 1
     del big
+    rss_without = current_rss_mb()
     if not reset_peak_rss():
         pytest.skip("peak RSS cannot be reset on this OS")
-    assert peak_rss_mb() < before - 50
+    # the high-water mark restarts at the current RSS, below the 100 MiB peak just left behind (the
+    # process may hold more from earlier tests, so compare with its own RSS, not an absolute figure)
+    after = peak_rss_mb()
+    assert after <= rss_without + 10
+    assert after < rss_with - 50
