@@ -144,7 +144,7 @@ def parts_budget(src, perception: str, frames: int = 8) -> dict[str, float]:
     total = cpu(lambda i: perc(frames_[i], bevs[i], src.bev_spec))
     rt = getattr(perc, "runtime", None)
     if rt is not None:
-        from linemark.net.preprocess import network_bev, to_network
+        from linemark.net.preprocess import resize_for_network, to_network
         from linemark.net.runtime import _resize
 
         W, H = rt.input_size
@@ -152,7 +152,7 @@ def parts_budget(src, perception: str, frames: int = 8) -> dict[str, float]:
         for i in idx:
             views = frames_[i].images_list()
             xs[i] = (to_network(np.stack([_resize(v, (W, H)) for v in views]), rt.config.mean, rt.config.std),
-                     to_network(network_bev(bevs[i], rt.bev_shape)[None], rt.config.mean, rt.config.std))
+                     to_network(resize_for_network(bevs[i], rt.bev_shape)[None], rt.config.mean, rt.config.std))
         graph = cpu(lambda i: rt.run_raw(*xs[i]))
         out["network graph (onnxruntime)"] = graph
         out["network pre/post-processing"] = max(total - graph, 0.0)

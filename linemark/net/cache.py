@@ -8,7 +8,7 @@ cheap. A cache is a folder of ``.npy`` files (memory-mapped on read) plus ``cach
     boxes.npy (M, 4) float32 XYXY at (Ws, Hs)   box_meta.npy (M, 3) float32 (frame, camera, occlusion)
     contact.npy (M, 2) float32 ground-contact key points at (Ws, Hs), NaN where unknown
 
-The BEV is prepared exactly as at inference (:func:`network_bev`): stitched at the sequence's own
+The BEV is prepared exactly as at inference (:func:`resize_for_network`): stitched at the sequence's own
 BevSpec from the full-resolution views, then area-resized to the network's BEV size. The label mask at
 the network size keeps a line class where it covers >= ``LABEL_MIN_COVER`` of a pixel's area; line
 pixels that the stitched BEV shows covered by a vehicle (the camera's ray meets the car's 3D box first)
@@ -31,7 +31,7 @@ from tqdm import tqdm
 from linemark.errors import SequenceError
 from linemark.fileio import atomic_write_text
 from linemark.geometry.rig import CAMERA_ORDER
-from linemark.net.preprocess import network_bev
+from linemark.net.preprocess import resize_for_network
 
 CACHE_FORMAT = "linemark.netcache"
 CACHE_VERSION = 2
@@ -106,7 +106,7 @@ def build_cache(seq_dir: str | os.PathLike, cache_dir: str | os.PathLike, fishey
     """Stitch every frame of the sequence at ``seq_dir`` into ``cache_dir`` (skipped if already complete).
 
     ``fisheye_size`` (W, H) of the network input (views area-resized); ``bev_size`` (H, W) of the
-    network BEV (see :func:`network_bev`, :func:`network_labels`).
+    network BEV (see :func:`resize_for_network`, :func:`network_labels`).
     """
     from linemark.data.sequence import Sequence  # sibling module being written in parallel
     from linemark.geometry.stitch import Stitcher
@@ -139,9 +139,8 @@ def build_cache(seq_dir: str | os.PathLike, cache_dir: str | os.PathLike, fishey
     for k, i in enumerate(tqdm(frames, desc=f"cache {Path(seq_dir).name}", disable=not progress, leave=False)):
         fr = seq[i]
         full = fr.images_list()
-        bev[k] = network_bev(stitcher.stitch(full), (bh, bw))
-        imgs = full if (W, H) == tuple(seq.image_size) else [cv2.resize(im, (W, H), interpolation=cv2.INTER_AREA)
-                                                           for im in full]
+        bev[k] = resize_for_network(stitcher.stitch(full), (bh, bw))
+        imgs = [resize_for_network(im, (H, W)) for im in full]
         fish[k] = np.stack(imgs)
         lab = network_labels(fr.gt.bev_mask, (bh, bw))
         vv, uu = np.nonzero(lab)

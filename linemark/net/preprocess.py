@@ -17,11 +17,12 @@ def to_network(images: np.ndarray, mean: tuple[float, ...], std: tuple[float, ..
     return x
 
 
-def network_bev(bev: np.ndarray, bev_size: tuple[int, int]) -> np.ndarray:
-    """A stitched BEV (H, W, 3) -> the network's BEV input (bev_size (H, W)): area-resized when shrinking,
-    bilinear when growing. The runtime and the training cache both use this one function."""
-    bh, bw = bev_size
-    if bev.shape[:2] == (bh, bw):
-        return bev
-    shrink = bev.shape[0] > bh or bev.shape[1] > bw
-    return cv2.resize(bev, (bw, bh), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+def resize_for_network(img: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
+    """An image (H, W, 3) -> the network's input size ``size_hw`` (H, W): area-resized when shrinking,
+    bilinear when growing, unchanged at that size. The runtime (views and BEV) and the training cache
+    (the stitched BEV) both use this one function."""
+    bh, bw = size_hw
+    if img.shape[:2] == (bh, bw):
+        return img
+    shrink = img.shape[0] > bh or img.shape[1] > bw
+    return cv2.resize(img, (bw, bh), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)

@@ -20,7 +20,7 @@ from linemark.geometry.bev import BevSpec
 from linemark.geometry.importers import import_rig
 from linemark.geometry.rig import CAMERA_ORDER
 from linemark.geometry.stitch import Stitcher
-from linemark.net.preprocess import network_bev
+from linemark.net.preprocess import resize_for_network
 from linemark.net.runtime import LineMarkRuntime, NetOutputs
 from linemark.paths import realdata_dir
 
@@ -29,10 +29,10 @@ COLOURS = {1: (255, 40, 40), 2: (40, 255, 40), 3: (255, 0, 255)}
 
 def infer_real_set(rt: LineMarkRuntime, folder: Path) -> tuple[list[np.ndarray], np.ndarray, NetOutputs]:
     """Import the rig of ``folder``, stitch its sample frame as the pipeline does (the default 600x480
-    BevSpec at full resolution, then :func:`network_bev`) and infer."""
+    BevSpec at full resolution, then :func:`resize_for_network`) and infer."""
     ir = import_rig(folder)
     images = [read_image(ir.images[c]) for c in CAMERA_ORDER]
-    bev = network_bev(Stitcher(ir.rig, BevSpec()).stitch(images), rt.bev_shape)
+    bev = resize_for_network(Stitcher(ir.rig, BevSpec()).stitch(images), rt.bev_shape)
     return images, bev, rt.infer(images, bev, score_threshold=0.3)
 
 

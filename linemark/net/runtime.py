@@ -15,12 +15,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from linemark.errors import ModelError
 from linemark.net.postprocess import bev_masks, decode_centernet
-from linemark.net.preprocess import network_bev, to_network
+from linemark.net.preprocess import resize_for_network, to_network
 from linemark.net.registry import REGISTRY, NetConfig
 from linemark.net.sidecar import read_sidecar
 from linemark.structures import BevMasks, VehicleBoxes
@@ -50,13 +49,6 @@ def resolve_model_path(path_or_name: str | os.PathLike | None) -> Path:
     if s in REGISTRY and not Path(s).exists():
         return MODELS_DIR / f"{s}.onnx"
     return Path(path_or_name)
-
-
-def _resize(img: np.ndarray, wh: tuple[int, int]) -> np.ndarray:
-    if (img.shape[1], img.shape[0]) == tuple(wh):
-        return img
-    shrink = img.shape[1] > wh[0]
-    return cv2.resize(img, tuple(wh), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
 
 
 def _check_rgb(img: object, what: str) -> np.ndarray:
@@ -146,8 +138,8 @@ class LineMarkRuntime:
         for i, v in enumerate(views):
             self.check_compatible((v.shape[1], v.shape[0]), (bh, bw), source=f"fisheye[{i}]")
         self.check_compatible((W, H), bev.shape[:2], source="bev")
-        x_fish = to_network(np.stack([_resize(v, (W, H)) for v in views]), self.config.mean, self.config.std)
-        x_bev = to_network(network_bev(bev, (bh, bw))[None], self.config.mean, self.config.std)
+        x_fish = to_network(np.stack([resize_for_network(v, (H, W)) for v in views]), self.config.mean, self.config.std)
+        x_bev = to_network(resize_for_network(bev, (bh, bw))[None], self.config.mean, self.config.std)
         t1 = time.perf_counter()
         outs = dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))
         t2 = time.perf_counter()

@@ -6,7 +6,7 @@ import numpy as np
 
 from linemark.data.ground_truth import GtVehicle
 from linemark.net.cache import IGNORE, hidden_by_vehicles, network_labels
-from linemark.net.preprocess import network_bev
+from linemark.net.preprocess import resize_for_network
 
 
 def test_network_labels_keep_thin_lines_by_area_cover():
@@ -30,10 +30,10 @@ def test_hidden_by_vehicles_slab_test():
     assert IGNORE == 255
 
 
-def test_network_bev_shrinks_by_area():
+def test_resize_for_network_shrinks_by_area():
     bev = np.zeros((600, 480, 3), np.uint8)
     bev[:, ::5] = 250                     # 1 px stripes every 5 px average to 50
-    out = network_bev(bev, (240, 192))
+    out = resize_for_network(bev, (240, 192))
     assert out.shape == (240, 192, 3) and abs(float(out.mean()) - 50) < 2
 
 
