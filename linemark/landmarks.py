@@ -39,3 +39,15 @@ class LandmarkType(IntEnum):
 
 NUM_MASK_CLASSES = len(MaskClass)
 PAINTED_TYPES = (LandmarkType.PARKING, LandmarkType.LANE, LandmarkType.MEDIAN)
+
+
+# The stationary-vehicle boundary line (paper §3.2.3) as one definition shared by the ground truth
+# (``linemark.data.labels.vehicle_boundary_lines``, from the true contact points) and the fitting
+# (``linemark.fitting.boundary.fit_boundary``, from detected key points): per side, the parked cars whose
+# key point (the middle of the footprint edge facing the ego) lies in the BEV, padded along x by
+# BOUNDARY_PAD_M (half a car's nose), and within BOUNDARY_MAX_LATERAL_M (and the BEV) to the side; of those
+# the closest laterally and all within BOUNDARY_ROW_TOL_M of it; the line through their mean lateral offset,
+# parallel to the ego heading, from the first key point - BOUNDARY_PAD_M to the last + BOUNDARY_PAD_M.
+BOUNDARY_ROW_TOL_M = 1.0
+BOUNDARY_PAD_M = 0.9
+BOUNDARY_MAX_LATERAL_M = 12.0

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from linemark.errors import ConfigError
+from linemark.landmarks import LandmarkType
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,12 @@ class BackendConfig:
     max_misses: int = 8                 # frames without an accepted update before a track dies
     publish_coast_frames: int = 3       # confirmed tracks are published this many frames coasting
     min_published_length_m: float = 1.0  # published lines are clipped to the BEV; shorter ones are not published
+    # the virtual stationary-vehicle boundary line is re-derived every frame from the nearest parked cars, so
+    # it jumps when they change (a car enters or leaves the BEV, a nearer one appears) and vanishes with them:
+    # a challenger takes over after this many updates, and a track without a detection is not published
+    # for longer than this many frames (the painted-line values above apply to every other type)
+    boundary_confirm_hits: int = 1
+    boundary_publish_coast_frames: int = 0
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):
@@ -50,3 +57,14 @@ class BackendConfig:
                               f"({self.sigma_threshold})")
         if self.confirm_hits < 1 or self.max_misses < 0 or self.publish_coast_frames < 0:
             raise ConfigError("backend config: fields 'confirm_hits' >= 1, 'max_misses' >= 0, 'publish_coast_frames' >= 0")
+        if self.boundary_confirm_hits < 1 or self.boundary_publish_coast_frames < 0:
+            raise ConfigError("backend config: fields 'boundary_confirm_hits' >= 1, 'boundary_publish_coast_frames' >= 0")
+
+    def confirm_hits_for(self, landmark_type: int) -> int:
+        """Updates before a track of ``landmark_type`` is confirmed."""
+        return self.boundary_confirm_hits if landmark_type == LandmarkType.VEHICLE_BOUNDARY else self.confirm_hits
+
+    def publish_coast_frames_for(self, landmark_type: int) -> int:
+        """Frames a confirmed track of ``landmark_type`` is published without an accepted update."""
+        return (self.boundary_publish_coast_frames if landmark_type == LandmarkType.VEHICLE_BOUNDARY
+                else self.publish_coast_frames)

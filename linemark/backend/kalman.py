@@ -92,17 +92,33 @@ def predict_state(x: np.ndarray, psi: float, t_m: np.ndarray, axis: str, m_per_p
     return np.array(x2), np.array(F)
 
 
-def predict_states(x: np.ndarray, psi: float, t_m: np.ndarray, axis_u: np.ndarray, m_per_px: float
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def _hold_heading(x2: tuple, F: tuple) -> tuple[tuple, tuple]:
+    """A line that is parallel to the ego heading by definition (the virtual stationary-vehicle boundary
+    line, axis 'v'): after the world-fixed move of its centre, the line is re-set through the moved centre
+    with slope 0 (theta' = c_q', beta' = 0); F's last two rows follow (d theta' = d c_q', d beta' = 0)."""
+    cp, cq = x2[0], x2[1]
+    return (cp, cq, cq, 0.0), (F[0], F[1], F[1], (0.0, 0.0, 0.0, 0.0))
+
+
+def predict_states(x: np.ndarray, psi: float, t_m: np.ndarray, axis_u: np.ndarray, m_per_px: float,
+                   ego_parallel: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`predict_state` of N tracks at once: ``x`` (N, 4), ``axis_u`` (N,) bool (True: axis 'u')
     -> (x' (N, 4), F (N, 4, 4)); row i equals ``predict_state(x[i], ..., 'u' if axis_u[i] else 'v', ...)``
-    (the same float operations; two arrays at the end: a frame has a handful of tracks)."""
+    (the same float operations; two arrays at the end: a frame has a handful of tracks).
+
+    ``ego_parallel`` (N,) bool marks lines defined parallel to the ego heading (the stationary-vehicle
+    boundary line, paper §3.2.3): the cars under them are fixed in the world, so the centre moves with the
+    ego motion, but the line keeps the ego's heading (:func:`_hold_heading`); such tracks are on axis 'v'.
+    """
     x = np.asarray(x, np.float64).reshape(-1, 4)
     on_v = _ego_motion_terms(psi, t_m, False, m_per_px)
     on_u = _ego_motion_terms(psi, t_m, True, m_per_px)
+    par = [False] * len(x) if ego_parallel is None else np.asarray(ego_parallel, bool).reshape(len(x)).tolist()
     xs, fs = [], []
-    for row, u in zip(x.tolist(), np.asarray(axis_u, bool).reshape(len(x)).tolist(), strict=True):
+    for row, u, hold in zip(x.tolist(), np.asarray(axis_u, bool).reshape(len(x)).tolist(), par, strict=True):
         x2, F = _move_line(*row, *(on_u if u else on_v))
+        if hold and not u:
+            x2, F = _hold_heading(x2, F)
         xs.append(x2)
         fs.append(F)
     return np.array(xs, np.float64).reshape(-1, 4), np.array(fs, np.float64).reshape(-1, 4, 4)

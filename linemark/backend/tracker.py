@@ -218,7 +218,8 @@ class LineTracker:
             return
         X = np.concatenate([tr.kf.x for tr in trs], axis=1).T          # (N, 4)
         P = np.array([tr.kf.P for tr in trs])
-        X2, F = predict_states(X, psi, t_m, [tr.axis == "u" for tr in trs], self.spec.m_per_px)
+        X2, F = predict_states(X, psi, t_m, [tr.axis == "u" for tr in trs], self.spec.m_per_px,
+                               [tr.type == LandmarkType.VEHICLE_BOUNDARY for tr in trs])
         P2 = F @ P @ F.transpose(0, 2, 1) + self._Q * qscale
         # a line that turned past 45 deg uses the other parametrisation
         for i in [i for i, b in enumerate(X2[:, 3].tolist()) if abs(b) > 1.0]:
@@ -276,7 +277,7 @@ class LineTracker:
         kf.Q = self._Q.copy()
         tr = Track(self._next_id, LandmarkType(int(det.type[i])), axis, kf, det.extent_m[i].copy(),
                    score=float(det.score[i]))
-        if (self._fresh and not challenger) or self.config.confirm_hits <= 1:
+        if (self._fresh and not challenger) or self.config.confirm_hits_for(tr.type) <= 1:
             tr.status = CONFIRMED
         self._next_id += 1
         self.tracks.append(tr)
@@ -288,7 +289,7 @@ class LineTracker:
         finite = np.isfinite(np.array([tr.kf.x for tr in self.tracks]).reshape(-1, 4).sum(axis=1)
                              + np.array([tr.kf.P for tr in self.tracks]).reshape(-1, 16).sum(axis=1)).tolist()
         for tr, ok in zip(self.tracks, finite, strict=True):
-            if tr.status == TENTATIVE and tr.hits >= self.config.confirm_hits:
+            if tr.status == TENTATIVE and tr.hits >= self.config.confirm_hits_for(tr.type):
                 tr.status = CONFIRMED
                 events.append(f"track {tr.track_id}: confirmed")
             dead = tr.misses > self.config.max_misses or (tr.status == TENTATIVE and tr.misses > 0)
@@ -301,7 +302,8 @@ class LineTracker:
 
     def published(self) -> LineDetections:
         """The filtered lines: confirmed tracks within ``publish_coast_frames`` of their last update."""
-        pub = [tr for tr in self.tracks if tr.status == CONFIRMED and tr.misses <= self.config.publish_coast_frames]
+        pub = [tr for tr in self.tracks
+               if tr.status == CONFIRMED and tr.misses <= self.config.publish_coast_frames_for(tr.type)]
         # a coasting track is not published next to an updated track of its type that it overlaps
         # (a challenger that took over its detections): that would be the same landmark twice
         live = [tr for tr in pub if tr.misses == 0]

@@ -5,9 +5,10 @@
 * BEV mask, anti-aliasing free: a BEV pixel gets a line class exactly when its centre falls inside a
   painted piece (the stroke's rectangle, per dash). Later classes win overlaps (median > lane > parking).
 * The stationary-vehicle boundary line (paper §3.1): per side of the ego, among the parked cars on that
-  side, take the mid-point of each car's lane-facing footprint edge; the cars closest to the ego
-  laterally (within ``ROW_TOL_M`` of the closest) define one line parallel to the ego heading through
-  the mean lateral position of their mid-points, spanning their longitudinal extent.
+  side, take the mid-point of each car's lane-facing footprint edge (its key point); the cars closest to
+  the ego laterally (within ``BOUNDARY_ROW_TOL_M`` of the closest) define one line parallel to the ego
+  heading through the mean lateral position of their key points (the shared definition in
+  :mod:`linemark.landmarks`, which the fitting applies to detected key points).
 """
 
 from __future__ import annotations
@@ -20,12 +21,17 @@ from linemark.data.world import PaintStroke, Vehicle
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import CAMERA_ORDER, EgoFootprint
 from linemark.geometry.transforms import inv_T
-from linemark.landmarks import LandmarkType, MaskClass
+from linemark.landmarks import (
+    BOUNDARY_MAX_LATERAL_M,
+    BOUNDARY_PAD_M,
+    BOUNDARY_ROW_TOL_M,
+    LandmarkType,
+    MaskClass,
+)
 from linemark.structures import VehicleBoxes
 
 VB_LEFT_ID = 1_000_001
 VB_RIGHT_ID = 1_000_002
-ROW_TOL_M = 1.0
 
 
 def _to_ego(T_ego_world: np.ndarray, pts_w: np.ndarray) -> np.ndarray:
@@ -207,32 +213,38 @@ def box_contact_pixels(rig, boxes: VehicleBoxes, vehicles: list[GtVehicle]) -> n
 
 
 def vehicle_boundary_lines(vehicles: list[GtVehicle], x_range_m: tuple[float, float],
-                           max_lateral_m: float = 12.0, footprint: EgoFootprint | None = None) -> list[GtLine]:
-    """The stationary-vehicle boundary lines (one per side with parked cars), in ego metres."""
+                           max_lateral_m: float = BOUNDARY_MAX_LATERAL_M, footprint: EgoFootprint | None = None,
+                           pad_m: float = BOUNDARY_PAD_M, row_tol_m: float = BOUNDARY_ROW_TOL_M) -> list[GtLine]:
+    """The stationary-vehicle boundary lines (one per side with parked cars), in ego metres.
+
+    The construction of :mod:`linemark.landmarks` (``BOUNDARY_*``) on the true key points (the middle of
+    each parked car's footprint edge facing the ego side, :func:`facing_edge`): key points with
+    ``x_range_m[0] - pad_m <= x <= x_range_m[1] + pad_m`` and ``half ego width < |y| <= max_lateral_m``; per
+    side the closest and those within ``row_tol_m`` of it; the line at their mean ``y`` from the first
+    key point ``- pad_m`` to the last ``+ pad_m``, clipped to ``x_range_m``. It is the line the fitting
+    gives from perfect detections of those cars, so that ground truth and method share one definition.
+    """
     footprint = footprint or EgoFootprint()
+    half_width = footprint.width_m / 2
+    x_lo, x_hi = x_range_m
     out = []
     for side, vid in ((+1, VB_LEFT_ID), (-1, VB_RIGHT_ID)):
-        cands = []
+        mids = []
         for v in vehicles:
             if not v.parked:
                 continue
-            fp = v.footprint_m()
-            lat = side * fp[:, 1]
-            if lat.min() <= footprint.width_m / 2 or lat.min() > max_lateral_m:
-                continue
-            if fp[:, 0].max() < x_range_m[0] or fp[:, 0].min() > x_range_m[1]:
-                continue
             e = facing_edge(v, side)
             mid = (e[0] + e[1]) / 2
-            cands.append((side * mid[1], mid, e))
-        if not cands:
+            if (half_width < side * mid[1] <= max_lateral_m) and x_lo - pad_m <= mid[0] <= x_hi + pad_m:
+                mids.append(mid)
+        if not mids:
             continue
-        d_min = min(c[0] for c in cands)
-        row = [c for c in cands if c[0] <= d_min + ROW_TOL_M]
-        y_line = float(np.mean([c[1][1] for c in row]))
-        xs = np.concatenate([[c[2][0][0], c[2][1][0]] for c in row])
-        x0, x1 = max(float(xs.min()), x_range_m[0]), min(float(xs.max()), x_range_m[1])
-        if x1 - x0 < 0.2:
+        m = np.array(mids)
+        lat = side * m[:, 1]
+        row = m[lat <= lat.min() + row_tol_m]
+        y_line = float(row[:, 1].mean())
+        x0, x1 = max(float(row[:, 0].min()) - pad_m, x_lo), min(float(row[:, 0].max()) + pad_m, x_hi)
+        if x1 <= x0:
             continue
         out.append(GtLine(vid, LandmarkType.VEHICLE_BOUNDARY, [[x0, y_line], [x1, y_line]], False, "white", 0.0, "boundary"))
     return out

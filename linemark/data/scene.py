@@ -40,6 +40,7 @@ from linemark.data.trajectory import plan_trajectory
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import CAMERA_ORDER, CameraName
 from linemark.geometry.synthetic_rig import synthetic_rig
+from linemark.landmarks import BOUNDARY_MAX_LATERAL_M
 from linemark.structures import VehicleBoxes
 
 DRAW_RANGE_M = 24.0      # solids farther than this are not drawn (30 m at >= 640 px wide)
@@ -189,9 +190,10 @@ class SyntheticScene:
             images[cam] = self.effects[cam].apply(rad, t, frame_rngs[ci])
             ids_out[cam] = ids
         v3 = vehicles_in_ego(present, T, GT_RANGE_M)
-        x_min, x_max, _, _ = self.bev_spec.extent_m
+        x_min, x_max, y_min, y_max = self.bev_spec.extent_m
         lines = painted_lines(self.paint, T, self.bev_spec)
-        lines += vehicle_boundary_lines(v3, (x_min, x_max), footprint=self.rig.footprint)
+        lines += vehicle_boundary_lines(v3, (x_min, x_max), min(BOUNDARY_MAX_LATERAL_M, max(-y_min, y_max)),
+                                        footprint=self.rig.footprint)
         vb = VehicleBoxes(np.array(boxes, np.float32).reshape(-1, 4), np.ones(len(boxes), np.float32),
                           np.array(cams, np.int8), np.array(tids, np.int32), np.array(parked, bool))
         vb = VehicleBoxes(vb.boxes_xyxy, vb.scores, vb.camera, vb.track_id, vb.parked, box_contact_pixels(self.rig, vb, v3))

@@ -20,7 +20,9 @@ from linemark.errors import ConfigError
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.synthetic_rig import synthetic_rig
 
-GENERATOR_VERSION = 2  # 2: vehicles_2d carry contact_uv
+GENERATOR_VERSION = 3  # 2: vehicles_2d carry contact_uv; 3: boundary lines by the shared key-point rule
+# versions whose images, masks and boxes are the same as this one's (only line labels differ)
+IMAGE_COMPATIBLE_VERSIONS = (2, 3)
 
 
 @dataclass(frozen=True)

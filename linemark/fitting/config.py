@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from linemark.errors import ConfigError
+from linemark.landmarks import BOUNDARY_MAX_LATERAL_M, BOUNDARY_PAD_M, BOUNDARY_ROW_TOL_M
 
 FIT_METHODS = ("oriented", "paper")
 
@@ -37,9 +38,9 @@ class FittingConfig:
     parking_min_run_m: float = 1.2     # longitudinal traversal: runs shorter than this (dividers) go
     parking_group_gap_px: int = 3      # columns of kept runs closer than this belong to one line
     boundary_assoc_m: float = 0.25     # multi-view association of vehicle key points (paper §3.3.1)
-    boundary_lateral_tol_m: float = 1.0    # cars this much farther out than the nearest still count
-    boundary_max_lateral_m: float = 12.0   # key points farther out to the side (or outside the BEV) are ignored
-    boundary_extent_pad_m: float = 0.9     # the line extends this far beyond the first and last key point
+    boundary_lateral_tol_m: float = BOUNDARY_ROW_TOL_M    # cars this much farther out than the nearest still count
+    boundary_max_lateral_m: float = BOUNDARY_MAX_LATERAL_M   # key points farther out to the side (or outside the BEV) are ignored
+    boundary_extent_pad_m: float = BOUNDARY_PAD_M     # the line extends this far beyond the first and last key point
     boundary_min_score: float = 0.5    # vehicle boxes below this score are not key points
     boundary_parked_only: bool = True  # only boxes flagged parked (stationary) give key points
 

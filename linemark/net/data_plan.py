@@ -61,15 +61,17 @@ def network_bev_spec(bev_size: tuple[int, int]) -> BevSpec:
 
 
 def _complete(path: Path, frames: int, image_size: tuple[int, int]) -> bool:
-    """A finished sequence of ``frames`` frames made by this generator version at ``image_size``."""
-    from linemark.data.synth import GENERATOR_VERSION
+    """A finished sequence of ``frames`` frames at ``image_size`` whose images, masks and boxes are this
+    generator version's (network training reads nothing else: a version that changed only the line
+    labels, see ``IMAGE_COMPATIBLE_VERSIONS``, is not regenerated)."""
+    from linemark.data.synth import IMAGE_COMPATIBLE_VERSIONS
 
     try:
         d = json.loads(path.read_text())
     except (OSError, ValueError):
         return False
     return (bool(d.get("complete", True)) and d.get("num_frames") == frames
-            and (d.get("meta") or {}).get("generator_version") == GENERATOR_VERSION
+            and (d.get("meta") or {}).get("generator_version") in IMAGE_COMPATIBLE_VERSIONS
             and list(d.get("image_size", [])) == list(image_size))
 
 

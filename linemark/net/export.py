@@ -24,6 +24,13 @@ from linemark.net.sidecar import write_sidecar
 OPSET = 17
 
 
+def channel_softmax(x: torch.Tensor) -> torch.Tensor:
+    """Softmax over dim 1 written out as max/exp/sum: onnxruntime's Softmax on a non-last axis of
+    ``[1, C, H, W]`` transposes and took 3.6 ms of ``small``'s 39 ms; the elementwise form takes a fraction."""
+    e = torch.exp(x - x.amax(1, keepdim=True))
+    return e / e.sum(1, keepdim=True)
+
+
 class ExportWrapper(torch.nn.Module):
     """Adds the output activations and fixes the output order/names."""
 
@@ -37,7 +44,7 @@ class ExportWrapper(torch.nn.Module):
         o = self.model(fisheye, bev)
         res = []
         if "seg" in o:
-            res.append(torch.softmax(o["seg"], 1))
+            res.append(channel_softmax(o["seg"]))
         if "hm" in o:
             res += [torch.sigmoid(o["hm"]), o["off"], o["wh"], o["kp"]]
         return tuple(res)

@@ -194,3 +194,55 @@ def test_coasting_track_leaving_the_bev_is_not_published():
     # it is behind the BEV's rear edge (x < -9 m) once the ego passed x = 15 m (k = 30)
     assert published_at[0] == 1 and published_at[-1] == 0
     assert all(n == 0 for n in published_at[30 - 3 + 1:])
+
+
+def boundary_dets(T, cars_world, pad=0.9):
+    """The virtual boundary line (type 4) of world-fixed key points, parallel to the ego heading."""
+    pts = world_to_ego([(4, c, c) for c in cars_world], T)
+    xs = [a[0] for _, a, _ in pts]
+    y = float(np.mean([a[1] for _, a, _ in pts]))
+    return dets_from_ego([(4, (min(xs) - pad, y), (max(xs) + pad, y))])
+
+
+def test_boundary_line_keeps_the_ego_heading_while_the_ego_turns():
+    # the ego turns left at 5 deg per frame past a row of cars: the virtual line stays parallel to the ego
+    # (slope 0) while its lateral offset changes; predicting it as a world-fixed line would reject it
+    cars = [(-2.0, 4.0), (2.0, 4.2)]
+    tr = LineTracker(SPEC)
+    for k in range(12):
+        T = pose(0.1 * k, yaw=np.deg2rad(5.0 * k))
+        o = tr.step(boundary_dets(T, cars), T, 0.1 * k)
+        assert np.all(o.raw.accepted), o.events
+        if k >= 1:
+            assert len(o.filtered) == 1
+            assert o.filtered.heading_rad[0] == pytest.approx(0.0, abs=1e-9)
+            assert o.filtered.lateral_m[0] == pytest.approx(o.raw.lateral_m[0], abs=0.05)
+    assert len({t.track_id for t in tr.tracks}) == 1
+
+
+def test_boundary_line_jump_taken_over_at_once_and_not_coasted():
+    # a nearer car enters: the boundary line jumps; the challenger replaces the old line in the same
+    # frame (boundary_confirm_hits = 1); when the cars leave, nothing coasts (boundary_publish_coast_frames = 0)
+    tr = LineTracker(SPEC)
+    for k in range(5):
+        tr.step(boundary_dets(pose(0.0), [(-2.0, 5.0), (2.0, 5.0)]), pose(0.0), 0.1 * k)
+    # 0.25 m nearer: within the gate, over the sigma threshold -> rejected, a challenger, published at once
+    o = tr.step(boundary_dets(pose(0.0), [(0.0, 4.75)]), pose(0.0), 0.5)
+    assert not o.raw.accepted[0] and any("challenger" in e for e in o.events)
+    assert o.filtered.lateral_m.tolist() == pytest.approx([4.75], abs=1e-6)
+    # 1 m nearer: beyond the gate -> a new track, published at once; the old one is not coasted
+    o = tr.step(boundary_dets(pose(0.0), [(0.0, 3.75)]), pose(0.0), 0.6)
+    assert any("born (vehicle_boundary)" in e for e in o.events)
+    assert o.filtered.lateral_m.tolist() == pytest.approx([3.75], abs=1e-6)
+    o = tr.step(LineDetections.empty(), pose(0.0), 0.7)
+    assert len(o.filtered) == 0
+    # painted lines still coast (publish_coast_frames = 3)
+    tr = LineTracker(SPEC)
+    run(tr, 5)
+    o = tr.step(LineDetections.empty(), pose(5 * 0.2), 0.5)
+    assert len(o.filtered) == 3
+
+
+def test_boundary_lifecycle_fields_are_validated():
+    with pytest.raises(Exception, match="boundary_confirm_hits"):
+        BackendConfig(boundary_confirm_hits=0)

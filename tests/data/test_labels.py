@@ -54,7 +54,8 @@ def test_only_the_laterally_closest_row_counts_and_both_sides():
     assert set(lines) == {VB_LEFT_ID, VB_RIGHT_ID}
     np.testing.assert_allclose(lines[VB_RIGHT_ID].points_m[:, 1], np.mean([-4.5 + 2.3, -4.6 + 2.3]))
     np.testing.assert_allclose(lines[VB_LEFT_ID].points_m[:, 1], np.mean([3.2 - 0.95, 3.4 - 0.95]))
-    np.testing.assert_allclose(lines[VB_LEFT_ID].points_m[:, 0], [1.0 - 2.25, 9.0])  # clipped to the BEV range
+    # from the first key point - pad to the last + pad (the shared rule of linemark.landmarks)
+    np.testing.assert_allclose(lines[VB_LEFT_ID].points_m[:, 0], [1.0 - 0.9, 7.0 + 0.9])
 
 
 def test_moving_cars_cars_in_the_ego_band_and_out_of_range_are_ignored():
@@ -165,3 +166,20 @@ def test_fill_convex_exact_handles_both_orientations():
 def test_empty_inputs(n):
     assert bev_mask([], np.eye(4), BevSpec(10, 10, 0.1)).sum() == 0
     assert vehicle_boundary_lines([], X_RANGE) == []
+
+
+def test_boundary_row_is_chosen_by_key_points_like_the_fitting():
+    # a car whose body reaches into the BEV but whose key point (lane-facing edge middle) lies beyond
+    # x_max + BOUNDARY_PAD_M is not part of the row (the fitting cannot see it either); nor is one beyond
+    # the lateral limit (the BEV's half width, passed by the scene)
+    from linemark.landmarks import BOUNDARY_PAD_M
+
+    row = [car(1, -3.0, 4.0 + 2.3, np.pi / 2), car(2, 3.0, 4.2 + 2.3, np.pi / 2)]       # key points y 4.0, 4.2
+    edge = car(3, X_RANGE[1] + BOUNDARY_PAD_M + 0.3, 3.5 + 2.3, np.pi / 2)               # key point y 3.5, out
+    ln = vehicle_boundary_lines(row + [edge], X_RANGE)[0]
+    np.testing.assert_allclose(ln.points_m[:, 1], 4.1)
+    np.testing.assert_allclose(ln.points_m[:, 0], [-3.0 - BOUNDARY_PAD_M, 3.0 + BOUNDARY_PAD_M])
+    inside = car(3, X_RANGE[1] + BOUNDARY_PAD_M - 0.3, 3.5 + 2.3, np.pi / 2)             # just inside: nearest
+    ln = vehicle_boundary_lines(row + [inside], X_RANGE)[0]
+    np.testing.assert_allclose(ln.points_m[:, 1], np.mean([4.0, 4.2, 3.5]))
+    assert vehicle_boundary_lines(row, X_RANGE, max_lateral_m=3.9) == []

@@ -98,3 +98,43 @@ def test_ground_lut_matches_exact_ipm():
     ok = np.all(np.isfinite(exact), 1) & (np.linalg.norm(exact, axis=1) < 8)
     assert ok.sum() > 100
     assert np.abs(approx[ok] - exact[ok]).max() < 0.02      # < 2 cm within 8 m
+
+
+def test_ground_truth_and_fitting_share_one_boundary_definition():
+    # the ground-truth line (linemark.data.labels, from true key points) is what the fitting gives from
+    # perfect detections of the same cars: same row, same lateral offset, same extent
+    from linemark.data.ground_truth import GtVehicle
+    from linemark.data.labels import contact_point_m, vehicle_boundary_lines
+
+    cars = [GtVehicle(1, [-4.0, 5.6, 0.75], [4.6, 1.8, 1.5], np.pi / 2), GtVehicle(2, [-1.2, 5.9, 0.75], [4.6, 1.8, 1.5], -np.pi / 2),
+            GtVehicle(3, [1.5, 6.5, 0.75], [4.6, 1.8, 1.5], np.pi / 2),   # 0.9 m farther out: in the row
+            GtVehicle(4, [2.0, 8.0, 0.75], [4.6, 1.8, 1.5], np.pi / 2),   # 2.4 m farther out: not in the row
+            GtVehicle(5, [1.0, -4.0, 0.75], [4.5, 1.9, 1.5], 0.0)]         # parallel-parked on the right
+    x_min, x_max, y_min, y_max = SPEC.extent_m
+    gt = {round(float(ln.points_m[0, 1]), 3): ln.points_m for ln in
+          vehicle_boundary_lines(cars, (x_min, x_max), min(12.0, max(-y_min, y_max)), footprint=RIG.footprint)}
+    left = [contact_point_m(c) for c in cars[:4]]
+    vb = boxes_at({"left": [[p[0], p[1]] for p in left], "right": [list(contact_point_m(cars[4])[:2])]})
+    from linemark.fitting.lines import to_detections
+    det = to_detections(fit_boundary(vb, RIG, SPEC, FittingConfig()), SPEC)
+    assert len(det) == len(gt) == 2
+    for k in range(len(det)):
+        y = min(gt, key=lambda g: abs(g - det.lateral_m[k]))
+        assert det.lateral_m[k] == pytest.approx(y, abs=0.02)
+        np.testing.assert_allclose(np.sort(det.extent_m[k, :, 0]), np.sort(gt[y][:, 0]), atol=0.03)
+
+
+def test_boundary_lines_shorter_than_the_minimum_length_are_dropped():
+    # a car whose key point is just beyond the BEV's end gives a line of a few cm inside the BEV
+    from linemark.fitting.fit import fit_frame
+    from linemark.structures import BevMasks
+
+    x_max = SPEC.extent_m[1]
+    probs = np.zeros((4, *SPEC.shape), np.float32)
+    probs[0] = 1
+    masks = BevMasks(probs=probs, labels=np.zeros(SPEC.shape, np.uint8))       # no painted line
+    near_end = boxes_at({"front": [[x_max + 0.6, 3.0]]})
+    assert len(fit_boundary(near_end, RIG, SPEC, FittingConfig())) == 1          # 0.3 m inside the BEV
+    assert len(fit_frame(masks, near_end, RIG, SPEC, FittingConfig())) == 0      # dropped: < min_line_length_m
+    inside = boxes_at({"front": [[x_max - 1.0, 3.0]]})
+    assert len(fit_frame(masks, inside, RIG, SPEC, FittingConfig())) == 1

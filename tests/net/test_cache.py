@@ -48,7 +48,11 @@ def test_data_plan_regenerates_sequences_of_another_generator_or_size(tmp_path):
     p.write_text(json.dumps(meta))
     assert _complete(p, 30, (640, 480))
     assert not _complete(p, 30, (256, 192)) and not _complete(p, 40, (640, 480))
-    p.write_text(json.dumps({**meta, "meta": {"generator_version": GENERATOR_VERSION - 1}}))
+    p.write_text(json.dumps({**meta, "meta": {"generator_version": 1}}))      # other images (no contact_uv)
+    assert not _complete(p, 30, (640, 480))
+    p.write_text(json.dumps({**meta, "meta": {"generator_version": 2}}))      # same images, older line labels
+    assert _complete(p, 30, (640, 480))
+    p.write_text(json.dumps({**meta, "meta": {"generator_version": GENERATOR_VERSION + 1}}))
     assert not _complete(p, 30, (640, 480))
     p.write_text("{broken")
     assert not _complete(p, 30, (640, 480))

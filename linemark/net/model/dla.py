@@ -120,11 +120,15 @@ def resize_to(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
 
 
 class IDAUp(nn.Module):
-    """Iterative deep aggregation: project each coarser map to ``cout``, upsample, merge into the finer one."""
+    """Iterative deep aggregation: project each coarser map to ``cout``, upsample, merge into the finer one.
+
+    The projection is a 1x1 conv (CenterNet's is a 3x3 deformable conv): the 3x3 ``node`` conv after the
+    merge already mixes space, and the 1x1 projection took about a tenth of the CPU time of ``small``.
+    """
 
     def __init__(self, cout: int, channels: list[int]) -> None:
         super().__init__()
-        self.proj = nn.ModuleList([conv_bn_relu(c, cout) for c in channels[1:]])
+        self.proj = nn.ModuleList([conv_bn_relu(c, cout, k=1) for c in channels[1:]])
         self.node = nn.ModuleList([conv_bn_relu(cout, cout) for _ in channels[1:]])
 
     def forward(self, layers: list[torch.Tensor], startp: int, endp: int) -> None:
