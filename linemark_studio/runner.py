@@ -15,9 +15,11 @@ perception object gets the same inputs (the source's stitcher is the pipeline's 
 only where and when it runs differs (``tests/studio/test_tools.py`` checks the equality).
 
 Perception objects (and the ONNX session) are shared by all runners of the process: a parameter
-change no longer reloads the model. The studio's onnxruntime session keeps the library's options
-(``LineMarkRuntime.load``: 2 intra-op threads) but turns thread spinning off: spinning burns a
-second core while the worker, the drawing and the browser need it, and does not change a result.
+change no longer reloads the model. The studio's onnxruntime session runs each call on one thread
+(``ORT_THREADS``) with spinning off: the two prepare threads already run two frames' graphs side by side,
+and one frame on two intra-op threads costs about a quarter more CPU than on one (the split work, the
+hand-offs), CPU that the worker, the drawing and the browser need during playback. Thread count and
+spinning do not change a result.
 
 If ``linemark.pipeline`` is not importable, a fallback runs the library's line fitting on the
 ground-truth mask and boxes (no filtering); the UI says which one is live.
@@ -126,7 +128,7 @@ def resolve_perception(choice: str) -> str:
     return "net" if _net_available() else "gt"
 
 
-ORT_THREADS = 2  # as LineMarkRuntime.load; results do not depend on it (checked: bit-identical outputs)
+ORT_THREADS = 1  # per call; the prepare threads give the parallelism (outputs equal those of 2 threads)
 _shared_lock = threading.Lock()
 _shared_perceptions: dict[tuple, object] = {}
 
