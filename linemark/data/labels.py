@@ -217,24 +217,23 @@ def vehicle_boundary_lines(vehicles: list[GtVehicle], x_range_m: tuple[float, fl
                            pad_m: float = BOUNDARY_PAD_M, row_tol_m: float = BOUNDARY_ROW_TOL_M) -> list[GtLine]:
     """The stationary-vehicle boundary lines (one per side with parked cars), in ego metres.
 
-    The construction of :mod:`linemark.landmarks` (``BOUNDARY_*``) on the true key points (the middle of
-    each parked car's footprint edge facing the ego side, :func:`facing_edge`): key points with
-    ``x_range_m[0] - pad_m <= x <= x_range_m[1] + pad_m`` and ``half ego width < |y| <= max_lateral_m``; per
-    side the closest and those within ``row_tol_m`` of it; the line at their mean ``y`` from the first
-    key point ``- pad_m`` to the last ``+ pad_m``, clipped to ``x_range_m``. It is the line the fitting
-    gives from perfect detections of those cars, so that ground truth and method share one definition.
+    The construction of :mod:`linemark.landmarks` (``BOUNDARY_*``) on the true key points, each parked
+    car's :func:`contact_point_m` (the point its boxes carry as ``contact_uv`` and the network regresses):
+    key points with ``x_range_m[0] - pad_m <= x <= x_range_m[1] + pad_m`` and
+    ``half ego width < |y| <= max_lateral_m``, on the side of their ``y``; per side the closest and those
+    within ``row_tol_m`` of it; the line at their mean ``y`` from the first key point ``- pad_m`` to the
+    last ``+ pad_m``, clipped to ``x_range_m``. It is the line the fitting gives from perfect detections of
+    those cars, so that ground truth and method share one definition (a car parked across the ego's path
+    behind or ahead of it counts on the side its key point lies on, as it does for the fitting).
     """
     footprint = footprint or EgoFootprint()
     half_width = footprint.width_m / 2
     x_lo, x_hi = x_range_m
+    keys = [contact_point_m(v) for v in vehicles if v.parked]
     out = []
     for side, vid in ((+1, VB_LEFT_ID), (-1, VB_RIGHT_ID)):
         mids = []
-        for v in vehicles:
-            if not v.parked:
-                continue
-            e = facing_edge(v, side)
-            mid = (e[0] + e[1]) / 2
+        for mid in keys:
             if (half_width < side * mid[1] <= max_lateral_m) and x_lo - pad_m <= mid[0] <= x_hi + pad_m:
                 mids.append(mid)
         if not mids:

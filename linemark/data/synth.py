@@ -20,9 +20,10 @@ from linemark.errors import ConfigError
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.synthetic_rig import synthetic_rig
 
-GENERATOR_VERSION = 3  # 2: vehicles_2d carry contact_uv; 3: boundary lines by the shared key-point rule
+GENERATOR_VERSION = 4  # 2: vehicles_2d carry contact_uv; 3: boundary lines by the shared key-point rule;
+# 4: that rule on each car's contact point (cars across the ego's path count on their key point's side)
 # versions whose images, masks and boxes are the same as this one's (only line labels differ)
-IMAGE_COMPATIBLE_VERSIONS = (2, 3)
+IMAGE_COMPATIBLE_VERSIONS = (2, 3, 4)
 
 
 @dataclass(frozen=True)

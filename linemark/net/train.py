@@ -36,8 +36,10 @@ from linemark.net.registry import NetConfig, get_config
 @dataclass(frozen=True)
 class TrainOptions:
     """Options of one run (the CLI maps onto these). ``steps``: optimisation steps (the learning-rate
-    schedule runs over them, so a run is reproducible on any machine); ``minutes``: a wall-clock cap
-    (with ``steps`` 0, the schedule runs over the wall clock instead)."""
+    schedule runs over them, so a run is reproducible on any machine that finishes them); ``minutes``: a
+    wall-clock cap; when the clock would end the run first, the schedule follows the clock from then on
+    (``max(step / steps, elapsed / budget)``), so the model is annealed either way (with ``steps`` 0, the
+    schedule runs over the wall clock alone)."""
 
     config: str = "small"
     out: str = "runs/small"
@@ -183,7 +185,9 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
             if elapsed >= budget or (opts.steps and state["step"] >= opts.steps):
                 done = True
                 break
-            frac = state["step"] / opts.steps if opts.steps else elapsed / budget
+            # the schedule follows the step budget, or the clock when that runs out first (a slower or
+            # busier machine than planned still gets a fully annealed model, at fewer steps)
+            frac = max(state["step"] / opts.steps, elapsed / budget) if opts.steps else elapsed / budget
             for g in optim.param_groups:
                 g["lr"] = _lr_at(frac, opts.lr)
             out_d = model(batch["fisheye"], batch["bev"])
