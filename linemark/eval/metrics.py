@@ -19,6 +19,7 @@ from linemark.backend.kalman import choose_axis, measurement
 from linemark.eval.matching import FrameMatch, GtSegment, MatchRule
 from linemark.geometry.bev import BevSpec
 from linemark.landmarks import NUM_MASK_CLASSES, LandmarkType, MaskClass
+from linemark.net.metrics import DetMeter, eval_ignore, pairwise_iou
 from linemark.structures import LineDetections, VehicleBoxes
 
 
@@ -95,58 +96,44 @@ class LineScorer:
         return np.array(self.errors, np.float64).reshape(-1, 5)
 
 
-def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(N, 4), (M, 4) XYXY -> (N, M) IoU."""
-    a, b = np.asarray(a, np.float64).reshape(-1, 4), np.asarray(b, np.float64).reshape(-1, 4)
-    lt = np.maximum(a[:, None, :2], b[None, :, :2])
-    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
-    inter = np.prod(np.clip(rb - lt, 0, None), axis=2)
-    def area(x):
-        return np.prod(np.clip(x[:, 2:] - x[:, :2], 0, None), axis=1)
-    union = area(a)[:, None] + area(b)[None] - inter
-    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+def camera_heights(rig, camera: np.ndarray) -> np.ndarray:
+    """(N,) image height in pixels of each box's camera (``camera``: indices into CAMERA_ORDER)."""
+    from linemark.geometry.rig import CAMERA_ORDER
+
+    h = np.array([rig[c].image_size[1] for c in CAMERA_ORDER], np.float64)
+    return h[np.asarray(camera, np.int64).reshape(-1)]
+
+
+box_iou = pairwise_iou  # (N, 4), (M, 4) XYXY -> (N, M) IoU: the network metric's one definition
 
 
 @dataclass
-class BoxScorer:
-    """Vehicle detection AP / AR at one IoU threshold (per camera image, greedy by score)."""
+class BoxScorer(DetMeter):
+    """Vehicle detection AP / AR at IoU 0.7 for the pipeline evaluation: the network's protocol
+    (:class:`linemark.net.metrics.DetMeter`: per camera image, greedy by score, VOC all-point AP; mostly
+    hidden or tiny ground-truth boxes are ignore regions, :func:`~linemark.net.metrics.eval_ignore`), fed
+    with :class:`VehicleBoxes`, so that ``linemark eval`` and the network's test report score boxes alike."""
 
-    iou_threshold: float = 0.7
-    scores: list[float] = field(default_factory=list)
-    tp: list[bool] = field(default_factory=list)
-    n_gt: int = 0
+    def add_boxes(self, det: VehicleBoxes, gt: VehicleBoxes, occlusion: np.ndarray | None = None,
+                  image_height: np.ndarray | float | None = None) -> None:
+        """One frame. ``occlusion`` (N,) of the ground-truth boxes and ``image_height`` (scalar or (N,) per
+        box's camera) give the ignore regions; without them every ground-truth box counts."""
+        ignore = None
+        if occlusion is not None and image_height is not None and len(gt):
+            ignore = eval_ignore(gt.boxes_xyxy, occlusion, image_height)
+        self.add(det.boxes_xyxy, det.scores, det.camera, gt.boxes_xyxy, gt.camera, ignore)
 
-    def add(self, det: VehicleBoxes, gt: VehicleBoxes) -> None:
-        self.n_gt += len(gt)
-        for cam in np.unique(np.concatenate([det.camera, gt.camera])).astype(int):
-            d, g = det[det.camera == cam], gt[gt.camera == cam]
-            order = np.argsort(-d.scores)
-            iou = box_iou(d.boxes_xyxy[order], g.boxes_xyxy)
-            used = np.zeros(len(g), bool)
-            for k, i in enumerate(order):
-                j = int(np.argmax(np.where(used, -1, iou[k]))) if len(g) else -1
-                hit = j >= 0 and not used[j] and iou[k, j] >= self.iou_threshold
-                if hit:
-                    used[j] = True
-                self.scores.append(float(d.scores[i]))
-                self.tp.append(bool(hit))
+    def merge(self, other: DetMeter) -> None:
+        """Add another scorer's matches (shards, sequences)."""
+        self.scores += other.scores
+        self.tp += other.tp
+        self.num_gt += other.num_gt
 
     def ap_ar(self) -> tuple[float | None, float | None]:
-        """(AP, AR) at the IoU threshold: all-point interpolated area under precision-recall; max recall."""
-        if self.n_gt == 0:
+        """(AP, AR); None without ground-truth boxes (JSON null)."""
+        if self.num_gt == 0:
             return None, None
-        if not self.scores:
-            return 0.0, 0.0
-        order = np.argsort(-np.array(self.scores), kind="stable")
-        tp = np.array(self.tp)[order]
-        ctp = np.cumsum(tp)
-        recall = ctp / self.n_gt
-        precision = ctp / np.arange(1, len(tp) + 1)
-        mrec = np.concatenate([[0.0], recall, [recall[-1]]])
-        mpre = np.concatenate([[1.0], precision, [0.0]])
-        mpre = np.maximum.accumulate(mpre[::-1])[::-1]
-        ap = float(np.sum((mrec[1:] - mrec[:-1]) * mpre[1:]))
-        return ap, float(recall[-1])
+        return DetMeter.ap_ar(self)
 
 
 @dataclass

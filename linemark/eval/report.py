@@ -17,7 +17,7 @@ import numpy as np
 from linemark.errors import LineMarkError
 from linemark.eval.curves import error_stats
 from linemark.eval.matching import MatchRule, gt_segments, match_frame
-from linemark.eval.metrics import BoxScorer, LineScorer, SegScorer
+from linemark.eval.metrics import BoxScorer, LineScorer, SegScorer, camera_heights
 from linemark.landmarks import LandmarkType
 from linemark.results import STAGES
 
@@ -73,7 +73,7 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
         ev.raw.add(res.index, res.raw_lines, match_frame(res.raw_lines, segs, rule))
         if ev.filtered is not None:
             ev.filtered.add(res.index, res.filtered_lines, match_frame(res.filtered_lines, segs, rule))
-        ev.boxes.add(res.vehicles, gt.vehicles_2d)
+        ev.boxes.add_boxes(res.vehicles, gt.vehicles_2d, gt.occlusion, camera_heights(seq.rig, gt.vehicles_2d.camera))
         ev.seg.add(res.masks.labels, gt.bev_mask)
         for k in STAGES:
             ev.stage_ms[k].append(res.stage_ms.get(k, 0.0))
@@ -96,9 +96,7 @@ def merge(evals: list[SequenceEval]) -> SequenceEval:
                 for f in dataclasses.fields(src.counts[t]):
                     setattr(dst.counts[t], f.name, getattr(dst.counts[t], f.name) + getattr(src.counts[t], f.name))
             dst.errors += [(fr + offset, *rest) for fr, *rest in src.errors]
-        out.boxes.scores += e.boxes.scores
-        out.boxes.tp += e.boxes.tp
-        out.boxes.n_gt += e.boxes.n_gt
+        out.boxes.merge(e.boxes)
         out.seg.confusion += e.seg.confusion
         for k in STAGES:
             out.stage_ms[k] += e.stage_ms[k]
@@ -161,7 +159,7 @@ def report_json(ev: SequenceEval) -> dict:
         "lines": {t.slug: primary.counts[t].to_json() for t in LandmarkType},
         "lines_raw": {t.slug: ev.raw.counts[t].to_json() for t in LandmarkType},
         "errors_raw": _errors_json(ev.raw),
-        "vehicles": {"ap_iou0.7": ap, "ar_iou0.7": ar, "gt_boxes": ev.boxes.n_gt, "detections": len(ev.boxes.scores)},
+        "vehicles": {"ap_iou0.7": ap, "ar_iou0.7": ar, "gt_boxes": ev.boxes.num_gt, "detections": len(ev.boxes.scores)},
         "segmentation_iou": ev.seg.iou(),
         "stage_ms_mean": {k: float(np.mean(v)) if v else 0.0 for k, v in ev.stage_ms.items()},
     }

@@ -131,7 +131,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
     out = PerceiveOutput(start, stop)
     if job.score:
         from linemark.eval.matching import gt_segments
-        from linemark.eval.metrics import BoxScorer, SegScorer
+        from linemark.eval.metrics import BoxScorer, SegScorer, camera_heights
         out.boxes, out.seg = BoxScorer(), SegScorer()
     for i in range(start, stop):
         t = time.perf_counter()
@@ -147,7 +147,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
         if job.score and frame.gt is not None:
             gt = frame.gt
             rec.gt_segments = gt_segments(gt.lines, gt.bev_mask, seq.bev_spec, job.rule)
-            out.boxes.add(res.vehicles, gt.vehicles_2d)
+            out.boxes.add_boxes(res.vehicles, gt.vehicles_2d, gt.occlusion, camera_heights(seq.rig, gt.vehicles_2d.camera))
             out.seg.add(res.masks.labels, gt.bev_mask)
         out.records.append(rec)
         report_frames(1)

@@ -66,9 +66,7 @@ class EvalAssembler:
             raise RuntimeError("EvalAssembler.finish before every shard was added")
         for k in sorted(self._boxes):
             b = self._boxes[k]
-            self.ev.boxes.scores += b.scores
-            self.ev.boxes.tp += b.tp
-            self.ev.boxes.n_gt += b.n_gt
+            self.ev.boxes.merge(b)
         self.ev.seg = self._seg
         return self.ev
 

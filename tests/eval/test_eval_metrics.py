@@ -31,13 +31,33 @@ def test_box_iou_and_ap():
     gt = VehicleBoxes([[0, 0, 10, 10], [20, 0, 30, 10]], [1, 1], [0, 0])
     det_ = VehicleBoxes([[0, 0, 10, 10.5], [50, 50, 60, 60], [20, 0, 30, 10]], [0.9, 0.8, 0.4], [0, 0, 0])
     bs = BoxScorer(0.7)
-    bs.add(det_, gt)
+    bs.add_boxes(det_, gt)
     ap, ar = bs.ap_ar()
     assert ar == 1.0
     assert ap == pytest.approx(0.5 * 1.0 + 0.5 * (2 / 3))
     other_cam = BoxScorer(0.7)
-    other_cam.add(VehicleBoxes([[0, 0, 10, 10]], [1.0], [1]), VehicleBoxes([[0, 0, 10, 10]], [1.0], [0]))
+    other_cam.add_boxes(VehicleBoxes([[0, 0, 10, 10]], [1.0], [1]), VehicleBoxes([[0, 0, 10, 10]], [1.0], [0]))
     assert other_cam.ap_ar() == (0.0, 0.0)
+    assert BoxScorer(0.7).ap_ar() == (None, None)      # no ground truth: JSON null
+
+
+def test_box_scorer_uses_the_network_metrics_ignore_regions():
+    # the same protocol as linemark.net.metrics: a mostly hidden (occlusion > 0.5) or tiny ground-truth box
+    # is an ignore region: not a miss, and a detection on it is neither a TP nor an FP
+    from linemark.net.metrics import DetMeter
+
+    gt = VehicleBoxes([[0, 0, 100, 80], [200, 0, 300, 80], [400, 0, 420, 10]], [1, 1, 1], [0, 0, 0])
+    occ = np.array([0.1, 0.8, 0.0])                           # the second is mostly hidden, the third tiny
+    det_ = VehicleBoxes([[0, 0, 100, 80], [200, 0, 300, 80]], [0.9, 0.8], [0, 0])
+    bs = BoxScorer(0.7)
+    bs.add_boxes(det_, gt, occ, 480)
+    assert bs.num_gt == 1 and bs.ap_ar() == (1.0, 1.0)
+    ref = DetMeter(0.7)
+    ref.add(det_.boxes_xyxy, det_.scores, det_.camera, gt.boxes_xyxy, gt.camera, np.array([False, True, True]))
+    assert (ref.scores, ref.tp, ref.num_gt) == (bs.scores, bs.tp, bs.num_gt)
+    plain = BoxScorer(0.7)
+    plain.add_boxes(det_, gt)                                 # without occlusion: every box counts
+    assert plain.num_gt == 3 and plain.ap_ar()[1] == pytest.approx(2 / 3)
 
 
 def test_seg_iou():
