@@ -42,23 +42,30 @@ class BackendConfig:
     # for longer than this many frames (the painted-line values above apply to every other type)
     boundary_confirm_hits: int = 1
     boundary_publish_coast_frames: int = 0
+    boundary_sigma_threshold: float = 16.0  # px: its key points are noisier than painted lines (see docs)
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"backend config: field '{name}' must be >= 0, got {getattr(self, name)}")
-        for name in ("sigma_threshold", "gate_sigma", "meas_std_center_px", "meas_std_intercept_px",
+        for name in ("sigma_threshold", "boundary_sigma_threshold", "gate_sigma", "meas_std_center_px", "meas_std_intercept_px",
                      "meas_std_slope", "proc_std_center_px", "proc_std_intercept_px", "proc_std_slope",
                      "reference_dt_s", "max_gap_s", "no_odometry_noise_scale"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"backend config: field '{name}' must be > 0, got {getattr(self, name)}")
-        if self.gate_sigma < self.sigma_threshold:
-            raise ConfigError(f"backend config: field 'gate_sigma' ({self.gate_sigma}) must be >= 'sigma_threshold' "
-                              f"({self.sigma_threshold})")
+        for name in ("sigma_threshold", "boundary_sigma_threshold"):
+            if self.gate_sigma < getattr(self, name):
+                raise ConfigError(f"backend config: field 'gate_sigma' ({self.gate_sigma}) must be >= '{name}' "
+                                  f"({getattr(self, name)})")
         if self.confirm_hits < 1 or self.max_misses < 0 or self.publish_coast_frames < 0:
             raise ConfigError("backend config: fields 'confirm_hits' >= 1, 'max_misses' >= 0, 'publish_coast_frames' >= 0")
         if self.boundary_confirm_hits < 1 or self.boundary_publish_coast_frames < 0:
             raise ConfigError("backend config: fields 'boundary_confirm_hits' >= 1, 'boundary_publish_coast_frames' >= 0")
+
+    def sigma_threshold_for(self, landmark_type: int) -> float:
+        """px: a matched detection of ``landmark_type`` with a larger sigma is rejected."""
+        return (self.boundary_sigma_threshold if landmark_type == LandmarkType.VEHICLE_BOUNDARY
+                else self.sigma_threshold)
 
     def confirm_hits_for(self, landmark_type: int) -> int:
         """Updates before a track of ``landmark_type`` is confirmed."""

@@ -156,13 +156,14 @@ class LineTracker:
                     zp, zq, zth, zb = self._z(detections, d, tr.axis)
                     cost[r, k] = inconsistency_f(zp, zq, zth, zb, th, b, lam)
             a = assign(cost, self.config.gate_sigma)
+            sig_thr = self.config.sigma_threshold_for(t)
             for ti, di in a.pairs.tolist():
                 tr, d = self.tracks[trk_idx[ti]], det_idx[di]
                 matched_tracks.add(id(tr))
                 s = float(cost[ti, di])
                 sigma[d], track_id[d] = s, tr.track_id
                 tr.sigma = s
-                if s <= self.config.sigma_threshold:
+                if s <= sig_thr:
                     self._accept(tr, detections, d)
                     updates.append((tr, d))
                     accepted[d] = True

@@ -226,10 +226,10 @@ def test_boundary_line_jump_taken_over_at_once_and_not_coasted():
     tr = LineTracker(SPEC)
     for k in range(5):
         tr.step(boundary_dets(pose(0.0), [(-2.0, 5.0), (2.0, 5.0)]), pose(0.0), 0.1 * k)
-    # 0.25 m nearer: within the gate, over the sigma threshold -> rejected, a challenger, published at once
-    o = tr.step(boundary_dets(pose(0.0), [(0.0, 4.75)]), pose(0.0), 0.5)
+    # 0.4 m nearer: within the gate, over the boundary sigma threshold -> rejected, a challenger, published at once
+    o = tr.step(boundary_dets(pose(0.0), [(0.0, 4.6)]), pose(0.0), 0.5)
     assert not o.raw.accepted[0] and any("challenger" in e for e in o.events)
-    assert o.filtered.lateral_m.tolist() == pytest.approx([4.75], abs=1e-6)
+    assert o.filtered.lateral_m.tolist() == pytest.approx([4.6], abs=1e-6)
     # 1 m nearer: beyond the gate -> a new track, published at once; the old one is not coasted
     o = tr.step(boundary_dets(pose(0.0), [(0.0, 3.75)]), pose(0.0), 0.6)
     assert any("born (vehicle_boundary)" in e for e in o.events)
@@ -246,3 +246,21 @@ def test_boundary_line_jump_taken_over_at_once_and_not_coasted():
 def test_boundary_lifecycle_fields_are_validated():
     with pytest.raises(Exception, match="boundary_confirm_hits"):
         BackendConfig(boundary_confirm_hits=0)
+    with pytest.raises(Exception, match="boundary_sigma_threshold"):
+        BackendConfig(boundary_sigma_threshold=40.0)          # above the gate
+
+
+def test_boundary_noise_within_its_threshold_is_smoothed():
+    # +-0.1 m of key-point jitter (sigma up to ~13 px > the painted-line threshold 8, < the boundary's 16) updates
+    # the track instead of restarting it, so the published line is smoothed
+    rng = np.random.default_rng(0)
+    tr = LineTracker(SPEC)
+    ids, err_raw, err_f = set(), [], []
+    for k in range(30):
+        y = 5.0 + rng.choice([-0.1, 0.1])
+        o = tr.step(boundary_dets(pose(0.0), [(0.0, y)]), pose(0.0), 0.1 * k)
+        ids |= set(o.filtered.track_id.tolist())
+        err_raw.append(abs(y - 5.0))
+        err_f.append(abs(o.filtered.lateral_m[0] - 5.0))
+    assert len(ids) == 1
+    assert np.mean(err_f[10:]) < 0.7 * np.mean(err_raw[10:])
