@@ -145,13 +145,12 @@ def parts_budget(src, perception: str, frames: int = 8) -> dict[str, float]:
     rt = getattr(perc, "runtime", None)
     if rt is not None:
         from linemark.net.preprocess import resize_for_network, to_network
-        from linemark.net.runtime import _resize
 
         W, H = rt.input_size
         xs = {}
         for i in idx:
             views = frames_[i].images_list()
-            xs[i] = (to_network(np.stack([_resize(v, (W, H)) for v in views]), rt.config.mean, rt.config.std),
+            xs[i] = (to_network(np.stack([resize_for_network(v, (H, W)) for v in views]), rt.config.mean, rt.config.std),
                      to_network(resize_for_network(bevs[i], rt.bev_shape)[None], rt.config.mean, rt.config.std))
         graph = cpu(lambda i: rt.run_raw(*xs[i]))
         out["network graph (onnxruntime)"] = graph

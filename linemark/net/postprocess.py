@@ -67,11 +67,19 @@ def bev_masks(probs: np.ndarray, out_hw: tuple[int, int] | None = None) -> BevMa
 
 def argmax_classes(p: np.ndarray) -> np.ndarray:
     """(C, H, W) -> (H, W) uint8 index of the largest value, the first on ties: ``p.argmax(0)`` without
-    its strided reduction over the class axis (several times faster for a few classes)."""
-    lab = np.zeros(p.shape[1:], np.uint8)
-    best = p[0].copy()
-    for c in range(1, p.shape[0]):
-        better = p[c] > best
-        lab[better] = c
-        np.maximum(best, p[c], out=best)
+    its strided reduction over the class axis. With cv2's vectorised per-plane operations: the maximum
+    over the classes, then per class ``c`` where it attains it and 255 elsewhere, and the minimum of those
+    (the first class on ties). NaN compares unequal, so a pixel with a NaN maximum gets 255 (argmax gives
+    the NaN's class); the network's probabilities are finite."""
+    p = np.asarray(p)
+    if p.shape[0] > 255:
+        return p.argmax(0).astype(np.uint8)
+    planes = [np.ascontiguousarray(p[c], np.float32) for c in range(p.shape[0])]
+    best = planes[0]
+    for q in planes[1:]:
+        best = cv2.max(best, q)
+    lab = None
+    for c, q in enumerate(planes):
+        t = ~cv2.compare(q, best, cv2.CMP_EQ) | np.uint8(c)      # numpy: cv2 reads a scalar as a 4-vector
+        lab = t if lab is None else np.minimum(lab, t, out=lab)
     return lab

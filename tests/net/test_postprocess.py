@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from linemark.net.postprocess import bev_masks, decode_centernet, max_pool3x3
 from linemark.net.targets import centernet_targets
@@ -75,3 +76,14 @@ def test_to_network_is_the_documented_normalisation():
     ref = (im.astype(np.float32) * np.float32(1 / 255) - np.array([0.4, 0.5, 0.6], np.float32)) / np.array([0.2, 0.25, 0.3], np.float32)
     assert x.shape == (2, 3, 6, 8) and x.flags["C_CONTIGUOUS"]
     np.testing.assert_array_equal(x, np.moveaxis(ref, -1, -3))
+
+
+@pytest.mark.parametrize("shape", [(4, 1, 1), (4, 1, 7), (2, 5, 1), (1, 3, 3), (4, 600, 480)])
+def test_argmax_classes_on_small_and_degenerate_shapes(shape):
+    from linemark.net.postprocess import argmax_classes
+
+    p = np.random.default_rng(1).random(shape).astype(np.float32)
+    p[:, ::2] = np.round(p[:, ::2] * 2) / 2                 # many ties
+    got = argmax_classes(p)
+    assert got.dtype == np.uint8 and got.shape == shape[1:]
+    np.testing.assert_array_equal(got, p.argmax(0))
