@@ -60,6 +60,14 @@ class TrainOptions:
     data_root: str | None = None  # default: <out>/data
 
 
+def schedule_frac(step: int, steps: int, elapsed_s: float, budget_s: float) -> float:
+    """Progress through the learning-rate schedule in [0, 1]: the step budget's, or the clock's when the
+    clock would end the run first (a slower or busier machine than planned still ends annealed, at fewer
+    steps); with ``steps`` 0 the clock's alone."""
+    clock = elapsed_s / budget_s
+    return min(1.0, max(step / steps, clock) if steps else clock)
+
+
 def _lr_at(frac: float, base: float, warmup: float = 0.03) -> float:
     if frac < warmup:
         return base * (0.1 + 0.9 * frac / warmup)
@@ -185,9 +193,7 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
             if elapsed >= budget or (opts.steps and state["step"] >= opts.steps):
                 done = True
                 break
-            # the schedule follows the step budget, or the clock when that runs out first (a slower or
-            # busier machine than planned still gets a fully annealed model, at fewer steps)
-            frac = max(state["step"] / opts.steps, elapsed / budget) if opts.steps else elapsed / budget
+            frac = schedule_frac(state["step"], opts.steps, elapsed, budget)
             for g in optim.param_groups:
                 g["lr"] = _lr_at(frac, opts.lr)
             out_d = model(batch["fisheye"], batch["bev"])

@@ -74,7 +74,8 @@ def test_fit_learns_checkpoints_and_resumes(fake_cache, tmp_path):
     cfg = get_config("nano")
     tr = LineMarkDataset([fake_cache], cfg, augment=False)
     va = LineMarkDataset([fake_cache], cfg)
-    opts = TrainOptions(config="nano", out=str(tmp_path / "run"), minutes=0.25, log_every=5, lr=3e-3)
+    # a step budget, not a wall-clock one: the test must not depend on how busy the machine is
+    opts = TrainOptions(config="nano", out=str(tmp_path / "run"), minutes=10, steps=60, log_every=5, lr=3e-3)
     fit(opts, cfg, tr, va, progress=False)
     ck = tmp_path / "run" / "ckpt"
     assert (ck / "last.pt").is_file() and (ck / "best.pt").is_file() and (ck / "epoch_001.pt").is_file()
@@ -82,6 +83,19 @@ def test_fit_learns_checkpoints_and_resumes(fake_cache, tmp_path):
     losses = [x["loss"] for x in log if x["event"] == "train"]
     assert len(losses) >= 2 and losses[-1] < losses[0]
     step1 = torch.load(ck / "last.pt", weights_only=False)["state"]["step"]
-    fit(TrainOptions(config="nano", out=str(tmp_path / "run"), minutes=0.35, log_every=5), cfg, tr, va, progress=False)
+    assert step1 == 60
+    fit(TrainOptions(config="nano", out=str(tmp_path / "run"), minutes=10, steps=80, log_every=5), cfg, tr, va,
+        progress=False)                                   # resumes from last.pt and runs to the new budget
     state = torch.load(ck / "last.pt", weights_only=False)["state"]
-    assert state["step"] > step1 and state["elapsed_s"] >= 0.35 * 60
+    assert state["step"] == 80 and state["elapsed_s"] > 0
+
+
+def test_schedule_follows_the_clock_when_the_cap_comes_first():
+    # a step budget the wall-clock cap cuts short still ends annealed: lr = f(max(step/steps, elapsed/budget))
+    from linemark.net.train import schedule_frac
+
+    assert schedule_frac(100, 1000, 60.0, 600.0) == pytest.approx(0.1)     # on schedule: the steps lead
+    assert schedule_frac(100, 1000, 540.0, 600.0) == pytest.approx(0.9)    # slow machine: the clock leads
+    assert schedule_frac(10, 0, 300.0, 600.0) == pytest.approx(0.5)        # no step budget: the clock
+    assert schedule_frac(2000, 1000, 1.0, 600.0) == 1.0
+    assert _lr_at(schedule_frac(100, 1000, 599.0, 600.0), 1.0) < 0.03      # annealed at the cap
