@@ -91,15 +91,21 @@ def test_measured_table_warns_under_load():
 
 
 def test_peak_rss_reset():
-    import numpy as np
+    import mmap
 
     from linemark.profile.measure import current_rss_mb, reset_peak_rss
 
-    big = np.ones(100 * 2**20 // 8)  # 100 MiB touched (mmap'd: given back to the OS on del)
+    # 100 MiB of anonymous memory mapped and touched page by page, then unmapped: RSS rises and falls for
+    # sure (a numpy array may come from, and go back to, an allocator arena the process keeps)
+    size = 100 * 2**20
+    big = mmap.mmap(-1, size)
+    for i in range(0, size, mmap.PAGESIZE):
+        big[i] = 1
     rss_with = current_rss_mb()
     assert peak_rss_mb() >= rss_with - 1
-    del big
+    big.close()
     rss_without = current_rss_mb()
+    assert rss_without < rss_with - 50
     if not reset_peak_rss():
         pytest.skip("peak RSS cannot be reset on this OS")
     # the high-water mark restarts at the current RSS, below the 100 MiB peak just left behind (the
