@@ -42,7 +42,7 @@ class BackendConfig:
     # for longer than this many frames (the painted-line values above apply to every other type)
     boundary_confirm_hits: int = 1
     boundary_publish_coast_frames: int = 0
-    boundary_sigma_threshold: float = 16.0  # px: its key points are noisier than painted lines (see docs)
+    boundary_sigma_threshold: float = 12.0  # px: its key points are noisier than painted lines (see docs)
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):

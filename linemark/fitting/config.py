@@ -33,6 +33,7 @@ class FittingConfig:
     max_passes: int = 3                # "oriented": Algorithm 1 repeats on unexplained pixels
     min_component_px: int = 25         # "oriented": smaller connected components are ignored
     orientation_cluster_deg: float = 20.0  # "oriented": components this close in angle scan together
+    collinear_gap_px: float = 10.0      # pieces of one group whose centre offsets across it differ more are separate lines
     rotate_above_deg: float = 20.0     # "oriented": groups closer than this to vertical are not rotated
     steep_run_px: int = 16             # "oriented": no run longer than this -> all lines steep, no rotation
     parking_min_run_m: float = 1.2     # longitudinal traversal: runs shorter than this (dividers) go

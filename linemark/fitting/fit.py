@@ -15,7 +15,7 @@ import numpy as np
 from linemark.fitting.boundary import fit_boundary
 from linemark.fitting.config import FittingConfig
 from linemark.fitting.lines import FittedLine, detections_from_lines
-from linemark.fitting.oriented import all_steep, fit_oriented
+from linemark.fitting.oriented import fit_oriented
 from linemark.fitting.parking import fit_parking
 from linemark.fitting.scanline import fit_scanlines, scan_runs
 from linemark.geometry.bev import BevSpec
@@ -50,7 +50,7 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
         if cfg.method == "paper":
             out.extend(fit_scanlines(None, t, cfg, runs=runs).lines)
         else:
-            out.extend(fit_oriented(None if all_steep(runs, cfg) else labels == cls, t, cfg, runs=runs))
+            out.extend(fit_oriented(labels == cls, t, cfg, runs=runs))
     out = [ln for ln in out if ln.length_px * m_per_px >= cfg.min_line_length_m]
     heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
     park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)

@@ -4,11 +4,13 @@ the heading, Fig. 12a: horizontal scan lines run *along* such lines).
 1. split the class mask into connected components; each elongated component votes for its axis
    angle (second moments), weighted by its area;
 2. group components whose angles agree within ``orientation_cluster_deg`` (dashes of one line, parallel
-   lines); round blobs join the nearest group;
+   lines); round blobs join the nearest group; split each group into collinear clusters (centroid offsets
+   across the group's direction more than ``collinear_gap_px`` apart), one per line;
 3. per group, rotate the mask about its centre so the group's direction is vertical (skipped when it is
    already within ``rotate_above_deg`` of vertical, which is then exactly Algorithm 1 on that group);
    (fast path: when no scan-line run is longer than ``steep_run_px``, no group needs rotating and
-   Algorithm 1 runs on the whole mask);
+   Algorithm 1 runs on the whole mask; if its lines leave a quarter of the scan-line runs unexplained,
+   e.g. dashed lines crossing the scan lines obliquely while the ego turns, the groups are fitted instead);
 4. run Algorithm 1 (:func:`~linemark.fitting.scanline.fit_scanlines`); remove the pixels the fitted
    lines explain and run it again on the rest (up to ``max_passes``), so lines whose scan lines have a
    different intersection count than the majority are found too;
@@ -31,7 +33,12 @@ _ELONGATION = 3.0   # eigenvalue ratio above which a component has a meaningful 
 def component_axes(mask: np.ndarray, min_px: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Connected components of ``mask`` (H, W) bool -> (labels (H, W) int32, ids (K,), axis angle (K,)
     in [0, pi) of the direction in (u, v) measured from +u, elongation (K,), area (K,))."""
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    return _components(mask, min_px)[:5]
+
+
+def _components(mask: np.ndarray, min_px: int):
+    """:func:`component_axes` plus the centroids (K, 2) (u, v) px."""
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     ids = np.nonzero(stats[:, cv2.CC_STAT_AREA] >= max(min_px, 1))[0]
     ids = ids[ids > 0]
     angle, elong = np.zeros(len(ids)), np.zeros(len(ids))
@@ -43,7 +50,20 @@ def component_axes(mask: np.ndarray, min_px: int) -> tuple[np.ndarray, np.ndarra
         tr, det = cuu + cvv, cuu * cvv - cuv * cuv
         disc = np.sqrt(max(tr * tr / 4 - det, 0.0))
         elong[k] = (tr / 2 + disc) / max(tr / 2 - disc, 0.25 * mo["m00"])
-    return labels, ids, angle, elong, stats[ids, cv2.CC_STAT_AREA].astype(np.float64)
+    return labels, ids, angle, elong, stats[ids, cv2.CC_STAT_AREA].astype(np.float64), cents[ids]
+
+
+def split_collinear(members: np.ndarray, centroids: np.ndarray, axis_angle: float, gap_px: float) -> list[np.ndarray]:
+    """Members of one angle group -> clusters of collinear components: centroids projected on the group's
+    normal, split where consecutive offsets differ by more than ``gap_px`` (the dashes of one line stay
+    together, parallel lines part)."""
+    if len(members) < 2:
+        return [members]
+    normal = np.array([-np.sin(axis_angle), np.cos(axis_angle)])
+    off = centroids[members] @ normal
+    order = np.argsort(off)
+    cuts = np.nonzero(np.diff(off[order]) > gap_px)[0] + 1
+    return [members[c] for c in np.split(order, cuts)]
 
 
 def group_by_angle(angle: np.ndarray, elong: np.ndarray, area: np.ndarray, tol_rad: float) -> list[tuple[np.ndarray, float]]:
@@ -95,6 +115,14 @@ def _peel(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,
     """Algorithm 1, repeated on the scan-line runs not explained by the lines found so far."""
     if runs is None:
         runs = scan_runs(mask, cfg.scan_interval_px, cfg.min_run_px)
+    return _peel_rest(mask, landmark, cfg, runs)[0]
+
+
+def _peel_rest(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,
+               runs: ScanRuns | None = None) -> tuple[list[FittedLine], int]:
+    """:func:`_peel` -> (lines, number of scan-line runs no line explains)."""
+    if runs is None:
+        runs = scan_runs(mask, cfg.scan_interval_px, cfg.min_run_px)
     out: list[FittedLine] = []
     for _ in range(cfg.max_passes):
         if len(runs.run_scan) < cfg.min_scan_rows:
@@ -108,7 +136,7 @@ def _peel(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,
             break
         keep = ~explained
         runs = ScanRuns(runs.rows, runs.run_scan[keep], runs.start_u[keep], runs.end_u[keep])
-    return out
+    return out, len(runs.run_scan)
 
 
 def all_steep(runs: ScanRuns, cfg: FittingConfig) -> bool:
@@ -126,15 +154,21 @@ def fit_oriented(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingCo
     if runs is None:
         runs = scan_runs(mask, cfg.scan_interval_px, cfg.min_run_px)
     if all_steep(runs, cfg):
-        return _peel(mask, landmark, cfg, runs)
+        lines, rest = _peel_rest(mask, landmark, cfg, runs)
+        # Algorithm 1 assumes every scan line crosses every line; dashed lines at an angle (the ego turning)
+        # break that, and the scan lines then explain little: fit collinear groups of pieces instead
+        if mask is None or rest < max(cfg.min_scan_rows, 0.25 * len(runs.run_scan)):
+            return lines
     if mask is None:
         raise ValueError("fit_oriented: the mask is needed when some lines are not steep")
-    labels, ids, angle, elong, area = component_axes(mask, cfg.min_component_px)
+    labels, ids, angle, elong, area, cents = _components(mask, cfg.min_component_px)
     n_components = int(labels.max())
     if len(ids) == 0:
         return []
     out: list[FittedLine] = []
-    for members, group_angle in group_by_angle(angle, elong, area, np.deg2rad(cfg.orientation_cluster_deg)):
+    groups = [(m, a) for members, a in group_by_angle(angle, elong, area, np.deg2rad(cfg.orientation_cluster_deg))
+              for m in split_collinear(members, cents, a, cfg.collinear_gap_px)]
+    for members, group_angle in groups:
         if len(members) == len(ids) == n_components:
             sub = mask
         else:

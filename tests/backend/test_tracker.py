@@ -251,13 +251,13 @@ def test_boundary_lifecycle_fields_are_validated():
 
 
 def test_boundary_noise_within_its_threshold_is_smoothed():
-    # +-0.1 m of key-point jitter (sigma up to ~13 px > the painted-line threshold 8, < the boundary's 16) updates
+    # +-0.07 m of key-point jitter (sigma up to ~9.5 px > the painted-line threshold 8, < the boundary's 12) updates
     # the track instead of restarting it, so the published line is smoothed
     rng = np.random.default_rng(0)
     tr = LineTracker(SPEC)
     ids, err_raw, err_f = set(), [], []
     for k in range(30):
-        y = 5.0 + rng.choice([-0.1, 0.1])
+        y = 5.0 + rng.choice([-0.07, 0.07])
         o = tr.step(boundary_dets(pose(0.0), [(0.0, y)]), pose(0.0), 0.1 * k)
         ids |= set(o.filtered.track_id.tolist())
         err_raw.append(abs(y - 5.0))

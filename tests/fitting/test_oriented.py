@@ -78,3 +78,25 @@ def test_noise_blobs_only():
     m = np.zeros(SHAPE, bool)
     m[rng.integers(0, 600, 40), rng.integers(0, 480, 40)] = True
     assert fit_oriented(m, LANE, FittingConfig()) == []
+
+
+def test_oblique_dashed_lines_are_fitted_per_collinear_cluster():
+    # two parallel dashed lanes 16 deg off the heading, dashes staggered so that most scan lines cross only
+    # one of them (the ego turning): Algorithm 1's count consistency fails on the whole mask; the fit of
+    # collinear clusters finds both lines (held-out default_b, GT perception: lane MD 9.8 % -> 0.0 %)
+    a = np.deg2rad(106.0)                              # direction in (u, v) from +u
+    d = np.array([np.cos(a), np.sin(a)])
+    segs = []
+    for base, phase in (((120.0, 330.0), 0.0), ((300.0, 390.0), 55.0)):
+        for k in range(3):
+            s0 = phase + k * 200.0
+            p0, p1 = np.array(base) + d * s0, np.array(base) + d * (s0 + 100.0)
+            segs.append((tuple(p0), tuple(p1)))
+    m = line_mask(SHAPE, segs, width=5)
+    lines = fit_oriented(m, LANE, FittingConfig())
+    assert len(lines) == 2
+    for ln in lines:
+        assert abs(_axis_deg(ln) - 106.0) < 1.5
+    offs = sorted(float(np.cross(d, ln.point_px)) for ln in lines)
+    want = sorted(float(np.cross(d, np.array(b))) for b in ((120.0, 330.0), (300.0, 390.0)))
+    np.testing.assert_allclose(offs, want, atol=2.0)
