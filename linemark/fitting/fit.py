@@ -43,14 +43,14 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
     for t in (LandmarkType.LANE, LandmarkType.MEDIAN):
         cls = int(t.mask_class)
         # the scan-line runs first (only the scan lines are compared with the class id); the whole class
-        # mask is made only when some group needs rotating
+        # mask is made only when the component analysis needs it (a group to rotate, oblique dashes)
         runs = scan_runs(labels, cfg.scan_interval_px, cfg.min_run_px, class_id=cls)
         if len(runs.run_scan) == 0:         # nothing on the scan lines: no line (as Algorithm 1 on the mask)
             continue
         if cfg.method == "paper":
             out.extend(fit_scanlines(None, t, cfg, runs=runs).lines)
         else:
-            out.extend(fit_oriented(labels == cls, t, cfg, runs=runs))
+            out.extend(fit_oriented(None, t, cfg, runs=runs, make_mask=lambda cls=cls: labels == cls))
     out = [ln for ln in out if ln.length_px * m_per_px >= cfg.min_line_length_m]
     heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
     park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)

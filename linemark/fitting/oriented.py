@@ -19,6 +19,8 @@ the heading, Fig. 12a: horizontal scan lines run *along* such lines).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import cv2
 import numpy as np
 
@@ -145,20 +147,23 @@ def all_steep(runs: ScanRuns, cfg: FittingConfig) -> bool:
 
 
 def fit_oriented(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,
-                 runs: ScanRuns | None = None) -> list[FittedLine]:
+                 runs: ScanRuns | None = None, make_mask: Callable[[], np.ndarray] | None = None) -> list[FittedLine]:
     """Orientation-robust Algorithm 1 on one class mask (H, W) bool -> fitted lines (BEV px).
 
     Fast path: when no scan-line run is longer than ``steep_run_px`` every line crosses the scan lines
     steeply, so no rotation is needed and the component analysis is skipped. ``runs``: the scan-line
-    runs of ``mask`` when the caller has them; ``mask`` may then be None if :func:`all_steep` holds."""
+    runs of ``mask`` when the caller has them; ``mask`` may then be None, with ``make_mask`` building it
+    on demand (only the component analysis needs the whole mask)."""
     if runs is None:
         runs = scan_runs(mask, cfg.scan_interval_px, cfg.min_run_px)
     if all_steep(runs, cfg):
         lines, rest = _peel_rest(mask, landmark, cfg, runs)
         # Algorithm 1 assumes every scan line crosses every line; dashed lines at an angle (the ego turning)
         # break that, and the scan lines then explain little: fit collinear groups of pieces instead
-        if mask is None or rest < max(cfg.min_scan_rows, 0.25 * len(runs.run_scan)):
+        if rest < max(cfg.min_scan_rows, 0.25 * len(runs.run_scan)) or (mask is None and make_mask is None):
             return lines
+    if mask is None and make_mask is not None:
+        mask = make_mask()
     if mask is None:
         raise ValueError("fit_oriented: the mask is needed when some lines are not steep")
     labels, ids, angle, elong, area, cents = _components(mask, cfg.min_component_px)
