@@ -89,7 +89,9 @@ def thread_cpu() -> dict[str, float]:
 
 
 class BrowserCpu:
-    """CPU seconds of the browser: every child process of this one (Playwright's driver, chromium)."""
+    """CPU seconds of the browser: every child process of this one (Playwright's driver, chromium),
+    in all and by chromium process type (``--type=renderer``, ``gpu-process``, ...; ``browser`` for the
+    main process, ``driver`` for Playwright's node driver)."""
 
     def __init__(self):
         try:
@@ -99,17 +101,32 @@ class BrowserCpu:
         except Exception:
             self._procs = []
 
-    def __call__(self) -> float | None:
-        if not self._procs:
-            return None
-        t = 0.0
+    @staticmethod
+    def _kind(p) -> str:
+        try:
+            cmd = " ".join(p.cmdline())
+        except Exception:
+            return "other"
+        m = re.search(r"--type=([\w-]+)", cmd)
+        if m:
+            return m.group(1)
+        return "browser" if "chrom" in cmd else "driver"
+
+    def by_kind(self) -> dict[str, float]:
+        out: dict[str, float] = {}
         for p in self._procs:
             try:
                 c = p.cpu_times()
-                t += c.user + c.system
             except Exception:
-                pass
-        return t
+                continue
+            k = self._kind(p)
+            out[k] = out.get(k, 0.0) + c.user + c.system
+        return out
+
+    def __call__(self) -> float | None:
+        if not self._procs:
+            return None
+        return sum(self.by_kind().values())
 
 
 # ------------------------------------------------------------------ 3. CPU budget by part
@@ -190,7 +207,7 @@ def playback(app, s, perception: str, play_n: int, base_sigma: float) -> dict:
     draw0 = dict(getattr(s.drawer, "cpu_s", {k: 0.0 for k in ("compose", "upload", "panels", "flush")}))
     composed0 = getattr(s.drawer, "composed", 0)
     browser = BrowserCpu()
-    b0, th0, c0 = browser(), thread_cpu(), time.process_time()
+    b0, bk0, th0, c0 = browser(), browser.by_kind(), thread_cpu(), time.process_time()
     t0 = time.perf_counter()
     w.pause(False)
     s.post("play", True)
@@ -199,7 +216,7 @@ def playback(app, s, perception: str, play_n: int, base_sigma: float) -> dict:
     wait_until(lambda: any(f >= last for _, f in s.frames_shown[-3:]) or not s.state.playing, 600, "playback to the end")
     shown_at = [(t, f) for t, f in s.frames_shown if f >= 1]
     wall = (shown_at[-1][0] - t0) if shown_at else time.perf_counter() - t0
-    cpu, th1, b1 = time.process_time() - c0, thread_cpu(), browser()
+    cpu, th1, b1, bk1 = time.process_time() - c0, thread_cpu(), browser(), browser.by_kind()
     s.post("play", False)
     shown = [f for _, f in shown_at]
     played = len(set(shown))
@@ -231,7 +248,8 @@ def playback(app, s, perception: str, play_n: int, base_sigma: float) -> dict:
         "prepare_cpu_ms_per_frame": 1e3 * (getattr(w, "prepare_cpu_s", 0.0) - pcpu0) / max(computed, 1),
         "server_cpu_ms_per_played_frame": server, "threads_cpu_ms_per_played_frame": threads,
         "drawing_cpu_ms_per_played_frame": draw,
-        "browser_cpu_ms_per_played_frame": browser_ms, "total_cpu_ms_per_played_frame": total,
+        "browser_cpu_ms_per_played_frame": browser_ms,
+        "browser_cpu_ms_by_process": {k: 1e3 * (v - bk0.get(k, 0.0)) / per for k, v in bk1.items()}, "total_cpu_ms_per_played_frame": total,
         "capacity_fps_2_idle_cores": 1e3 * CORES / total if total else 0.0,
         "capacity_fps_studio_alone": 1e3 * CORES / server if server else 0.0,
         "serial_bound_fps": 1e3 / busiest if busiest else 0.0,
@@ -315,7 +333,8 @@ def main(argv: list[str] | None = None) -> int:
         th = ", ".join(f"{k} {v:.1f}" for k, v in pl["threads_cpu_ms_per_played_frame"].items())
         br = pl["browser_cpu_ms_per_played_frame"]
         print(f"  CPU per played frame: studio {pl['server_cpu_ms_per_played_frame']:.1f} ms ({th})"
-              + (f" + browser {br:.1f} ms" if br is not None else "")
+              + (f" + browser {br:.1f} ms (" + ", ".join(f"{k} {v:.1f}" for k, v in
+                                                    pl["browser_cpu_ms_by_process"].items()) + ")" if br is not None else "")
               + f" = {pl['total_cpu_ms_per_played_frame']:.1f} ms")
         d = pl["drawing_cpu_ms_per_played_frame"]
         print(f"  drawing (session thread): compose {d['compose']:.1f}, encode + upload {d['upload']:.1f}, "

@@ -65,6 +65,9 @@ class ClientSession:
         self._next_tick = 0.0
         self._waiting_for: int | None = None  # the frame playback waits for the pipeline to compute
         self.layout = BoardLayout.make(app.source.bev_spec.size_wh, app.source.display_size)
+        # Nothing in the studio needs shadows; with viser's default they cost the browser three cascaded
+        # 1024x1024 shadow-map passes per rendered frame, which a software-GL client feels at every frame.
+        client.scene.configure_default_lights(enabled=True, cast_shadow=False)
         self.drawer = BoardDrawer(self)
         from linemark_studio.panels import build_panels
 
