@@ -88,8 +88,50 @@ def _longitudinal_runs(mask: np.ndarray, bbox: tuple[int, int, int, int], axis_a
     return kept, (k0, c0), R, o, (n_rows, side)
 
 
+def _border_rows(sub: np.ndarray, ks: np.ndarray, g0: int, R: np.ndarray, o: tuple[float, float], row_step: int,
+                 width_px: int, margin_px: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of a group whose pixels reach a side border of the BEV (u = -0.5 or W - 0.5): (K,) bool for
+    the border at larger group columns, (K,) bool for the one at smaller columns, and each row's first
+    and last set column.
+
+    ``sub`` (K, S) holds the group's kept pixels, rows ``ks`` (kept-mask rows, rotated v' = k * row_step),
+    columns ``g0 ..`` (u' - c0, with ``o`` already shifted by c0). A line that leaves the BEV sideways has
+    only part of its paint width on such rows, so their centre lies inside the true one: up to half the
+    paint width (3 px of a 0.18 m line at 0.03 m/px) for a line along the border."""
+    (r00, r01), (r10, r11) = R.tolist()
+    if abs(r00) < 0.5:                  # the border is not across these rows (never for the longitudinal fit)
+        return np.zeros(len(ks), bool)
+    v = ks.astype(np.float64) * row_step - o[1]
+    # u = r00 (u' - o0) + r10 (v' - o1): the group-column of the border u = b on each row
+    right = (width_px - 0.5 - r10 * v) / r00 + o[0] - g0
+    left = (-0.5 - r10 * v) / r00 + o[0] - g0
+    lo, hi = np.minimum(left, right), np.maximum(left, right)
+    has = sub.max(axis=1) > 0
+    first = np.argmax(sub > 0, axis=1)
+    last = sub.shape[1] - 1 - np.argmax(sub[:, ::-1] > 0, axis=1)
+    return has & (last + 0.5 >= hi - margin_px), has & (first - 0.5 <= lo + margin_px), first, last
+
+
+def _uncut_rows(count: np.ndarray, col_sum: np.ndarray, border, w_ref: float | None, min_rows: int
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The per-row least-squares weights (pixel count, sum of columns) of a group, corrected for the rows
+    a side border of the BEV cuts: left out when at least half the rows (and ``min_rows``) are whole;
+    else, with the paint width ``w_ref`` of the whole rows of the frame's other lines, each cut row's
+    centre is put ``w_ref / 2`` from its inner edge (its weight that of a whole row); else unchanged."""
+    cut_hi, cut_lo, first, last = border
+    cut = cut_hi | cut_lo
+    rows = count > 0
+    if np.count_nonzero(rows & ~cut) >= max(min_rows, np.count_nonzero(rows) // 2):
+        return np.where(cut, 0.0, count), np.where(cut, 0.0, col_sum)
+    if w_ref is None:
+        return count, col_sum
+    fix = cut & (count < w_ref) & ~(cut_hi & cut_lo)
+    centre = np.where(cut_hi, first - 0.5 + w_ref / 2, last + 0.5 - w_ref / 2)
+    return np.where(fix, w_ref, count), np.where(fix, w_ref * centre, col_sum)
+
+
 def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConfig, row_step: int,
-                k0: int = 0, c0: int = 0) -> list[FittedLine]:
+                k0: int = 0, c0: int = 0, width_px: int | None = None) -> list[FittedLine]:
     """Group the kept pixels (``kept`` (K, S) bool or 0/1 uint8: rows ``k0 ..`` and columns ``c0 ..`` of the
     kept mask, rotated row ``v' = k * row_step``, column ``u'``) by column and fit each group by least squares
     ``u' = a v' + c``; the lines are
@@ -97,7 +139,11 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     of the group's columns (exact integer sums), and the visible extent (min / max of the
     position t along the line over the pixels) is looked for only in the first and last rows of the
     group that can hold it: one row further down lowers t by ``row_step / |d|`` while the columns can
-    change it by at most ``|a| * width / |d|``."""
+    change it by at most ``|a| * width / |d|``.
+
+    ``width_px`` (the BEV width): rows where a group reaches the left or right BEV border
+    (:func:`_border_rows`) hold only part of the paint width; :func:`_uncut_rows` corrects their weight
+    in the least squares (they still count for the visible extent)."""
     kept = kept.view(np.uint8)
     cols = np.flatnonzero(kept.max(axis=0))      # (max, not any: no cast of the image to bool)
     if len(cols) == 0:
@@ -110,6 +156,7 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     o0, o1 = float(o[0]), float(o[1])
     lines = []
     col_index = np.arange(kept.shape[1], dtype=np.float32)
+    groups = []
     for g0, g1 in zip(starts, ends, strict=True):
         sub = kept[:, g0: g1 + 1]
         # the image moments of the group (exact integer sums): per row the pixel count and the sum of the
@@ -121,15 +168,31 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
         n = int(count.sum())
         if n < 2 or (k_max - k_min) * row_step < 1:
             continue
+        border = None
+        if width_px is not None:
+            border = _border_rows(sub[k_min: k_max + 1], k0 + k_min + np.arange(k_max - k_min + 1), g0, R, o,
+                                  row_step, width_px)
+        groups.append((g0, g1, sub, k_min, k_max, count, n, border))
+    # the paint width (pixels per row) of the lines where they are whole: for the rows cut by the border
+    widths = [c[~(b[0] | b[1])] for *_, c, _, b in groups if b is not None]
+    widths = np.concatenate(widths) if widths else np.zeros(0)
+    widths = widths[widths > 0]
+    w_ref = float(np.median(widths)) if len(widths) >= cfg.min_scan_rows else None
+    for g0, g1, sub, k_min, k_max, count, n, border in groups:
         col_sum = (sub[k_min: k_max + 1] @ col_index[: g1 - g0 + 1]).astype(np.float64)
         k = np.arange(k_min, k_max + 1, dtype=np.float64)
+        if border is not None and (border[0].any() or border[1].any()):
+            count, col_sum = _uncut_rows(count, col_sum, border, w_ref, cfg.min_scan_rows)
+        nw = float(count.sum())             # = n unless border rows were reweighted
         m10, m01 = float(col_sum.sum()), float(k @ count)
         m11, m02 = float(k @ col_sum), float((k * k) @ count)
+        if nw <= 0 or m02 - m01 * m01 / nw <= 0:
+            continue
         # least squares u' = a v' + c over the pixels u' = g0 + column, v' = (k0 + row) * row_step:
         # a = mu11 / (row_step mu02) with the central moments mu11 = m11 - m10 m01 / n, mu02 = m02 - m01^2 / n
-        cy = m01 / n
+        cy = m01 / nw
         a = (m11 - m10 * cy) / (row_step * (m02 - m01 * cy))
-        c = (g0 + m10 / n) - a * (row_step * (k0 + cy))
+        c = (g0 + m10 / nw) - a * (row_step * (k0 + cy))
         # rotated frame: direction (a, 1) -> pointing to smaller v' is (-a, -1)
         hh = math.hypot(a, 1.0)
         d0, d1 = -a / hh, -1.0 / hh
@@ -173,7 +236,7 @@ def fit_parking(mask: np.ndarray, cfg: FittingConfig, m_per_px: float,
     bbox = _bbox(mask)
     for _ in range(2):
         kept, (k0, c0), R, o, _ = _longitudinal_runs(mask, bbox, angle, min_run, step)
-        lines = _fit_groups(kept, R, o, cfg, step, k0, c0)
+        lines = _fit_groups(kept, R, o, cfg, step, k0, c0, width_px=mask.shape[1])
         if not lines:
             return []
         w = np.array([ln.n_points for ln in lines], np.float64)

@@ -65,3 +65,39 @@ def test_dividers_only_give_nothing():
 
 def test_empty():
     assert fit_parking(np.zeros(SHAPE, bool), FittingConfig(), M) == []
+
+
+def _u_at(line, v):
+    """Column of a fitted line at row v."""
+    p, d = line.point_px, line.direction_px
+    return p[0] + (v - p[1]) * d[0] / d[1]
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_line_cut_by_the_border_keeps_its_centre(side):
+    """A 6-px line whose centre runs 2 px inside the BEV's side border has only 5 of its 6 px of paint in
+    the image on every row: the centre of what is visible lies 0.5-2.5 px inside the true one. With a
+    whole line elsewhere in the frame (its paint width, 6 px, is the reference), the fit puts the cut rows'
+    centres half that width from their inner edge."""
+    w = SHAPE[1]
+    u_cut = w - 1 - 2.0 if side == "right" else 2.0
+    m = line_mask(SHAPE, [((u_cut, 0), (u_cut, 599)), ((240, 0), (240, 599))], width=6)
+    lines = sorted(fit_parking(m, FittingConfig(), M), key=lambda ln: ln.point_px[0])
+    assert len(lines) == 2
+    cut = lines[1] if side == "right" else lines[0]
+    # the centre of the true paint (6 px wide, so columns u_cut - 2.5 .. u_cut + 2.5 as rasterised)
+    true_centre = float(np.mean(np.flatnonzero(line_mask(SHAPE + np.array([0, 20]), [((u_cut + 10, 0),
+                                                                                     (u_cut + 10, 599))], width=6)[300])) - 10)
+    assert _u_at(cut, 300) == pytest.approx(true_centre, abs=0.3)
+    visible = float(np.mean(np.flatnonzero(m[300] & (np.abs(np.arange(w) - u_cut) < 5))))
+    assert abs(visible - true_centre) > 0.4          # the visible paint alone is off (the case is real)
+
+
+def test_line_leaving_through_the_border_uses_its_whole_rows():
+    """A tilted line that leaves the BEV sideways half-way down: its cut rows are left out of the fit."""
+    w = SHAPE[1]
+    m = line_mask(SHAPE, [((w - 30, 0), (w + 10, 599))], width=6)
+    lines = fit_parking(m, FittingConfig(), M, heading_rad=np.arctan2(40, 599))
+    assert len(lines) == 1
+    for v in (50, 200):
+        assert _u_at(lines[0], v) == pytest.approx(w - 30 + 40 * v / 599, abs=0.5)
