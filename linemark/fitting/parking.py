@@ -99,8 +99,9 @@ def _border_rows(sub: np.ndarray, ks: np.ndarray, g0: int, R: np.ndarray, o: tup
     only part of its paint width on such rows, so their centre lies inside the true one: up to half the
     paint width (3 px of a 0.18 m line at 0.03 m/px) for a line along the border."""
     (r00, r01), (r10, r11) = R.tolist()
-    if abs(r00) < 0.5:                  # the border is not across these rows (never for the longitudinal fit)
-        return np.zeros(len(ks), bool)
+    if abs(r00) < 0.5:                  # the side borders run along these rows, not across them
+        none = np.zeros(len(ks), bool)
+        return none, none, np.zeros(len(ks), np.intp), np.zeros(len(ks), np.intp)
     v = ks.astype(np.float64) * row_step - o[1]
     # u = r00 (u' - o0) + r10 (v' - o1): the group-column of the border u = b on each row
     right = (width_px - 0.5 - r10 * v) / r00 + o[0] - g0

@@ -101,3 +101,12 @@ def test_line_leaving_through_the_border_uses_its_whole_rows():
     assert len(lines) == 1
     for v in (50, 200):
         assert _u_at(lines[0], v) == pytest.approx(w - 30 + 40 * v / 599, abs=0.5)
+
+
+def test_aisle_across_the_bev_is_not_border_corrected():
+    """Lines across the BEV (aisle at 90 deg): the side borders run along the rotated rows; the fit is the
+    plain one."""
+    m = line_mask(SHAPE, [((0, 200), (479, 200)), ((100, 400), (400, 400))], width=6)
+    lines = sorted(fit_parking(m, FittingConfig(), M, heading_rad=np.pi / 2), key=lambda ln: ln.point_px[1])
+    assert len(lines) == 2
+    assert [ln.point_px[1] for ln in lines] == pytest.approx([200, 400], abs=0.6)
