@@ -21,12 +21,13 @@ import numpy as np
 
 from linemark.backend import BackendConfig, LineTracker
 from linemark.errors import ConfigError, SequenceError
-from linemark.fitting import FittingConfig, fit_frame
+from linemark.fitting import FittingConfig, fit_frame, to_detections
+from linemark.fitting.boundary import boundary_from_cars, vehicle_cars
 from linemark.fitting.fit import aisle_heading_of
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import Rig
 from linemark.results import FrameResult
-from linemark.structures import BevMasks, VehicleBoxes
+from linemark.structures import BevMasks, LineDetections, VehicleBoxes
 
 __all__ = ["FrameResult", "GtPerception", "NetPerception", "NoisyGtPerception", "Perception", "Pipeline",
            "PipelineConfig", "make_perception", "run_sequence"]
@@ -197,6 +198,11 @@ class Pipeline:
         self._aisle_world: float | None = None      # aisle angle (world yaw, mod pi) seen last
         self._aisle_ego: float | None = None
 
+    def _boundary_rule(self, cars_m: np.ndarray) -> LineDetections:
+        """The boundary lines of the fitting stage drawn through (filtered) cars (K, 2) ego m."""
+        half = self.rig.footprint.width_m / 2
+        return to_detections(boundary_from_cars(cars_m, self.bev_spec, half, self.config.fitting), self.bev_spec)
+
     def reset(self) -> None:
         """Forget the backend's tracks and the aisle prior (start of a new sequence)."""
         self.tracker.reset()
@@ -246,7 +252,10 @@ class Pipeline:
         t = time.perf_counter()
         events: tuple[str, ...] = ()
         if self.config.filtering:
-            out = self.tracker.step(raw, frame.T_world_ego, frame.timestamp_s)
+            cars, rule = None, None
+            if self.config.backend.boundary_from_cars and self.rig is not None:
+                cars, rule = vehicle_cars(vehicles, self.rig, self.config.fitting), self._boundary_rule
+            out = self.tracker.step(raw, frame.T_world_ego, frame.timestamp_s, cars_m=cars, boundary_rule=rule)
             raw, filtered, events = out.raw, out.filtered, out.events
         else:
             filtered = raw

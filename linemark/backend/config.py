@@ -43,6 +43,15 @@ class BackendConfig:
     boundary_confirm_hits: int = 1
     boundary_publish_coast_frames: int = 0
     boundary_sigma_threshold: float = 12.0  # px: its key points are noisier than painted lines (see docs)
+    # given the frame's parked cars (the pipeline does), the boundary line is not tracked as a line: the
+    # cars are filtered as static ground points and the line is drawn through their filtered positions
+    # (linemark/backend/cars.py); the three boundary_* line-track fields above then apply to nothing
+    boundary_from_cars: bool = True
+    car_meas_std_m: float = 0.30        # key-point noise (std) of one car in one frame (0.15-0.6 m by gt-noisy)
+    car_noise_ref_m: float = 4.0        # ... at up to this distance from the ego centre; growing linearly beyond
+    car_proc_std_m: float = 0.02        # its growth per reference interval (odometry drift)
+    car_gate_m: float = 1.5             # a measured car farther than this from every tracked one is new
+    car_max_misses: int = 5             # frames a car is kept without a measurement
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):
@@ -50,7 +59,8 @@ class BackendConfig:
                 raise ConfigError(f"backend config: field '{name}' must be >= 0, got {getattr(self, name)}")
         for name in ("sigma_threshold", "boundary_sigma_threshold", "gate_sigma", "meas_std_center_px", "meas_std_intercept_px",
                      "meas_std_slope", "proc_std_center_px", "proc_std_intercept_px", "proc_std_slope",
-                     "reference_dt_s", "max_gap_s", "no_odometry_noise_scale"):
+                     "reference_dt_s", "max_gap_s", "no_odometry_noise_scale", "car_meas_std_m", "car_proc_std_m", "car_noise_ref_m",
+                     "car_gate_m"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"backend config: field '{name}' must be > 0, got {getattr(self, name)}")
         for name in ("sigma_threshold", "boundary_sigma_threshold"):
@@ -59,6 +69,8 @@ class BackendConfig:
                                   f"({getattr(self, name)})")
         if self.confirm_hits < 1 or self.max_misses < 0 or self.publish_coast_frames < 0:
             raise ConfigError("backend config: fields 'confirm_hits' >= 1, 'max_misses' >= 0, 'publish_coast_frames' >= 0")
+        if self.car_max_misses < 0:
+            raise ConfigError(f"backend config: field 'car_max_misses' must be >= 0, got {self.car_max_misses}")
         if self.boundary_confirm_hits < 1 or self.boundary_publish_coast_frames < 0:
             raise ConfigError("backend config: fields 'boundary_confirm_hits' >= 1, 'boundary_publish_coast_frames' >= 0")
 

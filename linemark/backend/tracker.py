@@ -16,6 +16,10 @@ Per frame (:meth:`LineTracker.step`):
 5. lifecycle: tentative -> confirmed after ``confirm_hits`` updates (at once on the first frame after a
    reset: there is no history to be inconsistent with); a track dies after ``max_misses`` frames without
    an accepted update (a tentative one at its first miss);
+   Given the frame's parked cars and the boundary rule (the pipeline passes both), the stationary-vehicle
+   boundary line is not tracked as a line: :class:`~linemark.backend.cars.ParkedCarFilter` filters the
+   cars and the published boundary lines are the rule applied to the filtered cars; a raw boundary
+   line's sigma is taken against the published line of its side (``boundary_sigma_threshold``);
 6. published (the filtered lines): confirmed tracks updated this frame or coasting for at most
    ``publish_coast_frames`` frames (unless an updated track of the same type lies within the gate of
    it: the same landmark, taken over), with the filter's posterior line, clipped to the BEV (a coasting
@@ -32,6 +36,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from linemark.backend.association import assign
+from linemark.backend.cars import ParkedCarFilter
 from linemark.backend.config import BackendConfig
 from linemark.backend.kalman import (
     choose_axis,
@@ -97,6 +102,8 @@ class LineTracker:
         self.tracks: list[Track] = []
         if not keep_ids:
             self._next_id = 1
+        self.cars = ParkedCarFilter(self.config)
+        self._side_ids: dict[int, int] = {}         # boundary side (+1 left, -1 right) -> its id while seen
         self._T_world_ref: np.ndarray | None = None    # pose the track states are expressed in
         self._t_prev: float | None = None
         self._last_motion = np.eye(4)                  # T_curr_prev of the last frame with odometry
@@ -126,12 +133,22 @@ class LineTracker:
         return self._last_motion, scale * self.config.no_odometry_noise_scale
 
     # ------------------------------------------------------------------ step
-    def step(self, detections: LineDetections, T_world_ego: np.ndarray | None, timestamp_s: float) -> BackendOutput:
-        """Filter one frame's raw detections (ego frame of this frame) -> :class:`BackendOutput`."""
+    def step(self, detections: LineDetections, T_world_ego: np.ndarray | None, timestamp_s: float,
+             cars_m: np.ndarray | None = None, boundary_rule=None) -> BackendOutput:
+        """Filter one frame's raw detections (ego frame of this frame) -> :class:`BackendOutput`.
+
+        ``cars_m`` (K, 2) ego m: the frame's parked cars, and ``boundary_rule`` (cars (K, 2) ->
+        :class:`LineDetections` of boundary lines): with both (and ``boundary_from_cars``), the boundary
+        lines come from the filtered cars (see the module doc)."""
         events: list[str] = []
         T_cp, qscale = self._motion(T_world_ego, timestamp_s, events)
         psi, t_m = motion_2d(T_cp)
         self._predict_tracks(psi, t_m, T_cp, qscale)
+        car_mode = cars_m is not None and boundary_rule is not None and self.config.boundary_from_cars
+        car_lines = None
+        if car_mode:
+            self.cars.predict(T_cp, qscale)
+            car_lines = boundary_rule(self.cars.update(cars_m))
         n = len(detections)
         sigma = np.full(n, np.nan)
         track_id = np.full(n, -1, np.int32)
@@ -145,7 +162,8 @@ class LineTracker:
         lam = self._lambdas
         det_type, det_valid = detections.type.tolist(), valid.tolist()
         trk_type = [int(tr.type) for tr in self.tracks]
-        for t in sorted({k for k, ok in zip(det_type, det_valid, strict=True) if ok}):
+        boundary = int(LandmarkType.VEHICLE_BOUNDARY)
+        for t in sorted({k for k, ok in zip(det_type, det_valid, strict=True) if ok and not (car_mode and k == boundary)}):
             det_idx = [i for i, (k, ok) in enumerate(zip(det_type, det_valid, strict=True)) if ok and k == t]
             trk_idx = [i for i, k in enumerate(trk_type) if k == t]
             cost = np.empty((len(trk_idx), len(det_idx)))
@@ -193,8 +211,50 @@ class LineTracker:
         self._zcache = None
         self._lifecycle(events)
         self._fresh = False
+        published = self.published()
+        if car_mode:
+            published = self._with_car_lines(published, car_lines, detections, valid, sigma, track_id, accepted, events)
         raw = _with_fields(detections, sigma=sigma, track_id=track_id, accepted=accepted)
-        return BackendOutput(raw, self.published(), tuple(events))
+        return BackendOutput(raw, published, tuple(events))
+
+    def _with_car_lines(self, published: LineDetections, car_lines: LineDetections, det: LineDetections,
+                        valid: np.ndarray, sigma: np.ndarray, track_id: np.ndarray, accepted: np.ndarray,
+                        events: list[str]) -> LineDetections:
+        """Publish the boundary lines drawn through the filtered cars (one id per side while the side has
+        a line); fill in the raw boundary lines' sigma against the published line of their side."""
+        boundary = int(LandmarkType.VEHICLE_BOUNDARY)
+        sides = [1 if y > 0 else -1 for y in car_lines.center_m[:, 1].tolist()] if len(car_lines) else []
+        for side in (1, -1):
+            if side not in sides and side in self._side_ids:
+                events.append(f"track {self._side_ids.pop(side)}: died (no parked car on its side)")
+        ids = []
+        for side in sides:
+            if side not in self._side_ids:
+                self._side_ids[side] = self._next_id
+                self._next_id += 1
+                events.append(f"track {self._side_ids[side]}: born (vehicle_boundary, from cars)")
+            ids.append(self._side_ids[side])
+        pub_sigma = np.full(len(car_lines), np.nan)
+        thr = self.config.sigma_threshold_for(boundary)
+        for i in np.flatnonzero((det.type == boundary) & valid).tolist():
+            side = 1 if det.center_m[i, 1] > 0 else -1
+            if side not in sides:
+                continue
+            k = sides.index(side)
+            x = measurement_f(float(car_lines.center_m[k, 0]), float(car_lines.center_m[k, 1]),
+                              float(car_lines.heading_rad[k]), "v", self.spec.m_per_px)
+            z = measurement_f(float(det.center_m[i, 0]), float(det.center_m[i, 1]), float(det.heading_rad[i]), "v",
+                              self.spec.m_per_px)
+            s = inconsistency_f(*z, x[2], x[3], self._lambdas)
+            sigma[i], track_id[i], accepted[i] = s, ids[k], s <= thr
+            pub_sigma[k] = s
+            if s > thr:
+                events.append(f"track {ids[k]}: raw boundary line inconsistent with the filtered cars, sigma {s:.1f}")
+        if not len(car_lines):
+            return published
+        car_lines = _with_fields(car_lines, sigma=pub_sigma, track_id=np.array(ids, np.int32),
+                                 accepted=np.ones(len(car_lines), bool))
+        return LineDetections.concat([published, car_lines]) if len(published) else car_lines
 
     # ------------------------------------------------------------------ helpers
     def _z(self, det: LineDetections, i: int, axis: str) -> tuple[float, float, float, float]:

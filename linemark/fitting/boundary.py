@@ -186,18 +186,26 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -
     return np.stack([np.bincount(lab, points_m[:, 0]) / cnt, np.bincount(lab, points_m[:, 1]) / cnt], axis=1)
 
 
-def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingConfig) -> list[FittedLine]:
-    """Left and right stationary-vehicle boundary lines (0, 1 or 2 lines), in BEV px at ``spec``."""
-    pts, cams = vehicle_keypoints(vehicles, rig, cfg)
+def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.ndarray:
+    """Steps 1-2: the parked cars of a frame as (K, 2) ego x, y metres (key points, views associated);
+    boxes with a non-finite coordinate are ignored."""
+    ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
+    pts, cams = vehicle_keypoints(vehicles if ok.all() else vehicles[ok], rig, cfg)
     if len(pts) == 0:
-        return []
-    cars = associate_views(pts, cams, cfg.boundary_assoc_m).tolist()
+        return np.zeros((0, 2))
+    return associate_views(pts, cams, cfg.boundary_assoc_m)
+
+
+def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig) -> list[FittedLine]:
+    """Steps 3-4: left and right boundary lines (0, 1 or 2, left first) through cars (K, 2) ego metres,
+    in BEV px at ``spec``; ``half_width_m``: half the ego's width (cars within it are not beside it).
+    Lines shorter than ``cfg.min_line_length_m`` inside the BEV are dropped, as every fitted line."""
     x_min, x_max, y_min, y_max = spec.extent_m
-    half_width = rig.footprint.width_m / 2
     lat_max = min(cfg.boundary_max_lateral_m, max(-y_min, y_max))
     pad = cfg.boundary_extent_pad_m
     # the cars outside the ego's width and inside the BEV (scalar math: a frame has a few dozen)
-    near = [(x, y) for x, y in cars if half_width < abs(y) <= lat_max and x_min - pad <= x <= x_max + pad]
+    near = [(x, y) for x, y in np.asarray(cars_m, np.float64).reshape(-1, 2).tolist()
+            if half_width_m < abs(y) <= lat_max and x_min - pad <= x <= x_max + pad]
     lines = []
     for side in (1.0, -1.0):
         c = [(x, y) for x, y in near if (y > 0) == (side > 0)]
@@ -208,9 +216,17 @@ def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingCo
         y = sum(y for _, y in sel) / len(sel)          # their mean
         x0 = max(min(x for x, _ in sel) - pad, x_min)
         x1 = min(max(x for x, _ in sel) + pad, x_max)
-        if x1 <= x0:
+        if x1 - x0 < cfg.min_line_length_m:
             continue
         p = np.array([spec.ego_u - y / spec.m_per_px, spec.ego_v - (x0 + x1) / 2 / spec.m_per_px])   # ego_to_bev_px
         half = (x1 - x0) / 2 / spec.m_per_px
         lines.append(FittedLine(LandmarkType.VEHICLE_BOUNDARY, p, np.array([0.0, -1.0]), -half, half, len(sel)))
     return lines
+
+
+def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingConfig) -> list[FittedLine]:
+    """Left and right stationary-vehicle boundary lines (0, 1 or 2 lines), in BEV px at ``spec``."""
+    cars = vehicle_cars(vehicles, rig, cfg)
+    if len(cars) == 0:
+        return []
+    return boundary_from_cars(cars, spec, rig.footprint.width_m / 2, cfg)

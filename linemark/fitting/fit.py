@@ -81,9 +81,7 @@ def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: Be
         raise ValueError(f"masks {labels.shape} do not match the BEV spec {spec.shape}")
     lines = fit_painted(labels, cfg, spec.m_per_px, aisle_heading_rad)
     if rig is not None and len(vehicles):
-        boxes_ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
-        lines.extend(ln for ln in fit_boundary(vehicles if boxes_ok.all() else vehicles[boxes_ok], rig, spec, cfg)
-                     if ln.length_px * spec.m_per_px >= cfg.min_line_length_m)
+        lines.extend(fit_boundary(vehicles, rig, spec, cfg))
     # lines with a non-finite value are dropped; the rest -> LineDetections (as to_detections)
     types, points, dirs, extents, scores = [], [], [], [], []
     for ln in lines:

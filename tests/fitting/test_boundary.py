@@ -134,7 +134,9 @@ def test_boundary_lines_shorter_than_the_minimum_length_are_dropped():
     probs[0] = 1
     masks = BevMasks(probs=probs, labels=np.zeros(SPEC.shape, np.uint8))       # no painted line
     near_end = boxes_at({"front": [[x_max + 0.6, 3.0]]})
-    assert len(fit_boundary(near_end, RIG, SPEC, FittingConfig())) == 1          # 0.3 m inside the BEV
+    # 0.3 m inside the BEV: kept with a shorter minimum, dropped by the default (1 m), also in fit_frame
+    assert len(fit_boundary(near_end, RIG, SPEC, FittingConfig(min_line_length_m=0.2))) == 1
+    assert len(fit_boundary(near_end, RIG, SPEC, FittingConfig())) == 0
     assert len(fit_frame(masks, near_end, RIG, SPEC, FittingConfig())) == 0      # dropped: < min_line_length_m
     inside = boxes_at({"front": [[x_max - 1.0, 3.0]]})
     assert len(fit_frame(masks, inside, RIG, SPEC, FittingConfig())) == 1

@@ -1,0 +1,92 @@
+"""Parked cars as static ground points: the filter behind the stationary-vehicle boundary line.
+
+The boundary line (``linemark/fitting/boundary.py``) is not a painted landmark: each frame it is the
+line, parallel to the ego heading, through the nearest parked cars' key points. It jumps when the set
+of nearest cars changes (a car enters the BEV, a nearer one appears, a detection drops out) and it turns
+with the ego. A Kalman filter on the *line* must either smooth those jumps (lag: the filtered line sits
+between two rows of cars for a few frames) or take them at once (no smoothing at all). What is static in
+the world is each car, so the backend filters the cars instead:
+
+1. every tracked car is a ground point in the ego frame of the last frame, carried into this frame by
+   the odometry (``T_curr_prev``), its variance growing by ``car_proc_std_m`` ** 2 per reference interval;
+2. this frame's cars (key points after multi-view association) are associated to the predicted ones,
+   nearest first, within ``car_gate_m``; a matched car is updated (an isotropic Kalman update with
+   measurement noise ``car_meas_std_m``, growing linearly with the distance beyond ``car_noise_ref_m``:
+   a weighted running mean that forgets slowly and trusts near views most), an unmatched one
+   starts a new track; a track without a measurement for more than ``car_max_misses`` frames dies;
+3. the boundary line is the frame's rule (:func:`~linemark.fitting.boundary.boundary_from_cars`)
+   applied to the *filtered* positions of the cars seen in this frame, so it changes rows exactly when
+   the raw line does, without the key points' frame-to-frame noise.
+
+Positions are ego metres (x forward, y left); variances m^2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from linemark.backend.config import BackendConfig
+
+
+class ParkedCarFilter:
+    """Static-point filter over a sequence; :meth:`reset` forgets every car."""
+
+    def __init__(self, config: BackendConfig | None = None) -> None:
+        self.config = config or BackendConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self.xy = np.zeros((0, 2))       # (N, 2) ego m of the last frame
+        self.var = np.zeros(0)           # (N,) m^2
+        self.misses = np.zeros(0, np.int64)
+        self.hits = np.zeros(0, np.int64)
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    def predict(self, T_curr_prev: np.ndarray, qscale: float = 1.0) -> None:
+        """Carry the cars into the current ego frame (``T_curr_prev`` (4, 4): previous ego -> current)."""
+        if len(self.xy):
+            T = np.asarray(T_curr_prev, np.float64)
+            self.xy = self.xy @ T[:2, :2].T + T[:2, 3]
+            self.var = self.var + qscale * self.config.car_proc_std_m ** 2
+
+    def update(self, cars_m: np.ndarray) -> np.ndarray:
+        """This frame's cars (K, 2) ego m -> (K, 2) their filtered positions (same order); then the
+        lifecycle (unseen tracks age, old ones die)."""
+        z = np.asarray(cars_m, np.float64).reshape(-1, 2)
+        c = self.config
+        # key points farther away are worse (the fisheye IPM stretches a pixel with distance): the noise grows
+        # linearly beyond ``car_noise_ref_m``
+        r2 = (c.car_meas_std_m * np.maximum(1.0, np.hypot(z[:, 0], z[:, 1]) / c.car_noise_ref_m)) ** 2
+        out = z.copy()
+        pairs: list[tuple[int, int]] = []
+        if len(self.xy) and len(z):
+            d = np.linalg.norm(self.xy[:, None, :] - z[None, :, :], axis=2)      # (N, K)
+            order = np.argsort(d, axis=None)
+            used_t, used_z = set(), set()
+            for flat in order.tolist():
+                ti, zi = divmod(flat, len(z))
+                if d[ti, zi] > c.car_gate_m:
+                    break
+                if ti in used_t or zi in used_z:
+                    continue
+                used_t.add(ti)
+                used_z.add(zi)
+                pairs.append((ti, zi))
+        seen = np.zeros(len(self.xy), bool)
+        for ti, zi in pairs:
+            k = self.var[ti] / (self.var[ti] + r2[zi])
+            self.xy[ti] += k * (z[zi] - self.xy[ti])
+            self.var[ti] *= 1.0 - k
+            self.hits[ti] += 1
+            seen[ti] = True
+            out[zi] = self.xy[ti]
+        self.misses = np.where(seen, 0, self.misses + 1)
+        new = sorted(set(range(len(z))) - {zi for _, zi in pairs})
+        keep = self.misses <= c.car_max_misses
+        self.xy = np.concatenate([self.xy[keep], z[new]])
+        self.var = np.concatenate([self.var[keep], r2[new]])
+        self.misses = np.concatenate([self.misses[keep], np.zeros(len(new), np.int64)])
+        self.hits = np.concatenate([self.hits[keep], np.ones(len(new), np.int64)])
+        return out

@@ -1,0 +1,102 @@
+"""Parked cars as static ground points (linemark/backend/cars.py) and the boundary lines drawn through them."""
+
+import numpy as np
+import pytest
+from _backend_helpers import SPEC, pose
+
+from linemark.backend import BackendConfig, LineTracker
+from linemark.backend.cars import ParkedCarFilter
+from linemark.fitting import FittingConfig, to_detections
+from linemark.fitting.boundary import boundary_from_cars
+from linemark.geometry.transforms import inv_T
+from linemark.structures import LineDetections
+
+HALF_WIDTH = 0.95
+
+
+def ego_cars(T_world_ego, cars_world):
+    T = inv_T(T_world_ego)
+    c = np.asarray(cars_world, float)
+    return c @ T[:2, :2].T + T[:2, 3]
+
+
+def rule(cars):
+    return to_detections(boundary_from_cars(cars, SPEC, HALF_WIDTH, FittingConfig()), SPEC)
+
+
+def test_static_cars_are_averaged_while_the_ego_moves_and_turns():
+    rng = np.random.default_rng(1)
+    cars_world = [(3.0, 4.0), (6.0, 4.1), (4.0, -3.5)]
+    f = ParkedCarFilter(BackendConfig(car_meas_std_m=0.2, car_proc_std_m=0.005))
+    T_prev, raw_err, flt_err = None, [], []
+    for k in range(40):
+        T = pose(0.1 * k, 0.02 * k, np.deg2rad(1.0 * k))
+        if T_prev is not None:
+            f.predict(inv_T(T) @ T_prev)
+        true = ego_cars(T, cars_world)
+        z = true + rng.normal(0, 0.2, true.shape)
+        out = f.update(z)
+        if k >= 10:
+            raw_err.append(np.abs(z - true).mean())
+            flt_err.append(np.abs(out - true).mean())
+        T_prev = T
+    assert len(f) == 3 and f.hits.min() == 40
+    assert np.mean(flt_err) < 0.4 * np.mean(raw_err)
+
+
+def test_new_cars_start_tracks_and_unseen_cars_die():
+    f = ParkedCarFilter(BackendConfig(car_max_misses=2, car_gate_m=1.0))
+    f.update(np.array([[3.0, 4.0]]))
+    out = f.update(np.array([[3.1, 4.0], [9.0, -4.0]]))     # the first car again, a new one 10 m away
+    assert len(f) == 2 and out[1].tolist() == [9.0, -4.0]
+    assert 3.0 < out[0, 0] < 3.1                             # a weighted mean of the two measurements
+    for _ in range(3):                                       # only the new car is seen from now on
+        f.update(np.array([[9.0, -4.0]]))
+    assert len(f) == 1 and f.xy[0].tolist() == pytest.approx([9.0, -4.0])
+
+
+def test_tracker_publishes_boundary_lines_from_the_filtered_cars():
+    rng = np.random.default_rng(2)
+    cars_world = [(-2.0, 4.0), (2.0, 4.0), (0.0, -3.0)]
+    tr = LineTracker(SPEC, BackendConfig(car_meas_std_m=0.15))
+    ids, raw_err, flt_err = set(), [], []
+    for k in range(30):
+        T = pose(0.0)
+        cars = ego_cars(T, cars_world) + rng.normal(0, 0.15, (3, 2))
+        o = tr.step(rule(cars), T, 0.1 * k, cars_m=cars, boundary_rule=rule)
+        assert not tr.tracks                                 # no line track of the boundary type
+        assert len(o.filtered) == 2 and np.all(np.isfinite(o.raw.sigma))
+        ids |= set(o.filtered.track_id.tolist())
+        left = o.filtered.lateral_m > 0
+        if k >= 10:
+            flt_err.append(abs(o.filtered.lateral_m[left][0] - 4.0))
+            raw_err.append(abs(o.raw.lateral_m[o.raw.lateral_m > 0][0] - 4.0))
+    assert len(ids) == 2                                     # one id per side, stable
+    assert np.mean(flt_err) < 0.5 * np.mean(raw_err)
+
+
+def test_boundary_from_cars_takes_a_nearer_row_at_once_and_drops_an_empty_side():
+    tr = LineTracker(SPEC)
+    row = ego_cars(pose(0.0), [(-2.0, 5.0), (2.0, 5.0)])
+    for k in range(5):
+        tr.step(rule(row), pose(0.0), 0.1 * k, cars_m=row, boundary_rule=rule)
+    nearer = np.vstack([row, [[0.0, 3.6]]])                  # a car parked 1.4 m nearer: the line jumps
+    o = tr.step(rule(nearer), pose(0.0), 0.5, cars_m=nearer, boundary_rule=rule)
+    assert o.filtered.lateral_m.tolist() == pytest.approx([3.6], abs=1e-9)
+    o = tr.step(LineDetections.empty(), pose(0.0), 0.6, cars_m=np.zeros((0, 2)), boundary_rule=rule)
+    assert len(o.filtered) == 0 and any("no parked car" in e for e in o.events)
+
+
+def test_without_cars_the_boundary_is_a_line_track_as_before():
+    row = ego_cars(pose(0.0), [(-2.0, 5.0), (2.0, 5.0)])
+    tr = LineTracker(SPEC, BackendConfig(boundary_from_cars=False))
+    for k in range(3):
+        o = tr.step(rule(row), pose(0.0), 0.1 * k, cars_m=row, boundary_rule=rule)
+    assert len(tr.tracks) == 1 and len(o.filtered) == 1
+
+
+def test_car_fields_are_validated():
+    with pytest.raises(Exception, match="car_gate_m"):
+        BackendConfig(car_gate_m=0.0)
+    with pytest.raises(Exception, match="car_max_misses"):
+        BackendConfig(car_max_misses=-1)
