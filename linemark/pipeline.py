@@ -184,6 +184,20 @@ def make_perception(name: str, seed: int = 0, score_threshold: float = 0.3, mode
     raise ConfigError(f"perception: field 'perception' is {name!r}, expected one of {', '.join(PERCEPTIONS)}")
 
 
+@dataclass(frozen=True)
+class BoundaryRule:
+    """The fitting stage's boundary-line rule as a picklable callable: parked cars (K, 2) ego m ->
+    :class:`LineDetections` of the boundary lines (``LineTracker.step``'s ``boundary_rule``: it draws
+    the published boundary lines through the filtered cars)."""
+
+    spec: BevSpec
+    half_width_m: float
+    fitting: FittingConfig
+
+    def __call__(self, cars_m: np.ndarray) -> LineDetections:
+        return to_detections(boundary_from_cars(cars_m, self.spec, self.half_width_m, self.fitting), self.spec)
+
+
 class Pipeline:
     """Stateful per-sequence pipeline (the backend remembers tracks across :meth:`process` calls)."""
 
@@ -194,14 +208,10 @@ class Pipeline:
         self.config = config
         self.perception = perception if perception is not None else NetPerception(score_threshold=config.score_threshold)
         self.tracker = LineTracker(bev_spec, config.backend)
+        self.boundary_rule = BoundaryRule(bev_spec, rig.footprint.width_m / 2, config.fitting) if rig is not None else None
         self._stitcher = None
         self._aisle_world: float | None = None      # aisle angle (world yaw, mod pi) seen last
         self._aisle_ego: float | None = None
-
-    def _boundary_rule(self, cars_m: np.ndarray) -> LineDetections:
-        """The boundary lines of the fitting stage drawn through (filtered) cars (K, 2) ego m."""
-        half = self.rig.footprint.width_m / 2
-        return to_detections(boundary_from_cars(cars_m, self.bev_spec, half, self.config.fitting), self.bev_spec)
 
     def reset(self) -> None:
         """Forget the backend's tracks and the aisle prior (start of a new sequence)."""
@@ -246,23 +256,22 @@ class Pipeline:
         if not pt:
             ms["inference"] = total
         t = time.perf_counter()
-        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting, self._aisle_prior(frame.T_world_ego))
+        cars = vehicle_cars(vehicles, self.rig, self.config.fitting) if self.rig is not None else None
+        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting, self._aisle_prior(frame.T_world_ego),
+                        cars_m=cars)
         self._remember_aisle(raw, frame.T_world_ego)
         ms["fitting"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         events: tuple[str, ...] = ()
         if self.config.filtering:
-            cars, rule = None, None
-            if self.config.backend.boundary_from_cars and self.rig is not None:
-                cars, rule = vehicle_cars(vehicles, self.rig, self.config.fitting), self._boundary_rule
-            out = self.tracker.step(raw, frame.T_world_ego, frame.timestamp_s, cars_m=cars, boundary_rule=rule)
+            out = self.tracker.step(raw, frame.T_world_ego, frame.timestamp_s, cars_m=cars, boundary_rule=self.boundary_rule)
             raw, filtered, events = out.raw, out.filtered, out.events
         else:
             filtered = raw
         ms["backend"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         res = FrameResult(frame.index, frame.timestamp_s, bev, masks, vehicles, raw, filtered, ms,
-                          frame.T_world_ego, events, self.config.filtering, frame.gt)
+                          frame.T_world_ego, events, self.config.filtering, frame.gt, cars_m=cars)
         ms["publish"] = (time.perf_counter() - t) * 1e3
         return res
 

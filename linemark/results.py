@@ -32,7 +32,9 @@ class FrameResult:
     annotated by the backend (sigma, track_id, accepted); ``filtered_lines`` = the backend's published
     tracks (equal to ``raw_lines`` with filtering off); ``stage_ms`` = milliseconds per stage of
     :data:`STAGES`; ``T_world_ego`` (4, 4) or None; ``events`` = backend lifecycle events;
-    ``gt`` = the frame's ground truth when known (for sinks that plot errors; not in the JSON)."""
+    ``gt`` = the frame's ground truth when known (for sinks that plot errors; not in the JSON);
+    ``cars_m`` (K, 2) ego metres = the parked cars the boundary line is drawn through (None without a rig;
+    not in the JSON)."""
 
     index: int
     timestamp_s: float
@@ -46,6 +48,7 @@ class FrameResult:
     events: tuple[str, ...] = ()
     filtering: bool = True
     gt: Any = field(default=None, repr=False, compare=False)
+    cars_m: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def total_ms(self) -> float:

@@ -60,6 +60,7 @@ class FrameRecord:
     raw_lines: LineDetections
     stage_ms: dict[str, float]
     gt_segments: list | None = None   # eval only: linemark.eval.matching.GtSegment of this frame
+    cars_m: np.ndarray | None = None  # the parked cars (K, 2) ego m of the boundary line (for the filter)
 
 
 @dataclass
@@ -73,6 +74,7 @@ class PerceiveOutput:
     skipped: list[tuple[int, str]] = field(default_factory=list)
     boxes: object = None
     seg: object = None
+    boundary_rule: object = None      # linemark.pipeline.BoundaryRule of the sequence (for the filter)
 
 
 _CACHE: dict[tuple, tuple] = {}
@@ -128,7 +130,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
     from linemark.data.sequence import Frame
 
     seq, pipe = _open(seq_path, job)
-    out = PerceiveOutput(start, stop)
+    out = PerceiveOutput(start, stop, boundary_rule=pipe.boundary_rule)
     if job.score:
         from linemark.eval.matching import gt_segments
         from linemark.eval.metrics import BoxScorer, SegScorer, camera_heights
@@ -143,7 +145,8 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
             report_frames(1)
             continue
         res = pipe.process(frame, decode_ms=(time.perf_counter() - t) * 1e3)
-        rec = FrameRecord(res.index, res.timestamp_s, res.T_world_ego, res.vehicles, res.raw_lines, dict(res.stage_ms))
+        rec = FrameRecord(res.index, res.timestamp_s, res.T_world_ego, res.vehicles, res.raw_lines, dict(res.stage_ms),
+                          cars_m=res.cars_m)
         if job.score and frame.gt is not None:
             gt = frame.gt
             rec.gt_segments = gt_segments(gt.lines, gt.bev_mask, seq.bev_spec, job.rule)
@@ -171,6 +174,7 @@ class OrderedFilter:
         self._next = 0
         self.num_shards = num_shards
         self.on_frame = on_frame
+        self.boundary_rule = None     # from the first shard output (the sequence's rig and fitting config)
 
     @property
     def done(self) -> bool:
@@ -181,6 +185,8 @@ class OrderedFilter:
         while self._next in self._pending:
             out = self._pending.pop(self._next)
             self._next += 1
+            if out is not None and self.boundary_rule is None:
+                self.boundary_rule = out.boundary_rule
             if out is not None:
                 for rec in out.records:
                     self._filter(rec)
@@ -191,11 +197,12 @@ class OrderedFilter:
         t = time.perf_counter()
         raw, filtered, events = rec.raw_lines, rec.raw_lines, ()
         if self.config.filtering:
-            o = self.tracker.step(rec.raw_lines, rec.T_world_ego, rec.timestamp_s)
+            o = self.tracker.step(rec.raw_lines, rec.T_world_ego, rec.timestamp_s, cars_m=rec.cars_m,
+                                  boundary_rule=self.boundary_rule)
             raw, filtered, events = o.raw, o.filtered, o.events
         ms = dict(rec.stage_ms)
         ms["backend"] = (time.perf_counter() - t) * 1e3
         # masks / bev / gt stay in the worker; the JSON writer and scorers do not need them.
         res = FrameResult(rec.index, rec.timestamp_s, None, None, rec.vehicles, raw, filtered, ms,  # type: ignore[arg-type]
-                          rec.T_world_ego, tuple(events), self.config.filtering)
+                          rec.T_world_ego, tuple(events), self.config.filtering, cars_m=rec.cars_m)
         self.on_frame(res, rec)
