@@ -29,6 +29,8 @@ class FittingConfig:
     min_scan_rows: int = 3             # fewer kept scan lines than this -> no line (step 3)
     min_run_px: int = 1                # runs shorter than this are not intersections (1 = the paper)
     min_line_length_m: float = 1.0     # fitted lines with a shorter visible extent are dropped
+    min_solid_length_m: float = 2.0    # ... and solid ones (parking, median) shorter than this (see gaps.py)
+    split_gap_m: float = 3.0           # solid lines (parking, median) are cut where their paint stops this long (0: never)
     extent_tolerance_px: float = 4.0   # mask runs this close to a fitted line give its visible extent
     max_passes: int = 3                # "oriented": Algorithm 1 repeats on unexplained pixels
     min_component_px: int = 25         # "oriented": smaller connected components are ignored
@@ -52,8 +54,10 @@ class FittingConfig:
             raise ConfigError(f"fitting config: field 'scan_interval_px' must be >= 1, got {self.scan_interval_px}")
         if self.min_scan_rows < 2:
             raise ConfigError(f"fitting config: field 'min_scan_rows' must be >= 2, got {self.min_scan_rows}")
+        if self.split_gap_m < 0:
+            raise ConfigError(f"fitting config: field 'split_gap_m' must be >= 0, got {self.split_gap_m}")
         if self.max_passes < 1:
             raise ConfigError(f"fitting config: field 'max_passes' must be >= 1, got {self.max_passes}")
-        for name in ("min_line_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m"):
+        for name in ("min_line_length_m", "min_solid_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"fitting config: field '{name}' must be > 0, got {getattr(self, name)}")

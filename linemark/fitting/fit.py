@@ -2,8 +2,9 @@
 
 Order (paper §3.2.3): lane and median lines first (their rotation angle gives the aisle direction),
 then the longitudinal parking lines at that angle, then the stationary-vehicle boundary lines.
-Lines shorter than ``min_line_length_m`` are dropped. Non-finite input never crashes: an empty or
-all-background mask gives no lines.
+Solid lines (parking, median) are cut where their paint stops for ``split_gap_m``
+(:mod:`linemark.fitting.gaps`). Lines shorter than ``min_line_length_m`` (solid ones: ``min_solid_length_m``)
+are dropped. Non-finite input never crashes: an empty or all-background mask gives no lines.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import numpy as np
 
 from linemark.fitting.boundary import boundary_from_cars, fit_boundary
 from linemark.fitting.config import FittingConfig
+from linemark.fitting.gaps import SOLID_TYPES, split_at_gaps
 from linemark.fitting.lines import FittedLine, detections_from_lines
 from linemark.fitting.oriented import fit_oriented
 from linemark.fitting.parking import fit_parking
@@ -51,11 +53,20 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
             out.extend(fit_scanlines(None, t, cfg, runs=runs).lines)
         else:
             out.extend(fit_oriented(None, t, cfg, runs=runs, make_mask=lambda cls=cls: labels == cls))
-    out = [ln for ln in out if ln.length_px * m_per_px >= cfg.min_line_length_m]
+    out = [ln for ln in split_at_gaps(out, labels, cfg, m_per_px) if ln.length_px * m_per_px >= _min_length(ln, cfg)]
     heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
     park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
-    out.extend(ln for ln in park if ln.length_px * m_per_px >= cfg.min_line_length_m)
+    out.extend(ln for ln in split_at_gaps(park, labels, cfg, m_per_px) if ln.length_px * m_per_px >= _min_length(ln, cfg))
     return out
+
+
+def _min_length(line: FittedLine, cfg: FittingConfig) -> float:
+    """Metres: a solid line (parking, median) shorter than ``min_solid_length_m`` is a fragment (a
+    network's stray blob, the end of a line leaving the view; the evaluation counts lines from 2 m); lane
+    lines are dashed, one dash may be all that is visible."""
+    if line.type in SOLID_TYPES:
+        return max(cfg.min_line_length_m, cfg.min_solid_length_m)
+    return cfg.min_line_length_m
 
 
 def aisle_heading(lines: list[FittedLine]) -> float:
