@@ -53,19 +53,32 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
             out.extend(fit_scanlines(None, t, cfg, runs=runs).lines)
         else:
             out.extend(fit_oriented(None, t, cfg, runs=runs, make_mask=lambda cls=cls: labels == cls))
-    out = [ln for ln in split_at_gaps(out, labels, cfg, m_per_px) if ln.length_px * m_per_px >= _min_length(ln, cfg)]
+    shape = labels.shape
+
+    def long_enough(ln: FittedLine) -> bool:
+        return ln.length_px * m_per_px >= _min_length(ln, cfg, shape)
+
+    out = split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough)
     heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
     park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
-    out.extend(ln for ln in split_at_gaps(park, labels, cfg, m_per_px) if ln.length_px * m_per_px >= _min_length(ln, cfg))
+    out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough))
     return out
 
 
-def _min_length(line: FittedLine, cfg: FittingConfig) -> float:
-    """Metres: a solid line (parking, median) shorter than ``min_solid_length_m`` is a fragment (a
-    network's stray blob, the end of a line leaving the view; the evaluation counts lines from 2 m); lane
-    lines are dashed, one dash may be all that is visible."""
+BORDER_PX = 10.0   # a line end this close to the BEV's edge is cut by the view
+
+
+def _min_length(line: FittedLine, cfg: FittingConfig, shape: tuple[int, int]) -> float:
+    """Metres: a solid line (parking, median) shorter than ``min_solid_length_m`` that the view does not
+    cut (no end within ``BORDER_PX`` of the BEV's edge) is a fragment, e.g. a network's stray blob (the
+    evaluation counts lines from 2 m visible); one cut by the view is a real line leaving or entering it.
+    Lane lines are dashed: one dash may be all there is. Everything else: ``min_line_length_m``."""
     if line.type in SOLID_TYPES:
-        return max(cfg.min_line_length_m, cfg.min_solid_length_m)
+        h, w = shape
+        ends = line.endpoints_px()
+        cut = bool(np.any((ends < BORDER_PX) | (ends > np.array([w - 1, h - 1]) - BORDER_PX)))
+        if not cut:
+            return max(cfg.min_line_length_m, cfg.min_solid_length_m)
     return cfg.min_line_length_m
 
 

@@ -1,0 +1,77 @@
+"""Solid lines cut where their paint stops (linemark/fitting/gaps.py, through fit_frame)."""
+
+import numpy as np
+import pytest
+from _fitting_masks import labels_from
+
+from linemark.fitting import FittingConfig, fit_frame
+from linemark.geometry.bev import BevSpec
+from linemark.landmarks import LandmarkType
+from linemark.structures import BevMasks, VehicleBoxes
+
+SPEC = BevSpec()          # 0.03 m/px: 3 m = 100 px
+M = SPEC.m_per_px
+
+
+def _fit(cfg=FittingConfig(), **segments):
+    return fit_frame(BevMasks.from_labels(labels_from(SPEC.shape, **segments)), VehicleBoxes.empty(), None, SPEC, cfg)
+
+
+def _v_range(det, k):
+    """(v_min, v_max) BEV rows of detection k's visible extent."""
+    v = SPEC.ego_v - det.extent_m[k, :, 0] / M
+    return sorted(v.tolist())
+
+
+@pytest.mark.parametrize("cls", ["c1", "c3"])
+def test_a_row_with_a_gap_gives_one_line_per_piece(cls):
+    # two collinear pieces, rows 0-150 and 380-599 (a 230 px = 6.9 m gap): as one line its extent would span
+    # the empty stretch; cut, each piece is its own line along its own paint
+    det = _fit(**{cls: [((200, 0), (200, 150)), ((200, 380), (200, 599))]})
+    assert len(det) == 2
+    spans = sorted(_v_range(det, k) for k in range(2))
+    assert spans[0] == pytest.approx([0, 150], abs=4) and spans[1] == pytest.approx([380, 599], abs=4)
+    assert det.lateral_m == pytest.approx([(SPEC.ego_u - 200) * M] * 2, abs=0.01)
+    # the same without splitting: one line over the gap
+    assert len(_fit(FittingConfig(split_gap_m=0), **{cls: [((200, 0), (200, 150)), ((200, 380), (200, 599))]})) == 1
+
+
+def test_a_gap_narrower_than_a_car_does_not_split():
+    # 60 px = 1.8 m (paint hidden by a parked car): one line
+    det = _fit(c1=[((200, 0), (200, 270)), ((200, 330), (200, 599))])
+    assert len(det) == 1 and _v_range(det, 0) == pytest.approx([0, 599], abs=4)
+
+
+def test_dashed_lane_lines_are_never_split():
+    dashes = [((140, v), (140, v + 60)) for v in range(0, 600, 180)]      # 1.8 m dashes, 3.6 m gaps
+    det = _fit(c2=dashes)
+    assert len(det) == 1 and det.type[0] == int(LandmarkType.LANE)
+
+
+def test_far_apart_blobs_are_not_bridged():
+    # two median blobs 10 m apart along the aisle and 1.5 m apart across it: Algorithm 1 on the group fits one
+    # oblique line through both; cut and refitted, each is a line along its own blob
+    det = _fit(c3=[((100, 20), (102, 140)), ((150, 450), (152, 580))])
+    assert len(det) == 2
+    assert sorted(np.degrees(np.abs(det.heading_rad)).tolist()) == pytest.approx([0.95, 0.95], abs=0.6)
+
+
+def test_solid_fragments_under_two_metres_are_dropped_dashes_kept():
+    # 50 px = 1.5 m pieces: a median fragment is dropped, a lane dash kept
+    assert len(_fit(c3=[((300, 200), (300, 250))])) == 0
+    assert len(_fit(c2=[((300, 200), (300, 250))])) == 1
+    assert len(_fit(FittingConfig(min_solid_length_m=1.0), c3=[((300, 200), (300, 250))])) == 1
+
+
+def test_split_gap_is_validated():
+    with pytest.raises(Exception, match="split_gap_m"):
+        FittingConfig(split_gap_m=-1)
+
+
+def test_double_stretch_then_single_gives_no_duplicate_piece():
+    # a median doubled at the bottom (two lines 9 px apart), single at the top, with a 6 m gap between: Algorithm 1
+    # fits two lines over the double stretch which both run on over the single one; cut, the single stretch
+    # must come out once
+    det = _fit(c3=[((180, 420), (180, 599)), ((189, 420), (189, 599)), ((184, 0), (184, 115))])
+    tops = [k for k in range(len(det)) if _v_range(det, k)[1] < 200]
+    assert len(det) == 3 and len(tops) == 1
