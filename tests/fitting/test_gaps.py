@@ -13,8 +13,9 @@ SPEC = BevSpec()          # 0.03 m/px: 3 m = 100 px
 M = SPEC.m_per_px
 
 
-def _fit(cfg=FittingConfig(), **segments):
-    return fit_frame(BevMasks.from_labels(labels_from(SPEC.shape, **segments)), VehicleBoxes.empty(), None, SPEC, cfg)
+def _fit(cfg=None, **segments):
+    return fit_frame(BevMasks.from_labels(labels_from(SPEC.shape, **segments)), VehicleBoxes.empty(), None, SPEC,
+                     cfg or FittingConfig())
 
 
 def _v_range(det, k):
@@ -49,11 +50,16 @@ def test_dashed_lane_lines_are_never_split():
 
 
 def test_far_apart_blobs_are_not_bridged():
-    # two median blobs 10 m apart along the aisle and 1.5 m apart across it: Algorithm 1 on the group fits one
-    # oblique line through both; cut and refitted, each is a line along its own blob
-    det = _fit(c3=[((100, 20), (102, 140)), ((150, 450), (152, 580))])
+    # two straight median blobs 10 m apart along the aisle and 6 px (0.18 m) apart across it: the group's fit is
+    # one line through both, slanted by their offset and spanning the empty 10 m; cut and refitted, each blob
+    # is its own line along its own paint
+    blobs = [((100, 20), (100, 140)), ((106, 460), (106, 580))]
+    one = _fit(FittingConfig(split_gap_m=0), c3=blobs)
+    assert len(one) == 1 and abs(np.degrees(one.heading_rad[0])) > 0.5
+    det = _fit(c3=blobs)
     assert len(det) == 2
-    assert sorted(np.degrees(np.abs(det.heading_rad)).tolist()) == pytest.approx([0.95, 0.95], abs=0.6)
+    assert np.degrees(np.abs(det.heading_rad)).tolist() == pytest.approx([0, 0], abs=0.1)
+    assert sorted(det.lateral_m.tolist()) == pytest.approx(sorted((SPEC.ego_u - u) * M for u in (100, 106)), abs=0.01)
 
 
 def test_solid_fragments_under_two_metres_are_dropped_dashes_kept():
