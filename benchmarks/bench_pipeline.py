@@ -3,7 +3,9 @@
     python benchmarks/bench_pipeline.py SEQ [--frames 200] [--perception gt|gt-noisy|net] [--json FILE]
 
 1. fitting + backend: wall and CPU (thread) time; the frames' perception outputs (ground-truth masks/boxes, or the network's) are computed
-   first, then ``fit_frame`` + ``LineTracker.step`` are timed alone over all frames (median, p95, max ms);
+   first, then the pipeline's fitting stage (the frame's parked cars, ``fit_frame``) + ``LineTracker.step``
+   (with the cars and the boundary rule, as ``Pipeline.process`` calls it) are timed alone over all frames
+   (median, p95, max ms);
 2. the whole pipeline (decode, stitch, preprocess, inference, postprocess, fitting, backend, publish) per
    frame through ``Pipeline.process`` (median and p95 per stage).
 Run it on a quiet machine (other jobs inflate the numbers); it uses one process.
@@ -22,6 +24,7 @@ import numpy as np
 from linemark.backend import LineTracker
 from linemark.data.sequence import Sequence
 from linemark.fitting import fit_frame
+from linemark.fitting.boundary import vehicle_cars
 from linemark.pipeline import Pipeline, PipelineConfig, make_perception
 from linemark.results import STAGES
 
@@ -61,14 +64,19 @@ def main() -> None:
         masks, boxes, _ = perc(f, bev, seq.bev_spec) if not perc.needs_images else (None, None, None)
         inputs.append((masks, boxes, f.T_world_ego, f.timestamp_s))
     trackers = [LineTracker(seq.bev_spec, cfg.backend) for _ in range(max(a.repeat, 1))]
+    rule = Pipeline(seq.rig, seq.bev_spec, cfg, perc).boundary_rule
+
+    def fit(masks, boxes):
+        cars = vehicle_cars(boxes, seq.rig, cfg.fitting)
+        return cars, fit_frame(masks, boxes, seq.rig, seq.bev_spec, cfg.fitting, cars_m=cars)
     fit_ms, be_ms, cpu_ms, best_ms = [], [], [], []
     if inputs[0][0] is not None:
-        fit_frame(inputs[0][0], inputs[0][1], seq.rig, seq.bev_spec, cfg.fitting)   # warm-up
+        fit(inputs[0][0], inputs[0][1])   # warm-up
         for masks, boxes, T, t in inputs:
             c0, t0 = time.thread_time(), time.perf_counter()
-            raw = fit_frame(masks, boxes, seq.rig, seq.bev_spec, cfg.fitting)
+            cars, raw = fit(masks, boxes)
             t1 = time.perf_counter()
-            trackers[0].step(raw, T, t)
+            trackers[0].step(raw, T, t, cars_m=cars, boundary_rule=rule)
             t2, c2 = time.perf_counter(), time.thread_time()
             fit_ms.append((t1 - t0) * 1e3)
             be_ms.append((t2 - t1) * 1e3)
@@ -76,9 +84,9 @@ def main() -> None:
             fits, steps = [(t1 - t0) * 1e3], [(t2 - t1) * 1e3]
             for tr in trackers[1:]:
                 s0 = time.perf_counter()
-                raw = fit_frame(masks, boxes, seq.rig, seq.bev_spec, cfg.fitting)
+                cars, raw = fit(masks, boxes)
                 s1 = time.perf_counter()
-                tr.step(raw, T, t)
+                tr.step(raw, T, t, cars_m=cars, boundary_rule=rule)
                 s2 = time.perf_counter()
                 fits.append((s1 - s0) * 1e3)
                 steps.append((s2 - s1) * 1e3)
