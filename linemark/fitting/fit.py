@@ -60,8 +60,9 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
 
     out = split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough)
     heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
-    park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
-    out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough))
+    parking = labels == int(MaskClass.PARKING)
+    park = fit_parking(parking, cfg, m_per_px, heading)
+    out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, class_masks={int(MaskClass.PARKING): parking}))
     return out
 
 

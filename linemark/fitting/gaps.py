@@ -14,6 +14,8 @@ mask, not in the landmark) does not split a line.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
@@ -24,16 +26,20 @@ SOLID_TYPES = (LandmarkType.PARKING, LandmarkType.MEDIAN)
 
 
 def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
-                  keep=None) -> list[FittedLine]:
+                  keep=None, class_masks: dict[int, np.ndarray] | None = None) -> list[FittedLine]:
     """``lines`` fitted on the class-id mask ``labels`` (H, W) -> the same lines, solid ones cut at their
     gaps; ``keep`` (a line -> bool, e.g. its minimum length) filters the lines before duplicates are
-    dropped, so that a fragment never wins over the whole line it duplicates."""
+    dropped, so that a fragment never wins over the whole line it duplicates; ``class_masks``: class id ->
+    ``labels == id`` where the caller has it already.
+
+    A line is first sampled along its extent (every pixel along it, the band across it): only a line with
+    a gap is cut, from the class pixels of its band (so a frame without gaps costs a few thousand look-ups)."""
     keep = keep or (lambda ln: True)
     if cfg.split_gap_m <= 0 or not lines:
         return [ln for ln in lines if keep(ln)]
     gap_px = cfg.split_gap_m / m_per_px
     tol = cfg.extent_tolerance_px
-    pixels: dict[int, np.ndarray] = {}
+    masks: dict[int, np.ndarray] = dict(class_masks or {})
     out: list[FittedLine] = []
     pieces: list[int] = []           # indices into ``out`` of cut pieces
     for ln in lines:
@@ -41,24 +47,21 @@ def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfi
             out.append(ln)
             continue
         cls = int(ln.type.mask_class)
-        if cls not in pixels:
-            v, u = np.nonzero(labels == cls)
-            pixels[cls] = np.stack([u, v], axis=1).astype(np.float64)
-        pts = pixels[cls]
+        if cls not in masks:
+            masks[cls] = labels == cls
+        if not _has_gap(masks[cls], ln, tol, gap_px):
+            out.append(ln)
+            continue
+        pts = _band_pixels(masks[cls], ln, tol)
         rel = pts - ln.point_px
         t = rel @ ln.direction_px
-        d = rel @ np.array([-ln.direction_px[1], ln.direction_px[0]])
-        near = (np.abs(d) <= tol) & (t >= ln.t0 - tol) & (t <= ln.t1 + tol)
-        if np.count_nonzero(near) < 2:
-            out.append(ln)
-            continue
-        order = np.argsort(t[near], kind="stable")
-        ts = t[near][order]
+        order = np.argsort(t, kind="stable")
+        ts = t[order]
         cuts = np.flatnonzero(np.diff(ts) > gap_px)
-        if len(cuts) == 0:
+        if len(ts) < 2 or len(cuts) == 0:
             out.append(ln)
             continue
-        piece_pts = pts[near][order]
+        piece_pts = pts[order]
         for seg in np.split(np.arange(len(ts)), cuts + 1):
             if len(seg) >= 2:
                 piece = _refit(ln, piece_pts[seg])
@@ -73,6 +76,39 @@ def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfi
     kept = [k for k in range(len(out)) if keep(out[k])]
     piece_set = set(pieces)
     return _drop_duplicates([out[k] for k in kept], {n for n, k in enumerate(kept) if k in piece_set}, tol)
+
+
+def _has_gap(mask: np.ndarray, ln: FittedLine, tol: float, gap_px: float) -> bool:
+    """Whether the band of ``ln`` (``tol`` px either side) holds no pixel of ``mask`` over more than
+    ``gap_px`` along the line, between pixels that it holds (sampled every 3 px along, at the centre
+    and half the band either side: paint is >= 3 px wide)."""
+    h, w = mask.shape
+    d = ln.direction_px
+    n = np.array([-d[1], d[0]])
+    step = 3.0
+    ts = np.arange(ln.t0 - tol, ln.t1 + tol + step, step)
+    offs = np.array([-0.5 * tol, 0.0, 0.5 * tol])
+    u = (ln.point_px[0] + ts[:, None] * d[0] + offs[None, :] * n[0] + 0.5).astype(np.intp)
+    v = (ln.point_px[1] + ts[:, None] * d[1] + offs[None, :] * n[1] + 0.5).astype(np.intp)
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    hit = mask[np.clip(v, 0, h - 1), np.clip(u, 0, w - 1)] & inside
+    occupied = np.flatnonzero(hit.any(axis=1))
+    return len(occupied) >= 2 and bool(np.any(np.diff(occupied) * step > gap_px))
+
+
+def _band_pixels(mask: np.ndarray, ln: FittedLine, tol: float) -> np.ndarray:
+    """(N, 2) (u, v) pixels of ``mask`` within ``tol`` px across ``ln`` and its extent (+- tol), from the
+    bounding box of the band only."""
+    h, w = mask.shape
+    ends = ln.endpoints_px()
+    lo = np.maximum(np.floor(ends.min(axis=0) - tol - 1), 0).astype(int)
+    hi = np.minimum(np.ceil(ends.max(axis=0) + tol + 2), [w, h]).astype(int)
+    v, u = np.nonzero(mask[lo[1]:hi[1], lo[0]:hi[0]])
+    pts = np.stack([u + lo[0], v + lo[1]], axis=1).astype(np.float64)
+    rel = pts - ln.point_px
+    t = rel @ ln.direction_px
+    d = rel @ np.array([-ln.direction_px[1], ln.direction_px[0]])
+    return pts[(np.abs(d) <= tol) & (t >= ln.t0 - tol) & (t <= ln.t1 + tol)]
 
 
 def _drop_duplicates(lines: list[FittedLine], pieces: set[int], tol: float) -> list[FittedLine]:
@@ -105,7 +141,8 @@ def _drop_duplicates(lines: list[FittedLine], pieces: set[int], tol: float) -> l
 
 
 def _refit(ln: FittedLine, pts: np.ndarray) -> FittedLine:
-    """The line through ``pts`` (N, 2) (u, v): centroid and principal axis, oriented like ``ln``."""
+    """The line through ``pts`` (N, 2) (u, v): centroid and principal axis (closed form for 2 x 2),
+    oriented like ``ln``."""
     c = pts.mean(axis=0)
     q = pts - c
     w, vec = np.linalg.eigh(q.T @ q)
