@@ -14,8 +14,6 @@ mask, not in the landmark) does not split a line.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
