@@ -203,7 +203,8 @@ class BoardDrawer:
         bev = render_bev(base, spec, app.schema, ov, masks=_masks(res), gt=fd.gt,
                          raw=res.raw_lines if res is not None else None,
                          filtered=res.filtered_lines if res is not None else None,
-                         label_mask=app.store.mask(frame) if ov.labels else None, boundary=boundary, error=err)
+                         label_mask=app.store.mask(frame) if ov.labels else None, boundary=boundary, error=err,
+                         cars_m=res.cars_m if res is not None else None)
         state = st if on_frame else _NoSelection()
         draw_label_lines(bev, labels, app.schema, state, preview_pts=preview if drag and drag.get("line") else None)
         if drag and drag.get("stroke") is not None:

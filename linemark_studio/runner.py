@@ -77,7 +77,8 @@ class StudioResult:
     ``bev``: (H, W, 3) uint8 or None (then the source's stitched BEV is shown); ``mask_labels``:
     (H, W) uint8 mask class ids or None; ``vehicles``: boxes on the fisheye views; ``raw_lines`` /
     ``filtered_lines``: :class:`LineDetections` (filtered carry ``sigma``, ``track_id``, ``accepted``);
-    ``stage_ms``: measured stage times; ``perception``: which perception produced it.
+    ``stage_ms``: measured stage times; ``perception``: which perception produced it; ``cars_m``:
+    (K, 2) ego metres, the parked cars the boundary line is drawn through (None when not known).
     """
 
     index: int
@@ -89,6 +90,7 @@ class StudioResult:
     stage_ms: dict[str, float]
     error: str | None = None
     perception: str = ""
+    cars_m: np.ndarray | None = None
 
     @classmethod
     def failed(cls, index: int, error: str) -> StudioResult:
@@ -287,7 +289,8 @@ class PipelineRunner:
                 vehicles=r.vehicles if r.vehicles is not None else VehicleBoxes.empty(),
                 raw_lines=r.raw_lines if r.raw_lines is not None else LineDetections.empty(),
                 filtered_lines=filtered if filtered is not None else LineDetections.empty(),
-                stage_ms=self._stages(r.stage_ms, fd), perception=self.perception)
+                stage_ms=self._stages(r.stage_ms, fd), perception=self.perception,
+                cars_m=getattr(r, "cars_m", None))
         return self._fallback(fd)
 
     @staticmethod

@@ -2,7 +2,8 @@
 
 Overlays (each toggles on its own): the segmentation mask per class in the schema's colours, the
 ground-truth lines, the raw fitted lines, the filtered lines (rejected ones dashed and crossed) with
-their sigma beside each line, and the annotator's label mask. Line geometry comes in ego metres
+their sigma beside each line and the parked cars' key points the boundary line runs through, and the
+annotator's label mask. Line geometry comes in ego metres
 (``LineDetections.extent_m``, ``GtLine.points_m``) and is drawn through ``BevSpec.ego_to_bev_px``.
 """
 
@@ -15,6 +16,7 @@ import numpy as np
 
 from annotations import LabelSchema
 from linemark.geometry.bev import BevSpec
+from linemark.landmarks import LandmarkType
 from linemark.structures import BevMasks, LineDetections
 
 GT_COLOR = (255, 255, 255)
@@ -101,11 +103,20 @@ def draw_gt_lines(img: np.ndarray, gt_lines, spec: BevSpec, thickness: int = 1) 
         _poly(img, spec.ego_to_bev_px(np.asarray(ln.points_m)), GT_COLOR, thickness, dashed=bool(ln.dashed))
 
 
+def draw_cars(img: np.ndarray, cars_m: np.ndarray, spec: BevSpec, color) -> None:
+    """The parked cars' key points (K, 2) ego m, the points the boundary line runs through: small diamonds."""
+    for u, v in spec.ego_to_bev_px(np.asarray(cars_m, float).reshape(-1, 2)).tolist():
+        if np.isfinite(u) and np.isfinite(v):
+            cv2.drawMarker(img, (int(round(u)), int(round(v))), color, cv2.MARKER_DIAMOND, 9, 2, cv2.LINE_AA)
+
+
 def render_bev(bev: np.ndarray, spec: BevSpec, schema: LabelSchema, ov: Overlays, *,
                masks: BevMasks | None = None, gt=None, raw: LineDetections | None = None,
                filtered: LineDetections | None = None, label_mask: np.ndarray | None = None,
-               boundary: LineDetections | None = None, error: str | None = None) -> np.ndarray:
-    """(H, W, 3) uint8 RGB: ``bev`` with the enabled overlays (inputs may be None when absent)."""
+               boundary: LineDetections | None = None, error: str | None = None,
+               cars_m: np.ndarray | None = None) -> np.ndarray:
+    """(H, W, 3) uint8 RGB: ``bev`` with the enabled overlays (inputs may be None when absent); the
+    parked cars ``cars_m`` are drawn with the filtered lines, in the boundary line's colour."""
     img = np.ascontiguousarray(bev).copy()
     if ov.mask and masks is not None:
         blend_mask(img, masks.labels, schema.mask_colors, 0.55)
@@ -115,6 +126,8 @@ def render_bev(bev: np.ndarray, spec: BevSpec, schema: LabelSchema, ov: Overlays
         draw_gt_lines(img, getattr(gt, "lines", None), spec)
     if ov.raw and raw is not None:
         draw_lines(img, raw, spec, schema, thickness=1, color_override=(200, 200, 200), dashed_rejected=False)
+    if ov.filtered and cars_m is not None and len(cars_m):
+        draw_cars(img, cars_m, spec, schema.by_id(int(LandmarkType.VEHICLE_BOUNDARY)).color)
     if ov.filtered and filtered is not None:
         draw_lines(img, filtered, spec, schema, thickness=2, sigma=ov.sigma)
     if ov.boundary and boundary is not None:

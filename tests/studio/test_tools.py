@@ -169,6 +169,21 @@ def test_worker_results_equal_the_plain_pipeline(tiny_sequence):
         assert _same(r.vehicles, ref.vehicles), i
         assert _same(r.raw_lines, ref.raw_lines) and _same(r.filtered_lines, ref.filtered_lines), i
         assert np.array_equal(src.view(i).bev, ref.bev)  # the one stitched BEV is the pipeline's
+        assert np.array_equal(r.cars_m, ref.cars_m), i   # the parked cars the boundary line runs through
+
+
+def test_bev_view_draws_the_parked_cars_with_the_filtered_lines():
+    from linemark.geometry.bev import BevSpec
+    from linemark_studio.views_bev import Overlays, render_bev
+
+    spec, schema = BevSpec(), load_schema()
+    bev = np.zeros(spec.shape + (3,), np.uint8)
+    cars = np.array([[3.0, 4.0], [-2.0, -3.5]])
+    col = schema.by_id(4).color
+    img = render_bev(bev, spec, schema, Overlays(), cars_m=cars)
+    for u, v in spec.ego_to_bev_px(cars).round().astype(int).tolist():
+        assert tuple(img[v, u + 3]) == tuple(col) or tuple(img[v - 3, u]) == tuple(col)   # on the diamond
+    assert not render_bev(bev, spec, schema, Overlays(filtered=False), cars_m=cars).any()
 
 
 def test_project_polylines_pieces_match_a_per_polyline_split(tiny_sequence):
