@@ -34,7 +34,7 @@ class FrameResult:
     :data:`STAGES`; ``T_world_ego`` (4, 4) or None; ``events`` = backend lifecycle events;
     ``gt`` = the frame's ground truth when known (for sinks that plot errors; not in the JSON);
     ``cars_m`` (K, 2) ego metres = the parked cars the boundary line is drawn through (None without a rig;
-    not in the JSON)."""
+    in the JSON as ``parked_cars_m``)."""
 
     index: int
     timestamp_s: float
@@ -67,6 +67,7 @@ class FrameResult:
             "vehicles": [{"camera": int(vb.camera[i]), "box_xyxy": vb.boxes_xyxy[i].round(2).tolist(),
                           "score": round(float(vb.scores[i]), 4),
                           "contact_uv": [_num(v, 2) for v in vb.contact_uv[i]]} for i in range(len(vb))],
+            "parked_cars_m": [] if self.cars_m is None else np.asarray(self.cars_m).round(4).tolist(),
             "events": list(self.events),
         }
 

@@ -67,6 +67,7 @@ def test_json_roundtrip(toy, tmp_path):
     assert np.allclose(d["raw_lines"].lateral_m, res.raw_lines.lateral_m, atol=1e-4)
     assert d["filtered_lines"].track_id.tolist() == res.filtered_lines.track_id.tolist()
     json.dumps(res.to_json(), allow_nan=False)                      # strict JSON: no NaN tokens
+    assert np.allclose(np.asarray(res.to_json()["parked_cars_m"]).reshape(-1, 2), res.cars_m, atol=1e-4)
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "x"}')
     with pytest.raises(LineMarkError, match="bad.json"):
