@@ -89,7 +89,8 @@ def _has_gap(mask: np.ndarray, ln: FittedLine, tol: float, gap_px: float) -> boo
     u = (ln.point_px[0] + ts[:, None] * d[0] + offs[None, :] * n[0] + 0.5).astype(np.intp)
     v = (ln.point_px[1] + ts[:, None] * d[1] + offs[None, :] * n[1] + 0.5).astype(np.intp)
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    hit = mask[np.clip(v, 0, h - 1), np.clip(u, 0, w - 1)] & inside
+    hit = np.zeros(u.shape, bool)
+    hit[inside] = mask[v[inside], u[inside]]
     occupied = np.flatnonzero(hit.any(axis=1))
     return len(occupied) >= 2 and bool(np.any(np.diff(occupied) * step > gap_px))
 
