@@ -2,9 +2,9 @@
 
 Order (paper §3.2.3): lane and median lines first (their rotation angle gives the aisle direction),
 then the longitudinal parking lines at that angle, then the stationary-vehicle boundary lines.
-Solid lines (parking, median) are cut where their paint stops for ``split_gap_m``
-(:mod:`linemark.fitting.gaps`). Lines shorter than ``min_line_length_m`` (solid ones: ``min_solid_length_m``)
-are dropped. Non-finite input never crashes: an empty or all-background mask gives no lines.
+With ``method="oriented"`` (the default) solid lines (parking, median) are cut where their paint stops for
+``split_gap_m`` (:mod:`linemark.fitting.gaps`). Lines shorter than ``min_line_length_m`` (solid ones with
+"oriented": ``min_solid_length_m``) are dropped. Non-finite input never crashes: an empty or all-background mask gives no lines.
 """
 
 from __future__ import annotations
@@ -54,15 +54,19 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
         else:
             out.extend(fit_oriented(None, t, cfg, runs=runs, make_mask=lambda cls=cls: labels == cls))
     shape = labels.shape
+    paper = cfg.method == "paper"       # Algorithm 1 exactly: no cutting at gaps, one minimum length
 
     def long_enough(ln: FittedLine) -> bool:
+        if paper:
+            return ln.length_px * m_per_px >= cfg.min_line_length_m
         return ln.length_px * m_per_px >= _min_length(ln, cfg, shape)
 
-    out = split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough)
+    out = [ln for ln in out if long_enough(ln)] if paper else split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough)
     heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
     parking = labels == int(MaskClass.PARKING)
     park = fit_parking(parking, cfg, m_per_px, heading)
-    out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, class_masks={int(MaskClass.PARKING): parking}))
+    out.extend([ln for ln in park if long_enough(ln)] if paper else
+               split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, class_masks={int(MaskClass.PARKING): parking}))
     return out
 
 

@@ -81,3 +81,9 @@ def test_double_stretch_then_single_gives_no_duplicate_piece():
     det = _fit(c3=[((180, 420), (180, 599)), ((189, 420), (189, 599)), ((184, 0), (184, 115))])
     tops = [k for k in range(len(det)) if _v_range(det, k)[1] < 200]
     assert len(det) == 3 and len(tops) == 1
+
+
+def test_paper_method_is_algorithm_1_without_cuts():
+    row = [((200, 0), (200, 150)), ((200, 380), (200, 599))]
+    assert len(_fit(FittingConfig(method="paper"), c3=row)) == 1
+    assert len(_fit(FittingConfig(method="paper"), c3=[((300, 200), (300, 250))])) == 1   # 1.5 m: kept (1 m minimum)
