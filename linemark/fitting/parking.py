@@ -161,7 +161,7 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     for g0, g1 in zip(starts, ends, strict=True):
         sub = kept[:, g0: g1 + 1]
         # the image moments of the group (exact integer sums): per row the pixel count and the sum of the
-        # columns (float32 is exact for these integers), then over the rows
+        # columns (exact integers), then over the rows
         per_row = cv2.reduce(sub, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[:, 0]
         rows = np.flatnonzero(per_row)
         k_min, k_max = int(rows[0]), int(rows[-1])
@@ -180,7 +180,10 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     widths = widths[widths > 0]
     w_ref = float(np.median(widths)) if len(widths) >= cfg.min_scan_rows else None
     for g0, g1, sub, k_min, k_max, count, n, border in groups:
-        col_sum = (sub[k_min: k_max + 1] @ col_index[: g1 - g0 + 1]).astype(np.float64)
+        # (float32 is exact for these integer sums; errstate: BLAS can leave a stale "invalid" flag when other
+        # threads run onnxruntime, which numpy would report as a warning about this exact product)
+        with np.errstate(invalid="ignore"):
+            col_sum = (sub[k_min: k_max + 1] @ col_index[: g1 - g0 + 1]).astype(np.float64)
         k = np.arange(k_min, k_max + 1, dtype=np.float64)
         if border is not None and (border[0].any() or border[1].any()):
             count, col_sum = _uncut_rows(count, col_sum, border, w_ref, cfg.min_scan_rows)
