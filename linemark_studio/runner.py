@@ -279,7 +279,8 @@ class PipelineRunner:
             r = self._pipe.process(self._frame(fd), decode_ms=fd.decode_ms)
             filtered = r.filtered_lines
             if self._shadow is not None and len(r.raw_lines):
-                shadow = self._shadow.step(r.raw_lines, fd.T_world_ego, fd.timestamp_s).raw
+                shadow = self._shadow.step(r.raw_lines, fd.T_world_ego, fd.timestamp_s, cars_m=getattr(r, "cars_m", None),
+                                           boundary_rule=getattr(self._pipe, "boundary_rule", None)).raw
                 if len(shadow) == len(filtered):
                     filtered = dc_replace(filtered, sigma=shadow.sigma)
             masks = getattr(r, "masks", None)
