@@ -30,8 +30,8 @@ def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfi
     dropped, so that a fragment never wins over the whole line it duplicates; ``class_masks``: class id ->
     ``labels == id`` where the caller has it already.
 
-    A line is first sampled along its extent (every pixel along it, the band across it): only a line with
-    a gap is cut, from the class pixels of its band (so a frame without gaps costs a few thousand look-ups)."""
+    A line is first sampled along its band (:func:`_has_gap`): only a line with a gap is cut, from the class
+    pixels of its band (so a frame without gaps costs a few hundred look-ups per solid line)."""
     keep = keep or (lambda ln: True)
     if cfg.split_gap_m <= 0 or not lines:
         return [ln for ln in lines if keep(ln)]
