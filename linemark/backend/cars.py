@@ -12,8 +12,9 @@ the world is each car, so the backend filters the cars instead:
 2. this frame's cars (key points after multi-view association) are associated to the predicted ones,
    nearest first, within ``car_gate_m``; a matched car is updated (an isotropic Kalman update with
    measurement noise ``car_meas_std_m``, growing linearly with the distance beyond ``car_noise_ref_m``:
-   a weighted running mean that forgets slowly and trusts near views most), an unmatched one
-   starts a new track; a track without a measurement for more than ``car_max_misses`` frames dies;
+   a weighted running mean that forgets slowly and trusts near views most); a second key point within the
+   gate of a car matched in this frame (another camera's view that multi-view association, at 25 cm, left
+   apart) updates that car too (``car_merge_views``); an unmatched one starts a new track; a track without a measurement for more than ``car_max_misses`` frames dies;
 3. the boundary line is the frame's rule (:func:`~linemark.fitting.boundary.boundary_from_cars`)
    applied to the *filtered* positions of the cars seen in this frame, so it changes rows exactly when
    the raw line does, without the key points' frame-to-frame noise.
@@ -81,9 +82,25 @@ class ParkedCarFilter:
             self.var[ti] *= 1.0 - k
             self.hits[ti] += 1
             seen[ti] = True
+        matched_z = {zi for _, zi in pairs}
+        if c.car_merge_views and pairs and len(z) > len(matched_z):
+            # a second key point of a car already matched this frame (another camera's view of it that
+            # multi-view association, at 25 cm, did not merge) updates that car instead of starting a new one
+            tids = np.array([ti for ti, _ in pairs])
+            for zi in sorted(set(range(len(z))) - matched_z):
+                dd = np.linalg.norm(self.xy[tids] - z[zi], axis=1)
+                k = int(np.argmin(dd))
+                if dd[k] <= c.car_gate_m:
+                    ti = int(tids[k])
+                    g = self.var[ti] / (self.var[ti] + r2[zi])
+                    self.xy[ti] += g * (z[zi] - self.xy[ti])
+                    self.var[ti] *= 1.0 - g
+                    pairs.append((ti, zi))
+                    matched_z.add(zi)
+        for ti, zi in pairs:          # every measurement of a car reports its final position of this frame
             out[zi] = self.xy[ti]
         self.misses = np.where(seen, 0, self.misses + 1)
-        new = sorted(set(range(len(z))) - {zi for _, zi in pairs})
+        new = sorted(set(range(len(z))) - matched_z)
         keep = self.misses <= c.car_max_misses
         self.xy = np.concatenate([self.xy[keep], z[new]])
         self.var = np.concatenate([self.var[keep], r2[new]])

@@ -52,6 +52,7 @@ class BackendConfig:
     car_proc_std_m: float = 0.02        # its growth per reference interval (odometry drift)
     car_gate_m: float = 1.5             # a measured car farther than this from every tracked one is new
     car_max_misses: int = 5             # frames a car is kept without a measurement
+    car_merge_views: bool = True        # a second unmatched key point within the gate of a matched car updates it
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):

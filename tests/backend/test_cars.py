@@ -100,3 +100,16 @@ def test_car_fields_are_validated():
         BackendConfig(car_gate_m=0.0)
     with pytest.raises(Exception, match="car_max_misses"):
         BackendConfig(car_max_misses=-1)
+
+
+def test_a_second_view_of_a_matched_car_updates_it_instead_of_starting_a_car():
+    # two cameras see one car 0.4 m apart (beyond the 25 cm multi-view association): with car_merge_views the
+    # second point updates the car matched by the first, no second car is born
+    for merge, n_cars in ((True, 1), (False, 2)):
+        f = ParkedCarFilter(BackendConfig(car_merge_views=merge))
+        f.update(np.array([[3.0, 4.0]]))
+        out = f.update(np.array([[3.05, 4.0], [3.0, 4.4]]))
+        assert len(f) == n_cars
+        if merge:
+            assert out[0].tolist() == out[1].tolist()            # both report the one car's position
+            assert 4.0 < f.xy[0, 1] < 4.4
