@@ -12,8 +12,8 @@ the world is each car, so the backend filters the cars instead:
 2. this frame's cars (key points after multi-view association) are associated to the predicted ones,
    nearest first, within ``car_gate_m``; a matched car is updated (an isotropic Kalman update with
    measurement noise ``car_meas_std_m``, growing linearly with the distance beyond ``car_noise_ref_m``:
-   a weighted running mean that forgets slowly and trusts near views most); a second key point within the
-   gate of a car matched in this frame (another camera's view that multi-view association, at 25 cm, left
+   a weighted running mean that forgets slowly and trusts near views most); a second key point within
+   ``car_merge_m`` of a car matched in this frame (another camera's view that multi-view association, at 25 cm, left
    apart) updates that car too (``car_merge_views``); an unmatched one starts a new track; a track without a measurement for more than ``car_max_misses`` frames dies;
 3. the boundary line is the frame's rule (:func:`~linemark.fitting.boundary.boundary_from_cars`)
    applied to the *filtered* positions of the cars seen in this frame, so it changes rows exactly when
@@ -90,7 +90,7 @@ class ParkedCarFilter:
             for zi in sorted(set(range(len(z))) - matched_z):
                 dd = np.linalg.norm(self.xy[tids] - z[zi], axis=1)
                 k = int(np.argmin(dd))
-                if dd[k] <= c.car_gate_m:
+                if dd[k] <= c.car_merge_m:
                     ti = int(tids[k])
                     g = self.var[ti] / (self.var[ti] + r2[zi])
                     self.xy[ti] += g * (z[zi] - self.xy[ti])

@@ -113,3 +113,11 @@ def test_a_second_view_of_a_matched_car_updates_it_instead_of_starting_a_car():
         if merge:
             assert out[0].tolist() == out[1].tolist()            # both report the one car's position
             assert 4.0 < f.xy[0, 1] < 4.4
+
+
+def test_a_new_car_next_to_a_matched_one_is_not_merged_into_it():
+    # a car appears 1.2 m from a tracked one (beyond car_merge_m): it is a car of its own
+    f = ParkedCarFilter(BackendConfig())
+    f.update(np.array([[3.0, 4.0]]))
+    f.update(np.array([[3.0, 4.0], [4.2, 4.0]]))
+    assert len(f) == 2
