@@ -52,7 +52,7 @@ class BackendConfig:
     car_proc_std_m: float = 0.02        # its growth per reference interval (odometry drift)
     car_gate_m: float = 1.5             # a measured car farther than this from every tracked one is new
     car_max_misses: int = 5             # frames a car is kept without a measurement
-    car_merge_views: bool = True        # a second unmatched key point near a matched car updates it ...
+    car_merge_views: bool = False       # a second unmatched key point near a matched car updates it ...
     car_merge_m: float = 0.8            # ... within this distance (two views of one car; cars in a row are 2.5 m apart)
 
     def __post_init__(self) -> None:

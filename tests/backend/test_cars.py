@@ -116,8 +116,11 @@ def test_a_second_view_of_a_matched_car_updates_it_instead_of_starting_a_car():
 
 
 def test_a_new_car_next_to_a_matched_one_is_not_merged_into_it():
-    # a car appears 1.2 m from a tracked one (beyond car_merge_m): it is a car of its own
-    f = ParkedCarFilter(BackendConfig())
+    # a car appears 1.2 m from a tracked one (beyond car_merge_m): it is a car of its own, a second view within
+    # car_merge_m is not
+    f = ParkedCarFilter(BackendConfig(car_merge_views=True))
     f.update(np.array([[3.0, 4.0]]))
     f.update(np.array([[3.0, 4.0], [4.2, 4.0]]))
+    assert len(f) == 2
+    f.update(np.array([[3.0, 4.0], [4.2, 4.0], [3.5, 4.0]]))
     assert len(f) == 2
