@@ -14,7 +14,8 @@ the world is each car, so the backend filters the cars instead:
    measurement noise ``car_meas_std_m``, growing linearly with the distance beyond ``car_noise_ref_m``:
    a weighted running mean that forgets slowly and trusts near views most); a second key point within
    ``car_merge_m`` of a car matched in this frame (another camera's view that multi-view association, at 25 cm, left
-   apart) updates that car too if ``car_merge_views`` (off by default); an unmatched one starts a new track; a track without a measurement for more than ``car_max_misses`` frames dies;
+   apart) updates that car too if ``car_merge_views`` (off by default); an unmatched one starts a new
+   track; a track without a measurement for more than ``car_max_misses`` frames dies;
 3. the boundary line is the frame's rule (:func:`~linemark.fitting.boundary.boundary_from_cars`)
    applied to the *filtered* positions of the cars seen in this frame, so it changes rows exactly when
    the raw line does, without the key points' frame-to-frame noise.
