@@ -61,12 +61,12 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
             return ln.length_px * m_per_px >= cfg.min_line_length_m
         return ln.length_px * m_per_px >= _min_length(ln, cfg, shape)
 
-    out = [ln for ln in out if long_enough(ln)] if paper else split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough)
+    out = split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough, cut=not paper)
     heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
     parking = labels == int(MaskClass.PARKING)
     park = fit_parking(parking, cfg, m_per_px, heading)
-    out.extend([ln for ln in park if long_enough(ln)] if paper else
-               split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, class_masks={int(MaskClass.PARKING): parking}))
+    out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, cut=not paper,
+                             class_masks={int(MaskClass.PARKING): parking}))
     return out
 
 

@@ -24,16 +24,16 @@ SOLID_TYPES = (LandmarkType.PARKING, LandmarkType.MEDIAN)
 
 
 def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
-                  keep=None, class_masks: dict[int, np.ndarray] | None = None) -> list[FittedLine]:
+                  keep=None, class_masks: dict[int, np.ndarray] | None = None, cut: bool = True) -> list[FittedLine]:
     """``lines`` fitted on the class-id mask ``labels`` (H, W) -> the same lines, solid ones cut at their
     gaps; ``keep`` (a line -> bool, e.g. its minimum length) filters the lines before duplicates are
     dropped, so that a fragment never wins over the whole line it duplicates; ``class_masks``: class id ->
-    ``labels == id`` where the caller has it already.
+    ``labels == id`` where the caller has it already; ``cut`` False (or ``split_gap_m`` 0): only ``keep``.
 
     A line is first sampled along its band (:func:`_has_gap`): only a line with a gap is cut, from the class
     pixels of its band (so a frame without gaps costs a few hundred look-ups per solid line)."""
     keep = keep or (lambda ln: True)
-    if cfg.split_gap_m <= 0 or not lines:
+    if not cut or cfg.split_gap_m <= 0 or not lines:
         return [ln for ln in lines if keep(ln)]
     gap_px = cfg.split_gap_m / m_per_px
     tol = cfg.extent_tolerance_px

@@ -107,6 +107,10 @@ def _border_rows(sub: np.ndarray, ks: np.ndarray, g0: int, R: np.ndarray, o: tup
     right = (width_px - 0.5 - r10 * v) / r00 + o[0] - g0
     left = (-0.5 - r10 * v) / r00 + o[0] - g0
     lo, hi = np.minimum(left, right), np.maximum(left, right)
+    if sub.shape[1] - 0.5 < hi.min() - margin_px and -0.5 > lo.max() + margin_px:
+        # the group's columns stay clear of both borders on every row (the usual case): nothing to look at
+        none = np.zeros(len(ks), bool)
+        return none, none, np.zeros(len(ks), np.intp), np.zeros(len(ks), np.intp)
     has = sub.max(axis=1) > 0
     first = np.argmax(sub > 0, axis=1)
     last = sub.shape[1] - 1 - np.argmax(sub[:, ::-1] > 0, axis=1)
