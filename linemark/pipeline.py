@@ -194,8 +194,8 @@ class BoundaryRule:
     half_width_m: float
     fitting: FittingConfig
 
-    def __call__(self, cars_m: np.ndarray) -> LineDetections:
-        return to_detections(boundary_from_cars(cars_m, self.spec, self.half_width_m, self.fitting), self.spec)
+    def __call__(self, cars_m: np.ndarray, var_m2: np.ndarray | None = None) -> LineDetections:
+        return to_detections(boundary_from_cars(cars_m, self.spec, self.half_width_m, self.fitting, var_m2), self.spec)
 
 
 class Pipeline:

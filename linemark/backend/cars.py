@@ -18,7 +18,9 @@ the world is each car, so the backend filters the cars instead:
    track; a track without a measurement for more than ``car_max_misses`` frames dies;
 3. the boundary line is the frame's rule (:func:`~linemark.fitting.boundary.boundary_from_cars`)
    applied to the *filtered* positions of the cars seen in this frame, so it changes rows exactly when
-   the raw line does, without the key points' frame-to-frame noise.
+   the raw line does, without the key points' frame-to-frame noise. With ``boundary_weighted`` the
+   row's lateral offset is the inverse-variance weighted mean of its cars (a car seen for the first
+   time counts for less than one averaged over many frames) instead of their plain mean.
 
 Positions are ego metres (x forward, y left); variances m^2.
 """
@@ -42,6 +44,7 @@ class ParkedCarFilter:
         self.var = np.zeros(0)           # (N,) m^2
         self.misses = np.zeros(0, np.int64)
         self.hits = np.zeros(0, np.int64)
+        self.out_var = np.zeros(0)       # (K,) m^2: variance of each position the last update returned
 
     def __len__(self) -> int:
         return len(self.xy)
@@ -54,14 +57,15 @@ class ParkedCarFilter:
             self.var = self.var + qscale * self.config.car_proc_std_m ** 2
 
     def update(self, cars_m: np.ndarray) -> np.ndarray:
-        """This frame's cars (K, 2) ego m -> (K, 2) their filtered positions (same order); then the
-        lifecycle (unseen tracks age, old ones die)."""
+        """This frame's cars (K, 2) ego m -> (K, 2) their filtered positions (same order; their variances
+        in :attr:`out_var`); then the lifecycle (unseen tracks age, old ones die)."""
         z = np.asarray(cars_m, np.float64).reshape(-1, 2)
         c = self.config
         # key points farther away are worse (the fisheye IPM stretches a pixel with distance): the noise grows
         # linearly beyond ``car_noise_ref_m``
         r2 = (c.car_meas_std_m * np.maximum(1.0, np.hypot(z[:, 0], z[:, 1]) / c.car_noise_ref_m)) ** 2
         out = z.copy()
+        out_var = r2.copy()
         pairs: list[tuple[int, int]] = []
         if len(self.xy) and len(z):
             d = np.linalg.norm(self.xy[:, None, :] - z[None, :, :], axis=2)      # (N, K)
@@ -100,6 +104,8 @@ class ParkedCarFilter:
                     matched_z.add(zi)
         for ti, zi in pairs:          # every measurement of a car reports its final position of this frame
             out[zi] = self.xy[ti]
+            out_var[zi] = self.var[ti]
+        self.out_var = out_var
         self.misses = np.where(seen, 0, self.misses + 1)
         new = sorted(set(range(len(z))) - matched_z)
         keep = self.misses <= c.car_max_misses

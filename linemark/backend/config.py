@@ -54,6 +54,9 @@ class BackendConfig:
     car_max_misses: int = 5             # frames a car is kept without a measurement
     car_merge_views: bool = False       # a second unmatched key point near a matched car updates it ...
     car_merge_m: float = 0.8            # ... within this distance (two views of one car; cars in a row are 2.5 m apart)
+    boundary_weighted: bool = True      # the row's lateral offset: inverse-variance weighted mean of its filtered cars,
+    car_weight_floor_m: float = 0.10    # ... each variance floored by this std squared (odometry drift: an old car is
+                                        # not exact however often it was seen)
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):
@@ -62,7 +65,7 @@ class BackendConfig:
         for name in ("sigma_threshold", "boundary_sigma_threshold", "gate_sigma", "meas_std_center_px", "meas_std_intercept_px",
                      "meas_std_slope", "proc_std_center_px", "proc_std_intercept_px", "proc_std_slope",
                      "reference_dt_s", "max_gap_s", "no_odometry_noise_scale", "car_meas_std_m", "car_proc_std_m", "car_noise_ref_m", "car_merge_m",
-                     "car_gate_m"):
+                     "car_gate_m", "car_weight_floor_m"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"backend config: field '{name}' must be > 0, got {getattr(self, name)}")
         for name in ("sigma_threshold", "boundary_sigma_threshold"):

@@ -137,8 +137,8 @@ class LineTracker:
              cars_m: np.ndarray | None = None, boundary_rule=None) -> BackendOutput:
         """Filter one frame's raw detections (ego frame of this frame) -> :class:`BackendOutput`.
 
-        ``cars_m`` (K, 2) ego m: the frame's parked cars, and ``boundary_rule`` (cars (K, 2) ->
-        :class:`LineDetections` of boundary lines): with both (and ``boundary_from_cars``), the boundary
+        ``cars_m`` (K, 2) ego m: the frame's parked cars, and ``boundary_rule`` (cars (K, 2)[, their
+        variances (K,) m^2] -> :class:`LineDetections` of boundary lines): with both (and ``boundary_from_cars``), the boundary
         lines come from the filtered cars (see the module doc)."""
         events: list[str] = []
         T_cp, qscale = self._motion(T_world_ego, timestamp_s, events)
@@ -148,7 +148,10 @@ class LineTracker:
         car_lines = None
         if car_mode:
             self.cars.predict(T_cp, qscale)
-            car_lines = boundary_rule(self.cars.update(cars_m))
+            xy = self.cars.update(cars_m)
+            c = self.config
+            car_lines = (boundary_rule(xy, self.cars.out_var + c.car_weight_floor_m ** 2) if c.boundary_weighted
+                         else boundary_rule(xy))
         n = len(detections)
         sigma = np.full(n, np.nan)
         track_id = np.full(n, -1, np.int32)

@@ -196,24 +196,30 @@ def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.nda
     return associate_views(pts, cams, cfg.boundary_assoc_m)
 
 
-def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig) -> list[FittedLine]:
+def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig,
+                       var_m2: np.ndarray | None = None) -> list[FittedLine]:
     """Steps 3-4: left and right boundary lines (0, 1 or 2, left first) through cars (K, 2) ego metres,
     in BEV px at ``spec``; ``half_width_m``: half the ego's width (cars within it are not beside it).
+    ``var_m2`` (K,) m^2, when given (the backend's filtered cars): the line's lateral offset is the
+    inverse-variance weighted mean of the row's cars instead of their plain mean.
     Lines shorter than ``cfg.min_line_length_m`` inside the BEV are dropped, as every fitted line."""
     x_min, x_max, y_min, y_max = spec.extent_m
     lat_max = min(cfg.boundary_max_lateral_m, max(-y_min, y_max))
     pad = cfg.boundary_extent_pad_m
+    pts = np.asarray(cars_m, np.float64).reshape(-1, 2).tolist()
+    w = [1.0] * len(pts) if var_m2 is None else (1.0 / np.maximum(np.asarray(var_m2, np.float64).reshape(-1), 1e-6)).tolist()
     # the cars outside the ego's width and inside the BEV (scalar math: a frame has a few dozen)
-    near = [(x, y) for x, y in np.asarray(cars_m, np.float64).reshape(-1, 2).tolist()
+    near = [(x, y, wk) for (x, y), wk in zip(pts, w, strict=True)
             if half_width_m < abs(y) <= lat_max and x_min - pad <= x <= x_max + pad]
     lines = []
     for side in (1.0, -1.0):
-        c = [(x, y) for x, y in near if (y > 0) == (side > 0)]
+        c = [(x, y, wk) for x, y, wk in near if (y > 0) == (side > 0)]
         if not c:
             continue
-        lat_min = min(abs(y) for _, y in c)
-        sel = [(x, y) for x, y in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
-        y = sum(y for _, y in sel) / len(sel)          # their mean
+        lat_min = min(abs(y) for _, y, _ in c)
+        sel = [(x, y) for x, y, _ in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
+        ws = [wk for _, y, wk in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
+        y = sum(wk * y for (_, y), wk in zip(sel, ws, strict=True)) / sum(ws)    # their (weighted) mean
         x0 = max(min(x for x, _ in sel) - pad, x_min)
         x1 = min(max(x for x, _ in sel) + pad, x_max)
         if x1 - x0 < cfg.min_line_length_m:

@@ -20,8 +20,8 @@ def ego_cars(T_world_ego, cars_world):
     return c @ T[:2, :2].T + T[:2, 3]
 
 
-def rule(cars):
-    return to_detections(boundary_from_cars(cars, SPEC, HALF_WIDTH, FittingConfig()), SPEC)
+def rule(cars, var_m2=None):
+    return to_detections(boundary_from_cars(cars, SPEC, HALF_WIDTH, FittingConfig(), var_m2), SPEC)
 
 
 def test_static_cars_are_averaged_while_the_ego_moves_and_turns():
@@ -85,6 +85,32 @@ def test_boundary_from_cars_takes_a_nearer_row_at_once_and_drops_an_empty_side()
     assert o.filtered.lateral_m.tolist() == pytest.approx([3.6], abs=1e-9)
     o = tr.step(LineDetections.empty(), pose(0.0), 0.6, cars_m=np.zeros((0, 2)), boundary_rule=rule)
     assert len(o.filtered) == 0 and any("no parked car" in e for e in o.events)
+
+
+def test_the_row_offset_is_the_inverse_variance_weighted_mean_of_its_cars():
+    cars = np.array([[-2.0, 4.0], [2.0, 4.6]])               # one row (0.6 m apart, within the 1 m tolerance)
+    plain = boundary_from_cars(cars, SPEC, HALF_WIDTH, FittingConfig())
+    weighted = boundary_from_cars(cars, SPEC, HALF_WIDTH, FittingConfig(), np.array([0.01, 0.09]))
+    lat = [SPEC.bev_px_to_ego(ln.point_px[None])[0, 1] for ln in (plain[0], weighted[0])]
+    assert lat[0] == pytest.approx(4.3)
+    assert lat[1] == pytest.approx((4.0 / 0.01 + 4.6 / 0.09) / (1 / 0.01 + 1 / 0.09))
+
+
+def test_a_car_seen_for_the_first_time_moves_the_line_less_than_one_seen_often():
+    old = np.array([[-1.0, 3.0]])
+    both = np.array([[-1.0, 3.0], [1.0, 3.6]])               # a second car of the row enters the view (< 4 m away)
+    lat = {}
+    for weighted in (True, False):
+        tr = LineTracker(SPEC, BackendConfig(boundary_weighted=weighted))
+        for k in range(20):
+            tr.step(rule(old), pose(0.0), 0.1 * k, cars_m=old, boundary_rule=rule)
+        o = tr.step(rule(both), pose(0.0), 2.0, cars_m=both, boundary_rule=rule)
+        lat[weighted] = float(o.filtered.lateral_m[0])
+        assert tr.cars.out_var[1] == pytest.approx(0.30 ** 2)      # the new car: one measurement's variance
+        assert tr.cars.out_var[0] < 0.30 ** 2 / 10                  # the old one: averaged over 21 frames
+    assert lat[False] == pytest.approx(3.3)
+    # weights 1 / (var + floor^2): the old car's variance is floored at 0.1 m (odometry drift)
+    assert 3.0 < lat[True] < 3.1
 
 
 def test_without_cars_the_boundary_is_a_line_track_as_before():
