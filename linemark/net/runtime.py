@@ -11,7 +11,9 @@ masks to the caller's BEV size). Wrong counts, dtypes or a BEV of another aspect
 from __future__ import annotations
 
 import os
+import threading
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,8 +64,9 @@ def _check_rgb(img: object, what: str) -> np.ndarray:
 class LineMarkRuntime:
     """An onnxruntime session of an exported LineMarkNet plus its sidecar; use :meth:`load`."""
 
-    def __init__(self, session, sidecar: dict, path: Path) -> None:
+    def __init__(self, session, sidecar: dict, path: Path, exclusive: bool = False) -> None:
         self._session = session
+        self._graph_lock = threading.Lock() if exclusive else nullcontext()
         self.sidecar = sidecar
         self.path = path
         self.config = NetConfig.from_dict(sidecar["config"], str(path))
@@ -71,11 +74,15 @@ class LineMarkRuntime:
 
     @classmethod
     def load(cls, path_or_name: str | os.PathLike | None = None, threads: int = 2,
-             spinning: bool = True) -> LineMarkRuntime:
+             spinning: bool = True, exclusive: bool = False) -> LineMarkRuntime:
         """Open a model (see :func:`resolve_model_path`); :class:`ModelError` on a missing/corrupt file.
 
         ``spinning`` False turns onnxruntime's intra-op busy-waiting off: the same outputs, a little
-        slower alone, but no thread burning a core between runs (interactive use, shared machines)."""
+        slower alone, but no thread burning a core between runs (interactive use, shared machines).
+        ``exclusive`` True runs one graph at a time when several threads call :meth:`infer` (pre- and
+        post-processing still overlap): on a machine where the threads share a core with other work,
+        two graphs time-sliced on one core evict each other's activations from the cache, and each
+        costs more CPU than when it runs alone."""
         import onnxruntime as ort
 
         path = resolve_model_path(path_or_name)
@@ -97,7 +104,7 @@ class LineMarkRuntime:
             if inputs.get(name) != list(shape):
                 raise ModelError(f"{path}: input '{name}' has shape {inputs.get(name)}, the sidecar field "
                                  f"'inputs.{name}' says {shape}")
-        return cls(sess, side, path)
+        return cls(sess, side, path, exclusive)
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -141,8 +148,10 @@ class LineMarkRuntime:
         x_fish = to_network(np.stack([resize_for_network(v, (H, W)) for v in views]), self.config.mean, self.config.std)
         x_bev = to_network(resize_for_network(bev, (bh, bw))[None], self.config.mean, self.config.std)
         t1 = time.perf_counter()
-        outs = dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))
-        t2 = time.perf_counter()
+        with self._graph_lock:
+            t_start = time.perf_counter()     # the inference time leaves out any wait for another thread's graph
+            outs = dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))
+            t2 = time.perf_counter()
         if "seg_probs" in outs:
             masks = bev_masks(outs["seg_probs"][0], bev.shape[:2])
         else:
@@ -160,9 +169,10 @@ class LineMarkRuntime:
         else:
             vehicles = VehicleBoxes.empty()
         t3 = time.perf_counter()
-        return NetOutputs(masks, vehicles, {"preprocess": (t1 - t0) * 1e3, "inference": (t2 - t1) * 1e3,
+        return NetOutputs(masks, vehicles, {"preprocess": (t1 - t0) * 1e3, "inference": (t2 - t_start) * 1e3,
                                             "postprocess": (t3 - t2) * 1e3})
 
     def run_raw(self, x_fish: np.ndarray, x_bev: np.ndarray) -> dict[str, np.ndarray]:
         """The graph on already normalised tensors (benchmarks, parity tests)."""
-        return dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))
+        with self._graph_lock:
+            return dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))

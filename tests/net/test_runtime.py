@@ -115,3 +115,51 @@ def test_shipped_model_without_torch():
         print(o.masks.probs.shape)
     """)
     assert out.strip() == "(4, 240, 192)"
+
+
+class _OverlapSpy:
+    """Wraps an onnxruntime session and records the largest number of run() calls in flight at once."""
+
+    def __init__(self, session):
+        import threading
+        import time
+        self._s, self._lock, self._time = session, threading.Lock(), time
+        self.active = self.peak = 0
+
+    def run(self, *a, **k):
+        with self._lock:
+            self.active += 1
+            self.peak = max(self.peak, self.active)
+        try:
+            self._time.sleep(0.02)       # keep the call open long enough for the other thread to arrive
+            return self._s.run(*a, **k)
+        finally:
+            with self._lock:
+                self.active -= 1
+
+    def __getattr__(self, name):
+        return getattr(self._s, name)
+
+
+@pytest.mark.parametrize("exclusive,peak", [(True, 1), (False, 2)])
+def test_exclusive_runtime_runs_one_graph_at_a_time_with_the_same_outputs(nano_model, exclusive, peak):
+    import threading
+    ref = LineMarkRuntime.load(nano_model).infer(*_frames(), score_threshold=0.0)
+    rt = LineMarkRuntime.load(nano_model, threads=1, spinning=False, exclusive=exclusive)
+    spy = _OverlapSpy(rt._session)
+    rt._session = spy
+    outs, barrier = [], threading.Barrier(2)
+
+    def work():
+        barrier.wait()
+        for _ in range(3):
+            outs.append(rt.infer(*_frames(), score_threshold=0.0))
+
+    th = [threading.Thread(target=work) for _ in range(2)]
+    [t.start() for t in th]
+    [t.join() for t in th]
+    assert spy.peak == peak and len(outs) == 6
+    for o in outs:
+        np.testing.assert_array_equal(o.masks.labels, ref.masks.labels)
+        np.testing.assert_allclose(o.masks.probs, ref.masks.probs, atol=1e-6)
+        assert o.timings_ms["inference"] >= 0
