@@ -14,6 +14,7 @@ from typing import Any
 from linemark.errors import ConfigError
 
 FUSIONS = ("copy", "geometry")
+SEG_FULLRES = ("conv", "separable")
 TASKS = ("seg", "det")
 
 
@@ -27,6 +28,8 @@ class NetConfig:
     ``gt_dim``/``gt_depths``: graph-transformer embedding width and blocks per stage (strides 4..32);
     ``gt_reduce``: channel reduction of the 1x1 conv before the relation modules (X -> X');
     ``window``: patches per window side (7 in the paper); ``head_ch``: decoder width;
+    ``seg_fullres``: ``"conv"`` (3x3 convs) or ``"separable"`` (depthwise-separable) upsampling stages of
+    the segmentation decoder;
     ``fusion``: ``"copy"`` (paper §3.2.2: BEV copied per view, features concatenated) or
     ``"geometry"`` (reserved for a LUT-sampling variant, not implemented); ``tasks``: heads to build.
     ``mean``/``std``: RGB normalisation in [0, 1] units applied by the runtime.
@@ -45,6 +48,7 @@ class NetConfig:
     window: int = 7
     mlp_ratio: float = 4.0
     head_ch: int = 64
+    seg_fullres: str = "conv"
     num_classes: int = 4
     fusion: str = "copy"
     tasks: tuple[str, ...] = TASKS
@@ -68,6 +72,8 @@ class NetConfig:
             raise ConfigError(f"config '{self.name}': field 'stem_stride' must be 1 or 2")
         if self.fusion not in FUSIONS:
             raise ConfigError(f"config '{self.name}': field 'fusion' must be one of {FUSIONS}, got {self.fusion!r}")
+        if self.seg_fullres not in SEG_FULLRES:
+            raise ConfigError(f"config '{self.name}': field 'seg_fullres' must be one of {SEG_FULLRES}, got {self.seg_fullres!r}")
         if not self.tasks or any(t not in TASKS for t in self.tasks):
             raise ConfigError(f"config '{self.name}': field 'tasks' must be a non-empty subset of {TASKS}")
 

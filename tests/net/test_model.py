@@ -29,6 +29,19 @@ def test_output_shapes(name):
     assert o["off"].shape == o["wh"].shape == (8, 2, H // 4, W // 4)
 
 
+def test_separable_segmentation_stages_are_depthwise_and_keep_the_shapes():
+    from dataclasses import replace
+
+    cfg = replace(get_config("nano"), seg_fullres="separable")
+    m = build_model(cfg).eval()
+    dw = [c for c in m.seg_head.up1.modules() if isinstance(c, torch.nn.Conv2d) and c.groups > 1]
+    assert len(dw) == 1 and dw[0].groups == dw[0].in_channels and dw[0].kernel_size == (3, 3)
+    with torch.no_grad():
+        o = m(*_inputs(cfg))
+    assert o["seg"].shape == (1, 4, *cfg.bev_size)
+    assert count_parameters(m.seg_head) < count_parameters(build_model(get_config("nano")).seg_head)
+
+
 def test_small_size_budget():
     n = count_parameters(build_model(get_config("small")))
     assert 2.5e6 < n < 5e6  # ~3.7 M: 15 MB of fp32 ONNX, under the 20 MB limit

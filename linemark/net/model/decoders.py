@@ -32,19 +32,31 @@ class BoundaryAwareAttention(nn.Module):
         return x * torch.sigmoid(self.restore(F.gelu(self.local(self.reduce(x)))))
 
 
-class SegmentationDecoder(nn.Module):
-    """Fused features ``[B, Cin, Hb/4, Wb/4]`` + BEV image ``[B, 3, Hb, Wb]`` -> logits ``[B, C, Hb, Wb]``."""
+def separable_bn_relu(cin: int, cout: int) -> nn.Sequential:
+    """Depthwise 3x3 + BN + ReLU, then pointwise 1x1 + BN + ReLU (MobileNet's separable block)."""
+    return nn.Sequential(nn.Conv2d(cin, cin, 3, 1, 1, groups=cin, bias=False), nn.BatchNorm2d(cin), nn.ReLU(inplace=True),
+                         conv_bn_relu(cin, cout, k=1))
 
-    def __init__(self, cin: int, ch: int, num_classes: int) -> None:
+
+class SegmentationDecoder(nn.Module):
+    """Fused features ``[B, Cin, Hb/4, Wb/4]`` + BEV image ``[B, 3, Hb, Wb]`` -> logits ``[B, C, Hb, Wb]``.
+
+    ``fullres="separable"`` makes the two upsampling stages (stride 2 and stride 1) depthwise-separable:
+    the full-resolution 3x3 conv was the single most expensive node of ``small`` on CPU (about a tenth
+    of the graph), at a ninth of its multiply-adds.
+    """
+
+    def __init__(self, cin: int, ch: int, num_classes: int, fullres: str = "conv") -> None:
         super().__init__()
         skip1, skip2 = max(4, ch // 4), max(4, ch // 2)
         self.inp = conv_bn_relu(cin, ch)
         self.attn = BoundaryAwareAttention(ch)
         self.skip_full = conv_bn_relu(3, skip1)  # stride 1
         self.skip_half = conv_bn_relu(skip1, skip2, stride=2)  # stride 2
-        self.up2 = conv_bn_relu(ch + skip2, ch // 2 if ch >= 8 else ch)
         c2 = ch // 2 if ch >= 8 else ch
-        self.up1 = conv_bn_relu(c2 + skip1, c2)
+        block = separable_bn_relu if fullres == "separable" else conv_bn_relu
+        self.up2 = block(ch + skip2, c2)
+        self.up1 = block(c2 + skip1, c2)
         self.cls = nn.Conv2d(c2, num_classes, 1)
 
     def forward(self, fused: torch.Tensor, bev: torch.Tensor) -> torch.Tensor:

@@ -38,7 +38,8 @@ class LineMarkNet(nn.Module):
         bev_ch = self.bev_encoder.channels
         self.bev_up = IDAUp(bev_ch[0], list(bev_ch))
         cs, cb = self.sv_encoder.out_channels, bev_ch[0]
-        self.seg_head = SegmentationDecoder(cs + cb, config.head_ch, config.num_classes) if "seg" in config.tasks else None
+        self.seg_head = SegmentationDecoder(cs + cb, config.head_ch, config.num_classes,
+                                                                  config.seg_fullres) if "seg" in config.tasks else None
         self.det_head = CenterNetHead(cs + cb, config.head_ch) if "det" in config.tasks else None
 
     def forward(self, fisheye: torch.Tensor, bev: torch.Tensor) -> dict[str, torch.Tensor]:
