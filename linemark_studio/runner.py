@@ -18,8 +18,12 @@ Perception objects (and the ONNX session) are shared by all runners of the proce
 change no longer reloads the model. The studio's onnxruntime session runs each call on one thread
 (``ORT_THREADS``) with spinning off: the two prepare threads already run two frames' graphs side by side,
 and one frame on two intra-op threads costs about a quarter more CPU than on one (the split work, the
-hand-offs), CPU that the worker, the drawing and the browser need during playback. Thread count and
-spinning do not change a result.
+hand-offs), CPU that the worker, the drawing and the browser need during playback. The session is
+``exclusive`` (one graph at a time; decoding, stitching and post-processing still overlap): two graphs
+time-sliced on one core evict each other's activations, and with another process busy on the other core
+a graph cost 55 instead of 60 ms of CPU (``LineMarkRuntime.load``); in the studio benchmark the
+difference is within its noise (122 vs 124 ms per played frame). Thread count, spinning and
+exclusivity do not change a result.
 
 If ``linemark.pipeline`` is not importable, a fallback runs the library's line fitting on the
 ground-truth mask and boxes (no filtering); the UI says which one is live.
@@ -131,6 +135,7 @@ def resolve_perception(choice: str) -> str:
 
 
 ORT_THREADS = 1  # per call; the prepare threads give the parallelism (outputs equal those of 2 threads)
+GRAPH_EXCLUSIVE = True  # one graph at a time; the prepare threads still decode, stitch and post-process side by side
 _shared_lock = threading.Lock()
 _shared_perceptions: dict[tuple, object] = {}
 
@@ -140,7 +145,7 @@ def _studio_runtime(model=None):
     outputs; no busy-waiting thread competing with the studio's own threads)."""
     from linemark.net.runtime import LineMarkRuntime
 
-    return LineMarkRuntime.load(model, threads=ORT_THREADS, spinning=False)
+    return LineMarkRuntime.load(model, threads=ORT_THREADS, spinning=False, exclusive=GRAPH_EXCLUSIVE)
 
 
 def _model_stamp() -> tuple:
