@@ -138,8 +138,8 @@ class LineTracker:
         """Filter one frame's raw detections (ego frame of this frame) -> :class:`BackendOutput`.
 
         ``cars_m`` (K, 2) ego m: the frame's parked cars, and ``boundary_rule`` (cars (K, 2)[, their
-        variances (K,) m^2] -> :class:`LineDetections` of boundary lines): with both (and ``boundary_from_cars``), the boundary
-        lines come from the filtered cars (see the module doc)."""
+        variances (K,) m^2] -> :class:`LineDetections` of boundary lines): with both (and
+        ``boundary_from_cars``), the boundary lines come from the filtered cars (see the module doc)."""
         events: list[str] = []
         T_cp, qscale = self._motion(T_world_ego, timestamp_s, events)
         psi, t_m = motion_2d(T_cp)

@@ -217,11 +217,10 @@ def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, c
         if not c:
             continue
         lat_min = min(abs(y) for _, y, _ in c)
-        sel = [(x, y) for x, y, _ in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
-        ws = [wk for _, y, wk in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
-        y = sum(wk * y for (_, y), wk in zip(sel, ws, strict=True)) / sum(ws)    # their (weighted) mean
-        x0 = max(min(x for x, _ in sel) - pad, x_min)
-        x1 = min(max(x for x, _ in sel) + pad, x_max)
+        sel = [(x, y, wk) for x, y, wk in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
+        y = sum(wk * y for _, y, wk in sel) / sum(wk for _, _, wk in sel)    # their (weighted) mean
+        x0 = max(min(x for x, _, _ in sel) - pad, x_min)
+        x1 = min(max(x for x, _, _ in sel) + pad, x_max)
         if x1 - x0 < cfg.min_line_length_m:
             continue
         p = np.array([spec.ego_u - y / spec.m_per_px, spec.ego_v - (x0 + x1) / 2 / spec.m_per_px])   # ego_to_bev_px
