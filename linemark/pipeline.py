@@ -186,7 +186,8 @@ def make_perception(name: str, seed: int = 0, score_threshold: float = 0.3, mode
 
 @dataclass(frozen=True)
 class BoundaryRule:
-    """The fitting stage's boundary-line rule as a picklable callable: parked cars (K, 2) ego m ->
+    """The fitting stage's boundary-line rule as a picklable callable: parked cars (K, 2) ego m and,
+    optionally, their variances (K,) m^2 (the row's offset is then their inverse-variance weighted mean) ->
     :class:`LineDetections` of the boundary lines (``LineTracker.step``'s ``boundary_rule``: it draws
     the published boundary lines through the filtered cars)."""
 
