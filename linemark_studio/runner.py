@@ -304,7 +304,7 @@ class PipelineRunner:
         """The pipeline's stage times; the studio stitches the BEV once, in the source, for the display
         and the perception alike, so that time is reported as the stitch stage."""
         ms = dict(stage_ms or {})
-        if not ms.get("stitch") and fd.stitch_ms:
+        if fd.stitch_ms:  # the pipeline's own entry only times its skipped stitch (config stitch=False)
             ms["stitch"] = float(fd.stitch_ms)
         return ms
 

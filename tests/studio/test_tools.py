@@ -103,6 +103,20 @@ def test_preannotate_from_result(tiny_sequence):
     assert [x.points_px for x in copied.lines] == [x.points_px for x in lab.lines] and copied.review == "accepted"
 
 
+def test_stage_times_report_the_sources_stitch(tiny_sequence):
+    """The studio stitches each frame once, in the source; the profiler shows that time as the stitch
+    stage (the pipeline itself is configured not to stitch and only times the skipped step)."""
+    from linemark_studio.runner import PipelineRunner, StudioParams
+    from linemark_studio.source import SequenceSource
+
+    src = SequenceSource.open(tiny_sequence)
+    fd = src.frame(1)
+    assert fd.stitch_ms > 0.05
+    res = PipelineRunner(src, StudioParams(perception="gt")).process(fd)
+    assert res.stage_ms["stitch"] == pytest.approx(fd.stitch_ms)
+    assert res.stage_ms["decode"] == pytest.approx(fd.decode_ms)
+
+
 def test_fisheye_projection_of_ground_line(tiny_sequence):
     from linemark_studio.source import SequenceSource
     from linemark_studio.views_fisheye import project_polylines
