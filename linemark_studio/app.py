@@ -57,8 +57,11 @@ class StudioApp:
         self._runs = dict(runs or DEFAULT_RUNS)
         self.worker_enabled = worker_enabled
         self.rerun_url: str | None = None
-        self.rerun_path: Path | None = None
-        self._rerun = None
+        self.rerun_path: Path | None = None  # this session's recording, once written
+        self.session_stamp = time.strftime("%Y%m%d-%H%M%S")
+        self._rerun = None  # the RerunViewer child process, once opened
+        self._recorded: tuple | None = None  # the runs (source, parameters) the recording on disk holds
+        self._record_lock = threading.Lock()
         self._lock = threading.RLock()
         self.profile_path: Path | None = None
         self.profile_doc: dict | None = None
@@ -102,6 +105,8 @@ class StudioApp:
     def stop(self) -> None:
         for s in list(self.sessions.values()):
             s.close()
+        if self._rerun is not None:
+            self._rerun.close()
         self.worker.stop()
         self._tasks.shutdown(wait=False, cancel_futures=True)
         self.server.stop()
@@ -124,6 +129,37 @@ class StudioApp:
     def _on_result(self, run: str, frame: int) -> None:
         for s in list(self.sessions.values()):
             s.post("result", run, frame)
+        if frame == len(self.source) - 1:
+            from linemark_studio.rerun_viewer import runs_complete
+
+            if runs_complete(self) and self._runs_key() != self._recorded:
+                self._tasks.submit(self._auto_record)
+
+    # ------------------------------------------------------------- the session's Rerun recording
+    def _runs_key(self) -> tuple:
+        return (id(self.source), tuple((r, self.worker.params(r)) for r in self.worker.run_names))
+
+    def write_session_recording(self) -> Path:
+        """Write (atomically replace) this session's recording with the runs as they are now."""
+        from linemark_studio.rerun_viewer import session_recording_path, write_recording
+
+        with self._record_lock:
+            key = self._runs_key()
+            path = write_recording(self, session_recording_path(self))
+            self.rerun_path, self._recorded = path, key
+            return path
+
+    def _auto_record(self) -> None:
+        """Task thread: every run is complete for its current parameters -> refresh the recording."""
+        from linemark_studio.rerun_viewer import runs_complete
+
+        try:
+            if runs_complete(self) and self._runs_key() != self._recorded:
+                path = self.write_session_recording()
+                log.info("Rerun recording %s written (runs %s)", path, ", ".join(self.worker.run_names))
+        except Exception as exc:  # a full disk must not take the app down; say it
+            log.exception("writing the Rerun recording failed")
+            self.message(f"{self.rerun_dir}: Rerun recording not written ({type(exc).__name__}: {exc})")
 
     # ------------------------------------------------------------- parameters
     def register_params_panel(self, panel) -> None:

@@ -292,7 +292,7 @@ class BoardDrawer:
         if full and self.scene3d is not None and st.view == "3d":
             res = s.result()
             self.scene3d.update(res.filtered_lines if res is not None else None, app.source.view(st.frame).gt,
-                                st.overlays.gt)
+                                st.overlays.gt, cars_m=res.cars_m if (res is not None and st.overlays.boxes) else None)
 
 
 class _NoSelection:

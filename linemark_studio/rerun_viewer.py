@@ -6,14 +6,23 @@ The recording holds, for both runs (A and B), per frame: the largest Kalman inco
 line (``tracks/<run>/<track>/sigma``). Time line: ``frame`` (sequence index). The default blueprint
 shows the sigma and dC0/dC1 curves as three time-series views.
 
-Served with ``rr.serve_grpc`` (the bundled gRPC server buffering the recording) and
-``rr.serve_web_viewer`` (the bundled web viewer, offline), both on this machine.
+The recording is written per studio session (:func:`session_recording_path`): the app rewrites it,
+atomically, whenever every run is complete for its current parameters, so the file on disk always
+holds the newest complete pair of runs, with or without the viewer.
+
+The viewer (:class:`RerunViewer`) is the Rerun CLI bundled with rerun-sdk, started as a child process
+with ``--serve-web --bind 127.0.0.1``: its gRPC proxy and its web viewer (offline, from the wheel)
+listen on this machine only. (``rr.serve_grpc`` and ``rr.serve_web_viewer`` take no bind address and
+listen on every interface.) The studio connects a recording stream to the proxy and logs the curves.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -76,16 +85,77 @@ def write_recording(app, path: str | Path) -> Path:
     return path
 
 
+def session_recording_path(app) -> Path:
+    """The .rrd of this studio session (one per app start and sequence) under ``app.rerun_dir``."""
+    return app.rerun_dir / f"{app.source.name}-{app.session_stamp}.rrd"
+
+
+def runs_complete(app) -> bool:
+    n = len(app.source)
+    return n > 0 and all(app.worker.progress(r) >= n for r in app.worker.run_names)
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
 
-def open_rerun(app, wait_s: float = 300.0) -> str:
-    """Finish both runs (up to ``wait_s``), write the recording, serve it and the web viewer; returns a message."""
-    import rerun as rr
+def _wait_listening(port: int, proc: subprocess.Popen, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"the Rerun viewer exited with {proc.returncode} before listening")
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.1)
+    raise RuntimeError(f"the Rerun viewer did not listen on 127.0.0.1:{port} within {timeout_s:.0f} s")
 
+
+class RerunViewer:
+    """Rerun's web viewer and gRPC proxy in a child process bound to 127.0.0.1, and the studio's
+    recording stream connected to it. ``url`` opens the viewer on the studio's stream."""
+
+    def __init__(self, log_path: Path | None = None, timeout_s: float = 30.0):
+        import rerun as rr
+
+        self.grpc_port, self.web_port = _free_port(), _free_port()
+        cmd = [sys.executable, "-m", "rerun_cli", "--serve-web", "--bind", "127.0.0.1", "--port", str(self.grpc_port),
+               "--web-viewer-port", str(self.web_port), "--hide-welcome-screen"]
+        out = open(log_path, "ab") if log_path else subprocess.DEVNULL  # noqa: SIM115 (owned by the child)
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                     env={**os.environ, "TELEMETRY_ENABLED": "false"})
+        try:
+            _wait_listening(self.grpc_port, self.proc, timeout_s)
+            _wait_listening(self.web_port, self.proc, timeout_s)
+        except Exception:
+            self.close()
+            raise
+        self.grpc_url = f"rerun+http://127.0.0.1:{self.grpc_port}/proxy"
+        self.rec = rr.RecordingStream("linemark_studio", recording_id=f"studio-live-{time.strftime('%Y%m%d-%H%M%S')}")
+        self.rec.connect_grpc(self.grpc_url, default_blueprint=blueprint())
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.web_port}/?url={self.grpc_url}"
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+
+
+def open_rerun(app, wait_s: float = 300.0) -> str:
+    """Finish both runs (up to ``wait_s``), write the session recording, start the viewer (once) and
+    log the runs into it; returns a message."""
     deadline = time.monotonic() + wait_s
     n = len(app.source)
     for run in app.worker.run_names:
@@ -94,20 +164,13 @@ def open_rerun(app, wait_s: float = 300.0) -> str:
         app.worker.wait_for(run, n - 1, timeout=max(0.0, deadline - time.monotonic()))
     for run in app.worker.run_names:
         app.worker.forget(f"rerun-{run}")
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    path = write_recording(app, app.rerun_dir / f"{app.source.name}-{stamp}.rrd")
-    app.rerun_path = path
-    if app._rerun is None:
-        rec = rr.RecordingStream("linemark_studio", recording_id=f"studio-live-{stamp}")
-        grpc_port = _free_port()
-        grpc_url = rec.serve_grpc(grpc_port=grpc_port, default_blueprint=blueprint())
-        web_port = _free_port()
-        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
-        app._rerun = (rec, grpc_url, web_port)
-    rec, grpc_url, web_port = app._rerun
-    log_runs(rec, app)
-    rec.flush()
-    app.rerun_url = f"http://127.0.0.1:{web_port}/?url={grpc_url}"
+    path = app.write_session_recording()
+    if app._rerun is None or not app._rerun.alive():
+        app._rerun = RerunViewer(log_path=app.rerun_dir / "viewer.log")
+    viewer = app._rerun
+    log_runs(viewer.rec, app)
+    viewer.rec.flush()
+    app.rerun_url = viewer.url
     for s in list(app.sessions.values()):
         s.post("refresh", ["gui"])
     return f"recording {path.name} written; Rerun viewer at {app.rerun_url}"

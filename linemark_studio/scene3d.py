@@ -1,5 +1,9 @@
 """The 3D scene of one frame in metres: the ego car, the line landmarks on the ground and the
-vehicles (ground-truth 3D boxes; detected 2D boxes placed on the ground through their key point).
+vehicles: ground-truth 3D boxes (solid) where the sequence has them, and the pipeline's detected
+parked cars (wireframe), placed through their ground key point (``StudioResult.cars_m``: the point of
+the car's side that faces the ego, which the boundary line runs through) with a nominal car size
+(:data:`DETECTED_CAR_SIZE_M`), extending away from the ego and aligned with its heading, as the
+boundary line is. A sequence without ground truth still shows its vehicles.
 
 Everything is under the scene frame ``/scene3d`` (at :data:`layout.SCENE3D_ORIGIN`), whose axes are
 the ego frame (x forward, y left, z up), so the drawing code works in ego metres directly.
@@ -14,6 +18,21 @@ from linemark.structures import LineDetections
 
 ROOT = "/scene3d"
 EGO_COLOR = (60, 120, 255)
+DETECTED_COLOR = (40, 220, 120)
+DETECTED_CAR_SIZE_M = (4.5, 1.8, 1.5)  # length, width, height of the nominal box drawn for a detection
+
+
+def detected_car_boxes(cars_m: np.ndarray | None) -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
+    """(K, 2) ego-metre key points -> [(centre xyz, size lwh)]: a nominal car whose side nearest the ego
+    lies on the key point (the centre half a width further out, on the key point's side)."""
+    if cars_m is None:
+        return []
+    pts = np.asarray(cars_m, float).reshape(-1, 2)
+    L, W, H = DETECTED_CAR_SIZE_M
+    out = []
+    for x, y in pts[np.all(np.isfinite(pts), axis=1)]:
+        out.append(((float(x), float(y + np.copysign(W / 2, y)), H / 2), (L, W, H)))
+    return out
 
 
 def yaw_to_wxyz(yaw_rad: float) -> tuple[float, float, float, float]:
@@ -55,8 +74,9 @@ class Scene3D:
                       position=(0.0, 0.0, 0.725), opacity=0.85)
         scene.add_frame(f"{ROOT}/ego_axes", axes_length=1.0, axes_radius=0.04, position=(0, 0, 1.5))
         self._vehicles: list = []
+        self._detected: list = []
 
-    def update(self, lines: LineDetections | None, gt, show_gt: bool) -> None:
+    def update(self, lines: LineDetections | None, gt, show_gt: bool, cars_m: np.ndarray | None = None) -> None:
         sc = self.scene
         if lines is not None and len(lines):
             pts, cols = line_segments_3d(lines, self.schema)
@@ -82,3 +102,10 @@ class Scene3D:
         for h in self._vehicles[len(handles):]:
             h.remove()
         self._vehicles = handles
+        det = []
+        for k, (centre, size) in enumerate(detected_car_boxes(cars_m)):
+            det.append(sc.add_box(f"{ROOT}/detected/{k}", color=DETECTED_COLOR, dimensions=size, position=centre,
+                                  wireframe=True))
+        for h in self._detected[len(det):]:
+            h.remove()
+        self._detected = det

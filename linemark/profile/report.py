@@ -10,6 +10,7 @@ import datetime as _dt
 import json
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from linemark.profile import SIM_LABEL
@@ -98,10 +99,22 @@ def blocks_table(sim: PipelineSim, top: int = 12) -> str:
     return head + "\n" + _table(["block", "ms", "%", "op type", "ms", "%"], rows)
 
 
+def portable_source(source: str) -> str:
+    """A graph's file as the JSON names it: relative to the package for a shipped model
+    (``linemark/models/small.onnx``), else the bare file name (the weight-less exports live in a
+    per-user cache): a profile JSON names no folder of the machine that wrote it, so it can ship."""
+    p = Path(str(source))
+    pkg = Path(__file__).resolve().parents[1]
+    try:
+        return str(Path("linemark") / p.resolve().relative_to(pkg))
+    except (ValueError, OSError):
+        return p.name
+
+
 def sim_config_json(sim: PipelineSim, gc: GraphCount) -> dict[str, Any]:
     cnt = gc.group("block")
     return {
-        "label": SIM_LABEL, "source": gc.source, "unit": sim.unit, "unit_label": sim.graph.unit.label,
+        "label": SIM_LABEL, "source": portable_source(gc.source), "unit": sim.unit, "unit_label": sim.graph.unit.label,
         "gmac": sim.macs / 1e9, "weights_mb": sim.weight_bytes / 1e6, "traffic_mb": gc.total_bytes / 1e6,
         "fisheye_size": list(sim.fisheye_size), "bev_size": list(sim.bev_size),
         "stages": {s.name: {"ms": s.ms, "model": s.model} for s in sim.stages},

@@ -38,6 +38,18 @@ def test_sim_only_table_and_json(tmp_path, capsys):
     assert set(cfg["stages"]) >= {"decode", "stitch", "preprocess", "inference", "fitting", "backend", "publish"}
     assert cfg["blocks"]["sv_encoder"]["ms"] > 0 and cfg["fisheye_size"] == [48, 32] and cfg["bev_size"] == [24, 20]
     assert {c["key"] for c in sim["constants"]} >= {"gpu_dense_efficiency", "dram_bw_Bps"}
+    assert cfg["source"] == "tiny.onnx" and str(tmp_path) not in out.read_text()  # no folder of this machine
+
+
+def test_portable_source_names_shipped_models_relative_to_the_package(tmp_path):
+    from pathlib import Path
+
+    import linemark
+    from linemark.profile.report import portable_source
+
+    shipped = Path(linemark.__file__).parent / "models" / "small.onnx"
+    assert portable_source(str(shipped)) == "linemark/models/small.onnx"
+    assert portable_source(str(tmp_path / "cache" / "paper-1234.onnx")) == "paper-1234.onnx"
 
 
 def test_constants_table(capsys):

@@ -57,6 +57,9 @@ def test_loads_on_demo_shows_panels_and_stepping_changes_bev(app, browser):
     time.sleep(1.5)
     shot(page, "02b_scene3d")
     assert s.drawer.scene3d._vehicles or app.source.view(1).gt is None
+    res = app.worker.result(s.state.run, 1)
+    cars = np.asarray(res.cars_m if res.cars_m is not None else np.zeros((0, 2))).reshape(-1, 2)
+    assert len(s.drawer.scene3d._detected) == int(np.all(np.isfinite(cars), axis=1).sum())
     _set_dropdown(page, "View", "board")
     wait_camera(s, "board")
     page.close()

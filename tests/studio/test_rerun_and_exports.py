@@ -157,3 +157,67 @@ def test_bad_custom_schema_falls_back_with_message(tmp_path, capsys, monkeypatch
     with pytest.raises(Stop):
         app_mod.main([str(tmp_path), "--schema", str(bad)])
     assert seen["schema"].by_id(3).name == "median"  # the packaged schema
+
+
+def _listening_ips(port: int) -> set[str]:
+    """IPv4/IPv6 addresses with a socket in LISTEN state on ``port`` (Linux /proc/net)."""
+    ips = set()
+    for table, v6 in (("/proc/net/tcp", False), ("/proc/net/tcp6", True)):
+        try:
+            rows = open(table).read().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            local, state = row.split()[1], row.split()[3]
+            hexip, hexport = local.split(":")
+            if state != "0A" or int(hexport, 16) != port:
+                continue
+            if v6:
+                ips.add("::1" if hexip == "0" * 24 + "01000000" else ("::" if int(hexip, 16) == 0 else hexip))
+            else:
+                ips.add(".".join(str(int(hexip[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+    return ips
+
+
+def test_session_recording_is_written_by_itself_and_follows_parameter_changes(app):
+    from linemark_studio.headless import wait_until
+
+    n = len(app.source)
+    wait_until(lambda: app.rerun_path is not None and app.rerun_path.is_file(), 120, "the session recording")
+    assert app.rerun_path.parent == app.rerun_dir and app.session_stamp in app.rerun_path.name
+    curves = read_curves(app.rerun_path)
+    for run in ("A", "B"):
+        for key in ("sigma", "dC0", "dC1"):
+            assert f"/curves/{key}/{run}" in curves, sorted(curves)
+    first = app.rerun_path
+    before = dict(curves["/curves/dC1/A"])
+    old = app.worker.params("A")
+    try:
+        app.post_params("A", perception="gt-noisy")  # noisy masks and boxes: other dC1 values
+        wait_until(lambda: app.worker.progress("A") >= n and app._recorded is not None
+                   and app._recorded[1][0][1].perception == "gt-noisy", 120, "the recording of the new run A")
+        assert app.rerun_path == first  # one file per session, replaced
+        after = read_curves(app.rerun_path)["/curves/dC1/A"]
+        assert after != before
+        assert all(after[i] == pytest.approx(app.metrics("A")["dC1"][i]) for i in after)
+    finally:
+        app.post_params("A", perception=old.perception)
+
+
+def test_rerun_viewer_listens_on_localhost_only(tmp_path):
+    import urllib.request
+
+    from linemark_studio.rerun_viewer import RerunViewer
+
+    v = RerunViewer(log_path=tmp_path / "viewer.log")
+    try:
+        assert v.alive()
+        for port in (v.grpc_port, v.web_port):
+            ips = _listening_ips(port)
+            assert ips == {"127.0.0.1"}, (port, ips)
+        assert v.url.startswith(f"http://127.0.0.1:{v.web_port}/?url=rerun+http://127.0.0.1:{v.grpc_port}/proxy")
+        html = urllib.request.urlopen(f"http://127.0.0.1:{v.web_port}/", timeout=10).read().decode()
+        assert "Rerun" in html or "rerun" in html
+    finally:
+        v.close()
+    assert not v.alive()

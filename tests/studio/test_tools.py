@@ -117,6 +117,18 @@ def test_stage_times_report_the_sources_stitch(tiny_sequence):
     assert res.stage_ms["decode"] == pytest.approx(fd.decode_ms)
 
 
+def test_detected_cars_are_placed_beside_their_key_point_away_from_the_ego():
+    from linemark_studio.scene3d import DETECTED_CAR_SIZE_M, detected_car_boxes
+
+    L_, W, H = DETECTED_CAR_SIZE_M
+    boxes = detected_car_boxes(np.array([[2.0, 3.0], [-1.0, -2.5], [np.nan, 1.0]]))
+    assert len(boxes) == 2  # the non-finite key point is left out
+    (c0, s0), (c1, s1) = boxes
+    assert c0 == pytest.approx((2.0, 3.0 + W / 2, H / 2)) and s0 == (L_, W, H)
+    assert c1 == pytest.approx((-1.0, -2.5 - W / 2, H / 2))
+    assert detected_car_boxes(None) == []
+
+
 def test_fisheye_projection_of_ground_line(tiny_sequence):
     from linemark_studio.source import SequenceSource
     from linemark_studio.views_fisheye import project_polylines
