@@ -286,3 +286,91 @@ def test_two_clients_conflict_is_detected_not_overwritten(app, browser):
     shot(page2, "15_conflict_client2_moved_box")
     page.close()
     page2.close()
+
+
+def test_annotate_buttons_review_progress_jumps_and_overlays(app, browser):
+    """The Annotate panel's buttons (pre-annotate, copy previous, delete, review, export), redo, the
+    progress view, the timeline's jump by ground-truth error and an overlay toggle, all through the UI."""
+    page, s = browser.page(app)
+    n = len(app.source)
+    f0 = 5
+    app.worker.want("test", n - 1)
+    for run in ("A", "B"):
+        assert app.worker.wait_for(run, n - 1, timeout=300) is not None
+    s.post("goto", f0)
+    wait_until(lambda: s.state.frame == f0, 20, f"frame {f0}")
+    page.get_by_role("tab", name="Annotate").click()
+    # --- pre-annotate from the pipeline: its accepted lines and confident boxes become labels
+    page.get_by_role("button", name="Pre-annotate from pipeline").click()
+    wait_until(lambda: app.store.get(f0).lines, 20, "pre-annotated lines")
+    res = app.worker.result("A", f0)
+    assert len(app.store.get(f0).lines) == int(res.filtered_lines.accepted.sum())
+    assert _mask_png(app, f0).max() > 0
+    # --- next frame (hotkey), copy the previous frame's labels
+    page.keyboard.press("n")
+    wait_until(lambda: s.state.frame == f0 + 1, 20, "next frame")
+    page.get_by_role("button", name="Copy labels from previous frame").click()
+    wait_until(lambda: app.store.get(f0 + 1).lines, 20, "copied labels")
+    pts = lambda f: [ln.points_px for ln in app.store.get(f).lines]  # noqa: E731
+    assert pts(f0 + 1) == pts(f0)
+    # --- undo (Ctrl+Z) and redo (Ctrl+Y) of the copy
+    page.keyboard.press("Control+z")
+    wait_until(lambda: app.store.get(f0 + 1).is_empty, 20, "copy undone")
+    page.keyboard.press("Control+y")
+    wait_until(lambda: pts(f0 + 1) == pts(f0), 20, "copy redone")
+    # --- delete a box: select it in the edit tool by clicking inside it on its fisheye view
+    boxes = app.store.get(f0 + 1).boxes
+    if boxes:
+        b = max(boxes, key=lambda x: (x.xyxy[2] - x.xyxy[0]) * (x.xyxy[3] - x.xyxy[1]))  # the easiest to hit
+        _set_dropdown(page, "Tool", "edit")
+        wait_until(lambda: s.state.tool == "edit", 10, "edit tool")
+        x0, y0, x1, y1 = b.xyxy
+        page.mouse.click(*fisheye_screen(page, s, b.camera, ((x0 + x1) / 2, (y0 + y1) / 2)))
+        wait_until(lambda: s.state.sel_box is not None, 10, "box selected")
+        sel = s.state.sel_box
+        page.get_by_role("button", name="Delete selected (Del)").click()
+        wait_until(lambda: sel not in {x.id for x in app.store.get(f0 + 1).boxes}, 10, "box deleted")
+        assert sel not in {x["id"] for x in _labels_json(app, f0 + 1)["boxes"]}
+    # --- review state with a note; the progress view counts it
+    _set_dropdown(page, "State", "rejected")
+    # viser's text inputs are not linked to their label (no id): the input in the label's row
+    note = page.locator("xpath=//label[normalize-space()='Note']/ancestor::*[.//input][1]//input").first
+    note.fill("paint worn at the slot ends")
+    note.press("Enter")
+    wait_until(lambda: s.panels.annotate.note.value == "paint worn at the slot ends", 10, "note typed")
+    page.get_by_role("button", name="Set review state").click()
+    wait_until(lambda: app.store.get(f0 + 1).review == "rejected", 10, "review saved")
+    d = _labels_json(app, f0 + 1)
+    assert d["review"] == {"state": "rejected", "note": "paint worn at the slot ends"}
+    prog = app.store.progress()
+    assert prog.rejected >= 1 and prog.labelled >= 2
+    wait_until(lambda: f"rejected {prog.rejected}" in s.panels.annotate.progress.content, 10, "progress view")
+    time.sleep(0.8)
+    shot(page, "17_review_and_progress")
+    # --- export through the button: masks, COCO, polylines on disk
+    page.get_by_text("Export / import").first.click()
+    page.get_by_role("button", name="Export masks + COCO + polylines").click()
+    out = app.annotations_root / "exports"
+    wait_until(lambda: (out / "masks" / f"{f0:06d}.png").is_file() and any(out.glob("*.json")), 30, "export files")
+    # --- jump to the worst frame by ground-truth error
+    page.get_by_role("tab", name="Inspect").click()
+    _set_dropdown(page, "Jump by", "GT error")
+    from linemark_studio.timeline import frame_scores, worst_frame
+
+    m = app.metrics("A")
+    want = worst_frame(frame_scores("GT error", m["sigma"], m["gt_error"], m["rejected"]))
+    page.get_by_role("button", name="Worst").click()
+    wait_until(lambda: s.state.frame == want, 20, f"worst frame {want} by GT error")
+    # --- an overlay toggle: the segmentation mask off changes the BEV, on restores it
+    wait_until(lambda: s.drawer.last_bev is not None, 10, "BEV drawn")
+    time.sleep(0.5)
+    before = s.drawer.last_bev.copy()
+    page.get_by_label("Segmentation mask", exact=True).first.click()
+    wait_until(lambda: not s.state.overlays.mask, 10, "mask overlay off")
+    wait_until(lambda: not np.array_equal(s.drawer.last_bev, before), 10, "BEV without the mask")
+    time.sleep(0.8)
+    shot(page, "18_mask_overlay_off")
+    page.get_by_label("Segmentation mask", exact=True).first.click()
+    wait_until(lambda: s.state.overlays.mask and np.array_equal(s.drawer.last_bev, before), 10, "mask overlay on")
+    app.worker.forget("test")
+    page.close()
