@@ -228,6 +228,9 @@ def _command(session, cmd: str, *args) -> set[str]:
             session.notify("Copy", "frame 0 has no previous frame")
             return set()
         src = store.get(st.frame - 1)
+        if src.is_empty:  # copying nothing would only wipe this frame's labels
+            session.notify("Copy", f"frame {st.frame - 1} has no labels: nothing copied", "yellow")
+            return set()
         commit(session, "copy previous", lambda x: L.copy_content(x, src))
         return {"labels"}
     if cmd == "preannotate":

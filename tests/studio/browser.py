@@ -1,6 +1,7 @@
 """The browser-test helpers live in :mod:`linemark_studio.headless` (shared with the benchmark)."""
 from __future__ import annotations
 
+import os
 import shutil
 
 import pytest
@@ -21,7 +22,10 @@ __all__ = ["Browser", "artifacts_dir", "bev_screen", "drag", "fisheye_screen", "
            "wait_until"]
 
 
-def Browser():  # noqa: N802 - a factory that skips when chromium is missing
+def Browser():  # noqa: N802 - a factory that skips when chromium is missing (fails under CI)
     if not shutil.which("chromium"):
-        pytest.skip("Debian's chromium is not installed (apt-get install chromium)")
+        msg = "Debian's chromium is not installed (apt-get install chromium)"
+        if os.environ.get("LINEMARK_CI"):
+            pytest.fail(f"{msg}: CI (LINEMARK_CI set) must run the browser tests, not skip them")
+        pytest.skip(msg)
     return _Browser()

@@ -2,6 +2,7 @@
 no demo needed) and the built-in demo sequence when the data module provides it."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import cv2
@@ -78,10 +79,13 @@ def tiny_sequence(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def demo_or_tiny(tiny_sequence) -> Path:
-    """The built-in demo if the data module can make it, else the tiny sequence."""
+    """The built-in demo if the data module can make it, else the tiny sequence (never under CI:
+    ``LINEMARK_CI`` set makes a demo that cannot be made an error, not a silent fallback)."""
     try:
         from linemark_studio.source import demo_sequence_path
 
         return demo_sequence_path()
     except Exception:
+        if os.environ.get("LINEMARK_CI"):
+            raise
         return tiny_sequence

@@ -306,6 +306,11 @@ def test_annotate_buttons_review_progress_jumps_and_overlays(app, browser):
     res = app.worker.result("A", f0)
     assert len(app.store.get(f0).lines) == int(res.filtered_lines.accepted.sum())
     assert _mask_png(app, f0).max() > 0
+    # copying from an empty previous frame changes nothing (it would only wipe this frame)
+    rev = app.store.get(f0).revision
+    page.get_by_role("button", name="Copy labels from previous frame").click()
+    wait_until(lambda: page.get_by_text("has no labels: nothing copied").first.is_visible(), 10, "the notice")
+    assert app.store.get(f0).revision == rev and app.store.get(f0).lines
     # --- next frame (hotkey), copy the previous frame's labels
     page.keyboard.press("n")
     wait_until(lambda: s.state.frame == f0 + 1, 20, "next frame")
