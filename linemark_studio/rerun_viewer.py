@@ -193,3 +193,21 @@ def read_curves(path: str | Path) -> dict[str, dict[int, float]]:
             if v:
                 d[int(f)] = float(v[0])
     return out
+
+
+def read_blueprint_views(path: str | Path) -> list[tuple[str, str]]:
+    """The views of a recording's default blueprint: [(view class, space origin)] (for tests/tools)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(str(path))
+    out: list[tuple[str, str]] = []
+    for store in reader.blueprints():
+        for ch in reader.stream(store=store):
+            rb = ch.to_record_batch()
+            names = rb.schema.names
+            if "ViewBlueprint:class_identifier" in names and "ViewBlueprint:space_origin" in names:
+                for cls, origin in zip(rb.column("ViewBlueprint:class_identifier").to_pylist(),
+                                       rb.column("ViewBlueprint:space_origin").to_pylist(), strict=True):
+                    if cls and origin:
+                        out.append((str(cls[0]), str(origin[0])))
+    return out

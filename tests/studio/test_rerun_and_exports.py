@@ -10,7 +10,7 @@ import pytest
 from linemark_studio import labels as L
 from linemark_studio.app import StudioApp
 from linemark_studio.exports import export_all, import_all
-from linemark_studio.rerun_viewer import read_curves, write_recording
+from linemark_studio.rerun_viewer import read_blueprint_views, read_curves, write_recording
 from linemark_studio.runner import StudioParams
 from linemark_studio.source import SequenceSource, SourceError, check_sequence_path
 
@@ -42,6 +42,9 @@ def test_recording_holds_sigma_and_dc_curves_of_both_runs(app, tmp_path):
         assert v == pytest.approx(ma["sigma"][i])
     d0 = curves["/curves/dC0/A"]
     assert all(np.isfinite(v) and v >= 0 for v in d0.values())
+    # the default blueprint opens on the three curves
+    assert sorted(read_blueprint_views(path)) == [("TimeSeries", "/curves/dC0"), ("TimeSeries", "/curves/dC1"),
+                                                  ("TimeSeries", "/curves/sigma")]
     # filtering off (run B) has no sigma at all: its curve exists only where the backend ran
     assert all(not np.isfinite(x) for x in app.metrics("B")["sigma"]) or "/curves/sigma/B" in curves
 
