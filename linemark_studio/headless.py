@@ -77,6 +77,15 @@ class Browser:
         dismiss_notifications(pg)
         return pg, s
 
+    def open_url(self, url: str, timeout: float = 180.0):
+        """A new tab on a studio served elsewhere (e.g. the ``linemark-studio`` command), once its canvas is up."""
+        pg = self._ctx.new_page()
+        pg.on("console", lambda m: self.console.append(m.text))
+        pg.goto(url)
+        pg.wait_for_selector("canvas", timeout=timeout * 1000)
+        dismiss_notifications(pg)
+        return pg
+
     def close(self):
         try:
             self._ctx.close()
