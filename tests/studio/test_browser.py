@@ -218,6 +218,13 @@ def test_compare_rerun_viewer_and_profiler(app, browser):
     time.sleep(1.0)
     shot(page, "12_profiler")
     assert page.get_by_text("median ms").first.is_visible()
+    # the simulated 820A table of the shipped profile (linemark/models/profile_820a.json), by default
+    md = s.panels.profiler.simulated.content
+    assert "SIMULATED" in md and "| **total** |" in md and "fits 60 ms" in md and "profile_820a.json" in md
+    assert page.get_by_text("fits 60 ms").first.is_visible()
+    page.get_by_text("fits 60 ms").first.scroll_into_view_if_needed()
+    time.sleep(0.5)
+    shot(page, "12b_profiler_simulated")
     page.close()
 
 
