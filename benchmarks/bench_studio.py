@@ -267,6 +267,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated perceptions to play with, each of auto|net|gt|gt-noisy (default gt,auto: "
                          "the oracle, then the shipped network if present)")
     ap.add_argument("--no-parts", action="store_true", help="skip the CPU-budget-by-part microbenchmark")
+    ap.add_argument("--ahead", type=int, default=None,
+                    help="frames the worker prepares ahead, each in its own thread (default: the studio's own, "
+                         "PipelineWorker.ahead); for experiments")
     args = ap.parse_args(argv)
 
     from linemark_studio.app import DEFAULT_RUNS, StudioApp
@@ -285,6 +288,9 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_parts:
         out["parts_cpu_ms"] = parts_budget(src, perceptions[-1])
     app = StudioApp(src, annotations_root=labels, roots=[seq], port=0, runs=runs)
+    if args.ahead is not None:
+        app.worker.ahead = args.ahead
+    out["worker_ahead"] = app.worker.ahead
     browser = Browser()
     try:
         t0 = time.perf_counter()
