@@ -18,6 +18,7 @@ listen on every interface.) The studio connects a recording stream to the proxy 
 
 from __future__ import annotations
 
+import atexit
 import logging
 import os
 import socket
@@ -133,6 +134,7 @@ class RerunViewer:
         except Exception:
             self.close()
             raise
+        atexit.register(self.close)  # never leave the child listening after the studio's process ends
         self.grpc_url = f"rerun+http://127.0.0.1:{self.grpc_port}/proxy"
         self.rec = rr.RecordingStream("linemark_studio", recording_id=f"studio-live-{time.strftime('%Y%m%d-%H%M%S')}")
         self.rec.connect_grpc(self.grpc_url, default_blueprint=blueprint())
