@@ -129,15 +129,18 @@ class StudioApp:
     def _on_result(self, run: str, frame: int) -> None:
         for s in list(self.sessions.values()):
             s.post("result", run, frame)
-        if frame == len(self.source) - 1:
-            from linemark_studio.rerun_viewer import runs_complete
-
-            if runs_complete(self) and self._runs_key() != self._recorded:
-                self._tasks.submit(self._auto_record)
+        if frame == len(self.source) - 1 and self._recording_stale():
+            self._tasks.submit(self._auto_record)
 
     # ------------------------------------------------------------- the session's Rerun recording
     def _runs_key(self) -> tuple:
         return (id(self.source), tuple((r, self.worker.params(r)) for r in self.worker.run_names))
+
+    def _recording_stale(self) -> bool:
+        """Every run is complete for its current parameters and the recording on disk holds other runs."""
+        from linemark_studio.rerun_viewer import runs_complete
+
+        return runs_complete(self) and self._runs_key() != self._recorded
 
     def write_session_recording(self) -> Path:
         """Write (atomically replace) this session's recording with the runs as they are now."""
@@ -151,10 +154,8 @@ class StudioApp:
 
     def _auto_record(self) -> None:
         """Task thread: every run is complete for its current parameters -> refresh the recording."""
-        from linemark_studio.rerun_viewer import runs_complete
-
         try:
-            if runs_complete(self) and self._runs_key() != self._recorded:
+            if self._recording_stale():  # again: the parameters may have changed since it was queued
                 path = self.write_session_recording()
                 log.info("Rerun recording %s written (runs %s)", path, ", ".join(self.worker.run_names))
         except Exception as exc:  # a full disk must not take the app down; say it
