@@ -125,9 +125,13 @@ class RerunViewer:
         self.grpc_port, self.web_port = _free_port(), _free_port()
         cmd = [sys.executable, "-m", "rerun_cli", "--serve-web", "--bind", "127.0.0.1", "--port", str(self.grpc_port),
                "--web-viewer-port", str(self.web_port), "--hide-welcome-screen"]
-        out = open(log_path, "ab") if log_path else subprocess.DEVNULL  # noqa: SIM115 (owned by the child)
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                     env={**os.environ, "TELEMETRY_ENABLED": "false"})
+        out = open(log_path, "ab") if log_path else subprocess.DEVNULL  # noqa: SIM115 (closed below)
+        try:
+            self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                         env={**os.environ, "TELEMETRY_ENABLED": "false"})
+        finally:
+            if log_path:
+                out.close()  # the child holds its own copy of the descriptor
         try:
             _wait_listening(self.grpc_port, self.proc, timeout_s)
             _wait_listening(self.web_port, self.proc, timeout_s)

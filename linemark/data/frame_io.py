@@ -29,6 +29,11 @@ def encode_image(rgb: np.ndarray, ext: str, jpeg_quality: int = 92) -> bytes:
     return buf.tobytes()
 
 
+# OpenCV >= 4.10 decodes straight to RGB: the same pixels as BGR + cvtColor, and for a 640x480 JPEG
+# 1.6 instead of 2.1 ms (libjpeg-turbo writes RGB itself; cv2's BGR path costs more than the swap).
+_IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", None)
+
+
 def decode_image(data: bytes, source: str, grey: bool = False) -> np.ndarray:
     """Encoded bytes -> (H, W, 3) uint8 RGB (or (H, W) uint8 with ``grey``); ImageError if corrupt."""
     flag = cv2.IMREAD_UNCHANGED if grey else (_IMREAD_RGB or cv2.IMREAD_COLOR)
@@ -38,11 +43,6 @@ def decode_image(data: bytes, source: str, grey: bool = False) -> np.ndarray:
     if grey:
         return img if img.ndim == 2 else img[..., 0]
     return img if _IMREAD_RGB else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
-
-
-# OpenCV >= 4.10 decodes straight to RGB: the same pixels as BGR + cvtColor, and for a 640x480 JPEG
-# 1.6 instead of 2.1 ms (libjpeg-turbo writes RGB itself; cv2's BGR path costs more than the swap).
-_IMREAD_RGB = getattr(cv2, "IMREAD_COLOR_RGB", None)
 
 
 def read_image(path: Path, grey: bool = False) -> np.ndarray:

@@ -148,10 +148,8 @@ class LineMarkRuntime:
         x_fish = to_network(np.stack([resize_for_network(v, (H, W)) for v in views]), self.config.mean, self.config.std)
         x_bev = to_network(resize_for_network(bev, (bh, bw))[None], self.config.mean, self.config.std)
         t1 = time.perf_counter()
-        with self._graph_lock:
-            t_start = time.perf_counter()     # the inference time leaves out any wait for another thread's graph
-            outs = dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))
-            t2 = time.perf_counter()
+        outs, graph_ms = self._run(x_fish, x_bev)
+        t2 = time.perf_counter()
         if "seg_probs" in outs:
             masks = bev_masks(outs["seg_probs"][0], bev.shape[:2])
         else:
@@ -169,10 +167,18 @@ class LineMarkRuntime:
         else:
             vehicles = VehicleBoxes.empty()
         t3 = time.perf_counter()
-        return NetOutputs(masks, vehicles, {"preprocess": (t1 - t0) * 1e3, "inference": (t2 - t_start) * 1e3,
+        return NetOutputs(masks, vehicles, {"preprocess": (t1 - t0) * 1e3, "inference": graph_ms,
                                             "postprocess": (t3 - t2) * 1e3})
 
     def run_raw(self, x_fish: np.ndarray, x_bev: np.ndarray) -> dict[str, np.ndarray]:
         """The graph on already normalised tensors (benchmarks, parity tests)."""
+        return self._run(x_fish, x_bev)[0]
+
+    def _run(self, x_fish: np.ndarray, x_bev: np.ndarray) -> tuple[dict[str, np.ndarray], float]:
+        """The graph's outputs by name and its run time (ms), which leaves out any wait for another
+        thread's graph (``exclusive``)."""
         with self._graph_lock:
-            return dict(zip(self.output_names, self._session.run(None, {"fisheye": x_fish, "bev": x_bev}), strict=False))
+            t0 = time.perf_counter()
+            outs = self._session.run(None, {"fisheye": x_fish, "bev": x_bev})
+            ms = (time.perf_counter() - t0) * 1e3
+        return dict(zip(self.output_names, outs, strict=False)), ms
