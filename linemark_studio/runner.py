@@ -15,15 +15,16 @@ perception object gets the same inputs (the source's stitcher is the pipeline's 
 only where and when it runs differs (``tests/studio/test_tools.py`` checks the equality).
 
 Perception objects (and the ONNX session) are shared by all runners of the process: a parameter
-change no longer reloads the model. The studio's onnxruntime session runs each call on one thread
-(``ORT_THREADS``) with spinning off: the two prepare threads already run two frames' graphs side by side,
-and one frame on two intra-op threads costs about a quarter more CPU than on one (the split work, the
-hand-offs), CPU that the worker, the drawing and the browser need during playback. The session is
-``exclusive`` (one graph at a time; decoding, stitching and post-processing still overlap): two graphs
-time-sliced on one core evict each other's activations, and with another process busy on the other core
-a graph cost 55 instead of 60 ms of CPU (``LineMarkRuntime.load``); in the studio benchmark the
-difference is within its noise (122 vs 124 ms per played frame). Thread count, spinning and
-exclusivity do not change a result.
+change no longer reloads the model. The studio's onnxruntime session runs each graph on two intra-op
+threads (``ORT_THREADS``) with spinning off, and it is ``exclusive`` (one graph at a time; decoding,
+stitching and post-processing of the next frames still overlap in the prepare threads). One thread per
+graph costs less CPU per frame (the split work and its hand-offs cost about a quarter more), but while
+playing, the studio shares the two cores with the browser, which takes whatever CPU is left: with two
+threads the graph gets its share of both cores and the studio plays faster. Measured with
+``benchmarks/bench_studio.py --perception net``, runs interleaved on one machine (session 7): 11.2, 12.2,
+12.6, 12.4, 10.0 frames/s with two threads against 8.4, 10.5, 12.2, 8.9, 9.9 with one. Spinning on (the
+pool busy-waits between its parts) burned 43-47 ms of CPU per frame and played at 7.6-7.7 frames/s.
+Thread count, spinning and exclusivity do not change a result.
 
 If ``linemark.pipeline`` is not importable, a fallback runs the library's line fitting on the
 ground-truth mask and boxes (no filtering); the UI says which one is live.
@@ -134,7 +135,7 @@ def resolve_perception(choice: str) -> str:
     return "net" if _net_available() else "gt"
 
 
-ORT_THREADS = 1  # per call; the prepare threads give the parallelism (outputs equal those of 2 threads)
+ORT_THREADS = 2  # intra-op threads per graph (outputs equal those of one thread; see the module docstring)
 GRAPH_EXCLUSIVE = True  # one graph at a time; the prepare threads still decode, stitch and post-process side by side
 _shared_lock = threading.Lock()
 _shared_perceptions: dict[tuple, object] = {}
