@@ -18,6 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import machine_probe  # benchmarks/machine_probe.py (this script's folder is on sys.path)
 import numpy as np
 from tqdm import tqdm
 
@@ -70,10 +71,13 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--json", default=None, help="also write the results here")
     args = ap.parse_args()
+    probe = machine_probe.probe()
+    print(machine_probe.describe(probe))
     res = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.configs.split(","):
             r = bench(model_path(name.strip(), Path(tmp)), args.runs, args.warmup, args.threads)
+            r["machine_probe"] = probe
             res.append(r)
             print(f"{r['config']:>6}: graph median {r['inference_ms_median']:.1f} ms (p90 {r['inference_ms_p90']:.1f}), "
                   f"infer() median {r['infer_call_ms_median']:.1f} ms, {r['size_mb']:.1f} MB, "

@@ -19,6 +19,7 @@ import os
 import platform
 import time
 
+import machine_probe  # benchmarks/machine_probe.py (this script's folder is on sys.path)
 import numpy as np
 
 from linemark.backend import LineTracker
@@ -47,6 +48,8 @@ def main() -> None:
                          "the tracker fed the same frames")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
+    probe = machine_probe.probe()
+    print(machine_probe.describe(probe))
     seq = Sequence.open(a.sequence)
     n = min(a.frames, len(seq))
     cfg = PipelineConfig()
@@ -112,7 +115,7 @@ def main() -> None:
         "fitting_plus_backend_ms": stats(np.add(fit_ms, be_ms)) if fit_ms else None,
         "fitting_plus_backend_cpu_ms": stats(cpu_ms) if cpu_ms else None,
         "fitting_plus_backend_best_of_repeat_ms": stats(best_ms) if best_ms else None,
-        "load_average": list(os.getloadavg()), "cpus": os.cpu_count(),
+        "load_average": list(os.getloadavg()), "cpus": os.cpu_count(), "machine_probe": probe,
         "pipeline_stage_ms": {k: stats(v) for k, v in stage.items()}, "pipeline_total_ms": stats(total),
     }
     if fit_ms:

@@ -45,6 +45,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import machine_probe  # benchmarks/machine_probe.py (this script's folder is on sys.path)
 import numpy as np
 
 CORES = 2  # the development machine the target is set for
@@ -284,7 +285,8 @@ def main(argv: list[str] | None = None) -> int:
     labels = tempfile.mkdtemp(prefix="bench-studio-labels-")
     runs = {k: replace(v, perception=perceptions[0]) for k, v in DEFAULT_RUNS.items()}
     out: dict = {"sequence": src.name, "frames": n, "image_size": list(src.image_size), "perceptions": perceptions,
-                 "load_average_start": os.getloadavg()[0], "cpu_count": os.cpu_count()}
+                 "load_average_start": os.getloadavg()[0], "cpu_count": os.cpu_count(),
+                 "machine_probe_start": machine_probe.probe()}
     if not args.no_parts:
         out["parts_cpu_ms"] = parts_budget(src, perceptions[-1])
     app = StudioApp(src, annotations_root=labels, roots=[seq], port=0, runs=runs)
@@ -325,10 +327,13 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         browser.close()
         app.stop()
+    out["machine_probe_end"] = machine_probe.probe()
 
     st = out["step_cached"]
     print(f"sequence {out['sequence']}: {n} frames at {out['image_size'][0]}x{out['image_size'][1]}; "
           f"{out['cpu_count']} CPUs, load average {out['load_average_start']:.1f} at the start")
+    print(f"{machine_probe.describe(out['machine_probe_start'])} at the start, "
+          f"{machine_probe.describe(out['machine_probe_end'])} at the end")
     print(f"frame step, cached results (server, intent -> flushed views): median {st['median_ms']:.1f} ms, "
           f"p95 {st['p95_ms']:.1f} ms, max {st['max_ms']:.1f} ms over {st['n']} steps  [target <= 100 ms]")
     c = out["step_cached_cpu"]
