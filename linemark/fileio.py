@@ -1,9 +1,12 @@
-"""Atomic file writes: a crash or kill at any moment leaves either the old or the new file, never a torn one."""
+"""Atomic file writes (a crash or kill at any moment leaves either the old or the new file, never a torn
+one) and an advisory lock between processes for read-check-write sequences."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -36,3 +39,26 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+@contextlib.contextmanager
+def file_lock(path: str | os.PathLike) -> Iterator[None]:
+    """Hold an exclusive advisory lock on ``path`` (created if missing, never removed) between processes.
+
+    For a read-check-write sequence that several processes run on the same files (two studio servers
+    on one annotations folder): without it, both can check the same revision and both write, and one
+    edit is lost. POSIX ``flock``; blocks until the lock is free; released when the block ends, also on
+    an exception or when the process dies. Where ``fcntl`` does not exist (Windows) it does not lock."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(p, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing the descriptor releases the lock

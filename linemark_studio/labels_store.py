@@ -10,7 +10,9 @@ Conflicts are detected, never resolved silently:
   * between clients of one server, by the per-object ``rev`` (see :mod:`labels`) and, for undo, by
     the frame revision the undone edit produced;
   * between processes (two servers on one folder), by comparing the file's revision on disk with
-    the revision this store last read or wrote before every write.
+    the revision this store last read or wrote before every write; the check and the write happen
+    under the folder's lock file (``linemark.fileio.file_lock``, POSIX ``flock``), so two servers can
+    never both pass the check for one revision and one of the edits be lost.
 
 A label file that does not parse (e.g. edited by hand into invalid JSON) is reported and its frame
 becomes read-only: the file is never overwritten and the rest of the sequence stays editable.
@@ -29,7 +31,7 @@ import cv2
 import numpy as np
 
 from annotations import LabelSchema
-from linemark.fileio import atomic_write_bytes, atomic_write_text
+from linemark.fileio import atomic_write_bytes, atomic_write_text, file_lock
 from linemark.geometry.bev import BevSpec
 from linemark_studio.labels import (
     ConflictError,
@@ -95,6 +97,11 @@ class LabelStore:
 
     def mask_path(self, frame: int) -> Path:
         return self.folder / f"{frame_stem(frame)}_mask.png"
+
+    @property
+    def lock_path(self) -> Path:
+        """The folder's lock file: held by every process for the check and the write of an edit."""
+        return self.folder / ".labels.lock"
 
     def _check_frame(self, frame: int) -> int:
         frame = int(frame)
@@ -204,7 +211,7 @@ class LabelStore:
         detects a stale object; :class:`LabelError` if the frame's file is unreadable.
         """
         frame = self._check_frame(frame)
-        with self._lock:
+        with self._lock, file_lock(self.lock_path):  # threads of this server, then other processes
             cur = self.get(frame)
             if frame in self._broken:
                 raise LabelError(f"not saved: {self._broken[frame]}")

@@ -165,3 +165,52 @@ def test_kill_during_autosave_never_corrupts_a_file(tmp_path):
         m = cv2.imread(str(store.mask_path(f)), cv2.IMREAD_UNCHANGED)
         assert m is not None and m.shape == SPEC.shape
     assert total >= 5
+
+
+_RACER = """
+import sys
+from annotations import load_schema
+from linemark.geometry.bev import BevSpec
+from linemark_studio import labels as L
+from linemark_studio.labels_store import LabelStore
+
+store = LabelStore(sys.argv[1], "seq", load_schema(), BevSpec(120, 100, 0.03), num_frames=5)
+applied = conflicts = 0
+print("ready", flush=True)
+sys.stdin.readline()                      # start together
+for k in range(int(sys.argv[2])):
+    while True:
+        try:
+            store.apply(0, lambda x: L.add_line(x, 1, [(k % 90, 5), (k % 90 + 5, 100)], 0.15)[0])
+            applied += 1
+            break
+        except L.ConflictError:           # the store reloaded the other server's labels: try again on them
+            conflicts += 1
+print(applied, conflicts, flush=True)
+"""
+
+
+def test_two_servers_editing_one_frame_never_lose_an_edit(tmp_path):
+    """Two processes (two studio servers on one annotations folder) add lines to the same frame as fast as
+    they can, retrying on a conflict: every edit either lands or is refused with a ConflictError, so the
+    file ends with exactly as many lines as both report applied (a check-then-write race would lose some)."""
+    import subprocess
+    import sys
+
+    n = 40
+    procs = [subprocess.Popen([sys.executable, "-c", _RACER, str(tmp_path), str(n)], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    for p in procs:
+        assert p.stdout.readline().strip() == "ready"
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
+    results = []
+    for p in procs:
+        out, _ = p.communicate(timeout=120)
+        assert p.returncode == 0
+        results.append(tuple(int(x) for x in out.split()))
+    assert sum(a for a, _ in results) == 2 * n
+    lab = LabelStore(tmp_path, "seq", load_schema(), SPEC, num_frames=5).get(0)
+    assert len(lab.lines) == 2 * n, results
+    assert lab.revision == 2 * n
