@@ -248,7 +248,9 @@ class Pipeline:
         want_bev = self.perception.needs_images or self.config.stitch
         if want_bev and frame.images:
             bev = self.stitcher.stitch(frame.images_list())
-        ms["stitch"] = (time.perf_counter() - t) * 1e3
+            ms["stitch"] = (time.perf_counter() - t) * 1e3
+        else:
+            ms["stitch"] = 0.0  # skipped: no time, not the few microseconds of the test
         t = time.perf_counter()
         masks, vehicles, pt = self.perception(frame, bev, self.bev_spec)
         total = (time.perf_counter() - t) * 1e3

@@ -37,6 +37,13 @@ def test_process_gives_typed_result_with_all_stages(toy):
     assert types == [1, 2, 3, 4]
     assert len(res.filtered_lines) == len(res.raw_lines)          # first frame: published at once
     assert np.all(res.filtered_lines.track_id > 0)
+    assert res.stage_ms["stitch"] > 0
+
+
+def test_skipped_stitch_reports_no_time(toy):
+    res = Pipeline(toy.rig, toy.bev_spec, PipelineConfig(stitch=False), GtPerception()).process(toy[0])
+    assert res.bev is None
+    assert res.stage_ms["stitch"] == 0.0
 
 
 def test_stateful_and_reset(toy):
