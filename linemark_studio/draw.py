@@ -94,11 +94,15 @@ class BoardDrawer:
         h = sc.add_image(lay.bev.name, blank, lay.bev.w, lay.bev.h, position=(lay.bev.cx, lay.bev.cy, 0.0), **IMAGE_OPTS)
         self.handles["bev"] = h
 
-        @h.on_click
-        def _(ev, panel=lay.bev):
+        def bev_click(ev, panel=lay.bev):
             uv = s.board_pixel(panel, ev.ray_origin, ev.ray_direction)
             if uv is not None:
                 s.post("bev_click", tuple(uv), ev.modifier)
+
+        # viser delivers a click to the callbacks whose modifier filter matches exactly (the default: no
+        # modifier held), so shift+click (insert a vertex in the edit tool) needs its own registration
+        h.on_click(bev_click)
+        h.on_click(modifier="shift")(bev_click)
 
         @h.on_drag
         def _(ev, panel=lay.bev):

@@ -386,3 +386,106 @@ def test_annotate_buttons_review_progress_jumps_and_overlays(app, browser):
     wait_until(lambda: s.state.overlays.mask and np.array_equal(s.drawer.last_bev, before), 10, "mask overlay on")
     app.worker.forget("test")
     page.close()
+
+
+def test_vertex_insert_delete_box_resize_import_and_play_hotkey(app, browser):
+    """The edit paths not covered above, all through the UI: shift+click inserts a vertex on the selected
+    line, Delete removes the selected vertex and then the whole line; a box corner dragged resizes the box
+    (the opposite corner stays); Export, Delete, Import brings the box back as exported; space plays and
+    pauses."""
+    page, s = browser.page(app)
+    frame = 30
+    s.post("goto", frame)
+    wait_until(lambda: s.state.frame == frame, 20, f"frame {frame}")
+    page.get_by_role("tab", name="Inspect").click()
+    _set_dropdown(page, "View", "bev")
+    wait_camera(s, "bev")
+    page.keyboard.press("l")  # line tool
+    wait_until(lambda: s.state.tool == "line", 10, "line tool")
+    for uv in [(100.0, 300.0), (300.0, 300.0)]:
+        k = len(app.store.get(frame).lines[0].points_px) if app.store.get(frame).lines else 0
+        page.mouse.click(*bev_screen(page, s, uv))
+        wait_until(lambda k=k: app.store.get(frame).lines and len(app.store.get(frame).lines[0].points_px) == k + 1,
+                   20, "vertex")
+    page.keyboard.press("Enter")
+    wait_until(lambda: s.state.drawing is None, 10, "line finished")
+    lid = app.store.get(frame).lines[0].id
+    # --- edit tool: a click on the segment (away from its vertices) selects the line
+    page.keyboard.press("v")
+    wait_until(lambda: s.state.tool == "edit", 10, "edit tool")
+    page.mouse.click(*bev_screen(page, s, (200.0, 300.0)))
+    wait_until(lambda: s.state.sel_line == lid and s.state.sel_vertex is None, 10, "line selected")
+    # --- shift+click inserts a vertex between the two
+    page.keyboard.down("Shift")
+    page.mouse.click(*bev_screen(page, s, (200.0, 340.0)))
+    page.keyboard.up("Shift")
+    wait_until(lambda: len(app.store.get(frame).line(lid).points_px) == 3, 20, "vertex inserted by shift+click")
+    pts = np.array(_labels_json(app, frame)["lines"][0]["points_px"])
+    assert np.abs(pts[1] - (200.0, 340.0)).max() < 4.0 and np.abs(pts[[0, 2]] - [(100, 300), (300, 300)]).max() < 4.0
+    assert (_mask_png(app, frame)[316:324, 146:154] == 1).any()   # the mask follows the bent line
+    time.sleep(0.8)
+    shot(page, "19_vertex_inserted")
+    # --- Delete removes the selected (inserted) vertex, then the whole line once it is selected
+    assert s.state.sel_vertex == 1
+    page.keyboard.press("Delete")
+    wait_until(lambda: len(app.store.get(frame).line(lid).points_px) == 2, 20, "vertex deleted")
+    assert np.abs(np.array(_labels_json(app, frame)["lines"][0]["points_px"]) - [(100, 300), (300, 300)]).max() < 4.0
+    page.mouse.click(*bev_screen(page, s, (200.0, 300.0)))
+    wait_until(lambda: s.state.sel_line == lid and s.state.sel_vertex is None, 10, "line selected again")
+    page.keyboard.press("Delete")
+    wait_until(lambda: not app.store.get(frame).lines, 20, "line deleted")
+    assert _labels_json(app, frame)["lines"] == [] and _mask_png(app, frame).max() == 0
+    # --- a box on the right view, then its bottom-right corner dragged outwards: a resize
+    _set_dropdown(page, "View", "board")
+    wait_camera(s, "board")
+    page.evaluate("document.activeElement && document.activeElement.blur()")  # hotkeys, not the dropdown's input
+    page.keyboard.press("r")
+    wait_until(lambda: s.state.tool == "box", 10, "box tool")
+    w, h = app.source.image_size
+    a, b = (0.30 * w, 0.30 * h), (0.55 * w, 0.60 * h)
+    drag(page, fisheye_screen(page, s, "right", a), fisheye_screen(page, s, "right", b))
+    wait_until(lambda: app.store.get(frame).boxes, 20, "box saved")
+    before = app.store.get(frame).boxes[0].xyxy
+    page.keyboard.press("v")
+    wait_until(lambda: s.state.tool == "edit", 10, "edit tool")
+    c = (before[2] - 0.01 * w, before[3] - 0.01 * h)            # just inside the corner
+    drag(page, fisheye_screen(page, s, "right", c), fisheye_screen(page, s, "right", (c[0] + 0.12 * w, c[1] + 0.10 * h)))
+    wait_until(lambda: app.store.get(frame).boxes[0].xyxy[2] > before[2] + 0.08 * w, 20, "box resized")
+    after = _labels_json(app, frame)["boxes"][0]["xyxy"]
+    assert abs(after[0] - before[0]) < 1.0 and abs(after[1] - before[1]) < 1.0      # the other corner stays
+    assert abs(after[2] - (before[2] + 0.12 * w)) < 0.03 * w and abs(after[3] - (before[3] + 0.10 * h)) < 0.03 * h
+    time.sleep(0.8)
+    shot(page, "20_box_resized")
+    # --- export, delete the box, import: the box is back as exported
+    page.get_by_role("tab", name="Annotate").click()
+    page.get_by_text("Export / import").first.click()
+    folder = page.locator("xpath=//label[normalize-space()='Folder']/ancestor::*[.//input][1]//input").first
+    folder.fill("exports_roundtrip")
+    folder.press("Enter")
+    wait_until(lambda: s.panels.annotate.export_dir.value == "exports_roundtrip", 10, "export folder typed")
+    page.get_by_role("button", name="Export masks + COCO + polylines").click()
+    out = app.annotations_root / "exports_roundtrip"
+    wait_until(lambda: (out / "masks" / f"{frame:06d}.png").is_file(), 30, "export files")
+    time.sleep(1.0)  # the export task writes its last file and reports
+    page.mouse.click(*fisheye_screen(page, s, "right", ((after[0] + after[2]) / 2, (after[1] + after[3]) / 2)))
+    wait_until(lambda: s.state.sel_box is not None, 10, "box selected")
+    page.keyboard.press("Delete")
+    wait_until(lambda: not app.store.get(frame).boxes, 20, "box deleted")
+    page.get_by_role("button", name="Import polylines + COCO").click()
+    wait_until(lambda: app.store.get(frame).boxes, 30, "box imported")
+    got = _labels_json(app, frame)["boxes"][0]
+    assert got["camera"] == "right" and np.abs(np.array(got["xyxy"]) - np.array(after)).max() < 0.01
+    time.sleep(0.8)
+    shot(page, "21_box_imported")
+    # --- space plays (frames advance on their own) and pauses
+    page.get_by_role("tab", name="Inspect").click()
+    f_start = s.state.frame
+    page.evaluate("document.activeElement && document.activeElement.blur()")  # not a focused tab or input
+    page.keyboard.press("Space")
+    wait_until(lambda: s.state.playing and s.state.frame >= f_start + 2, 60, "playing by the space hotkey")
+    page.keyboard.press("Space")
+    wait_until(lambda: not s.state.playing, 10, "paused by the space hotkey")
+    f_paused = s.state.frame
+    time.sleep(1.0)
+    assert s.state.frame == f_paused
+    page.close()
