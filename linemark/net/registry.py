@@ -13,7 +13,7 @@ from typing import Any
 
 from linemark.errors import ConfigError
 
-FUSIONS = ("copy", "geometry")
+FUSIONS = ("copy",)  # the paper's; a geometry-aware (LUT-sampling) variant is not built (docs/network.md)
 SEG_FULLRES = ("conv", "separable")
 TASKS = ("seg", "det")
 
@@ -30,8 +30,9 @@ class NetConfig:
     ``window``: patches per window side (7 in the paper); ``head_ch``: decoder width;
     ``seg_fullres``: ``"conv"`` (3x3 convs) or ``"separable"`` (depthwise-separable) upsampling stages of
     the segmentation decoder;
-    ``fusion``: ``"copy"`` (paper §3.2.2: BEV copied per view, features concatenated) or
-    ``"geometry"`` (reserved for a LUT-sampling variant, not implemented); ``tasks``: heads to build.
+    ``fusion``: ``"copy"`` (paper §3.2.2: BEV copied per view, features concatenated; the only one built:
+    any other value is refused, so that no config claims a fusion the model does not do); ``tasks``: heads
+    to build.
     ``mean``/``std``: RGB normalisation in [0, 1] units applied by the runtime.
     """
 

@@ -27,7 +27,7 @@ def test_dict_round_trip():
 
 @pytest.mark.parametrize("kw, field", [
     (dict(fisheye_size=(250, 192)), "fisheye_size"), (dict(bev_size=(241, 192)), "bev_size"),
-    (dict(fusion="magic"), "fusion"), (dict(tasks=("seg", "depth")), "tasks"), (dict(gt_depths=(1, 1)), "gt_depths"),
+    (dict(fusion="magic"), "fusion"), (dict(fusion="geometry"), "fusion"), (dict(tasks=("seg", "depth")), "tasks"), (dict(gt_depths=(1, 1)), "gt_depths"),
     (dict(seg_fullres="dilated"), "seg_fullres"),
 ])
 def test_invalid_fields_raise(kw, field):
