@@ -80,6 +80,17 @@ def _mask_png(app, frame: int) -> np.ndarray:
     return cv2.imread(str(app.store.mask_path(frame)), cv2.IMREAD_UNCHANGED)
 
 
+def _click_polyline(page, s, app, frame: int, pts) -> None:
+    """Click the BEV pixels ``pts`` with the line tool (each vertex waited for on disk), then Enter."""
+    for uv in pts:
+        k = len(app.store.get(frame).lines[0].points_px) if app.store.get(frame).lines else 0
+        page.mouse.click(*bev_screen(page, s, uv))
+        wait_until(lambda k=k: app.store.get(frame).lines and len(app.store.get(frame).lines[0].points_px) == k + 1,
+                   20, "vertex saved")
+    page.keyboard.press("Enter")
+    wait_until(lambda: s.state.drawing is None, 10, "line finished")
+
+
 def test_polyline_and_box_save_to_disk_undo_and_two_clients(app, browser):
     page, s = browser.page(app)
     page2, s2 = browser.page(app)
@@ -92,13 +103,7 @@ def test_polyline_and_box_save_to_disk_undo_and_two_clients(app, browser):
     _set_dropdown(page, "View", "bev")
     wait_camera(s, "bev")
     pts = [(120.0, 150.0), (300.0, 150.0), (300.0, 400.0)]
-    for uv in pts:
-        n_before = len(app.store.get(frame).lines[0].points_px) if app.store.get(frame).lines else 0
-        page.mouse.click(*bev_screen(page, s, uv))
-        wait_until(lambda n=n_before: app.store.get(frame).lines and len(app.store.get(frame).lines[0].points_px) == n + 1,
-                   20, "vertex saved")
-    page.keyboard.press("Enter")
-    wait_until(lambda: s.state.drawing is None, 10, "line finished")
+    _click_polyline(page, s, app, frame, pts)
     time.sleep(0.8)
     shot(page, "03_polyline_drawn")
     d = _labels_json(app, frame)
@@ -236,12 +241,7 @@ def test_vertex_drag_brush_and_eraser(app, browser):
     _set_dropdown(page, "View", "bev")
     wait_camera(s, "bev")
     wait_until(lambda: s.state.frame == frame, 10, "frame 10")
-    for uv in [(100.0, 200.0), (300.0, 200.0)]:
-        k = len(app.store.get(frame).lines[0].points_px) if app.store.get(frame).lines else 0
-        page.mouse.click(*bev_screen(page, s, uv))
-        wait_until(lambda k=k: app.store.get(frame).lines and len(app.store.get(frame).lines[0].points_px) == k + 1, 20,
-                   "vertex")
-    page.keyboard.press("Enter")
+    _click_polyline(page, s, app, frame, [(100.0, 200.0), (300.0, 200.0)])
     page.keyboard.press("v")  # edit tool
     wait_until(lambda: s.state.tool == "edit", 10, "edit tool by hotkey")
     drag(page, bev_screen(page, s, (300.0, 200.0)), bev_screen(page, s, (300.0, 330.0)))
@@ -402,13 +402,7 @@ def test_vertex_insert_delete_box_resize_import_and_play_hotkey(app, browser):
     wait_camera(s, "bev")
     page.keyboard.press("l")  # line tool
     wait_until(lambda: s.state.tool == "line", 10, "line tool")
-    for uv in [(100.0, 300.0), (300.0, 300.0)]:
-        k = len(app.store.get(frame).lines[0].points_px) if app.store.get(frame).lines else 0
-        page.mouse.click(*bev_screen(page, s, uv))
-        wait_until(lambda k=k: app.store.get(frame).lines and len(app.store.get(frame).lines[0].points_px) == k + 1,
-                   20, "vertex")
-    page.keyboard.press("Enter")
-    wait_until(lambda: s.state.drawing is None, 10, "line finished")
+    _click_polyline(page, s, app, frame, [(100.0, 300.0), (300.0, 300.0)])
     lid = app.store.get(frame).lines[0].id
     # --- edit tool: a click on the segment (away from its vertices) selects the line
     page.keyboard.press("v")
