@@ -3,8 +3,8 @@
 The development machine is a shared virtual machine whose speed swings by a third to a half within an
 hour with nothing else running on it (session 7: the studio's CPU per played frame went from 79 to 122 ms
 for the same code within 30 minutes). A benchmark number means little without the machine's state beside
-it, so the benchmarks print this probe before their measurements (and after, where they run long), and
-``docs/benchmarks.md`` quotes it with every figure.
+it, so ``bench_studio.py`` prints this probe before and after its measurements, ``bench_infer.py`` and
+``bench_pipeline.py`` before theirs, and ``docs/benchmarks.md`` quotes it from session 7 on.
 
 The workload mixes what the pipeline does on one core: NumPy sorting and element-wise arithmetic on a
 few hundred kB (cache-resident work), an interpreted Python loop (the fitting's and the backend's
