@@ -111,6 +111,13 @@ REGISTRY: dict[str, NetConfig] = {
         dla_channels=(16, 16, 24, 48, 96, 144), dla_levels=(0, 1, 1, 2, 2, 1), stem_kernel=3, stem_stride=2,
         gt_dim=32, gt_depths=(1, 1, 2, 1), head_ch=24,
     ),
+    # experiment (session 7): `small` with a finer network BEV, 0.05 instead of 0.075 m/px (the pipeline's
+    # 18 m x 14.4 m at 360x288), to test whether the BEV resolution limits the thin lines' IoU; not shipped
+    "small-fine": NetConfig(
+        name="small-fine", fisheye_size=(256, 192), bev_size=(360, 288),
+        dla_channels=(16, 16, 24, 48, 96, 144), dla_levels=(0, 1, 1, 2, 2, 1), stem_kernel=3, stem_stride=2,
+        gt_dim=32, gt_depths=(1, 1, 2, 1), head_ch=24,
+    ),
     "nano": NetConfig(
         name="nano", fisheye_size=(128, 96), bev_size=(120, 96),
         dla_channels=(4, 8, 8, 16, 24, 32), dla_levels=(1, 1, 1, 1, 1, 1), stem_kernel=3, stem_stride=1,
