@@ -49,6 +49,11 @@ class Panels:
         res = s.result()
         lines = []
         lines.append(f"**{app.source.name}** · frame **{st.frame}** / {n - 1} · t = {fd.timestamp_s:.2f} s")
+        if st.playing:
+            want, got = float(tl.fps.value), s.play_rate()
+            if got is not None:
+                lines.append(f"playing at **{got:.1f}** frames/s of {want:.0f} asked"
+                             + (" (the pipeline sets the pace: every frame is computed)" if got < 0.9 * want else ""))
         for run in app.worker.run_names:
             lines.append(f"run {run}: {app.worker.progress(run)}/{n} computed ({app.worker.params(run).label()})")
         if res is None:

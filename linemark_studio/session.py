@@ -152,6 +152,15 @@ class ClientSession:
                     self.step_ms.append((time.perf_counter() - t_first) * 1e3)
                     self.step_cpu_ms.append((time.thread_time() - cpu0) * 1e3)
                     self.frames_shown.append((time.perf_counter(), self.state.frame))
+                    for hist in (self.step_ms, self.step_cpu_ms, self.frames_shown):
+                        if len(hist) > 20000:      # a long session keeps the last 10 000 (benchmarks read a few)
+                            del hist[:10000]
+
+    def play_rate(self) -> float | None:
+        """Frames shown per second lately (see :func:`~linemark_studio.timeline.shown_rate`)."""
+        from linemark_studio.timeline import shown_rate
+
+        return shown_rate([t for t, _ in self.frames_shown[-200:]], time.perf_counter())
 
     def notify(self, title: str, body: str, color: str = "blue") -> None:
         log.warning("[client %s] %s: %s", self.cid, title, body)

@@ -71,3 +71,12 @@ def make_timeline(gui, num_frames: int, order: float = 0.0) -> TimelinePanel:
         jumps = gui.add_button_group("Jump", options=("Next flagged", "Worst"))
         status = gui.add_markdown("")
     return TimelinePanel(slider, btns, btns, btns, fps, criterion, threshold, jumps, jumps, status)
+
+
+def shown_rate(times_s: list[float], now_s: float, window_s: float = 2.0) -> float | None:
+    """Frames per second from the times (s, ascending) at which frames were shown: over those within
+    ``window_s`` before ``now_s``; None with fewer than 3 of them (too few to say)."""
+    recent = [t for t in times_s if 0.0 <= now_s - t <= window_s]
+    if len(recent) < 3 or recent[-1] <= recent[0]:
+        return None
+    return (len(recent) - 1) / (recent[-1] - recent[0])

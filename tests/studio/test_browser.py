@@ -477,6 +477,7 @@ def test_vertex_insert_delete_box_resize_import_and_play_hotkey(app, browser):
     page.evaluate("document.activeElement && document.activeElement.blur()")  # not a focused tab or input
     page.keyboard.press("Space")
     wait_until(lambda: s.state.playing and s.state.frame >= f_start + 2, 60, "playing by the space hotkey")
+    wait_until(lambda: "frames/s of 10 asked" in s.panels.timeline.status.content, 20, "the achieved rate shown")
     page.keyboard.press("Space")
     wait_until(lambda: not s.state.playing, 10, "paused by the space hotkey")
     f_paused = s.state.frame

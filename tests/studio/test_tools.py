@@ -56,6 +56,17 @@ def test_timeline_jumps():
         frame_scores("bogus", s, s, s)
 
 
+def test_shown_rate_over_the_last_seconds():
+    from linemark_studio.timeline import shown_rate
+
+    ticks = [10.0 + k * 0.125 for k in range(40)]           # 8 frames/s, the last at 14.875 s
+    assert shown_rate(ticks, 14.9) == pytest.approx(8.0)
+    assert shown_rate(ticks + [20.0], 20.1) is None          # one frame in the window: too few
+    slow = [0.0, 0.5, 1.0, 1.5]                               # 2 frames/s
+    assert shown_rate(slow, 1.6) == pytest.approx(2.0)
+    assert shown_rate([], 5.0) is None
+
+
 def test_worker_caches_and_reruns_on_param_change(tiny_sequence):
     from dataclasses import replace
 
