@@ -330,6 +330,10 @@ def test_annotate_buttons_review_progress_jumps_and_overlays(app, browser):
     wait_until(lambda: app.store.get(f0 + 1).is_empty, 20, "copy undone")
     page.keyboard.press("Control+y")
     wait_until(lambda: pts(f0 + 1) == pts(f0), 20, "copy redone")
+    page.keyboard.press("Control+z")
+    wait_until(lambda: app.store.get(f0 + 1).is_empty, 20, "copy undone again")
+    page.keyboard.press("Control+Shift+z")  # the other redo key
+    wait_until(lambda: pts(f0 + 1) == pts(f0), 20, "copy redone by Ctrl+Shift+Z")
     # --- delete a box: select it in the edit tool by clicking inside it on its fisheye view
     boxes = app.store.get(f0 + 1).boxes
     if boxes:
@@ -483,4 +487,8 @@ def test_vertex_insert_delete_box_resize_import_and_play_hotkey(app, browser):
     f_paused = s.state.frame
     time.sleep(1.0)
     assert s.state.frame == f_paused
+    page.keyboard.press("PageUp")
+    wait_until(lambda: s.state.frame == f_paused - 1, 10, "previous frame by PageUp")
+    page.keyboard.press("PageDown")
+    wait_until(lambda: s.state.frame == f_paused, 10, "next frame by PageDown")
     page.close()
