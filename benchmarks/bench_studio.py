@@ -3,7 +3,8 @@
 1. **Frame step, cached results**: both runs computed for every frame first; then the client steps
    frame by frame. Measured on the server: from the step intent being posted to the session's
    redraw flushed to the websocket (``ClientSession.step_ms``). Target: <= 100 ms.
-2. **Live playback**, once per perception (default ``gt`` and ``net``): run A's parameters change
+2. **Live playback**, ``--plays`` times per perception (default 3, the median reported in full; perceptions
+   ``gt`` and ``net`` by default): run A's parameters change
    (its perception is set, its sigma threshold nudged), which throws away its cached results from frame
    0; the worker is held until the client presses play at a requested 30 fps, so every played frame is
    computed by the full pipeline while playing (checked: no frame skipped, no error, the perception of
@@ -25,7 +26,7 @@
    resized to the BEV and their argmax, box decoding), fitting + backend. Drawing parts come from the
    live playback (``BoardDrawer.cpu_s``).
 
-    python benchmarks/bench_studio.py [--seq PATH] [--steps 40] [--perception gt,net] [--json out.json]
+    python benchmarks/bench_studio.py [--seq PATH] [--steps 40] [--perception gt,net] [--plays 3] [--json out.json]
 
 With no ``--seq`` it runs on the built-in demo sequence. Prints a table and (optionally) JSON. The exit
 status is 0 when the step p95 and the wall-clock playback frames/s of the last perception meet their
@@ -268,6 +269,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="comma-separated perceptions to play with, each of auto|net|gt|gt-noisy (default gt,auto: "
                          "the oracle, then the shipped network if present)")
     ap.add_argument("--no-parts", action="store_true", help="skip the CPU-budget-by-part microbenchmark")
+    ap.add_argument("--plays", type=int, default=3,
+                    help="live playbacks per perception (default 3); the one with the median frames/s is reported "
+                         "in full, the frames/s of all of them beside it")
     ap.add_argument("--ahead", type=int, default=None,
                     help="frames the worker prepares ahead, each in its own thread (default: the studio's own, "
                          "PipelineWorker.ahead); for experiments")
@@ -317,7 +321,14 @@ def main(argv: list[str] | None = None) -> int:
         # ---- 2. live playback with the pipeline running (cache invalidated), per perception
         base = app.worker.params("A")
         play_n = min(args.play_frames or n, n)
-        out["playback_live"] = {p: playback(app, s, p, play_n, base.sigma_threshold) for p in perceptions}
+        out["playback_live"] = {}
+        for p in perceptions:
+            plays = sorted((playback(app, s, p, play_n, base.sigma_threshold) for _ in range(max(args.plays, 1))),
+                           key=lambda r: r["fps"])
+            med = plays[len(plays) // 2]
+            med["fps_all_plays"] = [r["fps"] for r in plays]
+            med["problems"] = [m for r in plays for m in r["problems"]]
+            out["playback_live"][p] = med
         app.post_params("A", perception=base.perception, sigma_threshold=base.sigma_threshold)
     except AssertionError:  # a wait timed out: show where every thread is
         import faulthandler
@@ -339,8 +350,10 @@ def main(argv: list[str] | None = None) -> int:
     c = out["step_cached_cpu"]
     print(f"  of which CPU time of the session thread: median {c['median_ms']:.1f} ms, p95 {c['p95_ms']:.1f} ms")
     for p, pl in out["playback_live"].items():
-        print(f"live playback, perception {p}: {pl['fps']:.1f} frames/s wall over {pl['frames_played']} frames "
-              f"({pl['wall_s']:.1f} s, load average {pl['load_average']:.1f})  [target >= 10 frames/s]")
+        print(f"live playback, perception {p}: {pl['fps']:.1f} frames/s wall (the median of "
+              f"{len(pl['fps_all_plays'])} plays: {', '.join(f'{v:.1f}' for v in pl['fps_all_plays'])}) over "
+              f"{pl['frames_played']} frames ({pl['wall_s']:.1f} s, load average {pl['load_average']:.1f})  "
+              f"[target >= 10 frames/s]")
         th = ", ".join(f"{k} {v:.1f}" for k, v in pl["threads_cpu_ms_per_played_frame"].items())
         br = pl["browser_cpu_ms_per_played_frame"]
         print(f"  CPU per played frame: studio {pl['server_cpu_ms_per_played_frame']:.1f} ms ({th})"
