@@ -21,6 +21,7 @@ from linemark_studio import labels as L
 from linemark_studio.draw import BoardDrawer
 from linemark_studio.history import History
 from linemark_studio.layout import BoardLayout, ray_hit_z0, top_down_camera
+from linemark_studio.timeline import frame_scores, next_flagged_frame, shown_rate, worst_frame
 from linemark_studio.views_bev import Overlays
 
 log = logging.getLogger("linemark_studio.session")
@@ -158,8 +159,6 @@ class ClientSession:
 
     def play_rate(self) -> float | None:
         """Frames shown per second lately (see :func:`~linemark_studio.timeline.shown_rate`)."""
-        from linemark_studio.timeline import shown_rate
-
         return shown_rate([t for t, _ in self.frames_shown[-200:]], time.perf_counter())
 
     def notify(self, title: str, body: str, color: str = "blue") -> None:
@@ -281,8 +280,6 @@ class ClientSession:
         raise ValueError(f"unknown intent {kind!r}")
 
     def _jump(self, how: str) -> set[str]:
-        from linemark_studio.timeline import frame_scores, next_flagged_frame, worst_frame
-
         tl = self.panels.timeline
         crit = str(tl.criterion.value)
         m = self.app.metrics(self.state.run)
