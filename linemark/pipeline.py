@@ -240,6 +240,15 @@ class Pipeline:
             self._stitcher = Stitcher(self.rig, self.bev_spec)
         return self._stitcher
 
+    def fit_stage(self, masks: BevMasks, vehicles: VehicleBoxes, aisle_prior_rad: float | None
+                  ) -> tuple[np.ndarray | None, LineDetections]:
+        """The fitting stage: (the parked cars (K, 2) ego m, None without a rig; the raw fitted lines).
+        A pure function of its arguments and ``config.fitting`` (the pipeline's state enters only as
+        ``aisle_prior_rad``): two pipelines that differ only in the backend may share its output."""
+        cars = vehicle_cars(vehicles, self.rig, self.config.fitting) if self.rig is not None else None
+        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting, aisle_prior_rad, cars_m=cars)
+        return cars, raw
+
     def process(self, frame, decode_ms: float = 0.0) -> FrameResult:
         """One frame (``linemark.data.sequence.Frame``) -> :class:`FrameResult` with per-stage times."""
         ms = {"decode": float(decode_ms)}
@@ -259,9 +268,7 @@ class Pipeline:
         if not pt:
             ms["inference"] = total
         t = time.perf_counter()
-        cars = vehicle_cars(vehicles, self.rig, self.config.fitting) if self.rig is not None else None
-        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting, self._aisle_prior(frame.T_world_ego),
-                        cars_m=cars)
+        cars, raw = self.fit_stage(masks, vehicles, self._aisle_prior(frame.T_world_ego))
         self._remember_aisle(raw, frame.T_world_ego)
         ms["fitting"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()

@@ -32,11 +32,12 @@ ground-truth mask and boxes (no filtering); the UI says which one is live.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import logging
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from dataclasses import replace as dc_replace
 
 import numpy as np
@@ -179,13 +180,16 @@ def shared_perception(mod, name: str, score_threshold: float):
 @dataclass(frozen=True)
 class Prepared:
     """The perception output of frame ``index`` (what ``Perception.__call__`` returns) and the key of
-    the perception that made it."""
+    the perception that made it. ``fits``: the fitting stage's outputs on it, by (fitting config, aisle
+    prior): runs that share the perception and the fitting parameters (A and B differ by default only in
+    the backend) fit each frame once (:class:`_SharedFitPipeline`)."""
 
     index: int
     key: tuple
     masks: object
     vehicles: object
     timings_ms: dict
+    fits: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 class _PreparedPerception:
@@ -199,12 +203,35 @@ class _PreparedPerception:
         self.inner = inner
         self.name = inner.name
         self.next: Prepared | None = None
+        self.current: Prepared | None = None  # the one being processed (its fitting memo)
 
     def __call__(self, frame, bev, spec):
         p, self.next = self.next, None
         if p is None or p.index != frame.index:
             raise RuntimeError(f"frame {frame.index}: no prepared perception output")
+        self.current = p
         return p.masks, p.vehicles, p.timings_ms
+
+
+@functools.lru_cache(maxsize=None)
+def _shared_fit_pipeline(mod):
+    """``mod.Pipeline`` whose fitting stage is computed once per prepared perception output and fitting
+    input: ``Pipeline.fit_stage`` is a pure function of (masks, vehicles, fitting config, aisle prior),
+    so a run that meets a :class:`Prepared` another run has fitted with the same config and prior
+    gets that run's output (the same objects; nothing downstream writes into them)."""
+
+    class _SharedFitPipeline(mod.Pipeline):
+        def fit_stage(self, masks, vehicles, aisle_prior_rad):
+            p = getattr(self.perception, "current", None)
+            if p is None or p.masks is not masks:
+                return super().fit_stage(masks, vehicles, aisle_prior_rad)
+            key = (self.config.fitting, aisle_prior_rad)
+            out = p.fits.get(key)
+            if out is None:
+                out = p.fits[key] = super().fit_stage(masks, vehicles, aisle_prior_rad)
+            return out
+
+    return _SharedFitPipeline
 
 
 def make_pipeline_config(mod, params: StudioParams):
@@ -237,7 +264,7 @@ class PipelineRunner:
             self._perception = shared_perception(self._mod, self.perception, params.score_threshold)
             self.perception_key = (self.perception, float(params.score_threshold), id(self._perception))
             self._stage = _PreparedPerception(self._perception)
-            self._pipe = self._mod.Pipeline(source.rig, source.bev_spec, config=cfg, perception=self._stage)
+            self._pipe = _shared_fit_pipeline(self._mod)(source.rig, source.bev_spec, config=cfg, perception=self._stage)
             if not params.filtering:
                 # Filtering off publishes the raw fits; a shadow tracker still measures their sigma
                 # (never acting on it) so that Compare can plot sigma for both runs.

@@ -16,6 +16,11 @@ machine keeps both cores busy. Every frame still goes through the whole pipeline
 prepared output is used only for the frame and perception it was made for (else the perception runs
 inline). Frames are prepared only for the run and frames the worker computes next (with ``prefetch``
 off: only up to what a client waits for).
+
+Runs with the same perception (A and B by default) share it: a prepared output one run has used is
+kept (the last :data:`USED_KEPT` frames) until the other runs have computed that frame, so each frame's
+network runs once however many runs need it, and the runner's pipeline fits each frame once for runs
+whose fitting parameters are equal (``runner._shared_fit_pipeline``); only the backends differ.
 """
 
 from __future__ import annotations
@@ -34,6 +39,8 @@ from linemark_studio.runner import PipelineRunner, StudioParams, StudioResult
 from linemark_studio.source import SequenceSource
 
 log = logging.getLogger("linemark_studio.worker")
+
+USED_KEPT = 4  # prepared frames kept for the other runs of the same perception (see PipelineWorker._used)
 
 ResultListener = Callable[[str, int], None]
 
@@ -69,6 +76,9 @@ class PipelineWorker:
         self.prepare_cpu_s = 0.0  # CPU time of the prepare threads (decode, stitch, perception ahead)
         self.frames_done = 0
         self._prepared: OrderedDict[tuple, Future] = OrderedDict()  # (perception key, frame) -> (fd, Prepared)
+        # prepared outputs already used by one run, kept for the other runs with the same perception
+        # (A and B by default): each frame's perception (the network) runs once, not once per run
+        self._used: OrderedDict[tuple, tuple] = OrderedDict()  # (perception key, frame) -> (fd, Prepared)
         self._pool: ThreadPoolExecutor | None = None
         self._thread = threading.Thread(target=self._loop, name="linemark-studio-worker", daemon=True)
 
@@ -209,8 +219,26 @@ class PipelineWorker:
             _, old = self._prepared.popitem(last=False)
             old.cancel()
 
-    def _take_prepared(self, runner, frame: int) -> Future | None:
-        return self._prepared.pop((getattr(runner, "perception_key", None), frame), None)
+    def _take_prepared(self, runner, frame: int) -> Future | tuple | None:
+        """The prepare job of ``frame`` for ``runner``'s perception, or the (fd, Prepared) another run
+        used already, or None (called with the lock held)."""
+        key = (getattr(runner, "perception_key", None), frame)
+        fut = self._prepared.pop(key, None)
+        return fut if fut is not None else self._used.get(key)
+
+    def _keep_for_siblings(self, name: str, runner, frame: int, fd, prepared) -> None:
+        """Keep ``prepared`` while another run with the same perception has yet to compute ``frame``
+        (called with the lock held); at most ``USED_KEPT`` frames are kept."""
+        key = (getattr(runner, "perception_key", None), frame)
+        if prepared is None or key in self._used:
+            return
+        # (a run without a runner yet may turn out to share the perception: kept for it too)
+        if not any(other != name and r.next_frame <= frame and (r.runner is None or r.runner.perception_key == key[0])
+                   for other, r in self._runs.items()):
+            return
+        self._used[key] = (fd, prepared)
+        while len(self._used) > USED_KEPT:
+            self._used.popitem(last=False)
 
     def _loop(self) -> None:
         while True:
@@ -230,11 +258,15 @@ class PipelineWorker:
             t0 = time.perf_counter()
             c0 = time.thread_time()
             try:
-                prepared = None
-                if fut is not None and not fut.cancelled():
+                fd = prepared = None
+                if isinstance(fut, tuple):
+                    fd, prepared = fut
+                elif fut is not None and not fut.cancelled():
                     fd, prepared = fut.result()
                 else:
                     fd = self.source.frame(frame)
+                    if not fd.error and getattr(runner, "can_prepare", False):
+                        prepared = runner.prepare(fd)
                 res = runner.process(fd, prepared) if prepared is not None else runner.process(fd)
             except LineMarkError as exc:
                 log.error("run %s frame %d: %s", name, frame, exc)
@@ -250,6 +282,7 @@ class PipelineWorker:
                     continue  # parameters changed meanwhile: drop the stale result
                 r.results[frame] = res
                 r.next_frame = frame + 1
+                self._keep_for_siblings(name, runner, frame, fd, prepared)
                 self.busy_s += dt
                 self.busy_cpu_s += dc
                 self.frames_done += 1

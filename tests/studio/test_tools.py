@@ -209,6 +209,50 @@ def test_worker_results_equal_the_plain_pipeline(tiny_sequence):
         assert np.array_equal(r.cars_m, ref.cars_m), i   # the parked cars the boundary line runs through
 
 
+def test_two_runs_share_each_frames_perception_and_fit_and_still_equal_their_pipelines(tiny_sequence, monkeypatch):
+    """Runs A (filtering on) and B (off) with one perception: each frame is perceived once and fitted
+    once (before, each run perceived and fitted every frame itself), and each run's results are still
+    those of its own plain ``Pipeline``."""
+    from dataclasses import replace
+
+    import linemark.fitting.fit as fit_mod
+    import linemark.pipeline as mod
+    from linemark.pipeline import NoisyGtPerception, Pipeline, make_perception
+    from linemark_studio.runner import StudioParams, make_pipeline_config, make_runner
+    from linemark_studio.source import SequenceSource
+    from linemark_studio.worker import PipelineWorker
+
+    perceived, fitted = [], []
+    perceive = NoisyGtPerception.__call__
+    monkeypatch.setattr(NoisyGtPerception, "__call__", lambda self, f, *a: perceived.append(f.index) or perceive(self, f, *a))
+    fit = mod.fit_frame
+    monkeypatch.setattr(mod, "fit_frame", lambda *a, **k: fitted.append(1) or fit(*a, **k))
+    src = SequenceSource.open(tiny_sequence)
+    n = len(src)
+    runs = {"A": StudioParams(perception="gt-noisy"), "B": StudioParams(perception="gt-noisy", filtering=False)}
+    w = PipelineWorker(src, runs, make_runner)
+    w.start()
+    try:
+        w.want("t", n - 1)
+        assert w.wait_for("A", n - 1, timeout=300) is not None and w.wait_for("B", n - 1, timeout=300) is not None
+    finally:
+        w.stop()
+    assert sorted(perceived) == list(range(n)), perceived   # once per frame, not once per run
+    assert len(fitted) == n
+    assert fit_mod is not None
+    for name, params in runs.items():
+        cfg = replace(make_pipeline_config(mod, params), stitch=True)
+        pipe = Pipeline(src.rig, src.bev_spec, cfg, make_perception("gt-noisy", score_threshold=params.score_threshold))
+        got = w.results(name)
+        for i in range(n):
+            ref = pipe.process(src.seq[i])
+            assert _same(got[i].raw_lines, ref.raw_lines), (name, i)
+            if params.filtering:
+                assert _same(got[i].filtered_lines, ref.filtered_lines), (name, i)
+            else:   # the raw fits, with the shadow tracker's sigma
+                assert np.array_equal(got[i].filtered_lines.extent_m, ref.raw_lines.extent_m), (name, i)
+
+
 def test_bev_view_draws_the_parked_cars_with_the_filtered_lines():
     from linemark.geometry.bev import BevSpec
     from linemark_studio.views_bev import Overlays, render_bev
