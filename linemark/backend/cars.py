@@ -70,20 +70,21 @@ class ParkedCarFilter:
         if len(self.xy) and len(z):
             d = np.linalg.norm(self.xy[:, None, :] - z[None, :, :], axis=2)      # (N, K)
             order = np.argsort(d, axis=None)
+            # nearest first, within the gate: (plain ints and floats: a handful of cars per frame)
+            n_gate = int(np.searchsorted(d.ravel()[order], c.car_gate_m, side="right"))
             used_t, used_z = set(), set()
-            for flat in order.tolist():
+            for flat in order[:n_gate].tolist():
                 ti, zi = divmod(flat, len(z))
-                if d[ti, zi] > c.car_gate_m:
-                    break
                 if ti in used_t or zi in used_z:
                     continue
                 used_t.add(ti)
                 used_z.add(zi)
                 pairs.append((ti, zi))
         seen = np.zeros(len(self.xy), bool)
-        for ti, zi in pairs:
+        if pairs:   # one update per matched car (a car and a key point are in at most one pair)
+            ti, zi = np.array(pairs).T
             k = self.var[ti] / (self.var[ti] + r2[zi])
-            self.xy[ti] += k * (z[zi] - self.xy[ti])
+            self.xy[ti] += k[:, None] * (z[zi] - self.xy[ti])
             self.var[ti] *= 1.0 - k
             self.hits[ti] += 1
             seen[ti] = True
@@ -102,7 +103,8 @@ class ParkedCarFilter:
                     self.var[ti] *= 1.0 - g
                     pairs.append((ti, zi))
                     matched_z.add(zi)
-        for ti, zi in pairs:          # every measurement of a car reports its final position of this frame
+        if pairs:                     # every measurement of a car reports its final position of this frame
+            ti, zi = np.array(pairs).T
             out[zi] = self.xy[ti]
             out_var[zi] = self.var[ti]
         self.out_var = out_var

@@ -80,9 +80,11 @@ def _min_length(line: FittedLine, cfg: FittingConfig, shape: tuple[int, int]) ->
     Lane lines are dashed: one dash may be all there is. Everything else: ``min_line_length_m``."""
     if line.type in SOLID_TYPES:
         h, w = shape
-        ends = line.endpoints_px()
-        cut = bool(np.any((ends < BORDER_PX) | (ends > np.array([w - 1, h - 1]) - BORDER_PX)))
-        if not cut:
+        (pu, pv), (du, dv) = line.point_px.tolist(), line.direction_px.tolist()
+        u_hi, v_hi = (w - 1) - BORDER_PX, (h - 1) - BORDER_PX
+        # (the two ends of the extent, as endpoints_px() computes them, in Python floats)
+        ends = [(pu + t * du, pv + t * dv) for t in (float(line.t0), float(line.t1))]
+        if not any(u < BORDER_PX or v < BORDER_PX or u > u_hi or v > v_hi for u, v in ends):
             return max(cfg.min_line_length_m, cfg.min_solid_length_m)
     return cfg.min_line_length_m
 

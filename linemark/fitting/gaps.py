@@ -14,6 +14,8 @@ mask, not in the landmark) does not split a line.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
@@ -38,18 +40,23 @@ def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfi
     gap_px = cfg.split_gap_m / m_per_px
     tol = cfg.extent_tolerance_px
     masks: dict[int, np.ndarray] = dict(class_masks or {})
+    # the lines that may hold a gap (solid, longer than the gap), sampled all at once per class mask
+    candidates: dict[int, list[int]] = {}
+    for k, ln in enumerate(lines):
+        if ln.type in SOLID_TYPES and ln.length_px > gap_px:
+            candidates.setdefault(int(ln.type.mask_class), []).append(k)
+    gapped: set[int] = set()
+    for cls, ks in candidates.items():
+        if cls not in masks:
+            masks[cls] = labels == cls
+        gapped.update(k for k, g in zip(ks, _have_gaps(masks[cls], [lines[k] for k in ks], tol, gap_px), strict=True) if g)
     out: list[FittedLine] = []
     pieces: list[int] = []           # indices into ``out`` of cut pieces
-    for ln in lines:
-        if ln.type not in SOLID_TYPES or ln.length_px <= gap_px:
+    for k, ln in enumerate(lines):
+        if k not in gapped:
             out.append(ln)
             continue
         cls = int(ln.type.mask_class)
-        if cls not in masks:
-            masks[cls] = labels == cls
-        if not _has_gap(masks[cls], ln, tol, gap_px):
-            out.append(ln)
-            continue
         pts = _band_pixels(masks[cls], ln, tol)
         rel = pts - ln.point_px
         t = rel @ ln.direction_px
@@ -72,8 +79,39 @@ def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfi
                 pieces.append(len(out))
                 out.append(piece)
     kept = [k for k in range(len(out)) if keep(out[k])]
+    if not pieces:                   # nothing was cut: no piece can duplicate anything
+        return [out[k] for k in kept]
     piece_set = set(pieces)
     return _drop_duplicates([out[k] for k in kept], {n for n, k in enumerate(kept) if k in piece_set}, tol)
+
+
+_GAP_STEP_PX = 3.0  # sampling step along a line (paint is >= 3 px wide)
+
+
+def _have_gaps(mask: np.ndarray, lines: list[FittedLine], tol: float, gap_px: float) -> list[bool]:
+    """:func:`_has_gap` of each of ``lines`` on ``mask``, all sampled in one pass (the same samples)."""
+    if len(lines) == 1:
+        return [_has_gap(mask, lines[0], tol, gap_px)]
+    h, w = mask.shape
+    step = _GAP_STEP_PX
+    t_each = [np.arange(ln.t0 - tol, ln.t1 + tol + step, step) for ln in lines]
+    line_of = np.repeat(np.arange(len(lines)), [len(t) for t in t_each])
+    ts = np.concatenate(t_each)
+    d = np.array([ln.direction_px for ln in lines])[line_of]
+    p = np.array([ln.point_px for ln in lines])[line_of]
+    offs = np.array([-0.5 * tol, 0.0, 0.5 * tol])
+    u = (p[:, :1] + ts[:, None] * d[:, :1] + offs[None, :] * -d[:, 1:] + 0.5).astype(np.intp)
+    v = (p[:, 1:] + ts[:, None] * d[:, 1:] + offs[None, :] * d[:, :1] + 0.5).astype(np.intp)
+    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    hit = np.zeros(u.shape, bool)
+    hit[inside] = mask[v[inside], u[inside]]
+    occ = np.flatnonzero(hit.any(axis=1))
+    lid = line_of[occ]
+    # consecutive occupied samples of one line further apart than the gap
+    big = (np.diff(occ) * step > gap_px) & (lid[1:] == lid[:-1])
+    out = np.zeros(len(lines), bool)
+    out[lid[1:][big]] = True
+    return out.tolist()
 
 
 def _has_gap(mask: np.ndarray, ln: FittedLine, tol: float, gap_px: float) -> bool:
@@ -83,7 +121,7 @@ def _has_gap(mask: np.ndarray, ln: FittedLine, tol: float, gap_px: float) -> boo
     h, w = mask.shape
     d = ln.direction_px
     n = np.array([-d[1], d[0]])
-    step = 3.0
+    step = _GAP_STEP_PX
     ts = np.arange(ln.t0 - tol, ln.t1 + tol + step, step)
     offs = np.array([-0.5 * tol, 0.0, 0.5 * tol])
     u = (ln.point_px[0] + ts[:, None] * d[0] + offs[None, :] * n[0] + 0.5).astype(np.intp)
@@ -140,12 +178,19 @@ def _drop_duplicates(lines: list[FittedLine], pieces: set[int], tol: float) -> l
 
 
 def _refit(ln: FittedLine, pts: np.ndarray) -> FittedLine:
-    """The line through ``pts`` (N, 2) (u, v): centroid and principal axis (closed form for 2 x 2),
-    oriented like ``ln``."""
+    """The line through ``pts`` (N, 2) (u, v): centroid and principal axis (the major eigenvector of the
+    2 x 2 scatter in closed form; exactly axis-aligned when the scatter is: pixel bands are then cut
+    on exact half-integers, as with an eigen-solver), oriented like ``ln``."""
     c = pts.mean(axis=0)
     q = pts - c
-    w, vec = np.linalg.eigh(q.T @ q)
-    d = vec[:, int(np.argmax(w))]
+    (suu, suv), (_, svv) = (q.T @ q).tolist()
+    if suv == 0.0:
+        d = np.array([1.0, 0.0]) if suu >= svv else np.array([0.0, 1.0])
+    else:
+        lam = 0.5 * (suu + svv) + math.hypot(0.5 * (suu - svv), suv)
+        e = (lam - svv, suv) if suu >= svv else (suv, lam - suu)
+        nrm = math.hypot(*e)
+        d = np.array([e[0] / nrm, e[1] / nrm])
     if d @ ln.direction_px < 0:
         d = -d
     t = q @ d

@@ -102,15 +102,23 @@ def _border_rows(sub: np.ndarray, ks: np.ndarray, g0: int, R: np.ndarray, o: tup
     if abs(r00) < 0.5:                  # the side borders run along these rows, not across them
         none = np.zeros(len(ks), bool)
         return none, none, np.zeros(len(ks), np.intp), np.zeros(len(ks), np.intp)
+    # u = r00 (u' - o0) + r10 (v' - o1): the group-column of the border u = b on each row, linear in the
+    # row, so its extremes over the rows are at the first and the last row: the usual case (the group's
+    # columns clear of both borders on every row) is decided there, in Python floats
+    ends_lo, ends_hi = [], []
+    for kk in (int(ks[0]), int(ks[-1])):
+        ve = kk * row_step - o[1]
+        r_e = (width_px - 0.5 - r10 * ve) / r00 + o[0] - g0
+        l_e = (-0.5 - r10 * ve) / r00 + o[0] - g0
+        ends_lo.append(min(l_e, r_e))
+        ends_hi.append(max(l_e, r_e))
+    if sub.shape[1] - 0.5 < min(ends_hi) - margin_px and -0.5 > max(ends_lo) + margin_px:
+        none = np.zeros(len(ks), bool)
+        return none, none, np.zeros(len(ks), np.intp), np.zeros(len(ks), np.intp)
     v = ks.astype(np.float64) * row_step - o[1]
-    # u = r00 (u' - o0) + r10 (v' - o1): the group-column of the border u = b on each row
     right = (width_px - 0.5 - r10 * v) / r00 + o[0] - g0
     left = (-0.5 - r10 * v) / r00 + o[0] - g0
     lo, hi = np.minimum(left, right), np.maximum(left, right)
-    if sub.shape[1] - 0.5 < hi.min() - margin_px and -0.5 > lo.max() + margin_px:
-        # the group's columns stay clear of both borders on every row (the usual case): nothing to look at
-        none = np.zeros(len(ks), bool)
-        return none, none, np.zeros(len(ks), np.intp), np.zeros(len(ks), np.intp)
     has = sub.max(axis=1) > 0
     first = np.argmax(sub > 0, axis=1)
     last = sub.shape[1] - 1 - np.argmax(sub[:, ::-1] > 0, axis=1)
@@ -179,17 +187,21 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
                                   row_step, width_px)
         groups.append((g0, g1, sub, k_min, k_max, count, n, border))
     # the paint width (pixels per row) of the lines where they are whole: for the rows cut by the border
-    widths = [c[~(b[0] | b[1])] for *_, c, _, b in groups if b is not None]
-    widths = np.concatenate(widths) if widths else np.zeros(0)
-    widths = widths[widths > 0]
-    w_ref = float(np.median(widths)) if len(widths) >= cfg.min_scan_rows else None
-    for g0, g1, sub, k_min, k_max, count, n, border in groups:
+    # (only needed, so only computed, when some group has such rows)
+    cut_any = [b is not None and bool(b[0].any() or b[1].any()) for *_, b in groups]
+    w_ref = None
+    if any(cut_any):
+        widths = [c[~(b[0] | b[1])] for *_, c, _, b in groups if b is not None]
+        widths = np.concatenate(widths) if widths else np.zeros(0)
+        widths = widths[widths > 0]
+        w_ref = float(np.median(widths)) if len(widths) >= cfg.min_scan_rows else None
+    for (g0, g1, sub, k_min, k_max, count, n, border), is_cut in zip(groups, cut_any, strict=True):
         # (float32 is exact for these integer sums; errstate: BLAS can leave a stale "invalid" flag when other
         # threads run onnxruntime, which numpy would report as a warning about this exact product)
         with np.errstate(invalid="ignore"):
             col_sum = (sub[k_min: k_max + 1] @ col_index[: g1 - g0 + 1]).astype(np.float64)
         k = np.arange(k_min, k_max + 1, dtype=np.float64)
-        if border is not None and (border[0].any() or border[1].any()):
+        if is_cut:
             count, col_sum = _uncut_rows(count, col_sum, border, w_ref, cfg.min_scan_rows)
         nw = float(count.sum())             # = n unless border rows were reweighted
         m10, m01 = float(col_sum.sum()), float(k @ count)
