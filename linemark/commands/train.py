@@ -34,6 +34,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=50, help="frames per training sequence (default 50)")
     p.add_argument("--data-root", default=None, help="share generated data between runs (default OUT/data)")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    p.add_argument("--channels-last", action="store_true",
+                   help="NHWC memory order for weights and inputs: same model, about 14%% less time per step on "
+                        "this CPU (session 8); off by default so the documented runs stay as they were")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -53,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     from linemark.net.train import TrainOptions, train
     opts = TrainOptions(config=args.config, out=args.out, minutes=args.minutes, steps=args.steps, data_seed=args.data_seed,
                         batch=args.batch, lr=args.lr, tasks=tasks, seqs_per_preset=args.seqs_per_preset,
-                        frames=args.frames, threads=args.threads, data_root=args.data_root)
+                        frames=args.frames, threads=args.threads, data_root=args.data_root,
+                        channels_last=args.channels_last)
     metrics = train(opts, progress=not args.no_progress)
     print(" ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
     return 0

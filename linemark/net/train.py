@@ -58,6 +58,7 @@ class TrainOptions:
     save_every_s: float = 300.0
     log_every: int = 50
     data_root: str | None = None  # default: <out>/data
+    channels_last: bool = False  # NHWC weights and inputs: the same model, ~14 % less time per step (session 8)
 
 
 def schedule_frac(step: int, steps: int, elapsed_s: float, budget_s: float) -> float:
@@ -73,6 +74,15 @@ def _lr_at(frac: float, base: float, warmup: float = 0.03) -> float:
         return base * (0.1 + 0.9 * frac / warmup)
     t = min(1.0, (frac - warmup) / (1 - warmup))
     return base * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * t)))
+
+
+def model_inputs(batch: dict[str, torch.Tensor], channels_last: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+    """(fisheye [B*4, 3, Hs, Ws], bev [B, 3, Hb, Wb]) of a collated batch, in NHWC memory order with
+    ``channels_last`` (same values and shapes: only the strides differ)."""
+    fi, be = batch["fisheye"], batch["bev"]
+    if channels_last:
+        fi, be = fi.contiguous(memory_format=torch.channels_last), be.contiguous(memory_format=torch.channels_last)
+    return fi, be
 
 
 @torch.no_grad()
@@ -150,6 +160,8 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
     out = Path(opts.out)
     (out / "ckpt").mkdir(parents=True, exist_ok=True)
     model = build_model(cfg)
+    if opts.channels_last:
+        model = model.to(memory_format=torch.channels_last)
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
     state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": -1.0}
     last = out / "ckpt" / "last.pt"
@@ -196,7 +208,7 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
             frac = schedule_frac(state["step"], opts.steps, elapsed, budget)
             for g in optim.param_groups:
                 g["lr"] = _lr_at(frac, opts.lr)
-            out_d = model(batch["fisheye"], batch["bev"])
+            out_d = model(*model_inputs(batch, opts.channels_last))
             loss, parts = linemark_loss(out_d, batch)
             optim.zero_grad(set_to_none=True)
             loss.backward()

@@ -64,6 +64,37 @@ def test_step_budget_stops_at_steps(fake_cache, tmp_path):
     assert state["step"] == 4 and (tmp_path / "run" / "ckpt" / "final.pt").is_file()
 
 
+def test_channels_last_is_the_same_model_and_trains(fake_cache, tmp_path):
+    from linemark.net.dataset import collate
+    from linemark.net.losses import linemark_loss
+    from linemark.net.model import build_model
+    from linemark.net.train import model_inputs
+
+    cfg = get_config("nano")
+    ds = LineMarkDataset([fake_cache], cfg, augment=False)
+    batch = collate([ds[0], ds[1]])
+    torch.manual_seed(0)
+    plain = build_model(cfg)
+    nhwc = build_model(cfg)
+    nhwc.load_state_dict(plain.state_dict())
+    nhwc = nhwc.to(memory_format=torch.channels_last)
+    plain.eval(), nhwc.eval()        # no random layers in the comparison (dropout / drop-path), fixed norms
+    fi, be = model_inputs(batch, channels_last=True)
+    assert fi.is_contiguous(memory_format=torch.channels_last) and torch.equal(fi, batch["fisheye"])
+    losses = []
+    for m, inputs in ((plain, model_inputs(batch)), (nhwc, (fi, be))):
+        loss, _ = linemark_loss(m(*inputs), batch)
+        loss.backward()
+        losses.append(float(loss))
+    assert losses[1] == pytest.approx(losses[0], rel=1e-4)
+    g0 = torch.cat([p.grad.flatten() for p in plain.parameters()])
+    g1 = torch.cat([p.grad.flatten() for p in nhwc.parameters()])
+    assert torch.allclose(g0, g1, rtol=1e-3, atol=1e-5)
+    opts = TrainOptions(config="nano", out=str(tmp_path / "run"), minutes=5, steps=3, log_every=1, channels_last=True)
+    fit(opts, cfg, ds, LineMarkDataset([fake_cache], cfg), progress=False)
+    assert torch.load(tmp_path / "run" / "ckpt" / "final.pt", weights_only=False)["state"]["step"] == 3
+
+
 def test_lr_schedule_warms_up_and_decays():
     assert _lr_at(0.0, 1.0) < _lr_at(0.03, 1.0) == pytest.approx(1.0)
     assert _lr_at(0.5, 1.0) > _lr_at(0.99, 1.0) > 0
