@@ -16,6 +16,7 @@ import numpy as np
 
 from linemark.errors import LineMarkError
 from linemark.eval.curves import error_stats
+from linemark.eval.diagnosis import FailureTally, format_tally, segment_coverage, tally_frame
 from linemark.eval.matching import MatchRule, gt_segments, match_frame
 from linemark.eval.metrics import BoxScorer, LineScorer, SegScorer, camera_heights
 from linemark.landmarks import LandmarkType
@@ -42,6 +43,19 @@ class SequenceEval:
     boxes: BoxScorer = field(default_factory=BoxScorer)
     seg: SegScorer = field(default_factory=SegScorer)
     stage_ms: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in STAGES})
+    failures: FailureTally = field(default_factory=FailureTally)   # of the primary lines (diagnosis.py)
+
+    def score_lines(self, index: int, raw, filtered, segs, coverage, rule: MatchRule) -> None:
+        """Score one frame's raw and (if filtering) filtered lines against its ground-truth segments, and
+        tally the primary lines' failures (``coverage``: :func:`~linemark.eval.diagnosis.segment_coverage`)."""
+        m_raw = match_frame(raw, segs, rule)
+        self.raw.add(index, raw, m_raw)
+        primary, m = raw, m_raw
+        if self.filtered is not None:
+            m = match_frame(filtered, segs, rule)
+            self.filtered.add(index, filtered, m)
+            primary = filtered
+        tally_frame(self.failures, coverage, primary, m, rule)
 
 
 def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, frames: list[int] | None = None,
@@ -70,9 +84,8 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
         if gt is None:
             continue
         segs = gt_segments(gt.lines, gt.bev_mask, seq.bev_spec, rule)
-        ev.raw.add(res.index, res.raw_lines, match_frame(res.raw_lines, segs, rule))
-        if ev.filtered is not None:
-            ev.filtered.add(res.index, res.filtered_lines, match_frame(res.filtered_lines, segs, rule))
+        ev.score_lines(res.index, res.raw_lines, res.filtered_lines, segs,
+                       segment_coverage(res.masks.labels, segs, seq.bev_spec, rule), rule)
         ev.boxes.add_boxes(res.vehicles, gt.vehicles_2d, gt.occlusion, camera_heights(seq.rig, gt.vehicles_2d.camera))
         ev.seg.add(res.masks.labels, gt.bev_mask)
         for k in STAGES:
@@ -97,6 +110,7 @@ def merge(evals: list[SequenceEval]) -> SequenceEval:
                     setattr(dst.counts[t], f.name, getattr(dst.counts[t], f.name) + getattr(src.counts[t], f.name))
             dst.errors += [(fr + offset, *rest) for fr, *rest in src.errors]
         out.boxes.merge(e.boxes)
+        out.failures.merge(e.failures)
         out.seg.confusion += e.seg.confusion
         for k in STAGES:
             out.stage_ms[k] += e.stage_ms[k]
@@ -162,6 +176,7 @@ def report_json(ev: SequenceEval) -> dict:
         "vehicles": {"ap_iou0.7": ap, "ar_iou0.7": ar, "gt_boxes": ev.boxes.num_gt, "detections": len(ev.boxes.scores)},
         "segmentation_iou": ev.seg.iou(),
         "stage_ms_mean": {k: float(np.mean(v)) if v else 0.0 for k, v in ev.stage_ms.items()},
+        "failures": ev.failures.to_json(),
     }
     if ev.filtered is not None:
         d["lines_filtered"] = {t.slug: ev.filtered.counts[t].to_json() for t in LandmarkType}
@@ -211,6 +226,11 @@ def format_report(d: dict) -> str:
             if cc["raw"]["dC0"]["n"]:
                 r2 = cc["p95_reduction_pct"]
                 lines.append(f"    {name:17s} n={cc['raw']['dC0']['n']:5d}  p95 reduction dC0 {r2['dC0']}%  dC1 {r2['dC1']}%")
+    if "failures" in d:
+        fl = format_tally(d["failures"])
+        if fl:
+            lines += ["", "Failures of the painted lines (" + ("filtered" if "lines_filtered" in d else "raw")
+                      + "; mask coverage of the missed ones, nearest detection; docs/evaluation.md)", *fl]
     v = d["vehicles"]
     fmt = _f
     lines += ["", f"vehicles: AP@0.7 {fmt(v['ap_iou0.7'])}  AR@0.7 {fmt(v['ar_iou0.7'])}  ({v['gt_boxes']} gt boxes)",

@@ -60,6 +60,7 @@ class FrameRecord:
     raw_lines: LineDetections
     stage_ms: dict[str, float]
     gt_segments: list | None = None   # eval only: linemark.eval.matching.GtSegment of this frame
+    gt_coverage: np.ndarray | None = None  # eval only: their mask coverage (linemark.eval.diagnosis)
     cars_m: np.ndarray | None = None  # the parked cars (K, 2) ego m of the boundary line (for the filter)
 
 
@@ -132,6 +133,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
     seq, pipe = _open(seq_path, job)
     out = PerceiveOutput(start, stop, boundary_rule=pipe.boundary_rule)
     if job.score:
+        from linemark.eval.diagnosis import segment_coverage
         from linemark.eval.matching import gt_segments
         from linemark.eval.metrics import BoxScorer, SegScorer, camera_heights
         out.boxes, out.seg = BoxScorer(), SegScorer()
@@ -150,6 +152,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
         if job.score and frame.gt is not None:
             gt = frame.gt
             rec.gt_segments = gt_segments(gt.lines, gt.bev_mask, seq.bev_spec, job.rule)
+            rec.gt_coverage = segment_coverage(res.masks.labels, rec.gt_segments, seq.bev_spec, job.rule)
             out.boxes.add_boxes(res.vehicles, gt.vehicles_2d, gt.occlusion, camera_heights(seq.rig, gt.vehicles_2d.camera))
             out.seg.add(res.masks.labels, gt.bev_mask)
         out.records.append(rec)

@@ -47,15 +47,12 @@ class EvalAssembler:
         self.filter.add(shard_index, out)
 
     def _on_frame(self, res, rec: FrameRecord) -> None:
-        from linemark.eval.matching import match_frame
         from linemark.results import STAGES
 
         if rec.gt_segments is None:
             return
-        ev, segs = self.ev, rec.gt_segments
-        ev.raw.add(res.index, res.raw_lines, match_frame(res.raw_lines, segs, self.rule))
-        if ev.filtered is not None:
-            ev.filtered.add(res.index, res.filtered_lines, match_frame(res.filtered_lines, segs, self.rule))
+        ev = self.ev
+        ev.score_lines(res.index, res.raw_lines, res.filtered_lines, rec.gt_segments, rec.gt_coverage, self.rule)
         for k in STAGES:
             ev.stage_ms[k].append(res.stage_ms.get(k, 0.0))
         ev.frames += 1
