@@ -213,7 +213,7 @@ class _PreparedPerception:
         return p.masks, p.vehicles, p.timings_ms
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _shared_fit_pipeline(mod):
     """``mod.Pipeline`` whose fitting stage is computed once per prepared perception output and fitting
     input: ``Pipeline.fit_stage`` is a pure function of (masks, vehicles, fitting config, aisle prior),
