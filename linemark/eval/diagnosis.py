@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from linemark.eval.matching import FrameMatch, GtSegment, MatchRule, pair_errors
+from linemark.eval.matching import FrameMatch, GtSegment, MatchRule, class_hits, pair_errors
 from linemark.geometry.bev import BevSpec
 from linemark.landmarks import LandmarkType
 from linemark.structures import LineDetections
@@ -66,19 +66,13 @@ def segment_coverage(labels: np.ndarray, gts: list[GtSegment], spec: BevSpec, ru
     the (H, W) class-id mask ``labels`` holds the segment's class within ``rule.mask_radius_px``; NaN for
     the other types. Depends on the mask and the ground truth only, so a perceive shard computes it."""
     out = np.full(len(gts), np.nan)
-    h, w = labels.shape
-    r = rule.mask_radius_px
     for j, gt in enumerate(gts):
         if gt.type not in PAINTED:
             continue
         n = max(int(gt.length_m / rule.sample_step_m), 2)
         s = gt.p0 + np.linspace(0.0, 1.0, n)[:, None] * (gt.p1 - gt.p0)
         uv = np.rint(spec.ego_to_bev_px(s)).astype(int)
-        hit = np.zeros(n, bool)
-        for dv in range(-r, r + 1):
-            for du in range(-r, r + 1):
-                hit |= labels[np.clip(uv[:, 1] + dv, 0, h - 1), np.clip(uv[:, 0] + du, 0, w - 1)] == int(gt.type.mask_class)
-        out[j] = float(hit.mean())
+        out[j] = float(class_hits(labels, uv, int(gt.type.mask_class), rule.mask_radius_px).mean())
     return out
 
 
@@ -123,8 +117,7 @@ def tally_frame(tally: FailureTally, coverage: np.ndarray | None, dets: LineDete
                        "near" if _within(near, rule, NEAR_FACTOR) else "off")
             _bump(tally.missed[slug], f"{cband}, nearest detection {nearest}")
         for i in same[match.det_gt[same] < 0]:
-            one = dets[np.array([i])]
-            errs = [(g, _nearest(one, [0], g, rule)) for g in gts]
+            errs = [(g, _nearest(dets, [i], g, rule)) for g in gts]
             if any(g.type == t and _within(e, rule) for g, e in errs):
                 cat = "duplicate"
             elif any(g.type == t and _within(e, rule, NEAR_FACTOR) for g, e in errs):

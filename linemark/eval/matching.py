@@ -77,6 +77,19 @@ def clip_polyline(points_m: np.ndarray, spec: BevSpec, step_m: float) -> np.ndar
     return s[inside]
 
 
+def class_hits(mask: np.ndarray, uv: np.ndarray, cls: int, radius_px: int) -> np.ndarray:
+    """(N,) bool: the (H, W) class-id ``mask`` holds ``cls`` within ``radius_px`` (a square window) of each
+    (N, 2) integer pixel (u, v); pixels are clipped to the image."""
+    h, w = mask.shape
+    hit = np.zeros(len(uv), bool)
+    for dv in range(-radius_px, radius_px + 1):
+        for du in range(-radius_px, radius_px + 1):
+            u = np.clip(uv[:, 0] + du, 0, w - 1)
+            v = np.clip(uv[:, 1] + dv, 0, h - 1)
+            hit |= mask[v, u] == cls
+    return hit
+
+
 def gt_segments(gt_lines, bev_mask: np.ndarray | None, spec: BevSpec, rule: MatchRule = MatchRule()) -> list[GtSegment]:
     """Ground-truth lines (``GtLine``) of a frame -> their visible straight segments (dividers left out)."""
     out = []
@@ -89,15 +102,7 @@ def gt_segments(gt_lines, bev_mask: np.ndarray | None, spec: BevSpec, rule: Matc
         visible = len(s) * rule.sample_step_m
         mc = ln.type.mask_class
         if mc is not None and bev_mask is not None:
-            uv = np.rint(spec.ego_to_bev_px(s)).astype(int)
-            r = rule.mask_radius_px
-            h, w = bev_mask.shape
-            hit = np.zeros(len(s), bool)
-            for dv in range(-r, r + 1):
-                for du in range(-r, r + 1):
-                    u = np.clip(uv[:, 0] + du, 0, w - 1)
-                    v = np.clip(uv[:, 1] + dv, 0, h - 1)
-                    hit |= bev_mask[v, u] == int(mc)
+            hit = class_hits(bev_mask, np.rint(spec.ego_to_bev_px(s)).astype(int), int(mc), rule.mask_radius_px)
             visible = float(hit.sum()) * rule.sample_step_m
         out.append(GtSegment(ln.instance_id, ln.type, s[0].copy(), s[-1].copy(), visible))
     return out
