@@ -32,7 +32,7 @@ def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfi
     dropped, so that a fragment never wins over the whole line it duplicates; ``class_masks``: class id ->
     ``labels == id`` where the caller has it already; ``cut`` False (or ``split_gap_m`` 0): only ``keep``.
 
-    A line is first sampled along its band (:func:`_has_gap`): only a line with a gap is cut, from the class
+    A line is first sampled along its band (:func:`_have_gaps`): only a line with a gap is cut, from the class
     pixels of its band (so a frame without gaps costs a few hundred look-ups per solid line)."""
     keep = keep or (lambda ln: True)
     if not cut or cfg.split_gap_m <= 0 or not lines:
@@ -89,9 +89,9 @@ _GAP_STEP_PX = 3.0  # sampling step along a line (paint is >= 3 px wide)
 
 
 def _have_gaps(mask: np.ndarray, lines: list[FittedLine], tol: float, gap_px: float) -> list[bool]:
-    """:func:`_has_gap` of each of ``lines`` on ``mask``, all sampled in one pass (the same samples)."""
-    if len(lines) == 1:
-        return [_has_gap(mask, lines[0], tol, gap_px)]
+    """Per line of ``lines``: whether its band (``tol`` px either side) holds no pixel of ``mask`` over more
+    than ``gap_px`` along the line, between pixels that it holds (sampled every 3 px along, at the centre
+    and half the band either side: paint is >= 3 px wide); all lines sampled in one pass."""
     h, w = mask.shape
     step = _GAP_STEP_PX
     t_each = [np.arange(ln.t0 - tol, ln.t1 + tol + step, step) for ln in lines]
@@ -112,25 +112,6 @@ def _have_gaps(mask: np.ndarray, lines: list[FittedLine], tol: float, gap_px: fl
     out = np.zeros(len(lines), bool)
     out[lid[1:][big]] = True
     return out.tolist()
-
-
-def _has_gap(mask: np.ndarray, ln: FittedLine, tol: float, gap_px: float) -> bool:
-    """Whether the band of ``ln`` (``tol`` px either side) holds no pixel of ``mask`` over more than
-    ``gap_px`` along the line, between pixels that it holds (sampled every 3 px along, at the centre
-    and half the band either side: paint is >= 3 px wide)."""
-    h, w = mask.shape
-    d = ln.direction_px
-    n = np.array([-d[1], d[0]])
-    step = _GAP_STEP_PX
-    ts = np.arange(ln.t0 - tol, ln.t1 + tol + step, step)
-    offs = np.array([-0.5 * tol, 0.0, 0.5 * tol])
-    u = (ln.point_px[0] + ts[:, None] * d[0] + offs[None, :] * n[0] + 0.5).astype(np.intp)
-    v = (ln.point_px[1] + ts[:, None] * d[1] + offs[None, :] * n[1] + 0.5).astype(np.intp)
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    hit = np.zeros(u.shape, bool)
-    hit[inside] = mask[v[inside], u[inside]]
-    occupied = np.flatnonzero(hit.any(axis=1))
-    return len(occupied) >= 2 and bool(np.any(np.diff(occupied) * step > gap_px))
 
 
 def _band_pixels(mask: np.ndarray, ln: FittedLine, tol: float) -> np.ndarray:
