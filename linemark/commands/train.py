@@ -37,6 +37,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--channels-last", action="store_true",
                    help="NHWC memory order for weights and inputs: same model, about 14%% less time per step on "
                         "this CPU (session 8); off by default so the documented runs stay as they were")
+    p.add_argument("--contact-weight", type=float, default=0.2,
+                   help="weight of the ground-contact key point's L1 loss (default 0.2; the key points place the "
+                        "stationary-vehicle boundary line)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -57,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     opts = TrainOptions(config=args.config, out=args.out, minutes=args.minutes, steps=args.steps, data_seed=args.data_seed,
                         batch=args.batch, lr=args.lr, tasks=tasks, seqs_per_preset=args.seqs_per_preset,
                         frames=args.frames, threads=args.threads, data_root=args.data_root,
-                        channels_last=args.channels_last)
+                        channels_last=args.channels_last, contact_weight=args.contact_weight)
     metrics = train(opts, progress=not args.no_progress)
     print(" ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
     return 0

@@ -2,7 +2,8 @@
 
 ``python -m linemark.net.evaluate --model linemark/models/small.onnx --root runs/test`` generates the
 test sequences of :func:`linemark.net.data_plan.test_plan` (seeds never trained on) if absent, caches
-their stitched BEVs and prints/writes per-preset IoU per line class and vehicle AP/AR at IoU 0.7
+their stitched BEVs and prints/writes per-preset IoU per line class, vehicle AP/AR at IoU 0.7 and the
+ground-contact key point error of the boxes at the operating threshold 0.3, in network input pixels
 (protocol in :mod:`linemark.net.metrics`). Torch-free.
 """
 
@@ -19,7 +20,7 @@ from tqdm import tqdm
 from linemark.fileio import atomic_write_text
 from linemark.net.cache import NetCache, build_cache
 from linemark.net.data_plan import PRESET_NAMES, ensure_sequences, test_plan
-from linemark.net.metrics import DetMeter, SegMeter, eval_ignore
+from linemark.net.metrics import ContactMeter, DetMeter, SegMeter, eval_ignore
 from linemark.net.runtime import LineMarkRuntime
 
 CLASS_NAMES = ("background", "parking", "lane", "median")
@@ -28,7 +29,7 @@ CLASS_NAMES = ("background", "parking", "lane", "median")
 def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: float = 0.05,
                     progress: bool = True) -> dict[str, float]:
     """Metrics of ``rt`` over every frame of ``caches`` (IoU per class, AP/AR@0.7, timings)."""
-    seg, det, det_op = SegMeter(), DetMeter(0.7), DetMeter(0.7)
+    seg, det, det_op, kp = SegMeter(), DetMeter(0.7), DetMeter(0.7), ContactMeter()
     t_inf = []
     for c in caches:
         for i in tqdm(range(len(c)), desc=f"eval {c.root.name}", disable=not progress, leave=False):
@@ -41,11 +42,14 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
             det.add(v.boxes_xyxy, v.scores, v.camera, gb, gc, ign)
             keep = v.scores >= 0.3
             det_op.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], gb, gc, ign)
+            kp.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], v.contact_uv[keep], gb, gc, c.frame_contacts(i))
     iou = seg.iou()
     res = {f"iou_{n}": float(iou[k]) for k, n in enumerate(CLASS_NAMES)}
     res["ap70"], res["ar70"] = det.ap_ar()
     res["ar70_at_0.3"] = det_op.ap_ar()[1]
     res["gt_vehicles"] = det.num_gt
+    # the key points at the operating threshold, in network input pixels
+    res.update({f"contact_{k}_px" if k != "n" else "contact_pairs": v for k, v in kp.summary().items()})
     res["frames"] = int(sum(len(c) for c in caches))
     res["inference_ms_median"] = float(np.median(t_inf)) if t_inf else float("nan")
     return res
@@ -75,7 +79,8 @@ def main() -> None:
     for p, r in res.items():
         print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "
               f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "
-              f"{r['frames']} frames)")
+              f"{r['frames']} frames) | contact key point error {r['contact_err_median_px']:.2f} px median "
+              f"(p90 {r['contact_err_p90_px']:.2f}, bias {r['contact_du_median_px']:+.2f}, {r['contact_dv_median_px']:+.2f})")
     if args.json:
         atomic_write_text(args.json, json.dumps(res, indent=1))
 

@@ -1,7 +1,7 @@
 """Training losses (paper §3.2.3; CenterNet for detection): focal + L1 for the heads, CE + dice for the BEV.
 
-``total = lambda_seg * (CE_w + dice) + lambda_det * (focal + L1_off + 0.1 * L1_wh + 0.2 * L1_contact)``, lambdas 1 as in the
-paper (§4.1.2). Tasks missing from the outputs contribute nothing (single-task ablations).
+``total = lambda_seg * (CE_w + dice) + lambda_det * (focal + L1_off + 0.1 * L1_wh + w_kp * L1_contact)``, lambdas 1 as in the
+paper (§4.1.2), ``w_kp`` = :data:`DEFAULT_CONTACT_WEIGHT` unless given. Tasks missing from the outputs contribute nothing (single-task ablations).
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ IGNORE = 255  # hidden line pixels (linemark.net.cache.IGNORE): no loss
 
 # Background is ~95 % of BEV pixels; the lines are 1-3 px wide: weight them up.
 DEFAULT_CLASS_WEIGHTS = (0.5, 2.0, 2.0, 2.0)
+# The ground-contact key point's L1 (output-stride pixels) beside CenterNet's offset (1) and size (0.1) terms.
+DEFAULT_CONTACT_WEIGHT = 0.2
 
 
 def focal_loss(logits: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0,
@@ -51,7 +53,8 @@ def dice_loss(logits: torch.Tensor, labels: torch.Tensor, classes: tuple[int, ..
 
 def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
                   class_weights: tuple[float, ...] = DEFAULT_CLASS_WEIGHTS,
-                  lambda_seg: float = 1.0, lambda_det: float = 1.0) -> tuple[torch.Tensor, dict[str, float]]:
+                  lambda_seg: float = 1.0, lambda_det: float = 1.0,
+                  contact_weight: float = DEFAULT_CONTACT_WEIGHT) -> tuple[torch.Tensor, dict[str, float]]:
     """Total loss and its parts (floats, for logging) for the heads present in ``out``."""
     parts: dict[str, torch.Tensor] = {}
     if "seg" in out:
@@ -68,5 +71,6 @@ def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
     if "ce" in parts:
         total = total + lambda_seg * (parts["ce"] + parts["dice"])
     if "focal" in parts:
-        total = total + lambda_det * (parts["focal"] + parts["off"] + 0.1 * parts["wh"] + 0.2 * parts.get("kp", 0.0))
+        total = total + lambda_det * (parts["focal"] + parts["off"] + 0.1 * parts["wh"]
+                                     + contact_weight * parts.get("kp", 0.0))
     return total, {k: float(v.detach()) for k, v in parts.items()}

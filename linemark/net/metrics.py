@@ -8,6 +8,12 @@
   ground-truth boxes that are mostly hidden (occlusion > 0.5) or tiny (box height < 1/16 of the image
   height, 12 px at 192, i.e. cars far down the aisle) are "ignore" regions (:func:`eval_ignore`): a
   detection matching one is neither a TP nor an FP, and they are not counted as misses.
+* Ground-contact key point error (:class:`ContactMeter`): per view, detections (by score) are paired
+  greedily with the unpaired ground-truth box of highest IoU >= 0.5 (both with a key point); the error is
+  the predicted minus the true key point, in the pixels the boxes are given in. Reported: the median and
+  90th percentile of its length and the median of each component (a bias, e.g. a head that shrinks its
+  offsets towards the box centre). The key point places the stationary-vehicle boundary line on the
+  ground, so this is the network's share of that line's lateral error.
 """
 
 from __future__ import annotations
@@ -119,3 +125,46 @@ class DetMeter:
         idx = np.nonzero(mrec[1:] != mrec[:-1])[0]
         ap = float(np.sum((mrec[idx + 1] - mrec[idx]) * mpre[idx + 1]))
         return ap, float(recall[-1])
+
+
+@dataclass
+class ContactMeter:
+    """Accumulates ground-contact key point errors of detections paired with ground-truth boxes."""
+
+    min_iou: float = 0.5
+    errors: list = field(default_factory=list)      # (du, dv) per pair
+    cameras: list = field(default_factory=list)
+
+    def add(self, det_boxes: np.ndarray, det_scores: np.ndarray, det_cam: np.ndarray, det_kp: np.ndarray,
+            gt_boxes: np.ndarray, gt_cam: np.ndarray, gt_kp: np.ndarray) -> None:
+        """One frame of all views: boxes (N, 4) / (M, 4), scores (N,), cameras, key points (N, 2) / (M, 2)
+        (NaN: none)."""
+        det_cam, gt_cam = np.asarray(det_cam).reshape(-1), np.asarray(gt_cam).reshape(-1)
+        det_kp = np.asarray(det_kp, np.float64).reshape(-1, 2)
+        gt_kp = np.asarray(gt_kp, np.float64).reshape(-1, 2)
+        for v in np.intersect1d(det_cam, gt_cam):
+            d = np.flatnonzero((det_cam == v) & np.all(np.isfinite(det_kp), axis=1))
+            g = np.flatnonzero((gt_cam == v) & np.all(np.isfinite(gt_kp), axis=1))
+            if len(d) == 0 or len(g) == 0:
+                continue
+            d = d[np.argsort(-np.asarray(det_scores)[d], kind="stable")]
+            ious = pairwise_iou(np.asarray(det_boxes)[d], np.asarray(gt_boxes)[g])
+            taken = np.zeros(len(g), bool)
+            for r, di in enumerate(d):
+                cand = np.where(taken, -1.0, ious[r])
+                j = int(np.argmax(cand))
+                if cand[j] >= self.min_iou:
+                    taken[j] = True
+                    self.errors.append(det_kp[di] - gt_kp[g[j]])
+                    self.cameras.append(int(v))
+
+    def summary(self, scale: float = 1.0) -> dict[str, float]:
+        """``n``, ``err_median``, ``err_p90`` (length), ``du_median``, ``dv_median`` (signed), x ``scale``
+        (e.g. network input px -> image px); NaN without pairs."""
+        if not self.errors:
+            return {"n": 0, "err_median": float("nan"), "err_p90": float("nan"), "du_median": float("nan"),
+                    "dv_median": float("nan")}
+        e = np.asarray(self.errors) * scale
+        n = np.hypot(e[:, 0], e[:, 1])
+        return {"n": len(e), "err_median": float(np.median(n)), "err_p90": float(np.percentile(n, 90)),
+                "du_median": float(np.median(e[:, 0])), "dv_median": float(np.median(e[:, 1]))}

@@ -26,7 +26,7 @@ from linemark.errors import ConfigError
 from linemark.net.cache import build_cache
 from linemark.net.data_plan import DataPlan, ensure_sequences
 from linemark.net.dataset import LineMarkDataset, collate
-from linemark.net.losses import linemark_loss
+from linemark.net.losses import DEFAULT_CONTACT_WEIGHT, linemark_loss
 from linemark.net.metrics import DetMeter, SegMeter, eval_ignore
 from linemark.net.model import build_model, count_parameters
 from linemark.net.postprocess import decode_centernet
@@ -59,6 +59,7 @@ class TrainOptions:
     log_every: int = 50
     data_root: str | None = None  # default: <out>/data
     channels_last: bool = False  # NHWC weights and inputs: the same model, ~14 % less time per step (session 8)
+    contact_weight: float = DEFAULT_CONTACT_WEIGHT  # weight of the contact key point's L1 in the loss
 
 
 def schedule_frac(step: int, steps: int, elapsed_s: float, budget_s: float) -> float:
@@ -209,7 +210,7 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
             for g in optim.param_groups:
                 g["lr"] = _lr_at(frac, opts.lr)
             out_d = model(*model_inputs(batch, opts.channels_last))
-            loss, parts = linemark_loss(out_d, batch)
+            loss, parts = linemark_loss(out_d, batch, contact_weight=opts.contact_weight)
             optim.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from linemark.net.metrics import DetMeter, SegMeter, eval_ignore, pairwise_iou
+from linemark.net.metrics import ContactMeter, DetMeter, SegMeter, eval_ignore, pairwise_iou
 
 
 def test_pairwise_iou_hand_computed():
@@ -46,3 +46,31 @@ def test_occluded_ground_truth_is_ignored():
     assert m.ap_ar() == (1.0, 1.0)
     m.add(gt[1:], np.array([0.8]), np.array([0]), gt, np.array([0, 0]), ign)
     assert m.ap_ar()[0] == pytest.approx(0.5)  # second frame: the one visible car missed; hidden match is no FP
+
+
+def test_contact_meter_pairs_by_iou_and_reports_the_bias():
+    m = ContactMeter()
+    gt = np.array([[0, 0, 10, 10], [20, 0, 30, 10], [0, 0, 10, 10]], float)
+    gt_kp = np.array([[5, 10], [25, 10], [5, 10]], float)
+    gt_cam = np.array([0, 0, 1])
+    det = np.array([[0, 0, 10, 10], [21, 0, 31, 10], [50, 50, 60, 60], [0, 0, 10, 10]], float)
+    det_kp = np.array([[7, 10], [26, 11], [0, 0], [np.nan, np.nan]], float)
+    # frame 1: camera 0 pairs (det 0, gt 0) and (det 1, gt 1); det 2 overlaps nothing; camera 1's
+    # detection has no key point, so it is not paired
+    m.add(det, np.array([0.9, 0.8, 0.7, 0.9]), np.array([0, 0, 0, 1]), det_kp, gt, gt_cam, gt_kp)
+    assert m.cameras == [0, 0]
+    s = m.summary()
+    assert s["n"] == 2
+    assert s["du_median"] == pytest.approx(1.5) and s["dv_median"] == pytest.approx(0.5)
+    assert s["err_median"] == pytest.approx((2 + np.sqrt(2)) / 2)
+    assert m.summary(scale=2.0)["err_median"] == pytest.approx(2 + np.sqrt(2))
+    assert np.isnan(ContactMeter().summary()["err_median"])
+
+
+def test_contact_meter_takes_each_ground_truth_box_once():
+    m = ContactMeter()
+    gt = np.array([[0, 0, 10, 10]], float)
+    det = np.array([[0, 0, 10, 10], [0, 0, 10, 11]], float)
+    m.add(det, np.array([0.5, 0.9]), np.array([0, 0]), np.array([[1, 0], [3, 0]], float), gt, np.array([0]),
+          np.array([[0, 0]], float))
+    assert m.summary()["n"] == 1 and m.summary()["du_median"] == pytest.approx(3.0)   # the higher score wins

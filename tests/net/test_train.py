@@ -44,6 +44,23 @@ def test_single_task_loss_has_only_its_parts(fake_cache):
     assert set(parts) == {"ce", "dice"} and loss.requires_grad
 
 
+def test_contact_weight_scales_only_the_key_point_term():
+    h = w = 4
+    hm = torch.zeros(1, 1, h, w)
+    hm[0, 0, 1, 2] = 1.0
+    reg = hm.clone()
+    batch = {"hm": hm, "off": torch.zeros(1, 2, h, w), "wh": torch.zeros(1, 2, h, w), "reg_mask": reg,
+             "kp": torch.zeros(1, 2, h, w), "kp_mask": reg}
+    out = {"hm": torch.zeros(1, 1, h, w), "off": torch.zeros(1, 2, h, w), "wh": torch.zeros(1, 2, h, w),
+           "kp": torch.full((1, 2, h, w), 3.0)}          # the key point 3 cells off on both axes
+    t02, parts = linemark_loss(out, batch)
+    t1, parts1 = linemark_loss(out, batch, contact_weight=1.0)
+    assert parts["kp"] == pytest.approx(3.0, rel=1e-3) and parts == parts1
+    assert float(t1 - t02) == pytest.approx(0.8 * parts["kp"], rel=1e-4)
+    t0, _ = linemark_loss(out, batch, contact_weight=0.0)
+    assert float(t02 - t0) == pytest.approx(0.2 * parts["kp"], rel=1e-4)
+
+
 def test_hidden_paint_is_ignored_by_the_losses():
     lab = torch.zeros(1, 8, 8, dtype=torch.long)
     lab[0, :, 3] = 1
