@@ -17,6 +17,15 @@ FD and MD say how often the pipeline fails; this says where the failure comes fr
   type`` (a line of another type within the tolerances: a class confusion), ``duplicate`` (a line of its
   type within the tolerances, taken by another detection or not counted) or ``nothing there``.
 
+The stationary-vehicle **boundary** lines (virtual: no paint, no mask) are tallied by their lateral offset
+instead. Each ground-truth boundary line the rule counts is compared with the detected boundary line on its
+side of the ego (left y > 0, right y < 0) nearest to it; the offset is signed outward (+: farther from the
+ego than the true line), measured at the true line's middle. Its histogram (``offset_cm``, 5 cm bins) gives
+the median offset (a bias: e.g. key points placed short of the cars) and the share within the rule's
+0.15 m. A missed line is ``no line on its side``, ``within 0.15 m`` (lost on the angle or the overlap),
+``inward`` / ``outward 0.15-0.5 m`` (the key points' error) or ``> 0.5 m`` (another row of cars taken as the
+nearest); a false boundary line is binned the same way against the true line on its side.
+
 Counts only; no per-line records. Ego metres and BEV pixels as in :mod:`linemark.eval.matching`.
 """
 
@@ -36,6 +45,8 @@ COVERAGE_BANDS = ((0.7, "painted"), (0.3, "partly painted"), (0.0, "not painted"
 LATERAL_BANDS_M = ((0.0, 3.0, "|y| < 3 m"), (3.0, 5.0, "3-5 m"), (5.0, np.inf, ">= 5 m"))
 NEAR_FACTOR = 2.0  # a "near miss": within this many times the rule's distance and angle
 NEAREST_LIMIT_M = 1.0  # a detection farther than this (mean lateral distance) is another line, not this one's
+BOUNDARY_ROW_M = 0.5   # a boundary line farther off than this runs along another row of cars
+OFFSET_BIN_CM = 5
 
 
 @dataclass
@@ -46,15 +57,18 @@ class FailureTally:
     missed: dict[str, dict[str, int]] = field(default_factory=lambda: {t.slug: {} for t in PAINTED})
     lateral: dict[str, dict[str, int]] = field(default_factory=lambda: {t.slug: {} for t in PAINTED})
     false: dict[str, dict[str, int]] = field(default_factory=lambda: {t.slug: {} for t in PAINTED})
+    # boundary lines: "missed", "false" categories and "offset_cm" (bin start, cm, as a string -> count)
+    boundary: dict[str, dict[str, int]] = field(default_factory=lambda: {"missed": {}, "false": {}, "offset_cm": {}})
 
     def merge(self, other: FailureTally) -> None:
-        for mine, theirs in ((self.missed, other.missed), (self.lateral, other.lateral), (self.false, other.false)):
+        for mine, theirs in ((self.missed, other.missed), (self.lateral, other.lateral), (self.false, other.false),
+                             (self.boundary, other.boundary)):
             for t, d in theirs.items():
                 for k, n in d.items():
                     mine.setdefault(t, {})[k] = mine.setdefault(t, {}).get(k, 0) + n
 
     def to_json(self) -> dict:
-        return {"missed": self.missed, "lateral": self.lateral, "false": self.false}
+        return {"missed": self.missed, "lateral": self.lateral, "false": self.false, "boundary": self.boundary}
 
 
 def _bump(d: dict[str, int], key: str) -> None:
@@ -127,6 +141,70 @@ def tally_frame(tally: FailureTally, coverage: np.ndarray | None, dets: LineDete
             else:
                 cat = "nothing there"
             _bump(tally.false[slug], cat)
+    tally_boundary(tally, dets, match, rule)
+
+
+def _outward_offset(dets: LineDetections, i: int, gt: GtSegment) -> float:
+    """Metres: the detected line ``i`` at the middle of ``gt`` minus ``gt``, across the ego's heading, signed
+    by ``gt``'s side (+: outward)."""
+    mid = (gt.p0 + gt.p1) / 2
+    (cx, cy), h = dets.center_m[i], float(dets.heading_rad[i])
+    y = cy + np.tan(h) * (mid[0] - cx) if abs(np.cos(h)) > 1e-6 else np.inf
+    return float(np.sign(mid[1]) * (y - mid[1]))
+
+
+def _offset_category(off: float | None, rule: MatchRule) -> str:
+    if off is None:
+        return "no line on its side"
+    if abs(off) <= rule.max_mean_dist_m:
+        return f"within {rule.max_mean_dist_m:g} m"
+    way = "outward" if off > 0 else "inward"
+    return f"{way} > {BOUNDARY_ROW_M:g} m (another row)" if abs(off) > BOUNDARY_ROW_M \
+        else f"{way} {rule.max_mean_dist_m:g}-{BOUNDARY_ROW_M:g} m"
+
+
+def tally_boundary(tally: FailureTally, dets: LineDetections, match: FrameMatch, rule: MatchRule) -> None:
+    """Add one frame's boundary lines (see the module docstring)."""
+    b = int(LandmarkType.VEHICLE_BOUNDARY)
+    gts, eligible = match.gts, match.eligible(rule)
+    ok = (dets.type == b) & np.isfinite(dets.heading_rad) & np.all(np.isfinite(dets.center_m), axis=1)
+    det_idx = np.flatnonzero(ok)
+    det_side = np.sign(dets.center_m[det_idx, 1]) if len(det_idx) else np.zeros(0)
+
+    def nearest(g: GtSegment, cand) -> float | None:
+        offs = [_outward_offset(dets, int(i), g) for i in cand]
+        return min(offs, key=abs) if offs else None
+
+    for j, g in enumerate(gts):
+        if g.type != LandmarkType.VEHICLE_BOUNDARY or not eligible[j]:
+            continue
+        off = nearest(g, det_idx[det_side == np.sign((g.p0[1] + g.p1[1]) / 2)])
+        if off is not None and np.isfinite(off):
+            _bump(tally.boundary["offset_cm"], str(int(np.floor(off * 100 / OFFSET_BIN_CM)) * OFFSET_BIN_CM))
+        if match.gt_det[j] < 0:
+            _bump(tally.boundary["missed"], _offset_category(off, rule))
+    true_lines = [g for j, g in enumerate(gts) if g.type == LandmarkType.VEHICLE_BOUNDARY]
+    for i, side in zip(det_idx.tolist(), det_side.tolist(), strict=True):
+        if match.det_gt[i] >= 0:
+            continue
+        offs = [_outward_offset(dets, i, g) for g in true_lines if np.sign((g.p0[1] + g.p1[1]) / 2) == side]
+        cat = _offset_category(min(offs, key=abs) if offs else None, rule)
+        _bump(tally.boundary["false"], "no true line on its side" if cat == "no line on its side" else cat)
+
+
+def offset_summary(hist: dict[str, int], rule: MatchRule | None = None) -> dict[str, float] | None:
+    """Median (m, from the 5 cm bins' centres) and the share within ``rule.max_mean_dist_m`` of the
+    boundary offsets histogram ``hist``; None when empty."""
+    if not hist:
+        return None
+    rule = rule or MatchRule()
+    lo = np.array(sorted(int(k) for k in hist), float)
+    n = np.array([hist[str(int(k))] for k in lo], float)
+    centre = (lo + OFFSET_BIN_CM / 2) / 100
+    cum = np.cumsum(n)
+    median = float(centre[np.searchsorted(cum, cum[-1] / 2)])
+    within = float(n[np.abs(centre) <= rule.max_mean_dist_m].sum() / cum[-1])
+    return {"median_m": median, "within_share": within, "n": int(cum[-1])}
 
 
 def format_tally(d: dict) -> list[str]:
@@ -145,4 +223,15 @@ def format_tally(d: dict) -> list[str]:
                 for _, _, name in LATERAL_BANDS_M))
         if false:
             out.append(f"    false {sum(false.values())}: " + "; ".join(f"{k} {n}" for k, n in sorted(false.items(), key=lambda kv: -kv[1])))
+    bd = d.get("boundary") or {}
+    summary = offset_summary(bd.get("offset_cm") or {})
+    if bd.get("missed") or bd.get("false") or summary:
+        out.append("  vehicle_boundary (offset of the line on each side from the true one, + outward):")
+        if summary:
+            out.append(f"    offset median {summary['median_m']:+.3f} m, within 0.15 m in "
+                       f"{100 * summary['within_share']:.0f} % of {summary['n']} true lines with a line on their side")
+        for key in ("missed", "false"):
+            if bd.get(key):
+                out.append(f"    {key} {sum(bd[key].values())}: " + "; ".join(
+                    f"{k} {n}" for k, n in sorted(bd[key].items(), key=lambda kv: -kv[1])))
     return out

@@ -70,3 +70,34 @@ def test_tallies_merge_by_adding():
     b.missed["median"]["painted, nearest detection off"] = 1
     a.merge(b)
     assert a.false["lane"] == {"nothing there": 5} and a.missed["median"] == {"painted, nearest detection off": 1}
+
+
+BOUNDARY = int(LandmarkType.VEHICLE_BOUNDARY)
+
+
+def test_boundary_lines_are_tallied_by_their_outward_offset():
+    gts = [seg(BOUNDARY, (-4, 2.5), (4, 2.5), gid=1),       # left: the line 0.3 m inward of it
+           seg(BOUNDARY, (-4, -3.0), (4, -3.0), gid=2),     # right: found (0.05 m outward)
+           seg(BOUNDARY, (-4, 5.0), (4, 5.0), gid=3)]       # a second left row, no line near it
+    dets = det([(BOUNDARY, (-4, 2.2), (4, 2.2)), (BOUNDARY, (-4, -3.05), (4, -3.05)),
+                (BOUNDARY, (-4, 6.0), (4, 6.0))])          # false: 1 m outward of the second row
+    m = match_frame(dets, gts, RULE)
+    assert m.gt_det.tolist() == [-1, 1, -1]
+    t = FailureTally()
+    tally_frame(t, None, dets, m, RULE)
+    b = t.boundary
+    assert b["missed"] == {"inward 0.15-0.5 m": 1, "outward > 0.5 m (another row)": 1}
+    # the 2.2 m line is nearest to the 2.5 m row (0.3 m inward); the 6.0 m line to the 5.0 m row (1 m outward)
+    assert b["false"] == {"inward 0.15-0.5 m": 1, "outward > 0.5 m (another row)": 1}
+    assert b["offset_cm"] == {"-30": 1, "5": 1, "100": 1}    # the 5.0 m row's nearest: the 6.0 m line
+    text = "\n".join(format_tally(t.to_json()))
+    assert "vehicle_boundary" in text and "within 0.15 m in 33 % of 3" in text
+
+
+def test_a_boundary_line_with_nothing_on_its_side():
+    gts = [seg(BOUNDARY, (-4, 2.5), (4, 2.5), gid=1)]
+    dets = det([(BOUNDARY, (-4, -3.0), (4, -3.0))])
+    t = FailureTally()
+    tally_frame(t, None, dets, match_frame(dets, gts, RULE), RULE)
+    assert t.boundary["missed"] == {"no line on its side": 1}
+    assert t.boundary["false"] == {"no true line on its side": 1} and t.boundary["offset_cm"] == {}
