@@ -38,8 +38,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="NHWC memory order for weights and inputs: same model, about 14%% less time per step on "
                         "this CPU (session 8); off by default so the documented runs stay as they were")
     p.add_argument("--contact-weight", type=float, default=0.2,
-                   help="weight of the ground-contact key point's L1 loss (default 0.2; the key points place the "
-                        "stationary-vehicle boundary line)")
+                   help="weight of the ground-contact key point's L1 loss (default 0.2; the shipped model used 0.5, "
+                        "see docs/model_card.md; the key points place the stationary-vehicle boundary line)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
