@@ -169,25 +169,25 @@ def tally_boundary(tally: FailureTally, dets: LineDetections, match: FrameMatch,
     gts, eligible = match.gts, match.eligible(rule)
     ok = (dets.type == b) & np.isfinite(dets.heading_rad) & np.all(np.isfinite(dets.center_m), axis=1)
     det_idx = np.flatnonzero(ok)
-    det_side = np.sign(dets.center_m[det_idx, 1]) if len(det_idx) else np.zeros(0)
+    det_side = np.sign(dets.center_m[det_idx, 1])
+    true_lines = [(j, g) for j, g in enumerate(gts) if g.type == LandmarkType.VEHICLE_BOUNDARY]
 
-    def nearest(g: GtSegment, cand) -> float | None:
-        offs = [_outward_offset(dets, int(i), g) for i in cand]
-        return min(offs, key=abs) if offs else None
+    def side(g: GtSegment) -> float:
+        return float(np.sign((g.p0[1] + g.p1[1]) / 2))
 
-    for j, g in enumerate(gts):
-        if g.type != LandmarkType.VEHICLE_BOUNDARY or not eligible[j]:
+    for j, g in true_lines:
+        if not eligible[j]:
             continue
-        off = nearest(g, det_idx[det_side == np.sign((g.p0[1] + g.p1[1]) / 2)])
+        offs = [_outward_offset(dets, int(i), g) for i in det_idx[det_side == side(g)]]
+        off = min(offs, key=abs) if offs else None
         if off is not None and np.isfinite(off):
             _bump(tally.boundary["offset_cm"], str(int(np.floor(off * 100 / OFFSET_BIN_CM)) * OFFSET_BIN_CM))
         if match.gt_det[j] < 0:
             _bump(tally.boundary["missed"], _offset_category(off, rule))
-    true_lines = [g for j, g in enumerate(gts) if g.type == LandmarkType.VEHICLE_BOUNDARY]
-    for i, side in zip(det_idx.tolist(), det_side.tolist(), strict=True):
+    for i, s in zip(det_idx.tolist(), det_side.tolist(), strict=True):
         if match.det_gt[i] >= 0:
             continue
-        offs = [_outward_offset(dets, i, g) for g in true_lines if np.sign((g.p0[1] + g.p1[1]) / 2) == side]
+        offs = [_outward_offset(dets, i, g) for _, g in true_lines if side(g) == s]
         cat = _offset_category(min(offs, key=abs) if offs else None, rule)
         _bump(tally.boundary["false"], "no true line on its side" if cat == "no line on its side" else cat)
 
