@@ -331,7 +331,9 @@ class LocalExecutor(Executor):
                     i = w.task
                     assert i is not None
                     died = False
-                    if w.conn in ready or w.proc.sentinel in ready:
+                    # (a worker that died after ``wait`` returned is not in ``ready``: look at it now, or
+                    # the removal below would drop it with its shard still assigned)
+                    if w.conn in ready or w.proc.sentinel in ready or not w.proc.is_alive():
                         try:
                             while w.conn.poll():
                                 msg = w.conn.recv()
@@ -354,8 +356,9 @@ class LocalExecutor(Executor):
                         w.task = None
                         self._settle(i, tasks, "error", f"worker process died (exit code {code})",
                                      attempts, results, queue, bars)
-                # Replace dead workers (they are rebuilt on demand by the fill loop above).
-                for w in [w for w in pool if w.dead or not w.proc.is_alive()]:
+                # Replace dead workers (they are rebuilt on demand by the fill loop above); a worker
+                # still holding a shard is settled first, by the loop above on the next round.
+                for w in [w for w in pool if w.task is None and (w.dead or not w.proc.is_alive())]:
                     w.conn.close()
                     pool.remove(w)
         finally:

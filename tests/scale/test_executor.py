@@ -86,6 +86,30 @@ def test_worker_exit_is_retried_locally(tmp_path):
     assert all(o.value is None for o in rep.outcomes)  # ... and are not kept twice
 
 
+def test_worker_that_dies_unseen_by_wait_keeps_its_shard(tmp_path, monkeypatch):
+    # A worker can die after ``wait`` returned for another one (CI saw it once: "executor finished without
+    # an outcome for task(s) [4]"). Make that the rule: while a live worker has something to say, ``wait``
+    # reports only that one (the executor waits on [connections..., sentinels...] of its busy workers).
+    import multiprocessing.connection as mpc
+
+    import linemark.scale.executor as ex_mod
+
+    def first_connection_only(objs, timeout=None):
+        time.sleep(0.2)   # let every busy worker answer or die first
+        ready = mpc.wait(objs, timeout)
+        n = len(objs) // 2
+        live = [objs[k] for k in range(n) if objs[k] in ready and objs[k + n] not in ready]
+        return live[:1] or ready
+
+    monkeypatch.setattr(ex_mod, "wait", first_connection_only)
+    fn = FailFirst(math.factorial, target="4", marker_dir=str(tmp_path), mode="kill", times=99)
+    with LocalExecutor(workers=2, max_retries=1) as ex:
+        rep = ex.map(fn, TASKS, progress=False)
+    assert [o.ok for o in rep.outcomes] == [True, True, True, True, False, True]
+    assert rep.outcomes[4].attempts == 2 and "worker process died" in rep.outcomes[4].error
+    assert [o.value for o in rep.outcomes if o.ok] == [EXPECTED[i] for i in (0, 1, 2, 3, 5)]
+
+
 def test_bug_keeps_traceback_out_of_the_one_line_error(tmp_path):
     with LocalExecutor(workers=1, max_retries=0) as ex:
         rep = ex.map(math.factorial, [ShardTask("neg", (-1,))], progress=False)
