@@ -40,6 +40,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--contact-weight", type=float, default=0.2,
                    help="weight of the ground-contact key point's L1 loss (default 0.2; the shipped model used 0.5, "
                         "see docs/model_card.md; the key points place the stationary-vehicle boundary line)")
+    p.add_argument("--contact-heatmap", action="store_true",
+                   help="add the contact key point heatmap and its offset (CenterNet's pose variant): each box's "
+                        "regressed key point snaps to the nearest heatmap peak inside the box (docs/network.md)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -60,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
     opts = TrainOptions(config=args.config, out=args.out, minutes=args.minutes, steps=args.steps, data_seed=args.data_seed,
                         batch=args.batch, lr=args.lr, tasks=tasks, seqs_per_preset=args.seqs_per_preset,
                         frames=args.frames, threads=args.threads, data_root=args.data_root,
-                        channels_last=args.channels_last, contact_weight=args.contact_weight)
+                        channels_last=args.channels_last, contact_weight=args.contact_weight,
+                        contact_heatmap=args.contact_heatmap)
     metrics = train(opts, progress=not args.no_progress)
     print(" ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
     return 0

@@ -62,7 +62,7 @@ def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
     out = {}
     for k in samples[0]:
         x = torch.stack([s[k] for s in samples])
-        if k in ("fisheye", "hm", "off", "wh", "reg_mask", "hm_ignore", "kp", "kp_mask"):
+        if k in ("fisheye", "hm", "off", "wh", "reg_mask", "hm_ignore", "kp", "kp_mask", "kp_hm", "kp_off", "kp_reg_mask"):
             x = x.reshape(-1, *x.shape[2:])
         out[k] = x
     return out

@@ -2,7 +2,8 @@
 
 The exported graph takes normalised tensors ``fisheye [4, 3, Hs, Ws]`` and ``bev [1, 3, Hb, Wb]`` and
 returns ``seg_probs [1, C, Hb, Wb]`` (softmax), ``heatmap [4, 1, h, w]`` (sigmoid), ``offset`` and ``wh``
-``[4, 2, h, w]`` (heads of the config's tasks only). Opset 17 (>= 17 required for LayerNormalization).
+``[4, 2, h, w]``, ``contact [4, 2, h, w]`` and, with the contact heatmap, ``kp_heatmap [4, 1, h, w]``
+(sigmoid) and ``kp_offset [4, 2, h, w]`` (heads of the config's tasks only). Opset 17 (>= 17 required for LayerNormalization).
 """
 
 from __future__ import annotations
@@ -38,7 +39,8 @@ class ExportWrapper(torch.nn.Module):
         super().__init__()
         self.model = model
         self.names = (["seg_probs"] if model.seg_head is not None else []) + \
-                     (["heatmap", "offset", "wh", "contact"] if model.det_head is not None else [])
+                     (["heatmap", "offset", "wh", "contact"] if model.det_head is not None else []) + \
+                     (["kp_heatmap", "kp_offset"] if model.det_head is not None and model.config.contact_heatmap else [])
 
     def forward(self, fisheye: torch.Tensor, bev: torch.Tensor):
         o = self.model(fisheye, bev)
@@ -47,6 +49,8 @@ class ExportWrapper(torch.nn.Module):
             res.append(channel_softmax(o["seg"]))
         if "hm" in o:
             res += [torch.sigmoid(o["hm"]), o["off"], o["wh"], o["kp"]]
+        if "kp_hm" in o:
+            res += [torch.sigmoid(o["kp_hm"]), o["kp_off"]]
         return tuple(res)
 
 

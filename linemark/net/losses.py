@@ -1,7 +1,9 @@
 """Training losses (paper §3.2.3; CenterNet for detection): focal + L1 for the heads, CE + dice for the BEV.
 
-``total = lambda_seg * (CE_w + dice) + lambda_det * (focal + L1_off + 0.1 * L1_wh + w_kp * L1_contact)``, lambdas 1 as in the
-paper (§4.1.2), ``w_kp`` = :data:`DEFAULT_CONTACT_WEIGHT` unless given. Tasks missing from the outputs contribute nothing (single-task ablations).
+``total = lambda_seg * (CE_w + dice) + lambda_det * (focal + L1_off + 0.1 * L1_wh + w_kp * L1_contact
++ focal_kp + L1_kp_off)``, lambdas 1 as in the paper (§4.1.2), ``w_kp`` = :data:`DEFAULT_CONTACT_WEIGHT` unless
+given; the last two only for a model with the contact heatmap (CenterNet's pose variant: the joint heatmap's
+focal loss and its offset's L1, weights 1 like the centre's). Tasks missing from the outputs contribute nothing (single-task ablations).
 """
 
 from __future__ import annotations
@@ -67,10 +69,14 @@ def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
         parts["wh"] = masked_l1(out["wh"], batch["wh"], batch["reg_mask"])
         if "kp" in out and "kp" in batch:
             parts["kp"] = masked_l1(out["kp"], batch["kp"], batch["kp_mask"])
+        if "kp_hm" in out and "kp_hm" in batch:
+            parts["kp_focal"] = focal_loss(out["kp_hm"], batch["kp_hm"], ignore=batch.get("hm_ignore"))
+            parts["kp_off"] = masked_l1(out["kp_off"], batch["kp_off"], batch["kp_reg_mask"])
     total = out[next(iter(out))].new_zeros(())
     if "ce" in parts:
         total = total + lambda_seg * (parts["ce"] + parts["dice"])
     if "focal" in parts:
         total = total + lambda_det * (parts["focal"] + parts["off"] + 0.1 * parts["wh"]
-                                     + contact_weight * parts.get("kp", 0.0))
+                                     + contact_weight * parts.get("kp", 0.0)
+                                     + parts.get("kp_focal", 0.0) + parts.get("kp_off", 0.0))
     return total, {k: float(v.detach()) for k, v in parts.items()}

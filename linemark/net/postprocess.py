@@ -2,7 +2,11 @@
 
 CenterNet (Zhou et al. 2019): a heatmap pixel is a detection when it equals the 3x3 max-pool of the
 heatmap (a peak), among the top-K scores and above the score threshold; its box is
-``(x + off_x +/- w/2, y + off_y +/- h/2) * stride`` in input pixels.
+``(x + off_x +/- w/2, y + off_y +/- h/2) * stride`` in input pixels. A box's ground-contact key point is
+regressed from its peak cell; with the contact heatmap it then snaps to the nearest contact-heatmap peak
+inside the box (CenterNet's pose variant, §4.4 of the paper: "we snap each regressed joint location to its
+closest detected keypoint ... only keypoints within the bounding box of the detected object"):
+:func:`snap_contacts`.
 """
 
 from __future__ import annotations
@@ -19,40 +23,82 @@ def max_pool3x3(heat: np.ndarray) -> np.ndarray:
                       borderValue=-np.inf)
 
 
+KP_THRESHOLD = 0.1  # contact-heatmap peaks a regressed key point may snap to (CenterNet pose's 0.1)
+KP_TOP_K = 100      # contact-heatmap peaks considered per view
+KP_BOX_MARGIN = 0.1  # the box a key point snaps within, grown by this fraction of its size (+ 1 cell) per side
+
+
+def heatmap_peaks(heat: np.ndarray, threshold: float, top_k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(h, w) scores -> (ys, xs, scores) of the 3x3 peaks >= ``threshold``, the ``top_k`` best, best first."""
+    peaks = (heat == max_pool3x3(heat)) & (heat >= threshold)
+    ys, xs = np.nonzero(peaks)
+    sc = heat[ys, xs]
+    order = np.argsort(-sc, kind="stable")[:top_k]
+    return ys[order], xs[order], sc[order]
+
+
+def snap_contacts(kp: np.ndarray, boxes: np.ndarray, kp_heat: np.ndarray, kp_off: np.ndarray,
+                  threshold: float = KP_THRESHOLD, top_k: int = KP_TOP_K,
+                  margin: float = KP_BOX_MARGIN) -> tuple[np.ndarray, np.ndarray]:
+    """Regressed key points (N, 2) and their boxes (N, 4) XYXY, both in output-stride pixels of one view,
+    and that view's contact heatmap (h, w) scores and offset (2, h, w) -> (N, 2) key points, each moved
+    to the nearest heatmap peak (+ its sub-pixel offset) inside its box grown by ``margin`` of its size
+    and one cell per side, and (N,) bool: which ones moved (the others keep the regressed point)."""
+    kp = np.asarray(kp, np.float32).reshape(-1, 2)
+    ys, xs, _ = heatmap_peaks(kp_heat, threshold, top_k)
+    moved = np.zeros(len(kp), bool)
+    if len(ys) == 0 or len(kp) == 0:
+        return kp, moved
+    cand = np.stack([xs + kp_off[0, ys, xs], ys + kp_off[1, ys, xs]], 1).astype(np.float32)   # (K, 2)
+    b = np.asarray(boxes, np.float32).reshape(-1, 4)
+    gx = margin * (b[:, 2] - b[:, 0]) + 1.0
+    gy = margin * (b[:, 3] - b[:, 1]) + 1.0
+    inside = ((cand[None, :, 0] >= (b[:, 0] - gx)[:, None]) & (cand[None, :, 0] <= (b[:, 2] + gx)[:, None])
+              & (cand[None, :, 1] >= (b[:, 1] - gy)[:, None]) & (cand[None, :, 1] <= (b[:, 3] + gy)[:, None]))
+    d2 = ((kp[:, None, :] - cand[None]) ** 2).sum(-1)
+    d2[~inside | ~np.isfinite(d2)] = np.inf
+    k = d2.argmin(1)
+    moved = np.isfinite(d2[np.arange(len(kp)), k])
+    out = kp.copy()
+    out[moved] = cand[k[moved]]
+    return out, moved
+
+
 def decode_centernet(heat: np.ndarray, off: np.ndarray, wh: np.ndarray, stride: int, top_k: int = 50,
                      score_threshold: float = 0.3, scale_xy: tuple[float, float] = (1.0, 1.0),
-                     image_wh: tuple[int, int] | None = None, contact: np.ndarray | None = None) -> VehicleBoxes:
+                     image_wh: tuple[int, int] | None = None, contact: np.ndarray | None = None,
+                     kp_heat: np.ndarray | None = None, kp_off: np.ndarray | None = None) -> VehicleBoxes:
     """Heads of V views -> boxes.
 
     ``heat`` (V, 1, h, w) sigmoid scores, ``off``/``wh`` (V, 2, h, w); ``stride`` network output stride;
     ``scale_xy`` multiplies the box coordinates (network input -> caller's image pixels);
     ``image_wh`` clips to the caller's image; ``contact`` (V, 2, h, w) the key-point offset head (from
-    the peak cell, output-stride pixels) gives each box's ``contact_uv`` (NaN without it). Returns :class:`VehicleBoxes` (camera = view index),
+    the peak cell, output-stride pixels) gives each box's ``contact_uv`` (NaN without it); ``kp_heat``
+    (V, 1, h, w) sigmoid scores and ``kp_off`` (V, 2, h, w), the contact heatmap, snap it
+    (:func:`snap_contacts`). Returns :class:`VehicleBoxes` (camera = view index),
     sorted by camera then descending score.
     """
     parts = []
     V = heat.shape[0]
     for v in range(V):
-        h = heat[v, 0]
-        peaks = (h == max_pool3x3(h)) & (h >= score_threshold)
-        ys, xs = np.nonzero(peaks)
+        ys, xs, sc = heatmap_peaks(heat[v, 0], score_threshold, top_k)
         if len(ys) == 0:
             continue
-        sc = h[ys, xs]
-        order = np.argsort(-sc, kind="stable")[:top_k]
-        ys, xs, sc = ys[order], xs[order], sc[order]
-        cx = (xs + off[v, 0, ys, xs]) * stride
-        cy = (ys + off[v, 1, ys, xs]) * stride
-        bw, bh = np.maximum(wh[v, 0, ys, xs], 0) * stride, np.maximum(wh[v, 1, ys, xs], 0) * stride
-        b = np.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], 1)
+        cx = xs + off[v, 0, ys, xs]     # output-stride pixels
+        cy = ys + off[v, 1, ys, xs]
+        bw, bh = np.maximum(wh[v, 0, ys, xs], 0), np.maximum(wh[v, 1, ys, xs], 0)
+        b_out = np.stack([cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2], 1)
+        b = b_out * stride
         b *= np.array([scale_xy[0], scale_xy[1], scale_xy[0], scale_xy[1]], np.float32)
         if image_wh is not None:
             b[:, 0::2] = np.clip(b[:, 0::2], 0, image_wh[0])
             b[:, 1::2] = np.clip(b[:, 1::2], 0, image_wh[1])
         kp = None
         if contact is not None:
-            kp = np.stack([(xs + contact[v, 0, ys, xs]) * stride * scale_xy[0],
-                           (ys + contact[v, 1, ys, xs]) * stride * scale_xy[1]], 1).astype(np.float32)
+            kp = np.stack([xs + contact[v, 0, ys, xs], ys + contact[v, 1, ys, xs]], 1).astype(np.float32)
+            if kp_heat is not None and kp_off is not None:
+                kp, _ = snap_contacts(kp, b_out, kp_heat[v, 0], kp_off[v])
+            kp = (kp * stride * np.array(scale_xy, np.float32)).astype(np.float32)
         parts.append(VehicleBoxes(b.astype(np.float32), sc, np.full(len(sc), v, np.int8), contact_uv=kp))
     return VehicleBoxes.concat(parts)
 

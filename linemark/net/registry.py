@@ -30,6 +30,8 @@ class NetConfig:
     ``window``: patches per window side (7 in the paper); ``head_ch``: decoder width;
     ``seg_fullres``: ``"conv"`` (3x3 convs) or ``"separable"`` (depthwise-separable) upsampling stages of
     the segmentation decoder;
+    ``contact_heatmap``: a ground-contact key point heatmap and its sub-pixel offset beside the regressed
+    key point (CenterNet's pose variant: each box's regressed point snaps to the nearest heatmap peak);
     ``fusion``: ``"copy"`` (paper §3.2.2: BEV copied per view, features concatenated; the only one built:
     any other value is refused, so that no config claims a fusion the model does not do); ``tasks``: heads
     to build.
@@ -50,6 +52,7 @@ class NetConfig:
     mlp_ratio: float = 4.0
     head_ch: int = 64
     seg_fullres: str = "conv"
+    contact_heatmap: bool = False
     num_classes: int = 4
     fusion: str = "copy"
     tasks: tuple[str, ...] = TASKS

@@ -159,9 +159,11 @@ class LineMarkRuntime:
             for i, v in enumerate(views):
                 sx, sy = v.shape[1] / W, v.shape[0] / H
                 kp = outs["contact"][i:i + 1] if "contact" in outs else None
+                kh = outs["kp_heatmap"][i:i + 1] if "kp_heatmap" in outs else None
+                ko = outs["kp_offset"][i:i + 1] if "kp_offset" in outs else None
                 d = decode_centernet(outs["heatmap"][i:i + 1], outs["offset"][i:i + 1], outs["wh"][i:i + 1],
                                      self.config.det_stride, top_k, score_threshold, (sx, sy),
-                                     (v.shape[1], v.shape[0]), contact=kp)
+                                     (v.shape[1], v.shape[0]), contact=kp, kp_heat=kh, kp_off=ko)
                 parts.append(VehicleBoxes(d.boxes_xyxy, d.scores, np.full(len(d), i, np.int8), contact_uv=d.contact_uv))
             vehicles = VehicleBoxes.concat(parts)
         else:

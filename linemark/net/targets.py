@@ -3,7 +3,9 @@
 For each box on a view: its centre at output stride ``s`` splats a Gaussian on the heatmap (radius from
 the box size, CornerNet's ``gaussian_radius`` with min overlap 0.7), the sub-pixel remainder is the
 offset target and the box size in output pixels is the ``wh`` target, both stored densely at the centre
-pixel with a mask.
+pixel with a mask. The ground-contact key point of each box gets the same treatment as the pose variant's
+joints: an offset from the centre cell (``kp``) and, for the contact heatmap, its own Gaussian (radius of
+its box) with its sub-pixel remainder (``kp_hm``, ``kp_off``, ``kp_reg_mask``).
 """
 
 from __future__ import annotations
@@ -53,7 +55,9 @@ def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[
     target ``kp`` is the offset from the box's centre cell to it (output-stride pixels, like CenterNet's
     keypoint offsets), with ``kp_mask`` where it is known and within ``KP_MAX_REACH`` box sizes.
     Returns ``hm`` (V, 1, h, w) float32, ``off``, ``wh`` and ``kp`` (V, 2, h, w) float32 (output-stride
-    pixels), ``reg_mask``/``kp_mask`` (V, 1, h, w) float32 (1 at box centres), ``hm_ignore`` (V, 1, h, w).
+    pixels), ``reg_mask``/``kp_mask`` (V, 1, h, w) float32 (1 at box centres), ``hm_ignore`` (V, 1, h, w);
+    the contact heatmap's ``kp_hm`` (V, 1, h, w) (a Gaussian at every known contact point inside the view),
+    ``kp_off`` (V, 2, h, w) (its sub-pixel remainder) and ``kp_reg_mask`` (V, 1, h, w) (1 at its cell).
     """
     h, w = out_hw
     boxes_xyxy = np.asarray(boxes_xyxy, np.float32).reshape(-1, 4)
@@ -74,16 +78,25 @@ def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[
     mask = np.zeros((num_views, 1, h, w), np.float32)
     kp = np.zeros((num_views, 2, h, w), np.float32)
     kp_mask = np.zeros((num_views, 1, h, w), np.float32)
+    kp_hm = np.zeros((num_views, 1, h, w), np.float32)
+    kp_off = np.zeros((num_views, 2, h, w), np.float32)
+    kp_reg = np.zeros((num_views, 1, h, w), np.float32)
     b = np.asarray(boxes_xyxy, np.float32).reshape(-1, 4) / stride
     for (x0, y0, x1, y1), cam, q in zip(b, np.asarray(camera).reshape(-1), kp_all, strict=False):
         bw, bh = x1 - x0, y1 - y0
         if bw <= 0.5 or bh <= 0.5:
             continue
+        r = max(0, int(gaussian_radius(bh, bw)))
+        if np.all(np.isfinite(q)):
+            qi = np.floor(q).astype(int)
+            if 0 <= qi[0] < w and 0 <= qi[1] < h:
+                draw_gaussian(kp_hm[cam, 0], int(qi[0]), int(qi[1]), r)
+                kp_off[cam, :, qi[1], qi[0]] = q - qi
+                kp_reg[cam, 0, qi[1], qi[0]] = 1.0
         c = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
         ci = np.floor(c).astype(int)
         if not (0 <= ci[0] < w and 0 <= ci[1] < h):
             continue
-        r = max(0, int(gaussian_radius(bh, bw)))
         draw_gaussian(hm[cam, 0], int(ci[0]), int(ci[1]), r)
         off[cam, :, ci[1], ci[0]] = c - ci
         wh[cam, :, ci[1], ci[0]] = (bw, bh)
@@ -93,4 +106,5 @@ def centernet_targets(boxes_xyxy: np.ndarray, camera: np.ndarray, out_hw: tuple[
             kp[cam, :, ci[1], ci[0]] = d
             kp_mask[cam, 0, ci[1], ci[0]] = 1.0
     hm_ignore[hm > 1e-2] = 0.0
-    return {"hm": hm, "off": off, "wh": wh, "reg_mask": mask, "hm_ignore": hm_ignore, "kp": kp, "kp_mask": kp_mask}
+    return {"hm": hm, "off": off, "wh": wh, "reg_mask": mask, "hm_ignore": hm_ignore, "kp": kp, "kp_mask": kp_mask,
+            "kp_hm": kp_hm, "kp_off": kp_off, "kp_reg_mask": kp_reg}

@@ -55,6 +55,29 @@ def test_single_task_export(tmp_path):
     assert [o.name for o in sess.get_outputs()] == ["heatmap", "offset", "wh", "contact"]
 
 
+def test_contact_heatmap_export_matches_torch(tmp_path):
+    from dataclasses import replace
+
+    torch.manual_seed(0)
+    model = _perturb_bn(build_model(replace(get_config("nano"), contact_heatmap=True))).eval()
+    res = export_onnx(model, tmp_path / "kp.onnx")
+    assert res["max_abs_diff"] <= 1e-4
+    sess = ort.InferenceSession(str(tmp_path / "kp.onnx"), providers=["CPUExecutionProvider"])
+    names = [o.name for o in sess.get_outputs()]
+    assert names == ["seg_probs", "heatmap", "offset", "wh", "contact", "kp_heatmap", "kp_offset"]
+    assert json.loads((tmp_path / "kp.json").read_text())["config"]["contact_heatmap"] is True
+    # the sidecar's config rebuilds the same model: the runtime decodes the new outputs
+    from linemark.net.runtime import LineMarkRuntime
+
+    rt = LineMarkRuntime.load(tmp_path / "kp.onnx")
+    W, H = model.config.fisheye_size
+    bh, bw = model.config.bev_size
+    rng = np.random.default_rng(0)
+    out = rt.infer([rng.integers(0, 255, (H, W, 3), dtype=np.uint8) for _ in range(4)],
+                   rng.integers(0, 255, (bh, bw, 3), dtype=np.uint8), score_threshold=0.0, top_k=3)
+    assert len(out.vehicles) == 12 and np.isfinite(out.vehicles.contact_uv).all()
+
+
 def test_bad_checkpoint_is_a_model_error(tmp_path):
     from linemark.errors import ModelError
     p = tmp_path / "bad.pt"

@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from linemark.net.postprocess import bev_masks, decode_centernet, max_pool3x3
+from linemark.net.postprocess import bev_masks, decode_centernet, max_pool3x3, snap_contacts
 from linemark.net.targets import centernet_targets
 
 
@@ -35,6 +35,35 @@ def test_decode_recovers_contact_keypoints():
     np.testing.assert_allclose(d.contact_uv[0], contact[0] * 2, atol=1e-4)
     # without the head the key points are unknown
     assert np.isnan(decode_centernet(t["hm"], t["off"], t["wh"], stride=4).contact_uv).all()
+
+
+def test_decode_snaps_regressed_contacts_to_the_contact_heatmap():
+    boxes = np.array([[40.0, 20.0, 84.0, 62.0], [4.0, 50.0, 30.0, 90.0]], np.float32)
+    contact = np.array([[70.0, 66.0], [17.0, 93.0]], np.float32)
+    t = centernet_targets(boxes, np.array([0, 0]), (24, 32), 4, contact_uv=contact)
+    rough = t["kp"] + 0.7 * t["kp_mask"]     # the regression off by 0.7 cells (2.8 px) in both axes
+    kw = dict(stride=4, score_threshold=0.5, contact=rough, scale_xy=(2.0, 2.0))
+    d0 = decode_centernet(t["hm"], t["off"], t["wh"], **kw)
+    np.testing.assert_allclose(d0.contact_uv, (contact + 2.8) * 2, atol=1e-4)
+    d = decode_centernet(t["hm"], t["off"], t["wh"], kp_heat=t["kp_hm"], kp_off=t["kp_off"], **kw)
+    np.testing.assert_allclose(d.contact_uv, contact * 2, atol=1e-4)   # each to its own peak
+
+
+def test_snap_keeps_the_regression_without_a_peak_in_the_box():
+    heat = np.zeros((24, 32), np.float32)
+    off = np.zeros((2, 24, 32), np.float32)
+    heat[5, 5] = 0.9          # a peak far outside the box
+    heat[20, 12] = 0.05       # a peak inside the box, below the threshold
+    kp = np.array([[12.0, 18.0]], np.float32)
+    box = np.array([[8.0, 10.0, 16.0, 19.0]], np.float32)
+    out, moved = snap_contacts(kp, box, heat, off)
+    assert not moved.any() and np.array_equal(out, kp)
+    heat[20, 13] = 0.4        # a peak just below the box (inside its margin): the nearest candidate
+    heat[11, 9] = 0.95        # a stronger one inside, but further from the regressed point
+    off[:, 20, 13] = (0.25, 0.5)
+    out, moved = snap_contacts(kp, box, heat, off)
+    assert moved.all()
+    np.testing.assert_allclose(out[0], [13.25, 20.5])
 
 
 def test_threshold_topk_and_scale():

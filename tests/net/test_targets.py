@@ -47,3 +47,23 @@ def test_ignored_boxes_become_ignore_regions():
     t = centernet_targets(boxes, np.array([0, 0]), (24, 32), 4, ignore=np.array([False, True]))
     assert t["reg_mask"].sum() == 1
     assert t["hm_ignore"][0, 0, :4, :4].all() and t["hm_ignore"][0, 0, 10, 15] == 0
+
+
+def test_contact_heatmap_peaks_at_every_known_contact_point():
+    boxes = np.array([[40.0, 20.0, 80.0, 60.0], [0.0, 0.0, 20.0, 20.0], [60.0, 40.0, 100.0, 80.0]])
+    contact = np.array([[62.0, 66.0], [120.0, 10.0], [np.nan, np.nan]])   # far from its box, unknown
+    t = centernet_targets(boxes, np.array([1, 0, 1]), (24, 32), 4, contact_uv=contact)
+    # a peak of 1 at each known contact cell (also the far one: the heatmap has no reach limit), none else
+    assert t["kp_hm"][1, 0, 16, 15] == 1.0 and t["kp_hm"][0, 0, 2, 30] == 1.0
+    assert (t["kp_hm"] == 1.0).sum() == 2 and t["kp_reg_mask"].sum() == 2
+    np.testing.assert_allclose(t["kp_off"][1, :, 16, 15], [62 / 4 - 15, 66 / 4 - 16])
+    # its Gaussian has the radius of its box (as CenterNet's pose joints)
+    r = int(gaussian_radius(10.0, 10.0))
+    assert t["kp_hm"][1, 0, 16, 15 + r] > 0 and t["kp_hm"][1, 0, 16, 15 + r + 1] == 0
+
+
+def test_contact_outside_the_view_has_no_heatmap_target():
+    t = centernet_targets(np.array([[40.0, 60.0, 80.0, 94.0]]), np.array([0]), (24, 32), 4,
+                          contact_uv=np.array([[60.0, 99.0]]))   # below the 96-px view
+    assert t["kp_hm"].max() == 0 and t["kp_reg_mask"].sum() == 0
+    assert t["kp_mask"].sum() == 1   # the regressed offset still learns it

@@ -147,3 +147,26 @@ def test_schedule_follows_the_clock_when_the_cap_comes_first():
     assert schedule_frac(10, 0, 300.0, 600.0) == pytest.approx(0.5)        # no step budget: the clock
     assert schedule_frac(2000, 1000, 1.0, 600.0) == 1.0
     assert _lr_at(schedule_frac(100, 1000, 599.0, 600.0), 1.0) < 0.03      # annealed at the cap
+
+
+def test_contact_heatmap_model_learns_its_heatmap(fake_cache, tmp_path):
+    from dataclasses import replace
+
+    from linemark.net.model import build_model
+
+    cfg = replace(get_config("nano"), contact_heatmap=True)
+    b = collate([LineMarkDataset([fake_cache], cfg)[k] for k in range(2)])
+    assert b["kp_hm"].shape == b["hm"].shape and b["kp_off"].shape == b["off"].shape
+    assert b["kp_hm"].max() == 1.0       # the fake boxes carry contact points
+    torch.manual_seed(0)
+    model = build_model(cfg)
+    _, parts = linemark_loss(model(b["fisheye"], b["bev"]), b)
+    assert {"kp_focal", "kp_off"} <= set(parts)
+    # without the head the same batch has no such terms
+    _, parts0 = linemark_loss(build_model(get_config("nano"))(b["fisheye"], b["bev"]), b)
+    assert "kp_focal" not in parts0
+    opts = TrainOptions(config="nano", out=str(tmp_path / "run"), minutes=5, steps=3, log_every=1,
+                        contact_heatmap=True)
+    fit(opts, cfg, LineMarkDataset([fake_cache], cfg), LineMarkDataset([fake_cache], cfg), progress=False)
+    ck = torch.load(tmp_path / "run" / "ckpt" / "last.pt", weights_only=False)
+    assert ck["config"]["contact_heatmap"] is True and "det_head.kp_heatmap.weight" in ck["model"]

@@ -69,17 +69,20 @@ class SegmentationDecoder(nn.Module):
 
 
 class CenterNetHead(nn.Module):
-    """Fused per-view features ``[N, Cin, h, w]`` -> (heatmap logits ``[N,1,h,w]``, offset ``[N,2,h,w]``,
-    wh ``[N,2,h,w]``, contact ``[N,2,h,w]``).
+    """Fused per-view features ``[N, Cin, h, w]`` -> dict of heads: ``hm`` (heatmap logits ``[N,1,h,w]``),
+    ``off`` ``[N,2,h,w]``, ``wh`` ``[N,2,h,w]``, ``kp`` ``[N,2,h,w]`` and, with ``contact_heatmap``,
+    ``kp_hm`` (logits ``[N,1,h,w]``) and ``kp_off`` ``[N,2,h,w]``.
 
     CenterNet's three heads plus a key-point offset head (as CenterNet's pose variant regresses joints
     from the centre): the offset from the centre cell to the car's ground-contact point, which the
     stationary-vehicle boundary line needs (a box's bottom mid-point is not on the ground under fisheye
-    distortion). They share their first 3x3 conv (a third of the head cost on CPU). ``wh`` and
-    ``contact`` are in units of output-stride pixels (CenterNet convention).
+    distortion). With ``contact_heatmap`` the pose variant's second half too: a heatmap of the contact
+    points themselves and their sub-pixel offset, to which the regressed points snap when decoding
+    (:func:`linemark.net.postprocess.snap_contacts`). They share their first 3x3 conv (a third of the
+    head cost on CPU). ``wh``, ``kp`` and the offsets are in units of output-stride pixels (CenterNet convention).
     """
 
-    def __init__(self, cin: int, ch: int) -> None:
+    def __init__(self, cin: int, ch: int, contact_heatmap: bool = False) -> None:
         super().__init__()
         self.shared = nn.Sequential(nn.Conv2d(cin, ch, 3, padding=1), nn.ReLU(inplace=True))
         self.heatmap = nn.Conv2d(ch, 1, 1)
@@ -87,7 +90,15 @@ class CenterNetHead(nn.Module):
         self.wh = nn.Conv2d(ch, 2, 1)
         self.contact = nn.Conv2d(ch, 2, 1)
         nn.init.constant_(self.heatmap.bias, -2.19)  # CenterNet prior ~0.1
+        self.kp_heatmap = self.kp_offset = None
+        if contact_heatmap:
+            self.kp_heatmap = nn.Conv2d(ch, 1, 1)
+            self.kp_offset = nn.Conv2d(ch, 2, 1)
+            nn.init.constant_(self.kp_heatmap.bias, -2.19)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         y = self.shared(x)
-        return self.heatmap(y), self.offset(y), self.wh(y), self.contact(y)
+        out = {"hm": self.heatmap(y), "off": self.offset(y), "wh": self.wh(y), "kp": self.contact(y)}
+        if self.kp_heatmap is not None:
+            out["kp_hm"], out["kp_off"] = self.kp_heatmap(y), self.kp_offset(y)
+        return out

@@ -40,7 +40,7 @@ class LineMarkNet(nn.Module):
         cs, cb = self.sv_encoder.out_channels, bev_ch[0]
         self.seg_head = SegmentationDecoder(cs + cb, config.head_ch, config.num_classes,
                                                                   config.seg_fullres) if "seg" in config.tasks else None
-        self.det_head = CenterNetHead(cs + cb, config.head_ch) if "det" in config.tasks else None
+        self.det_head = CenterNetHead(cs + cb, config.head_ch, config.contact_heatmap) if "det" in config.tasks else None
 
     def forward(self, fisheye: torch.Tensor, bev: torch.Tensor) -> dict[str, torch.Tensor]:
         B = int(bev.shape[0])
@@ -54,7 +54,7 @@ class LineMarkNet(nn.Module):
             out["seg"] = self.seg_head(torch.cat([fb, fs_on_bev], 1), bev)
         if self.det_head is not None:
             fb_on_views = resize_to(fb, fs).repeat_interleave(NUM_VIEWS, dim=0)
-            out["hm"], out["off"], out["wh"], out["kp"] = self.det_head(torch.cat([fs, fb_on_views], 1))
+            out.update(self.det_head(torch.cat([fs, fb_on_views], 1)))
         return out
 
 
