@@ -73,8 +73,11 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30, help="frames per test sequence")
     ap.add_argument("--presets", default=",".join(PRESET_NAMES))
     ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument("--no-contact-snap", action="store_true",
+                    help="a model with the contact heatmap: keep the regressed key points (ablation)")
     args = ap.parse_args()
     rt = LineMarkRuntime.load(args.model)
+    rt.snap_contacts = not args.no_contact_snap
     res = evaluate_presets(rt, Path(args.root), tuple(args.presets.split(",")), args.seqs, args.frames)
     for p, r in res.items():
         print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "

@@ -71,6 +71,9 @@ class LineMarkRuntime:
         self.path = path
         self.config = NetConfig.from_dict(sidecar["config"], str(path))
         self.output_names = [o.name for o in session.get_outputs()]
+        # a model with the contact heatmap snaps its regressed key points to its peaks (False: the
+        # regression alone, for ablations; models without the heatmap are unaffected)
+        self.snap_contacts = True
 
     @classmethod
     def load(cls, path_or_name: str | os.PathLike | None = None, threads: int = 2,
@@ -159,7 +162,7 @@ class LineMarkRuntime:
             for i, v in enumerate(views):
                 sx, sy = v.shape[1] / W, v.shape[0] / H
                 kp = outs["contact"][i:i + 1] if "contact" in outs else None
-                kh = outs["kp_heatmap"][i:i + 1] if "kp_heatmap" in outs else None
+                kh = outs["kp_heatmap"][i:i + 1] if "kp_heatmap" in outs and self.snap_contacts else None
                 ko = outs["kp_offset"][i:i + 1] if "kp_offset" in outs else None
                 d = decode_centernet(outs["heatmap"][i:i + 1], outs["offset"][i:i + 1], outs["wh"][i:i + 1],
                                      self.config.det_stride, top_k, score_threshold, (sx, sy),

@@ -73,9 +73,13 @@ def test_contact_heatmap_export_matches_torch(tmp_path):
     W, H = model.config.fisheye_size
     bh, bw = model.config.bev_size
     rng = np.random.default_rng(0)
-    out = rt.infer([rng.integers(0, 255, (H, W, 3), dtype=np.uint8) for _ in range(4)],
-                   rng.integers(0, 255, (bh, bw, 3), dtype=np.uint8), score_threshold=0.0, top_k=3)
+    views = [rng.integers(0, 255, (H, W, 3), dtype=np.uint8) for _ in range(4)]
+    bev_img = rng.integers(0, 255, (bh, bw, 3), dtype=np.uint8)
+    out = rt.infer(views, bev_img, score_threshold=0.0, top_k=3)
     assert len(out.vehicles) == 12 and np.isfinite(out.vehicles.contact_uv).all()
+    rt.snap_contacts = False     # the ablation: the regressed points, the same boxes
+    raw = rt.infer(views, bev_img, score_threshold=0.0, top_k=3)
+    np.testing.assert_array_equal(raw.vehicles.boxes_xyxy, out.vehicles.boxes_xyxy)
 
 
 def test_bad_checkpoint_is_a_model_error(tmp_path):
