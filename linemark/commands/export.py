@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 from pathlib import Path
 
 from linemark.errors import ConfigError
@@ -24,11 +23,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output .onnx path (the sidecar goes next to it as .json)")
     p.add_argument("--untrained", metavar="CONFIG", help="export a random-weight model of this registry config")
     p.add_argument("--tolerance", type=float, default=1e-4, help="max abs diff torch vs onnxruntime (default 1e-4)")
-    p.add_argument("--command", default=None, help="training command to record in the sidecar")
+    p.add_argument("--command", default=None,
+                   help="training command to record in the sidecar (default: derived from the checkpoint's options, "
+                        "every non-default flag of linemark train)")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
+    from linemark.commands.train import command_for
     from linemark.net.export import export_onnx, export_untrained, load_checkpoint
 
     if args.untrained:
@@ -38,9 +40,7 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("export: give a checkpoint or --untrained CONFIG")
         model, ck = load_checkpoint(args.checkpoint)
         opts = ck.get("options", {})
-        cmd = args.command or ("linemark train " + " ".join(
-            f"--{k.replace('_', '-')} {shlex.quote(str(opts[k]))}" for k in ("config", "out", "minutes", "data_seed")
-            if k in opts))
+        cmd = args.command or command_for(opts)
         training = {"command": cmd, "options": opts, "state": ck.get("state", {}), "val_metrics": ck.get("metrics"),
                     "checkpoint": Path(args.checkpoint).name}
         res = export_onnx(model, args.out, training=training)

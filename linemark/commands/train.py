@@ -1,8 +1,7 @@
 """``linemark train``: train LineMarkNet on synthetic sequences (generated if absent); resumable.
 
-The shipped ``small`` model comes from exactly::
-
-    linemark train --config small --out runs/small --minutes 45 --data-seed 1000
+The command that made a model is in its sidecar (``training.command``, written by ``linemark export`` from
+the checkpoint's options with :func:`command_for`) and in ``docs/model_card.md``.
 
 Torch is imported inside :func:`run` so that ``import linemark.cli`` stays torch-free.
 """
@@ -45,6 +44,57 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "regressed key point snaps to the nearest heatmap peak inside the box (docs/network.md)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
+
+
+#: TrainOptions fields whose command-line flag takes another form than ``--field-name VALUE``
+_FLAG_VALUE = {"tasks": lambda v: ",".join(v) if isinstance(v, (list, tuple)) else str(v)}
+#: options named in the command even at their default: what the run is (model, folder, budget, data)
+_ALWAYS = ("config", "out", "minutes", "data_seed")
+
+
+def _text(dest: str, v) -> str:
+    if dest in _FLAG_VALUE:
+        return _FLAG_VALUE[dest](v)
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def command_for(options: dict) -> str:
+    """The ``linemark train`` command that reproduces a run's ``TrainOptions`` (``asdict``, as checkpoints
+    store them): config, out, minutes and data seed, then every option with a flag whose value differs
+    from the flag's default, in the parser's order. Options without a flag (``weight_decay``, ``seed``, ...) cannot be given on the command line;
+    when one differs from ``TrainOptions``' default, the command ends with a ``# not reproducible`` note."""
+    import shlex
+    from dataclasses import fields
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    parser = add_parser(sub)
+    parts, flagged = ["linemark", "train"], set()
+    for act in parser._actions:
+        if not act.option_strings or act.dest in ("help", "no_progress"):
+            continue
+        flagged.add(act.dest)
+        if act.dest not in options:
+            continue
+        v = options[act.dest]
+        if isinstance(act, argparse._StoreTrueAction):
+            if v:
+                parts.append(act.option_strings[0])
+            continue
+        text = _text(act.dest, v)
+        default = None if act.default is None else _text(act.dest, act.type(act.default) if act.type else act.default)
+        if act.dest not in _ALWAYS and (text == default or (act.default is None and v is None)):
+            continue
+        parts += [act.option_strings[0], shlex.quote(text)]
+    cmd = " ".join(parts)
+    try:  # the defaults of the options without a flag (TrainOptions needs torch only at train time)
+        from linemark.net.train import TrainOptions
+
+        extra = [f.name for f in fields(TrainOptions) if f.name not in flagged and f.name in options
+                 and options[f.name] != (list(f.default) if isinstance(f.default, tuple) else f.default)]
+    except ImportError:
+        extra = []
+    verb = "differs from its default" if len(extra) == 1 else "differ from their defaults"
+    return cmd + (f"  # not reproducible: {', '.join(extra)} {verb}" if extra else "")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -33,3 +33,26 @@ def test_export_untrained_nano(tmp_path, capsys):
     pytest.importorskip("torch")
     assert main(["export", "--untrained", "nano", "--out", str(tmp_path / "n.onnx")]) == 0
     assert (tmp_path / "n.onnx").is_file() and (tmp_path / "n.json").is_file()
+
+
+def test_train_command_round_trips_the_options():
+    import argparse
+    import shlex
+    from dataclasses import asdict
+
+    pytest.importorskip("torch")
+    from linemark.commands.train import add_parser, command_for
+    from linemark.net.train import TrainOptions
+
+    opts = TrainOptions(config="small", out="runs/x", minutes=60.0, steps=7500, tasks=("seg", "det"),
+                        data_root="runs/small/data", channels_last=True, contact_weight=0.5, contact_heatmap=True)
+    cmd = command_for(asdict(opts))
+    assert cmd.startswith("linemark train --config small --out runs/x --minutes 60 --steps 7500 --data-seed 1000")
+    assert "--tasks" not in cmd and "--batch" not in cmd      # defaults are left out
+    assert "--channels-last" in cmd and "--contact-heatmap" in cmd and "#" not in cmd
+    args = add_parser(argparse.ArgumentParser().add_subparsers()).parse_args(shlex.split(cmd)[2:])
+    back = {k: getattr(args, k) for k in asdict(opts) if hasattr(args, k)}
+    back["tasks"] = tuple(back["tasks"].split(","))
+    assert back == {k: v for k, v in asdict(opts).items() if k in back}
+    # an option without a flag cannot be reproduced by the command: it says so
+    assert command_for({**asdict(opts), "seed": 3}).endswith("# not reproducible: seed differs from its default")
