@@ -39,11 +39,13 @@ def heatmap_peaks(heat: np.ndarray, threshold: float, top_k: int) -> tuple[np.nd
 
 def snap_contacts(kp: np.ndarray, boxes: np.ndarray, kp_heat: np.ndarray, kp_off: np.ndarray,
                   threshold: float = KP_THRESHOLD, top_k: int = KP_TOP_K,
-                  margin: float = KP_BOX_MARGIN) -> tuple[np.ndarray, np.ndarray]:
+                  margin: float = KP_BOX_MARGIN, reach: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Regressed key points (N, 2) and their boxes (N, 4) XYXY, both in output-stride pixels of one view,
     and that view's contact heatmap (h, w) scores and offset (2, h, w) -> (N, 2) key points, each moved
     to the nearest heatmap peak (+ its sub-pixel offset) inside its box grown by ``margin`` of its size
-    and one cell per side, and (N,) bool: which ones moved (the others keep the regressed point)."""
+    and one cell per side (and, with ``reach``, within that many cells of the regressed point; on the
+    validation caches no reach from 0.75 to 4 cells cut the tail of the errors, so the default has none),
+    and (N,) bool: which ones moved (the others keep the regressed point)."""
     kp = np.asarray(kp, np.float32).reshape(-1, 2)
     ys, xs, _ = heatmap_peaks(kp_heat, threshold, top_k)
     moved = np.zeros(len(kp), bool)
@@ -57,6 +59,8 @@ def snap_contacts(kp: np.ndarray, boxes: np.ndarray, kp_heat: np.ndarray, kp_off
               & (cand[None, :, 1] >= (b[:, 1] - gy)[:, None]) & (cand[None, :, 1] <= (b[:, 3] + gy)[:, None]))
     d2 = ((kp[:, None, :] - cand[None]) ** 2).sum(-1)
     d2[~inside | ~np.isfinite(d2)] = np.inf
+    if reach is not None:
+        d2[d2 > reach * reach] = np.inf
     k = d2.argmin(1)
     moved = np.isfinite(d2[np.arange(len(kp)), k])
     out = kp.copy()

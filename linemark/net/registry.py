@@ -32,6 +32,8 @@ class NetConfig:
     the segmentation decoder;
     ``contact_heatmap``: a ground-contact key point heatmap and its sub-pixel offset beside the regressed
     key point (CenterNet's pose variant: each box's regressed point snaps to the nearest heatmap peak);
+    ``contact_own_conv``: that heatmap and its offset on a 3x3 conv of their own instead of the head's
+    shared one (as CenterNet gives every head its own), so that their gradients do not reach the box heads' conv;
     ``fusion``: ``"copy"`` (paper §3.2.2: BEV copied per view, features concatenated; the only one built:
     any other value is refused, so that no config claims a fusion the model does not do); ``tasks``: heads
     to build.
@@ -53,6 +55,7 @@ class NetConfig:
     head_ch: int = 64
     seg_fullres: str = "conv"
     contact_heatmap: bool = False
+    contact_own_conv: bool = False
     num_classes: int = 4
     fusion: str = "copy"
     tasks: tuple[str, ...] = TASKS

@@ -61,6 +61,7 @@ class TrainOptions:
     channels_last: bool = False  # NHWC weights and inputs: the same model, ~14 % less time per step (session 8)
     contact_weight: float = DEFAULT_CONTACT_WEIGHT  # weight of the contact key point's L1 in the loss
     contact_heatmap: bool = False  # the config with the contact key point heatmap (NetConfig.contact_heatmap)
+    contact_own_conv: bool = False  # ... on its own 3x3 conv (NetConfig.contact_own_conv)
 
 
 def schedule_frac(step: int, steps: int, elapsed_s: float, budget_s: float) -> float:
@@ -149,8 +150,8 @@ def train(opts: TrainOptions, progress: bool = True) -> dict:
     torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
     cfg = get_config(opts.config).with_tasks(opts.tasks)
-    if opts.contact_heatmap:
-        cfg = replace(cfg, contact_heatmap=True)
+    if opts.contact_heatmap or opts.contact_own_conv:
+        cfg = replace(cfg, contact_heatmap=True, contact_own_conv=bool(opts.contact_own_conv))
     if opts.batch < 1 or opts.minutes <= 0:
         raise ConfigError(f"train: fields 'batch' ({opts.batch}) and 'minutes' ({opts.minutes}) must be positive")
     train_ds, val_ds = prepare_datasets(opts, cfg, progress)

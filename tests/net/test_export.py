@@ -55,17 +55,20 @@ def test_single_task_export(tmp_path):
     assert [o.name for o in sess.get_outputs()] == ["heatmap", "offset", "wh", "contact"]
 
 
-def test_contact_heatmap_export_matches_torch(tmp_path):
+@pytest.mark.parametrize("own_conv", [False, True])
+def test_contact_heatmap_export_matches_torch(tmp_path, own_conv):
     from dataclasses import replace
 
     torch.manual_seed(0)
-    model = _perturb_bn(build_model(replace(get_config("nano"), contact_heatmap=True))).eval()
+    model = _perturb_bn(build_model(replace(get_config("nano"), contact_heatmap=True, contact_own_conv=own_conv))).eval()
+    assert (model.det_head.kp_conv is not None) == own_conv
     res = export_onnx(model, tmp_path / "kp.onnx")
     assert res["max_abs_diff"] <= 1e-4
     sess = ort.InferenceSession(str(tmp_path / "kp.onnx"), providers=["CPUExecutionProvider"])
     names = [o.name for o in sess.get_outputs()]
     assert names == ["seg_probs", "heatmap", "offset", "wh", "contact", "kp_heatmap", "kp_offset"]
-    assert json.loads((tmp_path / "kp.json").read_text())["config"]["contact_heatmap"] is True
+    side_cfg = json.loads((tmp_path / "kp.json").read_text())["config"]
+    assert side_cfg["contact_heatmap"] is True and side_cfg["contact_own_conv"] is own_conv
     # the sidecar's config rebuilds the same model: the runtime decodes the new outputs
     from linemark.net.runtime import LineMarkRuntime
 

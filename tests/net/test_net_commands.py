@@ -56,3 +56,4 @@ def test_train_command_round_trips_the_options():
     assert back == {k: v for k, v in asdict(opts).items() if k in back}
     # an option without a flag cannot be reproduced by the command: it says so
     assert command_for({**asdict(opts), "seed": 3}).endswith("# not reproducible: seed differs from its default")
+    assert "--contact-own-conv" in command_for({**asdict(opts), "contact_own_conv": True})

@@ -82,7 +82,7 @@ class CenterNetHead(nn.Module):
     head cost on CPU). ``wh``, ``kp`` and the offsets are in units of output-stride pixels (CenterNet convention).
     """
 
-    def __init__(self, cin: int, ch: int, contact_heatmap: bool = False) -> None:
+    def __init__(self, cin: int, ch: int, contact_heatmap: bool = False, own_conv: bool = False) -> None:
         super().__init__()
         self.shared = nn.Sequential(nn.Conv2d(cin, ch, 3, padding=1), nn.ReLU(inplace=True))
         self.heatmap = nn.Conv2d(ch, 1, 1)
@@ -90,7 +90,9 @@ class CenterNetHead(nn.Module):
         self.wh = nn.Conv2d(ch, 2, 1)
         self.contact = nn.Conv2d(ch, 2, 1)
         nn.init.constant_(self.heatmap.bias, -2.19)  # CenterNet prior ~0.1
-        self.kp_heatmap = self.kp_offset = None
+        self.kp_heatmap = self.kp_offset = self.kp_conv = None
+        if contact_heatmap and own_conv:   # the heatmap's own 3x3 conv (``NetConfig.contact_own_conv``)
+            self.kp_conv = nn.Sequential(nn.Conv2d(cin, ch, 3, padding=1), nn.ReLU(inplace=True))
         if contact_heatmap:
             self.kp_heatmap = nn.Conv2d(ch, 1, 1)
             self.kp_offset = nn.Conv2d(ch, 2, 1)
@@ -100,5 +102,6 @@ class CenterNetHead(nn.Module):
         y = self.shared(x)
         out = {"hm": self.heatmap(y), "off": self.offset(y), "wh": self.wh(y), "kp": self.contact(y)}
         if self.kp_heatmap is not None:
-            out["kp_hm"], out["kp_off"] = self.kp_heatmap(y), self.kp_offset(y)
+            z = y if self.kp_conv is None else self.kp_conv(x)
+            out["kp_hm"], out["kp_off"] = self.kp_heatmap(z), self.kp_offset(z)
         return out

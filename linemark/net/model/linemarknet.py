@@ -40,7 +40,8 @@ class LineMarkNet(nn.Module):
         cs, cb = self.sv_encoder.out_channels, bev_ch[0]
         self.seg_head = SegmentationDecoder(cs + cb, config.head_ch, config.num_classes,
                                                                   config.seg_fullres) if "seg" in config.tasks else None
-        self.det_head = CenterNetHead(cs + cb, config.head_ch, config.contact_heatmap) if "det" in config.tasks else None
+        self.det_head = CenterNetHead(cs + cb, config.head_ch, config.contact_heatmap,
+                                      config.contact_own_conv) if "det" in config.tasks else None
 
     def forward(self, fisheye: torch.Tensor, bev: torch.Tensor) -> dict[str, torch.Tensor]:
         B = int(bev.shape[0])
