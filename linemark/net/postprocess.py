@@ -23,7 +23,7 @@ def max_pool3x3(heat: np.ndarray) -> np.ndarray:
                       borderValue=-np.inf)
 
 
-KP_THRESHOLD = 0.1  # contact-heatmap peaks a regressed key point may snap to (CenterNet pose's 0.1)
+KP_THRESHOLD = 0.4  # contact-heatmap peaks a regressed key point may snap to (CenterNet pose: 0.1; see snap_contacts)
 KP_TOP_K = 100      # contact-heatmap peaks considered per view
 KP_BOX_MARGIN = 0.1  # the box a key point snaps within, grown by this fraction of its size (+ 1 cell) per side
 
@@ -39,13 +39,20 @@ def heatmap_peaks(heat: np.ndarray, threshold: float, top_k: int) -> tuple[np.nd
 
 def snap_contacts(kp: np.ndarray, boxes: np.ndarray, kp_heat: np.ndarray, kp_off: np.ndarray,
                   threshold: float = KP_THRESHOLD, top_k: int = KP_TOP_K,
-                  margin: float = KP_BOX_MARGIN, reach: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  margin: float = KP_BOX_MARGIN, reach: float | None = None,
+                  exclusive: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Regressed key points (N, 2) and their boxes (N, 4) XYXY, both in output-stride pixels of one view,
     and that view's contact heatmap (h, w) scores and offset (2, h, w) -> (N, 2) key points, each moved
     to the nearest heatmap peak (+ its sub-pixel offset) inside its box grown by ``margin`` of its size
     and one cell per side (and, with ``reach``, within that many cells of the regressed point; on the
     validation caches no reach from 0.75 to 4 cells cut the tail of the errors, so the default has none),
-    and (N,) bool: which ones moved (the others keep the regressed point)."""
+    and (N,) bool: which ones moved (the others keep the regressed point).
+
+    ``exclusive`` (default): one box per peak, pairs taken by increasing distance, so that two overlapping
+    boxes of a parked row do not both snap to the nearer car's point. Tuned on the validation caches with
+    the ninth run's model (median / p90 error, network input px): no snap 3.12 / 9.57; CenterNet's rule
+    (nearest peak, threshold 0.1) 2.59 / 11.10; exclusive at 0.1 2.54 / 12.09, at 0.3 2.50 / 9.38, at 0.4
+    2.42 / 9.11, at 0.5 2.45 / 8.97 (``docs/model_card.md``)."""
     kp = np.asarray(kp, np.float32).reshape(-1, 2)
     ys, xs, _ = heatmap_peaks(kp_heat, threshold, top_k)
     moved = np.zeros(len(kp), bool)
@@ -61,8 +68,18 @@ def snap_contacts(kp: np.ndarray, boxes: np.ndarray, kp_heat: np.ndarray, kp_off
     d2[~inside | ~np.isfinite(d2)] = np.inf
     if reach is not None:
         d2[d2 > reach * reach] = np.inf
-    k = d2.argmin(1)
-    moved = np.isfinite(d2[np.arange(len(kp)), k])
+    if exclusive:   # one box per peak: pairs by increasing distance, each box and peak used once
+        k = np.zeros(len(kp), np.int64)
+        moved = np.zeros(len(kp), bool)
+        used = np.zeros(len(cand), bool)
+        flat = np.argsort(d2, axis=None, kind="stable")
+        for f in flat[: int(np.isfinite(d2).sum())].tolist():
+            i, j = divmod(f, len(cand))
+            if not moved[i] and not used[j]:
+                k[i], moved[i], used[j] = j, True, True
+    else:
+        k = d2.argmin(1)
+        moved = np.isfinite(d2[np.arange(len(kp)), k])
     out = kp.copy()
     out[moved] = cand[k[moved]]
     return out, moved

@@ -66,6 +66,19 @@ def test_snap_keeps_the_regression_without_a_peak_in_the_box():
     np.testing.assert_allclose(out[0], [13.25, 20.5])
 
 
+def test_exclusive_snap_gives_each_peak_to_one_box():
+    heat = np.zeros((24, 32), np.float32)
+    off = np.zeros((2, 24, 32), np.float32)
+    heat[10, 10] = heat[10, 14] = 0.9
+    kp = np.array([[10.5, 10.0], [11.0, 10.0]], np.float32)       # both nearest to the peak at x = 10
+    boxes = np.array([[6.0, 4.0, 16.0, 11.0], [8.0, 4.0, 18.0, 11.0]], np.float32)
+    out, moved = snap_contacts(kp, boxes, heat, off)
+    assert moved.all()
+    np.testing.assert_allclose(out, [[10.0, 10.0], [14.0, 10.0]])   # the nearer pair first, then the other peak
+    shared, _ = snap_contacts(kp, boxes, heat, off, exclusive=False)
+    np.testing.assert_allclose(shared, [[10.0, 10.0], [10.0, 10.0]])  # CenterNet's rule: both to the same peak
+
+
 def test_threshold_topk_and_scale():
     hm = np.zeros((1, 1, 10, 10), np.float32)
     hm[0, 0, 2, 2], hm[0, 0, 7, 7], hm[0, 0, 2, 3] = 0.9, 0.4, 0.8  # (2,3) is not a peak (next to 0.9)
