@@ -23,7 +23,7 @@ def max_pool3x3(heat: np.ndarray) -> np.ndarray:
                       borderValue=-np.inf)
 
 
-KP_THRESHOLD = 0.4  # contact-heatmap peaks a regressed key point may snap to (CenterNet pose: 0.1; see snap_contacts)
+KP_THRESHOLD = 0.1  # contact-heatmap peaks a regressed key point may snap to (CenterNet pose's 0.1; see snap_contacts)
 KP_TOP_K = 100      # contact-heatmap peaks considered per view
 KP_BOX_MARGIN = 0.1  # the box a key point snaps within, grown by this fraction of its size (+ 1 cell) per side
 
@@ -40,7 +40,7 @@ def heatmap_peaks(heat: np.ndarray, threshold: float, top_k: int) -> tuple[np.nd
 def snap_contacts(kp: np.ndarray, boxes: np.ndarray, kp_heat: np.ndarray, kp_off: np.ndarray,
                   threshold: float = KP_THRESHOLD, top_k: int = KP_TOP_K,
                   margin: float = KP_BOX_MARGIN, reach: float | None = None,
-                  exclusive: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                  exclusive: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Regressed key points (N, 2) and their boxes (N, 4) XYXY, both in output-stride pixels of one view,
     and that view's contact heatmap (h, w) scores and offset (2, h, w) -> (N, 2) key points, each moved
     to the nearest heatmap peak (+ its sub-pixel offset) inside its box grown by ``margin`` of its size
@@ -48,11 +48,12 @@ def snap_contacts(kp: np.ndarray, boxes: np.ndarray, kp_heat: np.ndarray, kp_off
     validation caches no reach from 0.75 to 4 cells cut the tail of the errors, so the default has none),
     and (N,) bool: which ones moved (the others keep the regressed point).
 
-    ``exclusive`` (default): one box per peak, pairs taken by increasing distance, so that two overlapping
-    boxes of a parked row do not both snap to the nearer car's point. Tuned on the validation caches with
-    the ninth run's model (median / p90 error, network input px): no snap 3.12 / 9.57; CenterNet's rule
-    (nearest peak, threshold 0.1) 2.59 / 11.10; exclusive at 0.1 2.54 / 12.09, at 0.3 2.50 / 9.38, at 0.4
-    2.42 / 9.11, at 0.5 2.45 / 8.97 (``docs/model_card.md``)."""
+    ``exclusive``: one box per peak, pairs taken by increasing distance, so that two overlapping boxes of
+    a parked row do not both snap to the nearer car's point. On the validation caches, with the ninth
+    run's model, it lowered the pixel error (median / p90, network input px: no snap 3.12 / 9.57;
+    CenterNet's rule, the default here: nearest peak, threshold 0.1, 2.59 / 11.10; exclusive at 0.4
+    2.42 / 9.11), but through the pipeline the boundary line got worse (held-out `default` FD / MD 51.0 /
+    46.8 % against 40.9 / 32.9 with CenterNet's rule), so the default is CenterNet's (``docs/model_card.md``)."""
     kp = np.asarray(kp, np.float32).reshape(-1, 2)
     ys, xs, _ = heatmap_peaks(kp_heat, threshold, top_k)
     moved = np.zeros(len(kp), bool)

@@ -72,10 +72,10 @@ def test_exclusive_snap_gives_each_peak_to_one_box():
     heat[10, 10] = heat[10, 14] = 0.9
     kp = np.array([[10.5, 10.0], [11.0, 10.0]], np.float32)       # both nearest to the peak at x = 10
     boxes = np.array([[6.0, 4.0, 16.0, 11.0], [8.0, 4.0, 18.0, 11.0]], np.float32)
-    out, moved = snap_contacts(kp, boxes, heat, off)
+    out, moved = snap_contacts(kp, boxes, heat, off, exclusive=True)
     assert moved.all()
     np.testing.assert_allclose(out, [[10.0, 10.0], [14.0, 10.0]])   # the nearer pair first, then the other peak
-    shared, _ = snap_contacts(kp, boxes, heat, off, exclusive=False)
+    shared, _ = snap_contacts(kp, boxes, heat, off)
     np.testing.assert_allclose(shared, [[10.0, 10.0], [10.0, 10.0]])  # CenterNet's rule: both to the same peak
 
 
