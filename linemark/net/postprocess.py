@@ -4,8 +4,8 @@ CenterNet (Zhou et al. 2019): a heatmap pixel is a detection when it equals the 
 heatmap (a peak), among the top-K scores and above the score threshold; its box is
 ``(x + off_x +/- w/2, y + off_y +/- h/2) * stride`` in input pixels. A box's ground-contact key point is
 regressed from its peak cell; with the contact heatmap it then snaps to the nearest contact-heatmap peak
-inside the box (CenterNet's pose variant, Zhou et al. 2019: "we snap each regressed joint location to its
-closest detected keypoint ... only keypoints within the bounding box of the detected object"):
+inside the box (CenterNet's pose variant, Zhou et al. 2019, who snap each regressed joint to the closest
+detected joint of its kind within the object's bounding box):
 :func:`snap_contacts`.
 """
 
