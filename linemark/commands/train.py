@@ -93,7 +93,7 @@ def command_for(options: dict) -> str:
         from linemark.net.train import TrainOptions
 
         extra = [f.name for f in fields(TrainOptions) if f.name not in flagged and f.name in options
-                 and options[f.name] != (list(f.default) if isinstance(f.default, tuple) else f.default)]
+                 and options[f.name] != f.default]   # (all flagless options are scalars)
     except ImportError:
         extra = []
     verb = "differs from its default" if len(extra) == 1 else "differ from their defaults"
