@@ -45,6 +45,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--contact-own-conv", action="store_true",
                    help="the contact heatmap (implies --contact-heatmap) on a 3x3 conv of its own instead of the "
                         "detection head's shared one")
+    p.add_argument("--contact-detach", action="store_true",
+                   help="the contact heatmap on its own conv (implies --contact-own-conv) behind a stop-gradient: "
+                        "it learns from the shared features without changing them, so boxes and lines train as "
+                        "without it")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -117,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
                         batch=args.batch, lr=args.lr, tasks=tasks, seqs_per_preset=args.seqs_per_preset,
                         frames=args.frames, threads=args.threads, data_root=args.data_root,
                         channels_last=args.channels_last, contact_weight=args.contact_weight,
-                        contact_heatmap=args.contact_heatmap, contact_own_conv=args.contact_own_conv)
+                        contact_heatmap=args.contact_heatmap, contact_own_conv=args.contact_own_conv,
+                        contact_detach=args.contact_detach)
     metrics = train(opts, progress=not args.no_progress)
     print(" ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
     return 0

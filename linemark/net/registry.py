@@ -37,6 +37,9 @@ class NetConfig:
     ``fusion``: ``"copy"`` (paper §3.2.2: BEV copied per view, features concatenated; the only one built:
     any other value is refused, so that no config claims a fusion the model does not do); ``tasks``: heads
     to build.
+    ``contact_detach``: with ``contact_own_conv``, the heatmap's conv reads the fused features without
+    passing its gradients back into them (a stop-gradient), so that the heatmap cannot change what the
+    boxes and the segmentation learn;
     ``mean``/``std``: RGB normalisation in [0, 1] units applied by the runtime.
     """
 
@@ -56,6 +59,7 @@ class NetConfig:
     seg_fullres: str = "conv"
     contact_heatmap: bool = False
     contact_own_conv: bool = False
+    contact_detach: bool = False
     num_classes: int = 4
     fusion: str = "copy"
     tasks: tuple[str, ...] = TASKS
@@ -81,6 +85,8 @@ class NetConfig:
             raise ConfigError(f"config '{self.name}': field 'fusion' must be one of {FUSIONS}, got {self.fusion!r}")
         if self.seg_fullres not in SEG_FULLRES:
             raise ConfigError(f"config '{self.name}': field 'seg_fullres' must be one of {SEG_FULLRES}, got {self.seg_fullres!r}")
+        if self.contact_detach and not (self.contact_heatmap and self.contact_own_conv):
+            raise ConfigError(f"config '{self.name}': field 'contact_detach' needs 'contact_heatmap' and 'contact_own_conv'")
         if not self.tasks or any(t not in TASKS for t in self.tasks):
             raise ConfigError(f"config '{self.name}': field 'tasks' must be a non-empty subset of {TASKS}")
 

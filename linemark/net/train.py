@@ -62,6 +62,7 @@ class TrainOptions:
     contact_weight: float = DEFAULT_CONTACT_WEIGHT  # weight of the contact key point's L1 in the loss
     contact_heatmap: bool = False  # the config with the contact key point heatmap (NetConfig.contact_heatmap)
     contact_own_conv: bool = False  # ... on its own 3x3 conv (NetConfig.contact_own_conv)
+    contact_detach: bool = False  # ... which does not train the shared features (NetConfig.contact_detach)
 
 
 def schedule_frac(step: int, steps: int, elapsed_s: float, budget_s: float) -> float:
@@ -150,8 +151,9 @@ def train(opts: TrainOptions, progress: bool = True) -> dict:
     torch.set_num_threads(opts.threads)
     torch.manual_seed(opts.seed)
     cfg = get_config(opts.config).with_tasks(opts.tasks)
-    if opts.contact_heatmap or opts.contact_own_conv:
-        cfg = replace(cfg, contact_heatmap=True, contact_own_conv=bool(opts.contact_own_conv))
+    if opts.contact_heatmap or opts.contact_own_conv or opts.contact_detach:
+        cfg = replace(cfg, contact_heatmap=True, contact_own_conv=bool(opts.contact_own_conv or opts.contact_detach),
+                      contact_detach=bool(opts.contact_detach))
     if opts.batch < 1 or opts.minutes <= 0:
         raise ConfigError(f"train: fields 'batch' ({opts.batch}) and 'minutes' ({opts.minutes}) must be positive")
     train_ds, val_ds = prepare_datasets(opts, cfg, progress)

@@ -57,3 +57,4 @@ def test_train_command_round_trips_the_options():
     # an option without a flag cannot be reproduced by the command: it says so
     assert command_for({**asdict(opts), "seed": 3}).endswith("# not reproducible: seed differs from its default")
     assert "--contact-own-conv" in command_for({**asdict(opts), "contact_own_conv": True})
+    assert "--contact-detach" in command_for({**asdict(opts), "contact_detach": True})

@@ -170,3 +170,26 @@ def test_contact_heatmap_model_learns_its_heatmap(fake_cache, tmp_path):
     fit(opts, cfg, LineMarkDataset([fake_cache], cfg), LineMarkDataset([fake_cache], cfg), progress=False)
     ck = torch.load(tmp_path / "run" / "ckpt" / "last.pt", weights_only=False)
     assert ck["config"]["contact_heatmap"] is True and "det_head.kp_heatmap.weight" in ck["model"]
+
+
+def test_detached_contact_heatmap_trains_only_its_own_conv(fake_cache):
+    # contact_detach: the heatmap's loss reaches its own conv and 1x1 heads, and nothing before them
+    from dataclasses import replace
+
+    from linemark.errors import ConfigError
+    from linemark.net.model import build_model
+
+    with pytest.raises(ConfigError, match="contact_detach"):
+        replace(get_config("nano"), contact_heatmap=True, contact_detach=True)    # needs its own conv
+    for detach in (False, True):
+        cfg = replace(get_config("nano"), contact_heatmap=True, contact_own_conv=True, contact_detach=detach)
+        b = collate([LineMarkDataset([fake_cache], cfg)[k] for k in range(2)])
+        torch.manual_seed(0)
+        model = build_model(cfg)
+        out = model(b["fisheye"], b["bev"])
+        only_kp = {k: v for k, v in out.items() if k in ("kp_hm", "kp_off")}
+        (focal_loss(only_kp["kp_hm"], b["kp_hm"]) + only_kp["kp_off"].abs().mean()).backward()
+        reached = {n.split(".")[0] for n, p in model.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+        heads = {n.split(".")[0] for n, p in model.det_head.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+        assert heads == {"kp_conv", "kp_heatmap", "kp_offset"}
+        assert reached == ({"det_head"} if detach else {"det_head", "sv_encoder", "bev_encoder", "bev_up"})

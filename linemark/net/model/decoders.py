@@ -79,11 +79,14 @@ class CenterNetHead(nn.Module):
     distortion). With ``contact_heatmap`` the pose variant's second half too: a heatmap of the contact
     points themselves and their sub-pixel offset, to which the regressed points snap when decoding
     (:func:`linemark.net.postprocess.snap_contacts`). They share their first 3x3 conv (a third of the
-    head cost on CPU). ``wh``, ``kp`` and the offsets are in units of output-stride pixels (CenterNet convention).
+    head cost on CPU) unless ``own_conv``; ``detach`` stops the heatmap's gradients at that own conv's input.
+    ``wh``, ``kp`` and the offsets are in units of output-stride pixels (CenterNet convention).
     """
 
-    def __init__(self, cin: int, ch: int, contact_heatmap: bool = False, own_conv: bool = False) -> None:
+    def __init__(self, cin: int, ch: int, contact_heatmap: bool = False, own_conv: bool = False,
+                 detach: bool = False) -> None:
         super().__init__()
+        self.detach = bool(detach)
         self.shared = nn.Sequential(nn.Conv2d(cin, ch, 3, padding=1), nn.ReLU(inplace=True))
         self.heatmap = nn.Conv2d(ch, 1, 1)
         self.offset = nn.Conv2d(ch, 2, 1)
@@ -102,6 +105,8 @@ class CenterNetHead(nn.Module):
         y = self.shared(x)
         out = {"hm": self.heatmap(y), "off": self.offset(y), "wh": self.wh(y), "kp": self.contact(y)}
         if self.kp_heatmap is not None:
-            z = y if self.kp_conv is None else self.kp_conv(x)
+            # ``detach`` (NetConfig.contact_detach): the heatmap's conv learns on the features without
+            # training them, so the boxes and the segmentation train exactly as without the heatmap
+            z = y if self.kp_conv is None else self.kp_conv(x.detach() if self.detach else x)
             out["kp_hm"], out["kp_off"] = self.kp_heatmap(z), self.kp_offset(z)
         return out

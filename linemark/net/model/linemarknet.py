@@ -41,7 +41,7 @@ class LineMarkNet(nn.Module):
         self.seg_head = SegmentationDecoder(cs + cb, config.head_ch, config.num_classes,
                                                                   config.seg_fullres) if "seg" in config.tasks else None
         self.det_head = CenterNetHead(cs + cb, config.head_ch, config.contact_heatmap,
-                                      config.contact_own_conv) if "det" in config.tasks else None
+                                      config.contact_own_conv, config.contact_detach) if "det" in config.tasks else None
 
     def forward(self, fisheye: torch.Tensor, bev: torch.Tensor) -> dict[str, torch.Tensor]:
         B = int(bev.shape[0])
