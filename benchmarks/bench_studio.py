@@ -160,8 +160,8 @@ def parts_budget(src, perception: str, frames: int = 8) -> dict[str, float]:
     out["display resize"] = cpu(lambda i: [cv2.resize(frames_[i].images[c], (dw, dh), interpolation=cv2.INTER_AREA)
                                            for c in CAMERA_ORDER])
     perc = shared_perception(mod, perception, 0.3)
-    total = cpu(lambda i: perc(frames_[i], bevs[i], src.bev_spec))
     rt = getattr(perc, "runtime", None)
+    total = cpu(lambda i: perc(frames_[i], bevs[i], src.bev_spec)) if rt is None else None
     if rt is not None:
         from linemark.net.preprocess import resize_for_network, to_network
 
@@ -171,9 +171,19 @@ def parts_budget(src, perception: str, frames: int = 8) -> dict[str, float]:
             views = frames_[i].images_list()
             xs[i] = (to_network(np.stack([resize_for_network(v, (H, W)) for v in views]), rt.config.mean, rt.config.std),
                      to_network(resize_for_network(bevs[i], rt.bev_shape)[None], rt.config.mean, rt.config.std))
-        graph = cpu(lambda i: rt.run_raw(*xs[i]))
-        out["network graph (onnxruntime)"] = graph
-        out["network pre/post-processing"] = max(total - graph, 0.0)
+        # the whole perception and the graph alone, alternated frame by frame so that both see the same
+        # machine (timed one after the other, a busy minute in one of them showed up as pre/post time)
+        perc(frames_[idx[0]], bevs[idx[0]], src.bev_spec)
+        whole = graph = 0.0
+        for i in idx:
+            c0 = time.process_time()
+            perc(frames_[i], bevs[i], src.bev_spec)
+            c1 = time.process_time()
+            rt.run_raw(*xs[i])
+            c2 = time.process_time()
+            whole, graph = whole + c1 - c0, graph + c2 - c1
+        out["network graph (onnxruntime)"] = 1e3 * graph / len(idx)
+        out["network pre/post-processing"] = 1e3 * max(whole - graph, 0.0) / len(idx)
     else:
         out[f"perception ({perception})"] = total
     fds = {i: src.frame(i) for i in idx}
