@@ -2,10 +2,12 @@
 
     python benchmarks/bench_infer.py                 # nano + small, 60 runs each, 2 threads
     python benchmarks/bench_infer.py --configs small --runs 100 --json out.json
+    python benchmarks/bench_infer.py --models linemark/models/small.onnx,runs/x/x.onnx   # A/B, interleaved
 
 ``small`` uses the shipped model (linemark/models/small.onnx) when present; other configs (and small when
 not shipped) are exported with random weights first, which needs torch (timing does not depend on the
-weights). Reports the graph alone ("inference") and the whole ``LineMarkRuntime.infer`` call
+weights). ``--models`` times ONNX files against each other instead: one run of each in turn, so that all
+see the same minutes of this machine, with each median's ratio to the first file's (the baseline). Reports the graph alone ("inference") and the whole ``LineMarkRuntime.infer`` call
 (pre-processing + graph + CenterNet/mask post-processing) on 256x192 fisheye views and a 240x192 BEV.
 """
 
@@ -63,16 +65,60 @@ def bench(path: Path, runs: int, warmup: int, threads: int) -> dict:
             "load_avg_1min": os.getloadavg()[0]}
 
 
+def _inputs(rt: LineMarkRuntime) -> tuple[np.ndarray, np.ndarray]:
+    from linemark.net.preprocess import to_network
+
+    W, H = rt.input_size
+    rng = np.random.default_rng(0)
+    fish = np.stack([rng.integers(0, 255, (H, W, 3), dtype=np.uint8) for _ in range(4)])
+    bev = rng.integers(0, 255, (1, *rt.bev_shape, 3), dtype=np.uint8)
+    return to_network(fish, rt.config.mean, rt.config.std), to_network(bev, rt.config.mean, rt.config.std)
+
+
+def compare(paths: list[Path], runs: int, warmup: int, threads: int) -> list[dict]:
+    """Graph time of several model files, timed in turn run by run (A B C A B C ...)."""
+    rts = [LineMarkRuntime.load(p, threads=threads) for p in paths]
+    xs = [_inputs(rt) for rt in rts]
+    for rt, x in zip(rts, xs, strict=True):
+        for _ in range(warmup):
+            rt.run_raw(*x)
+    times: list[list[float]] = [[] for _ in rts]
+    for _ in tqdm(range(runs), desc="A/B", leave=False):
+        for k, (rt, x) in enumerate(zip(rts, xs, strict=True)):
+            t = time.perf_counter()
+            rt.run_raw(*x)
+            times[k].append((time.perf_counter() - t) * 1e3)
+    base = float(np.median(times[0]))
+    return [{"model": str(p), "config": rt.config.name, "runs": runs, "threads": threads,
+             "inference_ms_median": float(np.median(t)), "inference_ms_p90": float(np.percentile(t, 90)),
+             "ratio_to_baseline": float(np.median(t)) / base, "size_mb": p.stat().st_size / 2 ** 20}
+            for p, rt, t in zip(paths, rts, times, strict=True)]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--configs", default="nano,small", help="comma-separated registry configs")
     ap.add_argument("--runs", type=int, default=60, help="timed runs (>= 50 for the model card)")
     ap.add_argument("--warmup", type=int, default=10)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--models", default=None,
+                    help="comma-separated .onnx files (with sidecars) to time against the first, interleaved")
     ap.add_argument("--json", default=None, help="also write the results here")
     args = ap.parse_args()
     probe = machine_probe.probe()
     print(machine_probe.describe(probe))
+    if args.models:
+        paths = [Path(m.strip()) for m in args.models.split(",") if m.strip()]
+        for p in paths:
+            if not p.is_file():
+                raise SystemExit(f"bench_infer: --models: {p}: no such file")
+        res = compare(paths, args.runs, args.warmup, args.threads)
+        for r in res:
+            print(f"{r['model']}: graph median {r['inference_ms_median']:.1f} ms (p90 {r['inference_ms_p90']:.1f}), "
+                  f"x{r['ratio_to_baseline']:.3f} of the baseline {paths[0]}")
+        if args.json:
+            Path(args.json).write_text(json.dumps(res, indent=1))
+        return
     res = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.configs.split(","):

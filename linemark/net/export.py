@@ -8,6 +8,7 @@ returns ``seg_probs [1, C, Hb, Wb]`` (softmax), ``heatmap [4, 1, h, w]`` (sigmoi
 
 from __future__ import annotations
 
+import copy
 import os
 import pickle
 import platform
@@ -19,6 +20,7 @@ import torch
 
 from linemark.errors import ModelError
 from linemark.net.model import LineMarkNet, build_model, count_parameters
+from linemark.net.model.decoders import FusedCenterNetHead
 from linemark.net.registry import NetConfig, get_config
 from linemark.net.sidecar import write_sidecar
 
@@ -69,11 +71,21 @@ def load_checkpoint(path: str | os.PathLike) -> tuple[LineMarkNet, dict]:
     return model.eval(), ck
 
 
+def inference_form(model: LineMarkNet) -> LineMarkNet:
+    """A copy of ``model`` (eval mode) with its vehicle head fused (:class:`FusedCenterNetHead`): the
+    graph that is exported. Same outputs as ``model`` up to float summation order."""
+    m = copy.deepcopy(model).eval()
+    if m.det_head is not None:
+        m.det_head = FusedCenterNetHead(m.det_head)
+    return m
+
+
 def export_onnx(model: LineMarkNet, out_path: str | os.PathLike, training: dict | None = None,
-                check: bool = True, seed: int = 0) -> dict:
+                check: bool = True, seed: int = 0, fuse: bool = True) -> dict:
     """Write ``out_path`` (+ sidecar JSON). Returns ``{"max_abs_diff": ..., "size_bytes": ..., "params": ...}``.
 
-    The parity check runs torch and onnxruntime on the same random input and compares every output.
+    With ``fuse`` the graph is :func:`inference_form`'s. The parity check runs the unfused torch model and
+    onnxruntime on the same random input and compares every output (so it covers the fusion too).
     """
     import onnxruntime as ort
 
@@ -84,7 +96,7 @@ def export_onnx(model: LineMarkNet, out_path: str | os.PathLike, training: dict 
     g = torch.Generator().manual_seed(seed)
     fish = torch.randn(4, 3, H, W, generator=g)
     bev = torch.randn(1, 3, bh, bw, generator=g)
-    wrapper = ExportWrapper(model).eval()
+    wrapper = ExportWrapper(inference_form(model) if fuse else model).eval()
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".tmp.onnx")
@@ -92,7 +104,7 @@ def export_onnx(model: LineMarkNet, out_path: str | os.PathLike, training: dict 
         warnings.simplefilter("ignore")
         torch.onnx.export(wrapper, (fish, bev), str(tmp), opset_version=OPSET, input_names=["fisheye", "bev"],
                           output_names=wrapper.names, dynamo=False, do_constant_folding=True)
-        ref = wrapper(fish, bev)
+        ref = ExportWrapper(model).eval()(fish, bev)
     os.replace(tmp, out_path)
     diff = float("nan")
     if check:

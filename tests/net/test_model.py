@@ -86,3 +86,23 @@ def test_boundary_attention_is_a_gate():
     with torch.no_grad():
         y = a(x)
     assert y.shape == x.shape and (y <= x + 1e-6).all() and (y >= 0).all()
+
+
+@pytest.mark.parametrize(("heatmap", "own_conv"), [(False, False), (True, False), (True, True)])
+def test_fused_vehicle_head_gives_the_trained_heads_outputs_from_two_convs(heatmap, own_conv):
+    from linemark.net.model.decoders import CenterNetHead, FusedCenterNetHead
+
+    torch.manual_seed(0)
+    head = CenterNetHead(20, 8, heatmap, own_conv).eval()
+    for p in head.parameters():          # no zero biases or a shared init that could hide a wrong block
+        torch.nn.init.normal_(p, 0.0, 0.3)
+    fused = FusedCenterNetHead(head).eval()
+    assert sum(isinstance(m, torch.nn.Conv2d) for m in fused.modules()) == 2
+    assert fused.conv.out_channels == (16 if own_conv else 8)
+    x = torch.randn(4, 20, 12, 16)
+    with torch.no_grad():
+        ref, got = head(x), fused(x)
+    assert list(got) == list(ref)
+    for k in ref:
+        assert got[k].shape == ref[k].shape
+        torch.testing.assert_close(got[k], ref[k], atol=1e-5, rtol=1e-5)

@@ -110,3 +110,45 @@ class CenterNetHead(nn.Module):
             z = y if self.kp_conv is None else self.kp_conv(x.detach() if self.detach else x)
             out["kp_hm"], out["kp_off"] = self.kp_heatmap(z), self.kp_offset(z)
         return out
+
+
+class FusedCenterNetHead(nn.Module):
+    """Inference form of a trained :class:`CenterNetHead`: the same outputs from fewer, wider convs.
+
+    The 3x3 convs that read the same input (``shared`` and, with ``own_conv``, ``kp_conv``) become one
+    conv with their output channels stacked, and every 1x1 output conv becomes one 1x1 conv whose weight
+    is block-diagonal (zeros where an output does not read a branch). Exact up to float summation order:
+    ``onnxruntime`` runs a handful of wide convs faster than many narrow ones (24 output channels pad to
+    32 in its blocked layout; 48 do not pad). Used by :mod:`linemark.net.export` only; not trainable as such.
+    """
+
+    def __init__(self, head: CenterNetHead) -> None:
+        super().__init__()
+        convs = [head.shared[0]] + ([head.kp_conv[0]] if head.kp_conv is not None else [])
+        c0 = convs[0]
+        self.conv = nn.Conv2d(c0.in_channels, sum(c.out_channels for c in convs), 3, padding=1)
+        self.conv.weight.data = torch.cat([c.weight.data for c in convs], 0).clone()
+        self.conv.bias.data = torch.cat([c.bias.data for c in convs], 0).clone()
+        ch = c0.out_channels
+        # outputs: (name, 1x1 conv, first input channel of the branch it reads)
+        outs = [("hm", head.heatmap, 0), ("off", head.offset, 0), ("wh", head.wh, 0), ("kp", head.contact, 0)]
+        if head.kp_heatmap is not None:
+            z0 = ch if head.kp_conv is not None else 0
+            outs += [("kp_hm", head.kp_heatmap, z0), ("kp_off", head.kp_offset, z0)]
+        n_out = sum(c.out_channels for _, c, _ in outs)
+        w = torch.zeros(n_out, self.conv.out_channels, 1, 1)
+        b = torch.zeros(n_out)
+        self.names, self.splits, r = [], [], 0
+        for name, c, start in outs:
+            k = c.out_channels
+            w[r:r + k, start:start + c.in_channels] = c.weight.data
+            b[r:r + k] = c.bias.data
+            self.names.append(name)
+            self.splits.append(k)
+            r += k
+        self.out = nn.Conv2d(self.conv.out_channels, n_out, 1)
+        self.out.weight.data, self.out.bias.data = w, b
+
+    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
+        y = self.out(F.relu(self.conv(x)))
+        return dict(zip(self.names, torch.split(y, self.splits, 1), strict=True))
