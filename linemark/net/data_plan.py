@@ -47,9 +47,15 @@ class DataPlan:
 
 
 def test_plan(presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2, frames: int = 30) -> list[SeqSpec]:
-    """Held-out test sequences (seeds never used for training or validation)."""
-    return [SeqSpec(f"{p}_{TEST_SEED_BASE + 100 * i + k}", p, TEST_SEED_BASE + 100 * i + k, frames)
-            for i, p in enumerate(presets) for k in range(seqs)]
+    """Held-out test sequences (seeds never used for training or validation). A preset's seeds follow
+    its place in :data:`PRESET_NAMES`, not in ``presets``: a subset tests on the same sequences as the
+    whole set (``occluded`` alone is seeds 900 200+, not the 900 000+ of ``default``)."""
+    unknown = [p for p in presets if p not in PRESET_NAMES]
+    if unknown:
+        raise ValueError(f"test_plan: unknown preset(s) {', '.join(unknown)} (known: {', '.join(PRESET_NAMES)})")
+    return [SeqSpec(f"{p}_{TEST_SEED_BASE + 100 * PRESET_NAMES.index(p) + k}", p,
+                    TEST_SEED_BASE + 100 * PRESET_NAMES.index(p) + k, frames)
+            for p in presets for k in range(seqs)]
 
 
 RENDER_SIZE = (640, 480)

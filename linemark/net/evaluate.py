@@ -76,9 +76,13 @@ def main() -> None:
     ap.add_argument("--no-contact-snap", action="store_true",
                     help="a model with the contact heatmap: keep the regressed key points (ablation)")
     args = ap.parse_args()
+    presets = tuple(x.strip() for x in args.presets.split(",") if x.strip())
+    bad = [x for x in presets if x not in PRESET_NAMES]
+    if bad:
+        ap.error(f"--presets: unknown preset(s) {', '.join(bad)} (known: {', '.join(PRESET_NAMES)})")
     rt = LineMarkRuntime.load(args.model)
     rt.snap_contacts = not args.no_contact_snap
-    res = evaluate_presets(rt, Path(args.root), tuple(args.presets.split(",")), args.seqs, args.frames)
+    res = evaluate_presets(rt, Path(args.root), presets, args.seqs, args.frames)
     for p, r in res.items():
         print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "
               f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "

@@ -1,0 +1,30 @@
+from __future__ import annotations
+
+import pytest
+
+from linemark.net import data_plan
+from linemark.net.data_plan import PRESET_NAMES, TEST_SEED_BASE, DataPlan
+
+# (test_plan is not imported by name: pytest would collect it as a test)
+
+
+def test_a_subset_of_presets_tests_on_the_same_seeds_as_the_whole_set():
+    whole = {s.name: s for s in data_plan.test_plan()}
+    sub = data_plan.test_plan(("occluded", "default"), seqs=2)
+    assert [s.seed for s in sub] == [TEST_SEED_BASE + 200, TEST_SEED_BASE + 201, TEST_SEED_BASE, TEST_SEED_BASE + 1]
+    for s in sub:
+        assert whole[s.name] == s
+
+
+def test_unknown_test_preset_is_named():
+    with pytest.raises(ValueError, match="fog"):
+        data_plan.test_plan(("default", "fog"))
+
+
+def test_training_validation_and_test_seeds_are_disjoint():
+    plan = DataPlan()
+    train = {s.seed for s in plan.train()}
+    val = {s.seed for s in plan.val()}
+    test = {s.seed for s in data_plan.test_plan(seqs=10)}
+    assert len(train) == len(PRESET_NAMES) * plan.seqs_per_preset
+    assert not train & val and not train & test and not val & test
