@@ -76,8 +76,10 @@ def _inputs(rt: LineMarkRuntime) -> tuple[np.ndarray, np.ndarray]:
 
 
 def compare(paths: list[Path], runs: int, warmup: int, threads: int) -> list[dict]:
-    """Graph time of several model files, timed in turn run by run (A B C A B C ...)."""
-    rts = [LineMarkRuntime.load(p, threads=threads) for p in paths]
+    """Graph time of several model files, timed in turn run by run (A B C A B C ...). onnxruntime's
+    busy-waiting is off: the idle sessions' threads would spin through the others' runs (with it on, five
+    sessions timed this way ran at 50-57 ms against 22 ms for one alone)."""
+    rts = [LineMarkRuntime.load(p, threads=threads, spinning=False) for p in paths]
     xs = [_inputs(rt) for rt in rts]
     for rt, x in zip(rts, xs, strict=True):
         for _ in range(warmup):
