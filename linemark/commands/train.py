@@ -49,12 +49,30 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="the contact heatmap on its own conv (implies --contact-own-conv) behind a stop-gradient: "
                         "it learns from the shared features without changing them, so boxes and lines train as "
                         "without it")
+    p.add_argument("--seg-loss", choices=("dice", "lovasz"), default="dice",
+                   help="the segmentation's region term beside the cross-entropy: soft dice over the line classes "
+                        "(default; the shipped model's) or the Lovász-softmax surrogate of their IoU")
+    p.add_argument("--class-weights", default="0.5,2,2,2", metavar="W0,W1,W2,W3",
+                   help="cross-entropy weights of background, parking, lane, median (default 0.5,2,2,2)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
 
+def parse_class_weights(text: str) -> tuple[float, ...]:
+    """``"0.5,2,2,2"`` -> ``(0.5, 2.0, 2.0, 2.0)``; four positive numbers or a ConfigError naming the field."""
+    try:
+        w = tuple(float(t) for t in text.split(","))
+    except ValueError:
+        w = ()
+    if len(w) != 4 or not all(x > 0 for x in w):
+        raise ConfigError(f"--class-weights: field 'class_weights' is {text!r}, expected four positive numbers "
+                          "(background, parking, lane, median), e.g. 0.5,2,2,2")
+    return w
+
+
 #: TrainOptions fields whose command-line flag takes another form than ``--field-name VALUE``
-_FLAG_VALUE = {"tasks": lambda v: ",".join(v) if isinstance(v, (list, tuple)) else str(v)}
+_FLAG_VALUE = {"tasks": lambda v: ",".join(v) if isinstance(v, (list, tuple)) else str(v),
+               "class_weights": lambda v: ",".join(f"{float(x):g}" for x in (v.split(",") if isinstance(v, str) else v))}
 #: options named in the command even at their default: what the run is (model, folder, budget, data)
 _ALWAYS = ("config", "out", "minutes", "data_seed")
 
@@ -115,6 +133,7 @@ def run(args: argparse.Namespace) -> int:
     from linemark.net.registry import get_config
 
     get_config(args.config)  # unknown names fail before torch loads
+    class_weights = parse_class_weights(args.class_weights)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from linemark.net.train import TrainOptions, train
     opts = TrainOptions(config=args.config, out=args.out, minutes=args.minutes, steps=args.steps, data_seed=args.data_seed,
@@ -122,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
                         frames=args.frames, threads=args.threads, data_root=args.data_root,
                         channels_last=args.channels_last, contact_weight=args.contact_weight,
                         contact_heatmap=args.contact_heatmap, contact_own_conv=args.contact_own_conv,
-                        contact_detach=args.contact_detach)
+                        contact_detach=args.contact_detach, seg_loss=args.seg_loss, class_weights=class_weights)
     metrics = train(opts, progress=not args.no_progress)
     print(" ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
     return 0

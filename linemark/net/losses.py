@@ -1,13 +1,17 @@
 """Training losses (paper §3.2.3; CenterNet for detection): focal + L1 for the heads, CE + dice for the BEV.
 
-``total = lambda_seg * (CE_w + dice) + lambda_det * (focal + L1_off + 0.1 * L1_wh + w_kp * L1_contact
+``total = lambda_seg * (CE_w + R) + lambda_det * (focal + L1_off + 0.1 * L1_wh + w_kp * L1_contact
 + focal_kp + L1_kp_off)``, lambdas 1 as in the paper (§4.1.2), ``w_kp`` = :data:`DEFAULT_CONTACT_WEIGHT` unless
 given; the last two only for a model with the contact heatmap (CenterNet's pose variant: the joint heatmap's
 focal loss and its offset's L1, weights 1 like the centre's). Tasks missing from the outputs contribute nothing (single-task ablations).
+``R`` is the soft dice over the line classes (``seg_loss="dice"``, the shipped model's) or the Lovász-softmax
+surrogate of their Jaccard index (``seg_loss="lovasz"``, Berman et al., CVPR 2018), which optimises the IoU
+that issue 4 scores instead of dice's F1, over the batch's pixels as the metric accumulates them.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -15,6 +19,7 @@ IGNORE = 255  # hidden line pixels (linemark.net.cache.IGNORE): no loss
 
 # Background is ~95 % of BEV pixels; the lines are 1-3 px wide: weight them up.
 DEFAULT_CLASS_WEIGHTS = (0.5, 2.0, 2.0, 2.0)
+SEG_LOSSES = ("dice", "lovasz")
 # The ground-contact key point's L1 (output-stride pixels) beside CenterNet's offset (1) and size (0.1) terms.
 DEFAULT_CONTACT_WEIGHT = 0.2
 
@@ -53,16 +58,54 @@ def dice_loss(logits: torch.Tensor, labels: torch.Tensor, classes: tuple[int, ..
     return torch.stack(losses).mean()
 
 
+def _lovasz_grad(gt_sorted: torch.Tensor) -> torch.Tensor:
+    """Gradient of the Lovász extension of the Jaccard loss at the errors' sorted order; ``gt_sorted``
+    ``[P]`` float 0/1, the ground truth in that order (Berman et al., Alg. 1)."""
+    gts = gt_sorted.sum()
+    intersection = gts - gt_sorted.cumsum(0)
+    union = gts + (1.0 - gt_sorted).cumsum(0)
+    jaccard = 1.0 - intersection / union
+    return torch.cat([jaccard[:1], jaccard[1:] - jaccard[:-1]])
+
+
+def lovasz_softmax_loss(logits: torch.Tensor, labels: torch.Tensor,
+                        classes: tuple[int, ...] = (1, 2, 3)) -> torch.Tensor:
+    """Mean Lovász-softmax loss over the ``classes`` present in the batch (a class absent from the labels
+    contributes nothing); ``logits`` ``[B, C, H, W]``, ``labels`` ``[B, H, W]`` long, :data:`IGNORE`
+    pixels left out. For hard 0/1 probabilities it equals ``1 - IoU`` of each class over the batch."""
+    prob = torch.softmax(logits, 1)
+    lab = labels.reshape(-1)
+    keep = torch.nonzero(lab != IGNORE).squeeze(1)
+    lab = lab[keep]
+    losses = []
+    for c in classes:
+        fg = (lab == c).to(prob.dtype)
+        if not bool(fg.any()):
+            continue
+        errors = (fg - prob[:, c].reshape(-1)[keep]).abs()
+        # the order carries no gradient: NumPy's argsort is ~10x faster than torch.sort on the CPU here
+        perm = torch.from_numpy(np.argsort(-errors.detach().cpu().numpy())).to(errors.device)
+        losses.append(torch.dot(errors[perm], _lovasz_grad(fg[perm])))
+    if not losses:
+        return logits.sum() * 0.0
+    return torch.stack(losses).mean()
+
+
 def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
                   class_weights: tuple[float, ...] = DEFAULT_CLASS_WEIGHTS,
                   lambda_seg: float = 1.0, lambda_det: float = 1.0,
-                  contact_weight: float = DEFAULT_CONTACT_WEIGHT) -> tuple[torch.Tensor, dict[str, float]]:
-    """Total loss and its parts (floats, for logging) for the heads present in ``out``."""
+                  contact_weight: float = DEFAULT_CONTACT_WEIGHT,
+                  seg_loss: str = "dice") -> tuple[torch.Tensor, dict[str, float]]:
+    """Total loss and its parts (floats, for logging) for the heads present in ``out``; ``seg_loss``
+    one of :data:`SEG_LOSSES`, the region term beside the cross-entropy."""
+    if seg_loss not in SEG_LOSSES:
+        raise ValueError(f"linemark_loss: seg_loss {seg_loss!r} is not one of {', '.join(SEG_LOSSES)}")
     parts: dict[str, torch.Tensor] = {}
     if "seg" in out:
         w = torch.tensor(class_weights, dtype=out["seg"].dtype, device=out["seg"].device)
         parts["ce"] = F.cross_entropy(out["seg"], batch["mask"], weight=w, ignore_index=IGNORE)
-        parts["dice"] = dice_loss(out["seg"], batch["mask"])
+        region = dice_loss if seg_loss == "dice" else lovasz_softmax_loss
+        parts[seg_loss] = region(out["seg"], batch["mask"])
     if "hm" in out:
         parts["focal"] = focal_loss(out["hm"], batch["hm"], ignore=batch.get("hm_ignore"))
         parts["off"] = masked_l1(out["off"], batch["off"], batch["reg_mask"])
@@ -74,7 +117,7 @@ def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
             parts["kp_off"] = masked_l1(out["kp_off"], batch["kp_off"], batch["kp_reg_mask"])
     total = out[next(iter(out))].new_zeros(())
     if "ce" in parts:
-        total = total + lambda_seg * (parts["ce"] + parts["dice"])
+        total = total + lambda_seg * (parts["ce"] + parts[seg_loss])
     if "focal" in parts:
         total = total + lambda_det * (parts["focal"] + parts["off"] + 0.1 * parts["wh"]
                                      + contact_weight * parts.get("kp", 0.0)

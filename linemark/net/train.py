@@ -26,7 +26,7 @@ from linemark.errors import ConfigError
 from linemark.net.cache import build_cache
 from linemark.net.data_plan import DataPlan, ensure_sequences
 from linemark.net.dataset import LineMarkDataset, collate
-from linemark.net.losses import DEFAULT_CONTACT_WEIGHT, linemark_loss
+from linemark.net.losses import DEFAULT_CLASS_WEIGHTS, DEFAULT_CONTACT_WEIGHT, linemark_loss
 from linemark.net.metrics import DetMeter, SegMeter, eval_ignore
 from linemark.net.model import build_model, count_parameters
 from linemark.net.postprocess import decode_centernet
@@ -63,6 +63,8 @@ class TrainOptions:
     contact_heatmap: bool = False  # the config with the contact key point heatmap (NetConfig.contact_heatmap)
     contact_own_conv: bool = False  # ... on its own 3x3 conv (NetConfig.contact_own_conv)
     contact_detach: bool = False  # ... which does not train the shared features (NetConfig.contact_detach)
+    seg_loss: str = "dice"  # the segmentation's region term beside the CE (losses.SEG_LOSSES)
+    class_weights: tuple[float, ...] = DEFAULT_CLASS_WEIGHTS  # CE weights of background, parking, lane, median
 
 
 def schedule_frac(step: int, steps: int, elapsed_s: float, budget_s: float) -> float:
@@ -216,7 +218,8 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
             for g in optim.param_groups:
                 g["lr"] = _lr_at(frac, opts.lr)
             out_d = model(*model_inputs(batch, opts.channels_last))
-            loss, parts = linemark_loss(out_d, batch, contact_weight=opts.contact_weight)
+            loss, parts = linemark_loss(out_d, batch, contact_weight=opts.contact_weight, seg_loss=opts.seg_loss,
+                                        class_weights=tuple(opts.class_weights))
             optim.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)

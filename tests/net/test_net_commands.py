@@ -21,6 +21,10 @@ def test_train_bad_arguments_exit_2(capsys):
     assert "tasks" in capsys.readouterr().err
     assert main(["train", "--config", "huge"]) == 2
     assert "huge" in capsys.readouterr().err
+    assert main(["train", "--class-weights", "1,1,1"]) == 2
+    assert "class_weights" in capsys.readouterr().err
+    assert main(["train", "--class-weights", "1,0,1,1"]) == 2
+    assert "class_weights" in capsys.readouterr().err
 
 
 def test_export_missing_checkpoint_exits_2(tmp_path, capsys):
@@ -41,7 +45,7 @@ def test_train_command_round_trips_the_options():
     from dataclasses import asdict
 
     pytest.importorskip("torch")
-    from linemark.commands.train import add_parser, command_for
+    from linemark.commands.train import add_parser, command_for, parse_class_weights
     from linemark.net.train import TrainOptions
 
     opts = TrainOptions(config="small", out="runs/x", minutes=60.0, steps=7500, tasks=("seg", "det"),
@@ -53,8 +57,12 @@ def test_train_command_round_trips_the_options():
     args = add_parser(argparse.ArgumentParser().add_subparsers()).parse_args(shlex.split(cmd)[2:])
     back = {k: getattr(args, k) for k in asdict(opts) if hasattr(args, k)}
     back["tasks"] = tuple(back["tasks"].split(","))
+    back["class_weights"] = parse_class_weights(back["class_weights"])
     assert back == {k: v for k, v in asdict(opts).items() if k in back}
     # an option without a flag cannot be reproduced by the command: it says so
     assert command_for({**asdict(opts), "seed": 3}).endswith("# not reproducible: seed differs from its default")
     assert "--contact-own-conv" in command_for({**asdict(opts), "contact_own_conv": True})
     assert "--contact-detach" in command_for({**asdict(opts), "contact_detach": True})
+    # the segmentation loss and the class weights, as a checkpoint's JSON stores them (a list)
+    lov = command_for({**asdict(opts), "seg_loss": "lovasz", "class_weights": [1.0, 1.0, 1.0, 1.0]})
+    assert "--seg-loss lovasz --class-weights 1,1,1,1" in lov and "#" not in lov

@@ -36,6 +36,38 @@ def test_losses_prefer_the_truth():
     assert dice_loss(perfect, lab, (1,)) < 0.05 < dice_loss(-perfect, lab, (1,))
 
 
+def test_lovasz_softmax_is_one_minus_iou_for_hard_predictions():
+    from linemark.net.losses import lovasz_softmax_loss
+
+    lab = torch.zeros(1, 8, 8, dtype=torch.long)
+    lab[0, :, 3] = 1                        # 8 parking pixels
+    pred = lab.clone()
+    pred[0, :4, 4] = 1                      # 4 more painted beside them: IoU 8 / 12
+    logits = torch.nn.functional.one_hot(pred, 4).permute(0, 3, 1, 2).float() * 50
+    assert float(lovasz_softmax_loss(logits, lab, (1,))) == pytest.approx(1 - 8 / 12, abs=1e-4)
+    perfect = torch.nn.functional.one_hot(lab, 4).permute(0, 3, 1, 2).float() * 50
+    assert float(lovasz_softmax_loss(perfect, lab)) == pytest.approx(0.0, abs=1e-4)   # lane, median absent
+    lab_hidden = lab.clone()
+    lab_hidden[0, :4, 4] = 255              # the over-paint lies on hidden paint: not counted
+    assert float(lovasz_softmax_loss(logits, lab_hidden, (1,))) == pytest.approx(0.0, abs=1e-4)
+    assert float(lovasz_softmax_loss(logits, torch.zeros_like(lab), (1,))) == 0.0   # no class present
+
+
+def test_lovasz_gradient_moves_the_over_paint_towards_background():
+    from linemark.net.losses import linemark_loss
+
+    lab = torch.zeros(1, 8, 8, dtype=torch.long)
+    lab[0, :, 3] = 1
+    logits = torch.zeros(1, 4, 8, 8, requires_grad=True)
+    loss, parts = linemark_loss({"seg": logits}, {"mask": lab}, seg_loss="lovasz", class_weights=(1, 1, 1, 1))
+    assert set(parts) == {"ce", "lovasz"}
+    loss.backward()
+    g = logits.grad[0, 1]                   # d loss / d parking logit
+    assert float(g[:, 3].mean()) < 0 < float(g[:, 5].mean())
+    with pytest.raises(ValueError, match="seg_loss"):
+        linemark_loss({"seg": logits}, {"mask": lab}, seg_loss="focal")
+
+
 def test_single_task_loss_has_only_its_parts(fake_cache):
     cfg = get_config("nano")
     b = collate([LineMarkDataset([fake_cache], cfg)[0]])
