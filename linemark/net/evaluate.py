@@ -43,8 +43,13 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
             keep = v.scores >= 0.3
             det_op.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], gb, gc, ign)
             kp.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], v.contact_uv[keep], gb, gc, c.frame_contacts(i))
-    iou = seg.iou()
+    iou, prec, rec = seg.iou(), seg.precision(), seg.recall()
     res = {f"iou_{n}": float(iou[k]) for k, n in enumerate(CLASS_NAMES)}
+    res.update({f"precision_{n}": float(prec[k]) for k, n in enumerate(CLASS_NAMES)})
+    res.update({f"recall_{n}": float(rec[k]) for k, n in enumerate(CLASS_NAMES)})
+    # rows: labelled class, columns: predicted class, fractions of the row's pixels
+    res["confusion"] = {g: {q: float(x) for q, x in zip(CLASS_NAMES, row, strict=True)}
+                        for g, row in zip(CLASS_NAMES, seg.confusion_fractions(), strict=True)}
     res["ap70"], res["ar70"] = det.ap_ar()
     res["ar70_at_0.3"] = det_op.ap_ar()[1]
     res["gt_vehicles"] = det.num_gt
@@ -88,6 +93,10 @@ def main() -> None:
               f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "
               f"{r['frames']} frames) | contact key point error {r['contact_err_median_px']:.2f} px median "
               f"(p90 {r['contact_err_p90_px']:.2f}, bias {r['contact_du_median_px']:+.2f}, {r['contact_dv_median_px']:+.2f})")
+        pr = ", ".join(f"{n} {r[f'precision_{n}']:.3f}/{r[f'recall_{n}']:.3f}" for n in CLASS_NAMES[1:])
+        conf = [f"{g} as {q} {x:.3f}" for g in CLASS_NAMES[1:] for q, x in r["confusion"][g].items()
+                if q != g and x >= 0.01]
+        print(f"{'':>15}pixel precision/recall: {pr}" + (f"; confusions >= 1 %: {', '.join(conf)}" if conf else ""))
     if args.json:
         atomic_write_text(args.json, json.dumps(res, indent=1))
 

@@ -1,7 +1,7 @@
 """Evaluation metrics of the network (numpy, torch-free): per-class IoU and box AP/AR at an IoU threshold.
 
 * IoU per class, accumulated over a set: ``sum |P & G| / sum |P | G|`` (classes absent from both count
-  as NaN, not 1). Ground-truth pixels labelled 255 (paint hidden behind a car in the stitched BEV,
+  as NaN, not 1), with the precision, recall and confusion matrix it comes from (:class:`SegMeter`). Ground-truth pixels labelled 255 (paint hidden behind a car in the stitched BEV,
   :data:`linemark.net.cache.IGNORE`) are left out of both.
 * AP (VOC all-point interpolation over the precision/recall curve) and AR (recall at the threshold and at
   all scores kept) of vehicle boxes per view at IoU >= 0.7, the paper's Table 6 criterion. As in KITTI,
@@ -47,27 +47,50 @@ def eval_ignore(boxes_xyxy: np.ndarray, occlusion: np.ndarray, image_height: int
 
 @dataclass
 class SegMeter:
-    """Accumulates intersections and unions per class over frames."""
+    """Accumulates the confusion matrix of the classes over frames: ``confusion[g, p]`` counts the
+    pixels labelled ``g`` and predicted ``p``. IoU, precision, recall and the confusions all follow from it."""
 
     num_classes: int = 4
-    inter: np.ndarray = field(default=None)  # type: ignore[assignment]
-    union: np.ndarray = field(default=None)  # type: ignore[assignment]
+    confusion: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        self.inter = np.zeros(self.num_classes, np.int64)
-        self.union = np.zeros(self.num_classes, np.int64)
+        self.confusion = np.zeros((self.num_classes, self.num_classes), np.int64)
 
     def add(self, pred: np.ndarray, gt: np.ndarray) -> None:
         """(H, W) predicted and ground-truth class ids; ground truth 255 (hidden paint) is not scored."""
+        c = self.num_classes
         keep = gt != 255
-        for c in range(self.num_classes):
-            p, g = (pred == c) & keep, gt == c
-            self.inter[c] += int(np.count_nonzero(p & g))
-            self.union[c] += int(np.count_nonzero(p | g))
+        g = np.asarray(gt)[keep].astype(np.int64)
+        q = np.asarray(pred)[keep].astype(np.int64)
+        if g.size and (g.max() >= c or q.max() >= c or min(g.min(), q.min()) < 0):
+            raise ValueError(f"SegMeter.add: class ids must lie in 0..{c - 1} (or 255 in the ground truth), "
+                             f"got labels {g.min()}..{g.max()}, predictions {q.min()}..{q.max()}")
+        self.confusion += np.bincount(g * c + q, minlength=c * c).reshape(c, c)
 
     def iou(self) -> np.ndarray:
+        """(C,) ``|P & G| / |P | G|`` per class; NaN for a class absent from both."""
+        tp = np.diag(self.confusion).astype(np.float64)
+        union = self.confusion.sum(0) + self.confusion.sum(1) - tp
         with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(self.union > 0, self.inter / np.maximum(self.union, 1), np.nan)
+            return np.where(union > 0, tp / np.maximum(union, 1), np.nan)
+
+    def precision(self) -> np.ndarray:
+        """(C,) the predicted pixels of each class that carry its label; NaN where none is predicted."""
+        tp, pred = np.diag(self.confusion), self.confusion.sum(0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(pred > 0, tp / np.maximum(pred, 1), np.nan)
+
+    def recall(self) -> np.ndarray:
+        """(C,) the labelled pixels of each class predicted as it; NaN where none is labelled."""
+        tp, lab = np.diag(self.confusion), self.confusion.sum(1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(lab > 0, tp / np.maximum(lab, 1), np.nan)
+
+    def confusion_fractions(self) -> np.ndarray:
+        """(C, C) each label's pixels by predicted class (rows sum to 1; NaN rows for absent labels)."""
+        n = self.confusion.sum(1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(n > 0, self.confusion / np.maximum(n, 1), np.nan)
 
 
 @dataclass

@@ -21,6 +21,26 @@ def test_seg_iou_per_class():
     m.add(pred, gt)
     iou = m.iou()
     assert iou[1] == pytest.approx(4 / 6) and np.isnan(iou[2])
+    # 4 parking pixels labelled and predicted, 2 more predicted on background
+    assert m.precision()[1] == pytest.approx(4 / 6) and m.recall()[1] == 1.0 and np.isnan(m.recall()[2])
+    assert m.confusion[0, 1] == 2 and m.confusion.sum() == 16
+
+
+def test_seg_confusion_counts_each_label_by_predicted_class_and_skips_hidden_paint():
+    m = SegMeter()
+    gt = np.zeros((2, 5), np.uint8)
+    gt[0] = 2                               # five lane pixels ...
+    pred = gt.copy()
+    pred[0, :2] = 1                         # ... two of them painted parking
+    gt[1, 4] = 255                          # hidden paint: not scored, whatever is predicted there
+    pred[1, 4] = 3
+    m.add(pred, gt)
+    f = m.confusion_fractions()
+    assert f[2, 2] == pytest.approx(0.6) and f[2, 1] == pytest.approx(0.4) and f[0, 0] == 1.0
+    assert m.confusion.sum() == 9 and m.confusion[:, 3].sum() == 0
+    assert np.isnan(f[3]).all()             # no median label: its row is undefined
+    with pytest.raises(ValueError, match="0..3"):
+        m.add(np.full((1, 1), 7, np.uint8), np.zeros((1, 1), np.uint8))
 
 
 def test_ap_ar_perfect_and_half():
