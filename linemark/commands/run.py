@@ -33,6 +33,9 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scan-interval", type=int, default=None, metavar="PX", help="rows between scan lines (default 4)")
     p.add_argument("--sigma-threshold", type=float, default=None, metavar="PX",
                    help="reject detections whose inconsistency sigma exceeds this (default 8 px)")
+    p.add_argument("--boundary-outward", type=float, default=None, metavar="M",
+                   help="place the stationary-vehicle boundary line this many metres farther from the ego than its "
+                        "cars' mean: a calibration of a perception's inward bias (default 0; docs/evaluation.md)")
     p.add_argument("--model", default=None, metavar="NAME|PATH",
                    help="with --perception net: the model (a registry name or an .onnx with its sidecar; default: "
                         "the shipped model); runs in this process (--executor serial)")
@@ -48,8 +51,10 @@ def config_from_args(args):
     from linemark.fitting import FittingConfig
     from linemark.pipeline import PipelineConfig
 
-    fit = FittingConfig(method=args.fitting) if args.scan_interval is None else \
-        FittingConfig(method=args.fitting, scan_interval_px=args.scan_interval)
+    extra = {} if args.scan_interval is None else {"scan_interval_px": args.scan_interval}
+    if getattr(args, "boundary_outward", None) is not None:
+        extra["boundary_outward_m"] = args.boundary_outward
+    fit = FittingConfig(method=args.fitting, **extra)
     be = BackendConfig() if args.sigma_threshold is None else \
         BackendConfig(sigma_threshold=args.sigma_threshold, gate_sigma=max(30.0, 3 * args.sigma_threshold))
     return PipelineConfig(fitting=fit, backend=be, filtering=not args.no_filter)

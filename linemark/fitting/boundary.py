@@ -219,6 +219,7 @@ def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, c
         lat_min = min(abs(y) for _, y, _ in c)
         sel = [(x, y, wk) for x, y, wk in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
         y = sum(wk * y for _, y, wk in sel) / sum(wk for _, _, wk in sel)    # their (weighted) mean
+        y += side * cfg.boundary_outward_m                                     # away from the ego
         x0 = max(min(x for x, _, _ in sel) - pad, x_min)
         x1 = min(max(x for x, _, _ in sel) + pad, x_max)
         if x1 - x0 < cfg.min_line_length_m:

@@ -46,6 +46,9 @@ class FittingConfig:
     boundary_extent_pad_m: float = BOUNDARY_PAD_M     # the line extends this far beyond the first and last key point
     boundary_min_score: float = 0.5    # vehicle boxes below this score are not key points
     boundary_parked_only: bool = True  # only boxes flagged parked (stationary) give key points
+    # the boundary line is placed this far farther from the ego than its cars' (weighted) mean, m: a calibration
+    # of a perception's inward bias, measured on tuning sequences (docs/evaluation.md); 0 for exact key points
+    boundary_outward_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.method not in FIT_METHODS:
@@ -58,6 +61,8 @@ class FittingConfig:
             raise ConfigError(f"fitting config: field 'split_gap_m' must be >= 0, got {self.split_gap_m}")
         if self.max_passes < 1:
             raise ConfigError(f"fitting config: field 'max_passes' must be >= 1, got {self.max_passes}")
+        if not abs(self.boundary_outward_m) < 2.0:      # also NaN: a calibration, not another row of cars
+            raise ConfigError(f"fitting config: field 'boundary_outward_m' must lie in (-2, 2) m, got {self.boundary_outward_m}")
         for name in ("min_line_length_m", "min_solid_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"fitting config: field '{name}' must be > 0, got {getattr(self, name)}")

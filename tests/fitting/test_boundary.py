@@ -140,3 +140,17 @@ def test_boundary_lines_shorter_than_the_minimum_length_are_dropped():
     assert len(fit_frame(masks, near_end, RIG, SPEC, FittingConfig())) == 0      # dropped: < min_line_length_m
     inside = boxes_at({"front": [[x_max - 1.0, 3.0]]})
     assert len(fit_frame(masks, inside, RIG, SPEC, FittingConfig())) == 1
+
+
+def test_boundary_outward_calibration_moves_both_lines_away_from_the_ego():
+    from linemark.errors import ConfigError
+    from linemark.fitting.lines import to_detections
+
+    vb = boxes_at({"left": [[-2.0, 3.0], [1.0, 3.1]], "right": [[0.0, -2.5], [2.5, -2.6]]})
+    base = to_detections(fit_boundary(vb, RIG, SPEC, FittingConfig()), SPEC)
+    moved = to_detections(fit_boundary(vb, RIG, SPEC, FittingConfig(boundary_outward_m=0.2)), SPEC)
+    assert sorted(moved.lateral_m) == pytest.approx(sorted([-2.55 - 0.2, 3.05 + 0.2]), abs=0.01)
+    assert np.allclose(moved.heading_rad, 0) and np.allclose(moved.extent_m[:, :, 0], base.extent_m[:, :, 0])
+    for bad in (float("nan"), 2.5):
+        with pytest.raises(ConfigError, match="boundary_outward_m"):
+            FittingConfig(boundary_outward_m=bad)
