@@ -46,8 +46,8 @@ class FittingConfig:
     boundary_extent_pad_m: float = BOUNDARY_PAD_M     # the line extends this far beyond the first and last key point
     boundary_min_score: float = 0.5    # vehicle boxes below this score are not key points
     boundary_parked_only: bool = True  # only boxes flagged parked (stationary) give key points
-    # the boundary line is placed this far farther from the ego than its cars' (weighted) mean, m: a calibration
-    # of a perception's inward bias, measured on tuning sequences (docs/evaluation.md); 0 for exact key points
+    # the boundary line is placed this far farther from the ego than its cars' (weighted) mean, m: a knob for
+    # calibrating a perception's offset; 0, because the shipped network's changes sign between sequences (docs/evaluation.md)
     boundary_outward_m: float = 0.0
 
     def __post_init__(self) -> None:
