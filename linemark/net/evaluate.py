@@ -82,9 +82,10 @@ def main() -> None:
                     help="a model with the contact heatmap: keep the regressed key points (ablation)")
     args = ap.parse_args()
     presets = tuple(x.strip() for x in args.presets.split(",") if x.strip())
-    bad = [x for x in presets if x not in PRESET_NAMES]
-    if bad:
-        ap.error(f"--presets: unknown preset(s) {', '.join(bad)} (known: {', '.join(PRESET_NAMES)})")
+    try:
+        test_plan(presets)      # the one check of the preset names, before the model loads
+    except ValueError as exc:
+        ap.error(f"--presets: {exc}")
     rt = LineMarkRuntime.load(args.model)
     rt.snap_contacts = not args.no_contact_snap
     res = evaluate_presets(rt, Path(args.root), presets, args.seqs, args.frames)
