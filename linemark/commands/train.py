@@ -54,6 +54,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "(default; the shipped model's) or the Lovász-softmax surrogate of their IoU")
     p.add_argument("--class-weights", default="0.5,2,2,2", metavar="W0,W1,W2,W3",
                    help="cross-entropy weights of background, parking, lane, median (default 0.5,2,2,2)")
+    p.add_argument("--box-iou-weight", type=float, default=0.0, metavar="W",
+                   help="weight of a GIoU loss on the vehicle boxes decoded at their centre cells, beside "
+                        "CenterNet's L1s (default 0: the shipped recipe; the AP is scored at IoU 0.7)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -134,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
 
     get_config(args.config)  # unknown names fail before torch loads
     class_weights = parse_class_weights(args.class_weights)
+    if not args.box_iou_weight >= 0:
+        raise ConfigError(f"--box-iou-weight: field 'box_iou_weight' is {args.box_iou_weight}, expected a number >= 0")
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from linemark.net.train import TrainOptions, train
     opts = TrainOptions(config=args.config, out=args.out, minutes=args.minutes, steps=args.steps, data_seed=args.data_seed,
@@ -141,7 +146,8 @@ def run(args: argparse.Namespace) -> int:
                         frames=args.frames, threads=args.threads, data_root=args.data_root,
                         channels_last=args.channels_last, contact_weight=args.contact_weight,
                         contact_heatmap=args.contact_heatmap, contact_own_conv=args.contact_own_conv,
-                        contact_detach=args.contact_detach, seg_loss=args.seg_loss, class_weights=class_weights)
+                        contact_detach=args.contact_detach, seg_loss=args.seg_loss, class_weights=class_weights,
+                        box_iou_weight=args.box_iou_weight)
     metrics = train(opts, progress=not args.no_progress)
     print(" ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
     return 0

@@ -1,9 +1,12 @@
 """Training losses (paper §3.2.3; CenterNet for detection): focal + L1 for the heads, CE + dice for the BEV.
 
 ``total = lambda_seg * (CE_w + R) + lambda_det * (focal + L1_off + 0.1 * L1_wh + w_kp * L1_contact
-+ focal_kp + L1_kp_off)``, lambdas 1 as in the paper (§4.1.2), ``w_kp`` = :data:`DEFAULT_CONTACT_WEIGHT` unless
++ focal_kp + L1_kp_off + w_iou * GIoU_box)``, lambdas 1 as in the paper (§4.1.2), ``w_kp`` = :data:`DEFAULT_CONTACT_WEIGHT` unless
 given; the last two only for a model with the contact heatmap (CenterNet's pose variant: the joint heatmap's
-focal loss and its offset's L1, weights 1 like the centre's). Tasks missing from the outputs contribute nothing (single-task ablations).
+focal loss and its offset's L1, weights 1 like the centre's); ``GIoU_box`` (``box_iou_weight`` ``w_iou``,
+default 0: the shipped recipe) is 1 - generalised IoU (Rezatofighi et al., CVPR 2019) of the box decoded at
+each centre cell from its offset and size against the true one, the term TTFNet (Liu et al., AAAI 2020) puts
+on CenterNet's boxes: the L1s weigh a pixel the same on every car, the IoU at 0.7 does not. Tasks missing from the outputs contribute nothing (single-task ablations).
 ``R`` is the soft dice over the line classes (``seg_loss="dice"``, the shipped model's) or the Lovász-softmax
 surrogate of their Jaccard index (``seg_loss="lovasz"``, Berman et al., CVPR 2018), which optimises the IoU
 that issue 4 scores instead of dice's F1, over the batch's pixels as the metric accumulates them.
@@ -43,6 +46,26 @@ def masked_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> t
     """Mean L1 over the masked centre pixels; ``pred``/``target`` ``[N, 2, h, w]``, mask ``[N, 1, h, w]``."""
     m = mask.expand_as(pred)
     return (torch.abs(pred - target) * m).sum() / (m.sum() + 1e-4)
+
+
+def box_giou_loss(off: torch.Tensor, wh: torch.Tensor, off_t: torch.Tensor, wh_t: torch.Tensor,
+                  mask: torch.Tensor) -> torch.Tensor:
+    """Mean ``1 - GIoU`` over the masked centre cells of the boxes ``(off +/- wh / 2)`` (each relative to
+    its cell, output-stride pixels) against the targets; ``off``/``wh``/``off_t``/``wh_t`` ``[N, 2, h, w]``,
+    ``mask`` ``[N, 1, h, w]``. A predicted size below zero counts as zero (as decoding clamps it); 0 with
+    no centre in the batch."""
+    sel = mask[:, 0] > 0
+    if not bool(sel.any()):
+        return off.sum() * 0.0
+    o, s = off.permute(0, 2, 3, 1)[sel], wh.permute(0, 2, 3, 1)[sel].clamp(min=0.0)   # (K, 2)
+    ot, st = off_t.permute(0, 2, 3, 1)[sel], wh_t.permute(0, 2, 3, 1)[sel]
+    lo, hi, lot, hit = o - s / 2, o + s / 2, ot - st / 2, ot + st / 2
+    inter = (torch.minimum(hi, hit) - torch.maximum(lo, lot)).clamp(min=0.0).prod(1)
+    union = s.prod(1) + st.prod(1) - inter
+    hull = (torch.maximum(hi, hit) - torch.minimum(lo, lot)).prod(1)
+    eps = 1e-6
+    giou = inter / (union + eps) - (hull - union) / (hull + eps)
+    return (1.0 - giou).mean()
 
 
 def dice_loss(logits: torch.Tensor, labels: torch.Tensor, classes: tuple[int, ...] = (1, 2, 3)) -> torch.Tensor:
@@ -95,9 +118,10 @@ def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
                   class_weights: tuple[float, ...] = DEFAULT_CLASS_WEIGHTS,
                   lambda_seg: float = 1.0, lambda_det: float = 1.0,
                   contact_weight: float = DEFAULT_CONTACT_WEIGHT,
-                  seg_loss: str = "dice") -> tuple[torch.Tensor, dict[str, float]]:
+                  seg_loss: str = "dice", box_iou_weight: float = 0.0) -> tuple[torch.Tensor, dict[str, float]]:
     """Total loss and its parts (floats, for logging) for the heads present in ``out``; ``seg_loss``
-    one of :data:`SEG_LOSSES`, the region term beside the cross-entropy."""
+    one of :data:`SEG_LOSSES`, the region term beside the cross-entropy; ``box_iou_weight`` > 0 adds the
+    boxes' GIoU term (:func:`box_giou_loss`, part ``giou``)."""
     if seg_loss not in SEG_LOSSES:
         raise ValueError(f"linemark_loss: seg_loss {seg_loss!r} is not one of {', '.join(SEG_LOSSES)}")
     parts: dict[str, torch.Tensor] = {}
@@ -110,6 +134,8 @@ def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
         parts["focal"] = focal_loss(out["hm"], batch["hm"], ignore=batch.get("hm_ignore"))
         parts["off"] = masked_l1(out["off"], batch["off"], batch["reg_mask"])
         parts["wh"] = masked_l1(out["wh"], batch["wh"], batch["reg_mask"])
+        if box_iou_weight > 0:
+            parts["giou"] = box_giou_loss(out["off"], out["wh"], batch["off"], batch["wh"], batch["reg_mask"])
         if "kp" in out and "kp" in batch:
             parts["kp"] = masked_l1(out["kp"], batch["kp"], batch["kp_mask"])
         if "kp_hm" in out and "kp_hm" in batch:
@@ -121,5 +147,6 @@ def linemark_loss(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor],
     if "focal" in parts:
         total = total + lambda_det * (parts["focal"] + parts["off"] + 0.1 * parts["wh"]
                                      + contact_weight * parts.get("kp", 0.0)
-                                     + parts.get("kp_focal", 0.0) + parts.get("kp_off", 0.0))
+                                     + parts.get("kp_focal", 0.0) + parts.get("kp_off", 0.0)
+                                     + box_iou_weight * parts.get("giou", 0.0))
     return total, {k: float(v.detach()) for k, v in parts.items()}

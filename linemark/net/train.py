@@ -65,6 +65,7 @@ class TrainOptions:
     contact_detach: bool = False  # ... which does not train the shared features (NetConfig.contact_detach)
     seg_loss: str = "dice"  # the segmentation's region term beside the CE (losses.SEG_LOSSES)
     class_weights: tuple[float, ...] = DEFAULT_CLASS_WEIGHTS  # CE weights of background, parking, lane, median
+    box_iou_weight: float = 0.0  # weight of the boxes' GIoU term (losses.box_giou_loss); 0: L1s only
 
 
 def schedule_frac(step: int, steps: int, elapsed_s: float, budget_s: float) -> float:
@@ -219,7 +220,8 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
                 g["lr"] = _lr_at(frac, opts.lr)
             out_d = model(*model_inputs(batch, opts.channels_last))
             loss, parts = linemark_loss(out_d, batch, contact_weight=opts.contact_weight, seg_loss=opts.seg_loss,
-                                        class_weights=tuple(opts.class_weights))
+                                        class_weights=tuple(opts.class_weights),
+                                        box_iou_weight=opts.box_iou_weight)
             optim.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)

@@ -25,6 +25,8 @@ def test_train_bad_arguments_exit_2(capsys):
     assert "class_weights" in capsys.readouterr().err
     assert main(["train", "--class-weights", "1,0,1,1"]) == 2
     assert "class_weights" in capsys.readouterr().err
+    assert main(["train", "--box-iou-weight", "-1"]) == 2
+    assert "box_iou_weight" in capsys.readouterr().err
 
 
 def test_export_missing_checkpoint_exits_2(tmp_path, capsys):
@@ -66,3 +68,7 @@ def test_train_command_round_trips_the_options():
     # the segmentation loss and the class weights, as a checkpoint's JSON stores them (a list)
     lov = command_for({**asdict(opts), "seg_loss": "lovasz", "class_weights": [1.0, 1.0, 1.0, 1.0]})
     assert "--seg-loss lovasz --class-weights 1,1,1,1" in lov and "#" not in lov
+    giou = command_for({**asdict(opts), "box_iou_weight": 2.0})
+    assert "--box-iou-weight 2" in giou and "#" not in giou
+    args = add_parser(argparse.ArgumentParser().add_subparsers()).parse_args(shlex.split(giou)[2:])
+    assert args.box_iou_weight == 2.0

@@ -225,3 +225,49 @@ def test_detached_contact_heatmap_trains_only_its_own_conv(fake_cache):
         heads = {n.split(".")[0] for n, p in model.det_head.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
         assert heads == {"kp_conv", "kp_heatmap", "kp_offset"}
         assert reached == ({"det_head"} if detach else {"det_head", "sv_encoder", "bev_encoder", "bev_up"})
+
+
+def _one_box_batch(off_t, wh_t, off_p, wh_p, h=6, w=6):
+    reg = torch.zeros(1, 1, h, w)
+    reg[0, 0, 2, 3] = 1.0
+    def field(v):
+        f = torch.zeros(1, 2, h, w)
+        f[0, :, 2, 3] = torch.tensor(v, dtype=torch.float32)
+        return f
+    return field(off_p), field(wh_p), field(off_t), field(wh_t), reg
+
+
+def test_box_giou_loss_is_one_minus_iou_for_nested_and_a_hull_term_for_disjoint_boxes():
+    from linemark.net.losses import box_giou_loss
+    # a 4x4 box against its 2x4 left half: IoU 0.5, the hull is the larger box itself
+    op, sp, ot, st, reg = _one_box_batch((0.5, 0.5), (4.0, 4.0), (-0.5, 0.5), (2.0, 4.0))
+    assert float(box_giou_loss(op, sp, ot, st, reg)) == pytest.approx(0.5, abs=1e-5)
+    op, sp, ot, st, reg = _one_box_batch((0.5, 0.5), (4.0, 4.0), (0.5, 0.5), (4.0, 4.0))
+    assert float(box_giou_loss(op, sp, ot, st, reg)) == pytest.approx(0.0, abs=1e-5)
+    # two 1x1 boxes 2 apart on x: IoU 0, union 2, hull 3x1 -> GIoU = -1/3, loss 4/3
+    op, sp, ot, st, reg = _one_box_batch((0.0, 0.0), (1.0, 1.0), (2.0, 0.0), (1.0, 1.0))
+    assert float(box_giou_loss(op, sp, ot, st, reg)) == pytest.approx(4 / 3, abs=1e-4)
+    # no centre in the batch: zero, and still differentiable
+    z = box_giou_loss(op.requires_grad_(), sp, ot, st, torch.zeros_like(reg))
+    z.backward()
+    assert float(z) == 0.0
+
+
+def test_box_giou_gradient_grows_a_too_small_box():
+    from linemark.net.losses import box_giou_loss
+    op, sp, ot, st, reg = _one_box_batch((0.0, 0.0), (4.0, 4.0), (0.0, 0.0), (2.0, 3.0))
+    sp.requires_grad_()
+    box_giou_loss(op, sp, ot, st, reg).backward()
+    g = sp.grad[0, :, 2, 3]
+    assert bool((g < 0).all())   # descending the loss widens both sides
+    assert float(sp.grad.abs().sum() - g.abs().sum()) == 0.0   # only the centre cell trains
+
+
+def test_box_iou_weight_adds_the_giou_part_only_when_asked():
+    op, sp, ot, st, reg = _one_box_batch((0.5, 0.5), (4.0, 4.0), (-0.5, 0.5), (2.0, 4.0))
+    batch = {"hm": reg.clone(), "off": ot, "wh": st, "reg_mask": reg}
+    out = {"hm": torch.zeros_like(reg), "off": op, "wh": sp}
+    t0, p0 = linemark_loss(out, batch)
+    t2, p2 = linemark_loss(out, batch, box_iou_weight=2.0)
+    assert "giou" not in p0 and p2["giou"] == pytest.approx(0.5, abs=1e-5)
+    assert float(t2 - t0) == pytest.approx(1.0, abs=1e-4)
