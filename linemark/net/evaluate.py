@@ -20,7 +20,7 @@ from tqdm import tqdm
 from linemark.fileio import atomic_write_text
 from linemark.net.cache import NetCache, build_cache
 from linemark.net.data_plan import PRESET_NAMES, ensure_sequences, test_plan
-from linemark.net.metrics import ContactMeter, DetMeter, SegMeter, eval_ignore
+from linemark.net.metrics import BoxFitMeter, ContactMeter, DetMeter, SegMeter, eval_ignore
 from linemark.net.runtime import LineMarkRuntime
 
 CLASS_NAMES = ("background", "parking", "lane", "median")
@@ -30,6 +30,8 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
                     progress: bool = True) -> dict[str, float]:
     """Metrics of ``rt`` over every frame of ``caches`` (IoU per class, AP/AR@0.7, timings)."""
     seg, det, det_op, kp = SegMeter(), DetMeter(0.7), DetMeter(0.7), ContactMeter()
+    det50 = DetMeter(0.5)   # the same boxes at IoU 0.5: how much of the loss at 0.7 is localisation
+    fit = BoxFitMeter(0.5)  # ... and how loose the found boxes are (operating threshold 0.3)
     t_inf = []
     for c in caches:
         for i in tqdm(range(len(c)), desc=f"eval {c.root.name}", disable=not progress, leave=False):
@@ -40,8 +42,10 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
             ign = eval_ignore(gb, go, c.fisheye.shape[2])
             v = out.vehicles
             det.add(v.boxes_xyxy, v.scores, v.camera, gb, gc, ign)
+            det50.add(v.boxes_xyxy, v.scores, v.camera, gb, gc, ign)
             keep = v.scores >= 0.3
             det_op.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], gb, gc, ign)
+            fit.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], gb, gc, ign)
             kp.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], v.contact_uv[keep], gb, gc, c.frame_contacts(i))
     iou, prec, rec = seg.iou(), seg.precision(), seg.recall()
     res = {f"iou_{n}": float(iou[k]) for k, n in enumerate(CLASS_NAMES)}
@@ -51,6 +55,8 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
     res["confusion"] = {g: {q: float(x) for q, x in zip(CLASS_NAMES, row, strict=True)}
                         for g, row in zip(CLASS_NAMES, seg.confusion_fractions(), strict=True)}
     res["ap70"], res["ar70"] = det.ap_ar()
+    res["ap50"], res["ar50"] = det50.ap_ar()
+    res.update({f"boxfit_{k}": v for k, v in fit.summary(0.7).items()})
     res["ar70_at_0.3"] = det_op.ap_ar()[1]
     res["gt_vehicles"] = det.num_gt
     # the key points at the operating threshold, in network input pixels
@@ -91,12 +97,16 @@ def main() -> None:
     res = evaluate_presets(rt, Path(args.root), presets, args.seqs, args.frames)
     for p, r in res.items():
         print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "
-              f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "
+              f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AP50 {r['ap50']:.3f} AR50 {r['ar50']:.3f}, AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "
               f"{r['frames']} frames) | contact key point error {r['contact_err_median_px']:.2f} px median "
               f"(p90 {r['contact_err_p90_px']:.2f}, bias {r['contact_du_median_px']:+.2f}, {r['contact_dv_median_px']:+.2f})")
         pr = ", ".join(f"{n} {r[f'precision_{n}']:.3f}/{r[f'recall_{n}']:.3f}" for n in CLASS_NAMES[1:])
         conf = [f"{g} as {q} {x:.3f}" for g in CLASS_NAMES[1:] for q, x in r["confusion"][g].items()
                 if q != g and x >= 0.01]
+        print(f"{'':>15}boxes paired at IoU 0.5 (score >= 0.3): {r['boxfit_n']}, median IoU "
+              f"{r['boxfit_iou_median']:.3f}, {100 * r['boxfit_frac_at']:.1f} % reach 0.7; |edge error| median "
+              f"{r['boxfit_edge_mae_median']:.2f} px; size bias w {100 * r['boxfit_w_bias']:+.1f} % "
+              f"h {100 * r['boxfit_h_bias']:+.1f} %")
         print(f"{'':>15}pixel precision/recall: {pr}" + (f"; confusions >= 1 %: {', '.join(conf)}" if conf else ""))
     if args.json:
         atomic_write_text(args.json, json.dumps(res, indent=1))

@@ -14,6 +14,8 @@
   90th percentile of its length and the median of each component (a bias, e.g. a head that shrinks its
   offsets towards the box centre). The key point places the stationary-vehicle boundary line on the
   ground, so this is the network's share of that line's lateral error.
+* Box tightness (:class:`BoxFitMeter`): the same pairing at IoU >= 0.5 against the counted cars; per pair
+  its IoU and edge errors, so a low AP at 0.7 reads as loose boxes or as missed cars.
 """
 
 from __future__ import annotations
@@ -150,6 +152,71 @@ class DetMeter:
         return ap, float(recall[-1])
 
 
+def greedy_pairs(det_boxes: np.ndarray, det_scores: np.ndarray, det_cam: np.ndarray, gt_boxes: np.ndarray,
+                 gt_cam: np.ndarray, min_iou: float, det_ok: np.ndarray | None = None,
+                 gt_ok: np.ndarray | None = None) -> list[tuple[int, int, float]]:
+    """Per view, detections by decreasing score each take the unpaired ground-truth box of highest IoU
+    if it is >= ``min_iou``; ``det_ok``/``gt_ok`` (bool) leave boxes out. -> [(det index, gt index, IoU)]."""
+    det_cam, gt_cam = np.asarray(det_cam).reshape(-1), np.asarray(gt_cam).reshape(-1)
+    det_ok = np.ones(len(det_cam), bool) if det_ok is None else np.asarray(det_ok, bool).reshape(-1)
+    gt_ok = np.ones(len(gt_cam), bool) if gt_ok is None else np.asarray(gt_ok, bool).reshape(-1)
+    pairs = []
+    for v in np.intersect1d(det_cam, gt_cam):
+        d = np.flatnonzero((det_cam == v) & det_ok)
+        g = np.flatnonzero((gt_cam == v) & gt_ok)
+        if len(d) == 0 or len(g) == 0:
+            continue
+        d = d[np.argsort(-np.asarray(det_scores)[d], kind="stable")]
+        ious = pairwise_iou(np.asarray(det_boxes)[d], np.asarray(gt_boxes)[g])
+        taken = np.zeros(len(g), bool)
+        for r, di in enumerate(d):
+            cand = np.where(taken, -1.0, ious[r])
+            j = int(np.argmax(cand))
+            if cand[j] >= min_iou:
+                taken[j] = True
+                pairs.append((int(di), int(g[j]), float(cand[j])))
+    return pairs
+
+
+@dataclass
+class BoxFitMeter:
+    """How tight the found boxes are: detections paired with ground-truth boxes at IoU >= ``min_iou``
+    (:func:`greedy_pairs`, ignore regions left out), and per pair its IoU, its edge errors (predicted -
+    true x1, y1, x2, y2) and its size ratios. Separates "found but boxed loosely" from "missed" when the
+    AP is scored at 0.7."""
+
+    min_iou: float = 0.5
+    ious: list = field(default_factory=list)
+    edges: list = field(default_factory=list)       # (4,) per pair, the boxes' pixels
+    log_size: list = field(default_factory=list)    # (log w_pred / w_true, log h_pred / h_true) per pair
+
+    def add(self, det_boxes: np.ndarray, det_scores: np.ndarray, det_cam: np.ndarray, gt_boxes: np.ndarray,
+            gt_cam: np.ndarray, gt_ignore: np.ndarray | None = None) -> None:
+        """One frame of all views, as :meth:`DetMeter.add`."""
+        db, gb = np.asarray(det_boxes, np.float64).reshape(-1, 4), np.asarray(gt_boxes, np.float64).reshape(-1, 4)
+        ok = None if gt_ignore is None else ~np.asarray(gt_ignore, bool).reshape(-1)
+        for di, gj, iou in greedy_pairs(db, det_scores, det_cam, gb, gt_cam, self.min_iou, gt_ok=ok):
+            self.ious.append(iou)
+            self.edges.append(db[di] - gb[gj])
+            wh_d, wh_g = db[di, 2:] - db[di, :2], gb[gj, 2:] - gb[gj, :2]
+            self.log_size.append(np.log(np.maximum(wh_d, 1e-6) / np.maximum(wh_g, 1e-6)))
+
+    def summary(self, at: float = 0.7) -> dict[str, float]:
+        """``n`` pairs, ``iou_median``, ``frac_at`` (pairs with IoU >= ``at``), ``edge_mae_median``
+        (median |edge error| over the four edges), ``edge_<x1|y1|x2|y2>_abs_median``, ``w_bias``/``h_bias``
+        (median size ratio - 1); NaN without pairs."""
+        keys = ("iou_median", "frac_at", "edge_mae_median", "edge_x1_abs_median", "edge_y1_abs_median",
+                "edge_x2_abs_median", "edge_y2_abs_median", "w_bias", "h_bias")
+        if not self.ious:
+            return {"n": 0, **{k: float("nan") for k in keys}}
+        e, ls, iou = np.abs(np.asarray(self.edges)), np.asarray(self.log_size), np.asarray(self.ious)
+        med = np.median(e, 0)
+        return {"n": len(iou), "iou_median": float(np.median(iou)), "frac_at": float((iou >= at).mean()),
+                "edge_mae_median": float(np.median(e)),
+                **{f"edge_{k}_abs_median": float(m) for k, m in zip(("x1", "y1", "x2", "y2"), med, strict=True)},
+                "w_bias": float(np.expm1(np.median(ls[:, 0]))), "h_bias": float(np.expm1(np.median(ls[:, 1])))}
+
+
 @dataclass
 class ContactMeter:
     """Accumulates ground-contact key point errors of detections paired with ground-truth boxes."""
@@ -165,21 +232,10 @@ class ContactMeter:
         det_cam, gt_cam = np.asarray(det_cam).reshape(-1), np.asarray(gt_cam).reshape(-1)
         det_kp = np.asarray(det_kp, np.float64).reshape(-1, 2)
         gt_kp = np.asarray(gt_kp, np.float64).reshape(-1, 2)
-        for v in np.intersect1d(det_cam, gt_cam):
-            d = np.flatnonzero((det_cam == v) & np.all(np.isfinite(det_kp), axis=1))
-            g = np.flatnonzero((gt_cam == v) & np.all(np.isfinite(gt_kp), axis=1))
-            if len(d) == 0 or len(g) == 0:
-                continue
-            d = d[np.argsort(-np.asarray(det_scores)[d], kind="stable")]
-            ious = pairwise_iou(np.asarray(det_boxes)[d], np.asarray(gt_boxes)[g])
-            taken = np.zeros(len(g), bool)
-            for r, di in enumerate(d):
-                cand = np.where(taken, -1.0, ious[r])
-                j = int(np.argmax(cand))
-                if cand[j] >= self.min_iou:
-                    taken[j] = True
-                    self.errors.append(det_kp[di] - gt_kp[g[j]])
-                    self.cameras.append(int(v))
+        for di, gj, _ in greedy_pairs(det_boxes, det_scores, det_cam, gt_boxes, gt_cam, self.min_iou,
+                                      np.all(np.isfinite(det_kp), axis=1), np.all(np.isfinite(gt_kp), axis=1)):
+            self.errors.append(det_kp[di] - gt_kp[gj])
+            self.cameras.append(int(det_cam[di]))
 
     def summary(self, scale: float = 1.0) -> dict[str, float]:
         """``n``, ``err_median``, ``err_p90`` (length), ``du_median``, ``dv_median`` (signed), x ``scale``

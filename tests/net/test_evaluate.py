@@ -21,8 +21,9 @@ def nano_rt(tmp_path_factory):
 
 def test_evaluate_caches_reports_every_metric(nano_rt, fake_cache):
     r = evaluate_caches(nano_rt, [fake_cache], progress=False)
-    for k in ("iou_background", "iou_parking", "iou_lane", "iou_median", "ap70", "ar70"):
+    for k in ("iou_background", "iou_parking", "iou_lane", "iou_median", "ap70", "ar70", "ap50", "ar50"):
         assert k in r and (np.isnan(r[k]) or 0.0 <= r[k] <= 1.0)
+    assert r["ar50"] >= r["ar70"]   # a box that overlaps a car by 0.7 overlaps it by 0.5
     assert r["frames"] == len(fake_cache) and r["gt_vehicles"] == 4 * len(fake_cache)
 
 

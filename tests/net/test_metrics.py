@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from linemark.net.metrics import ContactMeter, DetMeter, SegMeter, eval_ignore, pairwise_iou
+from linemark.net.metrics import BoxFitMeter, ContactMeter, DetMeter, SegMeter, eval_ignore, pairwise_iou
 
 
 def test_pairwise_iou_hand_computed():
@@ -94,3 +94,22 @@ def test_contact_meter_takes_each_ground_truth_box_once():
     m.add(det, np.array([0.5, 0.9]), np.array([0, 0]), np.array([[1, 0], [3, 0]], float), gt, np.array([0]),
           np.array([[0, 0]], float))
     assert m.summary()["n"] == 1 and m.summary()["du_median"] == pytest.approx(3.0)   # the higher score wins
+
+
+def test_box_fit_meter_reports_the_tightness_of_the_found_boxes():
+    m = BoxFitMeter()
+    gt = np.array([[0, 0, 10, 10], [20, 0, 30, 10], [40, 0, 50, 10], [0, 0, 10, 10]], float)
+    gt_cam = np.array([0, 0, 0, 1])
+    ignore = np.array([False, False, True, False])
+    # camera 0: a box 1 px too wide on the right (IoU 10/11), one shifted 2 px right (IoU 8/12), one on an
+    # ignored car (not paired); camera 1: a box at IoU 0.25 (not paired at 0.5)
+    det = np.array([[0, 0, 11, 10], [22, 0, 32, 10], [40, 0, 50, 10], [0, 0, 5, 5]], float)
+    m.add(det, np.array([0.9, 0.8, 0.9, 0.9]), np.array([0, 0, 0, 1]), gt, gt_cam, ignore)
+    s = m.summary(0.7)
+    assert s["n"] == 2
+    assert s["iou_median"] == pytest.approx((10 / 11 + 8 / 12) / 2)
+    assert s["frac_at"] == pytest.approx(0.5)          # only the first reaches 0.7
+    assert s["edge_x1_abs_median"] == pytest.approx(1.0) and s["edge_x2_abs_median"] == pytest.approx(1.5)
+    assert s["edge_y1_abs_median"] == 0.0 and s["edge_mae_median"] == pytest.approx(0.0)
+    assert s["w_bias"] == pytest.approx(np.sqrt(1.1) - 1) and s["h_bias"] == pytest.approx(0.0)
+    assert BoxFitMeter().summary()["n"] == 0 and np.isnan(BoxFitMeter().summary()["iou_median"])
