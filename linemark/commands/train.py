@@ -57,6 +57,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--box-iou-weight", type=float, default=0.0, metavar="W",
                    help="weight of a GIoU loss on the vehicle boxes decoded at their centre cells, beside "
                         "CenterNet's L1s (default 0: the shipped recipe; the AP is scored at IoU 0.7)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the weights' initialisation, the batch order and the augmentation (default 0, "
+                        "the shipped model's); the data set is --data-seed's. Two seeds of one recipe measure "
+                        "the run-to-run spread")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -89,7 +93,7 @@ def _text(dest: str, v) -> str:
 def command_for(options: dict) -> str:
     """The ``linemark train`` command that reproduces a run's ``TrainOptions`` (``asdict``, as checkpoints
     store them): config, out, minutes and data seed, then every option with a flag whose value differs
-    from the flag's default, in the parser's order. Options without a flag (``weight_decay``, ``seed``, ...) cannot be given on the command line;
+    from the flag's default, in the parser's order. Options without a flag (``weight_decay``, ``log_every``, ...) cannot be given on the command line;
     when one differs from ``TrainOptions``' default, the command ends with a ``# not reproducible`` note."""
     import shlex
     from dataclasses import fields
@@ -147,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
                         channels_last=args.channels_last, contact_weight=args.contact_weight,
                         contact_heatmap=args.contact_heatmap, contact_own_conv=args.contact_own_conv,
                         contact_detach=args.contact_detach, seg_loss=args.seg_loss, class_weights=class_weights,
-                        box_iou_weight=args.box_iou_weight)
+                        box_iou_weight=args.box_iou_weight, seed=args.seed)
     metrics = train(opts, progress=not args.no_progress)
     print(" ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
     return 0

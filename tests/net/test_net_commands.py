@@ -62,7 +62,9 @@ def test_train_command_round_trips_the_options():
     back["class_weights"] = parse_class_weights(back["class_weights"])
     assert back == {k: v for k, v in asdict(opts).items() if k in back}
     # an option without a flag cannot be reproduced by the command: it says so
-    assert command_for({**asdict(opts), "seed": 3}).endswith("# not reproducible: seed differs from its default")
+    assert command_for({**asdict(opts), "log_every": 3}).endswith("# not reproducible: log_every differs from its default")
+    seeded = command_for({**asdict(opts), "seed": 3})
+    assert "--seed 3" in seeded and "#" not in seeded
     assert "--contact-own-conv" in command_for({**asdict(opts), "contact_own_conv": True})
     assert "--contact-detach" in command_for({**asdict(opts), "contact_detach": True})
     # the segmentation loss and the class weights, as a checkpoint's JSON stores them (a list)
