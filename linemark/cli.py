@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "profile": "linemark.commands.profile",
     "train": "linemark.commands.train",
     "export": "linemark.commands.export",
+    "calibrate": "linemark.commands.calibrate",
     "run": "linemark.commands.run",
     "eval": "linemark.commands.eval",
 }

@@ -2,7 +2,8 @@
 
 Seeds: training sequence k of preset p uses ``data_seed + 100 * p + k``; validation adds 50 (so the two
 never meet for k < 50); the held-out test sets of the model card use ``TEST_SEED_BASE + 100 * p + k``,
-far from any training seed.
+far from any training seed; the calibration of the class weights (:mod:`linemark.net.calibration`) uses
+``CALIB_SEED_BASE + 100 * p + k``, far from both.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from linemark.geometry.bev import BevSpec
 
 PRESET_NAMES = ("default", "night", "occluded", "perpendicular", "worn")
 TEST_SEED_BASE = 900_000
+CALIB_SEED_BASE = 980_000   # above the pipeline's held-out (950 000+) and tuning (970 000+) sequences
 
 
 @dataclass(frozen=True)
@@ -50,11 +52,20 @@ def test_plan(presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2, frames: in
     """Held-out test sequences (seeds never used for training or validation). A preset's seeds follow
     its place in :data:`PRESET_NAMES`, not in ``presets``: a subset tests on the same sequences as the
     whole set (``occluded`` alone is seeds 900 200+, not the 900 000+ of ``default``)."""
+    return preset_plan(TEST_SEED_BASE, presets, seqs, frames, "test_plan")
+
+
+def calib_plan(presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2, frames: int = 30) -> list[SeqSpec]:
+    """The calibration sequences of the class weights: like :func:`test_plan` from :data:`CALIB_SEED_BASE`."""
+    return preset_plan(CALIB_SEED_BASE, presets, seqs, frames, "calib_plan")
+
+
+def preset_plan(base: int, presets: tuple[str, ...], seqs: int, frames: int, what: str = "plan") -> list[SeqSpec]:
+    """``seqs`` sequences of ``frames`` per preset, seeds ``base + 100 * PRESET_NAMES.index(p) + k``."""
     unknown = [p for p in presets if p not in PRESET_NAMES]
     if unknown:
-        raise ValueError(f"test_plan: unknown preset(s) {', '.join(unknown)} (known: {', '.join(PRESET_NAMES)})")
-    return [SeqSpec(f"{p}_{TEST_SEED_BASE + 100 * PRESET_NAMES.index(p) + k}", p,
-                    TEST_SEED_BASE + 100 * PRESET_NAMES.index(p) + k, frames)
+        raise ValueError(f"{what}: unknown preset(s) {', '.join(unknown)} (known: {', '.join(PRESET_NAMES)})")
+    return [SeqSpec(f"{p}_{base + 100 * PRESET_NAMES.index(p) + k}", p, base + 100 * PRESET_NAMES.index(p) + k, frames)
             for p in presets for k in range(seqs)]
 
 

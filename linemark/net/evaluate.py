@@ -86,6 +86,8 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--no-contact-snap", action="store_true",
                     help="a model with the contact heatmap: keep the regressed key points (ablation)")
+    ap.add_argument("--no-calibration", action="store_true",
+                    help="the plain argmax, without the class weights of the model's calibration (ablation)")
     args = ap.parse_args()
     presets = tuple(x.strip() for x in args.presets.split(",") if x.strip())
     try:
@@ -94,6 +96,8 @@ def main() -> None:
         ap.error(f"--presets: {exc}")
     rt = LineMarkRuntime.load(args.model)
     rt.snap_contacts = not args.no_contact_snap
+    rt.calibrated = rt.calibration is not None and not args.no_calibration
+    print(f"segmentation argmax: {'class weights ' + ', '.join(f'{w:g}' for w in rt.class_weights) if rt.class_weights else 'plain'}")
     res = evaluate_presets(rt, Path(args.root), presets, args.seqs, args.frames)
     for p, r in res.items():
         print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "

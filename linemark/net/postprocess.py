@@ -125,24 +125,35 @@ def decode_centernet(heat: np.ndarray, off: np.ndarray, wh: np.ndarray, stride: 
     return VehicleBoxes.concat(parts)
 
 
-def bev_masks(probs: np.ndarray, out_hw: tuple[int, int] | None = None) -> BevMasks:
-    """(C, H, W) softmax probabilities -> :class:`BevMasks`, bilinearly resized to ``out_hw`` (H, W) if given."""
+def bev_masks(probs: np.ndarray, out_hw: tuple[int, int] | None = None,
+              class_weights: tuple[float, ...] | None = None) -> BevMasks:
+    """(C, H, W) softmax probabilities -> :class:`BevMasks`, bilinearly resized to ``out_hw`` (H, W) if given.
+    ``class_weights`` (C,): the labels are ``argmax_c(w_c * p_c)`` (the model's calibration,
+    :mod:`linemark.net.calibration`); the probabilities are kept as they are."""
     p = np.asarray(probs, np.float32)
     if out_hw is not None and tuple(out_hw) != p.shape[1:]:
         p = np.stack([cv2.resize(c, (out_hw[1], out_hw[0]), interpolation=cv2.INTER_LINEAR) for c in p])
-    return BevMasks(probs=np.ascontiguousarray(p), labels=argmax_classes(p))
+    return BevMasks(probs=np.ascontiguousarray(p), labels=argmax_classes(p, class_weights))
 
 
-def argmax_classes(p: np.ndarray) -> np.ndarray:
+def argmax_classes(p: np.ndarray, weights: tuple[float, ...] | None = None) -> np.ndarray:
     """(C, H, W) -> (H, W) uint8 index of the largest value, the first on ties: ``p.argmax(0)`` without
     its strided reduction over the class axis. With cv2's vectorised per-plane operations: the maximum
     over the classes, then per class ``c`` where it attains it and 255 elsewhere, and the minimum of those
     (the first class on ties). NaN compares unequal, so a pixel with a NaN maximum gets 255 (argmax gives
-    the NaN's class); the network's probabilities are finite."""
+    the NaN's class); the network's probabilities are finite. ``weights`` (C,): of ``w_c * p_c`` instead."""
     p = np.asarray(p)
+    if weights is not None:
+        if len(weights) != p.shape[0]:
+            raise ValueError(f"argmax_classes: {len(weights)} weights for {p.shape[0]} classes")
+        if all(w == 1.0 for w in weights):
+            weights = None
     if p.shape[0] > 255:
-        return p.argmax(0).astype(np.uint8)
+        q = p if weights is None else p * np.asarray(weights, p.dtype)[:, None, None]
+        return q.argmax(0).astype(np.uint8)
     planes = [np.ascontiguousarray(p[c], np.float32) for c in range(p.shape[0])]
+    if weights is not None:
+        planes = [q if w == 1.0 else q * np.float32(w) for q, w in zip(planes, weights, strict=True)]
     best = planes[0]
     for q in planes[1:]:
         best = cv2.max(best, q)

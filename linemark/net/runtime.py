@@ -3,6 +3,9 @@
     rt = LineMarkRuntime.load()                 # the shipped 'small' model in linemark/models/
     out = rt.infer(fisheye_4_rgb, bev_rgb)      # -> NetOutputs(masks: BevMasks, vehicles: VehicleBoxes, timings_ms)
 
+The masks' labels are the argmax of the probabilities weighted per class when the sidecar holds a
+calibration (``linemark calibrate``, :mod:`linemark.net.calibration`); ``rt.calibrated = False`` turns it off.
+
 Images of another size than the model input are resized (boxes are mapped back to the caller's pixels,
 masks to the caller's BEV size). Wrong counts, dtypes or a BEV of another aspect ratio raise
 :class:`~linemark.errors.ModelError` naming what is wrong.
@@ -20,10 +23,11 @@ from pathlib import Path
 import numpy as np
 
 from linemark.errors import ModelError
+from linemark.net.calibration import ClassCalibration
 from linemark.net.postprocess import bev_masks, decode_centernet
 from linemark.net.preprocess import resize_for_network, to_network
 from linemark.net.registry import REGISTRY, NetConfig
-from linemark.net.sidecar import read_sidecar
+from linemark.net.sidecar import read_sidecar, sidecar_path
 from linemark.structures import BevMasks, VehicleBoxes
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -74,6 +78,14 @@ class LineMarkRuntime:
         # a model with the contact heatmap snaps its regressed key points to its peaks (False: the
         # regression alone, for ablations; models without the heatmap are unaffected)
         self.snap_contacts = True
+        # the class weights before the segmentation's argmax (linemark calibrate); False: the plain argmax
+        self.calibration = ClassCalibration.from_sidecar(sidecar, str(sidecar_path(path)), self.config.num_classes)
+        self.calibrated = self.calibration is not None
+
+    @property
+    def class_weights(self) -> tuple[float, ...] | None:
+        """The weights :meth:`infer` applies before the argmax, or None (plain argmax)."""
+        return self.calibration.class_weights if self.calibrated and self.calibration is not None else None
 
     @classmethod
     def load(cls, path_or_name: str | os.PathLike | None = None, threads: int = 2,
@@ -154,7 +166,7 @@ class LineMarkRuntime:
         outs, graph_ms = self._run(x_fish, x_bev)
         t2 = time.perf_counter()
         if "seg_probs" in outs:
-            masks = bev_masks(outs["seg_probs"][0], bev.shape[:2])
+            masks = bev_masks(outs["seg_probs"][0], bev.shape[:2], self.class_weights)
         else:
             masks = BevMasks.from_labels(np.zeros(bev.shape[:2], np.uint8), self.config.num_classes)
         if "heatmap" in outs:

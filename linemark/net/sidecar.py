@@ -5,7 +5,8 @@
     {"format": "linemark.model", "version": 1, "config": {...NetConfig...},
      "inputs": {"fisheye": [4, 3, Hs, Ws], "bev": [1, 3, Hb, Wb]}, "outputs": {"seg_probs": [...], ...},
      "normalization": {"mean": [...], "std": [...], "scale": "x/255"}, "onnx_sha256": "...",
-     "training": {"command": "...", "options": {...}, "metrics": {...}}, "provenance": {...}}
+     "training": {"command": "...", "options": {...}, "metrics": {...}}, "provenance": {...},
+     "calibration": {"class_weights": [1, ...], "onnx_sha256": "...", ...}}     # optional, linemark calibrate
 """
 
 from __future__ import annotations
@@ -43,6 +44,21 @@ def write_sidecar(onnx_path: str | os.PathLike, config: NetConfig, inputs: dict[
          "outputs": outputs, "normalization": {"mean": list(config.mean), "std": list(config.std), "scale": "x/255"},
          "onnx_sha256": file_sha256(onnx_path), "training": training or {}, "provenance": provenance or {}}
     p = sidecar_path(onnx_path)
+    atomic_write_text(p, json.dumps(d, indent=1))
+    return p
+
+
+def write_calibration(onnx_path: str | os.PathLike, calibration: dict[str, Any] | None) -> Path:
+    """Set (or with None remove) the sidecar's ``"calibration"`` field, atomically; the rest is kept as it is.
+    The calibration must have been fitted on this ONNX file (its ``onnx_sha256``)."""
+    d = read_sidecar(onnx_path)
+    p = sidecar_path(onnx_path)
+    if calibration is None:
+        d.pop("calibration", None)
+    else:
+        if calibration.get("onnx_sha256") != d.get("onnx_sha256"):
+            raise ModelError(f"{p}: the calibration was fitted on another model file (field 'onnx_sha256')")
+        d["calibration"] = calibration
     atomic_write_text(p, json.dumps(d, indent=1))
     return p
 
