@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from linemark.errors import ModelError
-from linemark.net.calibration import WEIGHT_GRID, CalibrationSet, ClassCalibration, fit_class_weights, line_iou
+from linemark.net.calibration import (
+    WEIGHT_GRID,
+    CalibrationSet,
+    ClassCalibration,
+    fit_class_weights,
+    line_iou,
+)
 from linemark.net.postprocess import argmax_classes, bev_masks
 
 
