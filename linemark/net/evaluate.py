@@ -1,8 +1,8 @@
 """Evaluation of an exported model with the onnxruntime runtime on held-out synthetic sequences.
 
 ``python -m linemark.net.evaluate --model linemark/models/small.onnx --root runs/test`` generates the
-test sequences of :func:`linemark.net.data_plan.test_plan` (seeds never trained on) if absent, caches
-their stitched BEVs and prints/writes per-preset IoU per line class, vehicle AP/AR at IoU 0.7 and the
+test sequences of :func:`linemark.net.data_plan.test_plan` (seeds never trained on; 8 x 30 frames per preset)
+if absent, caches their stitched BEVs and prints/writes per-preset IoU per line class, vehicle AP/AR at IoU 0.7 and the
 ground-contact key point error of the boxes at the operating threshold 0.3, in network input pixels
 (protocol in :mod:`linemark.net.metrics`). Torch-free.
 """
@@ -66,7 +66,10 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
     return res
 
 
-def evaluate_presets(rt: LineMarkRuntime, root: Path, presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2,
+TEST_SEQS = 8  # per preset: single 30-frame sequences of one preset range from AP@0.7 0.34 to 0.77 (session 15)
+
+
+def evaluate_presets(rt: LineMarkRuntime, root: Path, presets: tuple[str, ...] = PRESET_NAMES, seqs: int = TEST_SEQS,
                      frames: int = 30, progress: bool = True) -> dict[str, dict[str, float]]:
     """Per-preset metrics on the held-out test plan (generated under ``root`` if absent)."""
     by_preset: dict[str, list[NetCache]] = defaultdict(list)
@@ -80,7 +83,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default=None, help="ONNX model (default: the shipped small)")
     ap.add_argument("--root", default="runs/test", help="where the test sequences and caches live")
-    ap.add_argument("--seqs", type=int, default=2, help="test sequences per preset")
+    ap.add_argument("--seqs", type=int, default=TEST_SEQS,
+                    help=f"test sequences per preset (default {TEST_SEQS}: 240 frames per preset; the set of sessions "
+                         "1-14 was the first 2 of them, too few to rank two models)")
     ap.add_argument("--frames", type=int, default=30, help="frames per test sequence")
     ap.add_argument("--presets", default=",".join(PRESET_NAMES))
     ap.add_argument("--json", default=None, help="write the results here")
