@@ -15,8 +15,6 @@ import numpy as np
 
 from linemark.errors import ConfigError
 
-CLASS_NAMES = ("parking", "lane", "median")
-
 
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("calibrate", help="fit a model's per-class argmax weights on calibration seeds",
@@ -44,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from linemark.net.cache import build_cache
     from linemark.net.calibration import CalibrationSet, ClassCalibration, line_iou
     from linemark.net.data_plan import CALIB_SEED_BASE, PRESET_NAMES, calib_plan, ensure_sequences
+    from linemark.net.evaluate import CLASS_NAMES as ALL_CLASSES  # background first
     from linemark.net.runtime import LineMarkRuntime
     from linemark.net.sidecar import file_sha256, write_calibration
 
@@ -74,6 +73,7 @@ def run(args: argparse.Namespace) -> int:
             pooled.add(out.masks.probs, g)
             cs.add(out.masks.probs, g)
     weights, before, after = pooled.fit()
+    names = ALL_CLASSES[1:]    # the line classes, in the order of line_iou
     cmd = "linemark calibrate" + (f" --model {args.model}" if args.model else "") + (
         f" --root {args.root}" if args.root != "runs/calib" else "") + (
         f" --seqs {args.seqs}" if args.seqs != 2 else "") + (f" --frames {args.frames}" if args.frames != 30 else "") + (
@@ -83,16 +83,16 @@ def run(args: argparse.Namespace) -> int:
                  "grid": list(pooled.grid), "command": cmd}
     calib = ClassCalibration(weights, file_sha256(rt.path), fitted_on, tuple(before), tuple(after))
     report = {"model": str(rt.path), "class_weights": list(weights),
-              "pooled": {"before": dict(zip(CLASS_NAMES, before.tolist(), strict=True)),
-                         "after": dict(zip(CLASS_NAMES, after.tolist(), strict=True))},
+              "pooled": {"before": dict(zip(names, before.tolist(), strict=True)),
+                         "after": dict(zip(names, after.tolist(), strict=True))},
               "presets": {}}
     print(f"class weights (background, parking, lane, median): {', '.join(f'{w:g}' for w in weights)}")
-    print(f"{'calibration IoU':>16}: " + "  ".join(f"{n} {b:.3f} -> {a:.3f}" for n, b, a in zip(CLASS_NAMES, before, after, strict=True)))
+    print(f"{'calibration IoU':>16}: " + "  ".join(f"{n} {b:.3f} -> {a:.3f}" for n, b, a in zip(names, before, after, strict=True)))
     for p, cs in by_preset.items():
         b, a = line_iou(cs.confusion((1.0,) * len(weights))), line_iou(cs.confusion(weights))
-        report["presets"][p] = {"before": dict(zip(CLASS_NAMES, b.tolist(), strict=True)),
-                                "after": dict(zip(CLASS_NAMES, a.tolist(), strict=True))}
-        print(f"{p:>16}: " + "  ".join(f"{n} {x:.3f} -> {y:.3f}" for n, x, y in zip(CLASS_NAMES, b, a, strict=True)))
+        report["presets"][p] = {"before": dict(zip(names, b.tolist(), strict=True)),
+                                "after": dict(zip(names, a.tolist(), strict=True))}
+        print(f"{p:>16}: " + "  ".join(f"{n} {x:.3f} -> {y:.3f}" for n, x, y in zip(names, b, a, strict=True)))
     if args.json:
         atomic_write_text(args.json, json.dumps(report, indent=1, allow_nan=True))
     if args.dry_run:

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from linemark.errors import ModelError
+from linemark.net.metrics import confusion_iou
 
 WEIGHT_GRID: tuple[float, ...] = (0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.5, 0.6, 0.7, 0.85, 1.0, 1.2, 1.4, 1.7,
                                   2.0, 2.5, 3.0, 4.0, 5.0)
@@ -80,10 +81,7 @@ def _json_float(x: float) -> float | None:
 def line_iou(confusion: np.ndarray) -> np.ndarray:
     """(C, C) confusion (rows labelled, columns predicted) -> (C - 1,) IoU of the line classes (NaN where a
     class is neither labelled nor predicted)."""
-    tp = np.diag(confusion).astype(np.float64)
-    union = confusion.sum(0) + confusion.sum(1) - tp
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(union > 0, tp / np.maximum(union, 1), np.nan)[1:]
+    return confusion_iou(confusion)[1:]
 
 
 class CalibrationSet:

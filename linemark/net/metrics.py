@@ -47,6 +47,14 @@ def eval_ignore(boxes_xyxy: np.ndarray, occlusion: np.ndarray, image_height: int
     return (np.asarray(occlusion).reshape(-1) > EVAL_MAX_OCCLUSION) | (b[:, 3] - b[:, 1] < EVAL_MIN_HEIGHT_FRAC * image_height)
 
 
+def confusion_iou(confusion: np.ndarray) -> np.ndarray:
+    """(C, C) confusion (rows labelled, columns predicted) -> (C,) IoU per class; NaN for a class absent from both."""
+    tp = np.diag(confusion).astype(np.float64)
+    union = confusion.sum(0) + confusion.sum(1) - tp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(union > 0, tp / np.maximum(union, 1), np.nan)
+
+
 @dataclass
 class SegMeter:
     """Accumulates the confusion matrix of the classes over frames: ``confusion[g, p]`` counts the
@@ -71,10 +79,7 @@ class SegMeter:
 
     def iou(self) -> np.ndarray:
         """(C,) ``|P & G| / |P | G|`` per class; NaN for a class absent from both."""
-        tp = np.diag(self.confusion).astype(np.float64)
-        union = self.confusion.sum(0) + self.confusion.sum(1) - tp
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(union > 0, tp / np.maximum(union, 1), np.nan)
+        return confusion_iou(self.confusion)
 
     def precision(self) -> np.ndarray:
         """(C,) the predicted pixels of each class that carry its label; NaN where none is predicted."""
