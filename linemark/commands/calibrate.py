@@ -61,7 +61,6 @@ def run(args: argparse.Namespace) -> int:
     rt.calibrated = False           # the probabilities are what is fitted; labels do not matter here
     progress = not args.no_progress
     root = Path(args.root)
-    pooled = CalibrationSet(rt.config.num_classes)
     by_preset: dict[str, CalibrationSet] = {}
     for s in specs:
         d = ensure_sequences([s], root / "seq", progress=progress)[0]
@@ -69,9 +68,8 @@ def run(args: argparse.Namespace) -> int:
         cs = by_preset.setdefault(s.preset, CalibrationSet(rt.config.num_classes))
         for i in tqdm(range(len(c)), desc=f"calibrate {d.name}", disable=not progress, leave=False):
             out = rt.infer(list(np.asarray(c.fisheye[i])), np.asarray(c.bev[i]))
-            g = np.asarray(c.mask[i])
-            pooled.add(out.masks.probs, g)
-            cs.add(out.masks.probs, g)
+            cs.add(out.masks.probs, np.asarray(c.mask[i]))
+    pooled = CalibrationSet.merged(by_preset.values())
     weights, before, after = pooled.fit()
     names = ALL_CLASSES[1:]    # the line classes, in the order of line_iou
     cmd = "linemark calibrate" + (f" --model {args.model}" if args.model else "") + (

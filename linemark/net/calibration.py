@@ -14,7 +14,8 @@ model's sidecar (``"calibration"``, tied to the ONNX file by its SHA-256) and th
 
 Fitting is exact and fast: a pixel whose winning probability beats every other class by more than the
 largest weight ratio the grid allows cannot change class under any candidate, so its confusion is counted
-once; only the remaining pixels (a few per cent, at the lines' edges) are re-scored per candidate.
+once; only the remaining pixels (about an eighth on the shipped model, at the lines' edges) are re-scored
+per candidate.
 """
 
 from __future__ import annotations
@@ -119,6 +120,22 @@ class CalibrationSet:
         self._p.append(p[free].astype(np.float16))
         self._g.append(g[free])
         self.frames += 1
+
+    @classmethod
+    def merged(cls, sets: Iterable[CalibrationSet]) -> CalibrationSet:
+        """One set holding the frames of ``sets`` (same classes and grid), without adding them again."""
+        sets = list(sets)
+        if not sets:
+            raise ValueError("CalibrationSet.merged: no sets")
+        out = cls(sets[0].num_classes, sets[0].grid)
+        for cs in sets:
+            if cs.num_classes != out.num_classes or cs.grid != out.grid:
+                raise ValueError("CalibrationSet.merged: the sets differ in classes or grid")
+            out.fixed += cs.fixed
+            out._p += cs._p
+            out._g += cs._g
+            out.frames += cs.frames
+        return out
 
     @property
     def free_pixels(self) -> int:

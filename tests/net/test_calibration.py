@@ -51,8 +51,14 @@ def test_reduced_set_scores_exactly_like_the_full_argmax():
     for p, g in frames:
         cs.add(p, g)
     assert 0 < cs.free_pixels < sum((g != 255).sum() for _, g in frames)   # some pixels are fixed
+    halves = [CalibrationSet(), CalibrationSet()]
+    for k, (p, g) in enumerate(frames):
+        halves[k % 2].add(p, g)
+    merged = CalibrationSet.merged(halves)
+    assert merged.frames == len(frames)
     for w in [(1, 1, 1, 1), (1, 0.1, 5, 1), (1, 0.35, 2, 0.35), (1, 5, 0.1, 0.1)]:
         np.testing.assert_array_equal(cs.confusion(w), _brute_confusion(frames, w))
+        np.testing.assert_array_equal(merged.confusion(w), _brute_confusion(frames, w))
 
 
 def test_fit_thins_an_over_painted_class():
