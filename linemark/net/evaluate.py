@@ -19,11 +19,26 @@ from tqdm import tqdm
 
 from linemark.fileio import atomic_write_text
 from linemark.net.cache import NetCache, build_cache
-from linemark.net.data_plan import PRESET_NAMES, ensure_sequences, test_plan
+from linemark.net.data_plan import PRESET_NAMES, ensure_sequences, network_bev_spec, test_plan
 from linemark.net.metrics import BoxFitMeter, ContactMeter, DetMeter, SegMeter, eval_ignore
 from linemark.net.runtime import LineMarkRuntime
 
 CLASS_NAMES = ("background", "parking", "lane", "median")
+
+# BEV regions of the line IoU breakdown, by the pixel centre's ego position (x forward, y left, metres).
+# The side cameras resolve 12 cm of lateral paint width as 1.7 px at |y| = 5 m and 0.8 px at 7 m (640x480
+# views, beside the ego); the front camera 12 cm along x as 0.9 px at x = 6 m, 0.4 px at 8 m.
+REGIONS: dict[str, tuple[str, float, float]] = {
+    "|y| < 3 m": ("y", 0.0, 3.0), "3 <= |y| < 5 m": ("y", 3.0, 5.0), "|y| >= 5 m": ("y", 5.0, np.inf),
+    "|x| < 6 m": ("x", 0.0, 6.0), "|x| >= 6 m": ("x", 6.0, np.inf),
+}
+
+
+def region_masks(bev_shape: tuple[int, int]) -> dict[str, np.ndarray]:
+    """(H, W) bool mask of every :data:`REGIONS` entry on the network BEV of ``bev_shape`` (H, W)."""
+    grid = network_bev_spec(bev_shape).pixel_grid_ego()
+    axis = {"x": np.abs(grid[..., 0]), "y": np.abs(grid[..., 1])}
+    return {name: (axis[a] >= lo) & (axis[a] < hi) for name, (a, lo, hi) in REGIONS.items()}
 
 
 def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: float = 0.05,
@@ -32,12 +47,17 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
     seg, det, det_op, kp = SegMeter(), DetMeter(0.7), DetMeter(0.7), ContactMeter()
     det50 = DetMeter(0.5)   # the same boxes at IoU 0.5: how much of the loss at 0.7 is localisation
     fit = BoxFitMeter(0.5)  # ... and how loose the found boxes are (operating threshold 0.3)
+    regions = region_masks(rt.bev_shape)
+    seg_region = {name: SegMeter() for name in regions}
     t_inf = []
     for c in caches:
         for i in tqdm(range(len(c)), desc=f"eval {c.root.name}", disable=not progress, leave=False):
             out = rt.infer(list(np.asarray(c.fisheye[i])), np.asarray(c.bev[i]), score_threshold=det_threshold)
             t_inf.append(out.timings_ms["inference"])
-            seg.add(out.masks.labels, np.asarray(c.mask[i]))
+            lab, gt = out.masks.labels, np.asarray(c.mask[i])
+            seg.add(lab, gt)
+            for name, sel in regions.items():
+                seg_region[name].add(lab[sel], gt[sel])
             gb, gc, go = c.frame_boxes(i)
             ign = eval_ignore(gb, go, c.fisheye.shape[2])
             v = out.vehicles
@@ -51,6 +71,11 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
     res = {f"iou_{n}": float(iou[k]) for k, n in enumerate(CLASS_NAMES)}
     res.update({f"precision_{n}": float(prec[k]) for k, n in enumerate(CLASS_NAMES)})
     res.update({f"recall_{n}": float(rec[k]) for k, n in enumerate(CLASS_NAMES)})
+    # the line IoU by BEV region, with each region's share of the labelled pixels of the class
+    res["iou_by_region"] = {
+        name: {n: {"iou": float(m.iou()[k]), "label_share": float(m.confusion[k].sum() / max(seg.confusion[k].sum(), 1))}
+               for k, n in enumerate(CLASS_NAMES) if k > 0}
+        for name, m in seg_region.items()}
     # rows: labelled class, columns: predicted class, fractions of the row's pixels
     res["confusion"] = {g: {q: float(x) for q, x in zip(CLASS_NAMES, row, strict=True)}
                         for g, row in zip(CLASS_NAMES, seg.confusion_fractions(), strict=True)}
@@ -117,6 +142,10 @@ def main() -> None:
               f"{r['boxfit_edge_mae_median']:.2f} px; size bias w {100 * r['boxfit_w_bias']:+.1f} % "
               f"h {100 * r['boxfit_h_bias']:+.1f} %")
         print(f"{'':>15}pixel precision/recall: {pr}" + (f"; confusions >= 1 %: {', '.join(conf)}" if conf else ""))
+        reg = "; ".join(f"{name} " + " ".join(
+            "-" if not np.isfinite(v["iou"]) else f"{v['iou']:.2f} ({100 * v['label_share']:.0f} %)"
+            for v in r["iou_by_region"][name].values()) for name in REGIONS)
+        print(f"{'':>15}IoU parking/lane/median by region (share of the labels): {reg}")
     if args.json:
         atomic_write_text(args.json, json.dumps(res, indent=1))
 

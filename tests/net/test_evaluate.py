@@ -3,7 +3,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from linemark.net.evaluate import evaluate_caches
+from linemark.net.evaluate import REGIONS, evaluate_caches, region_masks
 from linemark.net.runtime import LineMarkRuntime
 
 
@@ -25,6 +25,26 @@ def test_evaluate_caches_reports_every_metric(nano_rt, fake_cache):
         assert k in r and (np.isnan(r[k]) or 0.0 <= r[k] <= 1.0)
     assert r["ar50"] >= r["ar70"]   # a box that overlaps a car by 0.7 overlaps it by 0.5
     assert r["frames"] == len(fake_cache) and r["gt_vehicles"] == 4 * len(fake_cache)
+
+    by_region = r["iou_by_region"]
+    assert set(by_region) == set(REGIONS)
+    for cls in ("parking", "lane", "median"):
+        shares = [by_region[name][cls]["label_share"] for name in REGIONS if REGIONS[name][0] == "y"]
+        if r[f"iou_{cls}"] == r[f"iou_{cls}"] and sum(shares) > 0:   # the lateral bands hold every label
+            assert sum(shares) == pytest.approx(1.0)
+
+
+def test_region_masks_partition_the_bev_by_ego_distance():
+    masks = region_masks((240, 192))   # 18 m x 14.4 m at 7.5 cm/px
+    lateral = [m for name, m in masks.items() if REGIONS[name][0] == "y"]
+    longitudinal = [m for name, m in masks.items() if REGIONS[name][0] == "x"]
+    for group in (lateral, longitudinal):
+        assert (np.sum(group, axis=0) == 1).all()   # disjoint and covering
+    near_side = masks["|y| < 3 m"]
+    assert near_side[:, 96].all() and not near_side[:, 0].any()   # ego centre column in, the border out
+    assert near_side[0].sum() == 80                               # 6 m of 7.5 cm columns
+    far_front = masks["|x| >= 6 m"]
+    assert far_front[0].all() and not far_front[120].any() and far_front.sum() == 2 * 40 * 192
 
 
 @pytest.mark.realdata
