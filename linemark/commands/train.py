@@ -32,6 +32,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--seqs-per-preset", type=int, default=8, help="training sequences per preset (default 8)")
     p.add_argument("--frames", type=int, default=50, help="frames per training sequence (default 50)")
     p.add_argument("--data-root", default=None, help="share generated data between runs (default OUT/data)")
+    p.add_argument("--render-size", default="640x480", metavar="WxH",
+                   help="camera image size the training sequences are rendered at (default 640x480, the runs up to "
+                        "session 15; 1280x960 is the paper's and linemark generate's). The network's inputs keep "
+                        "their size: the BEV is stitched from the rendered views and resized, as at inference")
     p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
     p.add_argument("--channels-last", action="store_true",
                    help="NHWC memory order for weights and inputs: same model, about 14%% less time per step on "
@@ -79,6 +83,7 @@ def parse_class_weights(text: str) -> tuple[float, ...]:
 
 #: TrainOptions fields whose command-line flag takes another form than ``--field-name VALUE``
 _FLAG_VALUE = {"tasks": lambda v: ",".join(v) if isinstance(v, (list, tuple)) else str(v),
+               "render_size": lambda v: v if isinstance(v, str) else "x".join(str(int(x)) for x in v),
                "class_weights": lambda v: ",".join(f"{float(x):g}" for x in (v.split(",") if isinstance(v, str) else v))}
 #: options named in the command even at their default: what the run is (model, folder, budget, data)
 _ALWAYS = ("config", "out", "minutes", "data_seed")
@@ -141,13 +146,16 @@ def run(args: argparse.Namespace) -> int:
 
     get_config(args.config)  # unknown names fail before torch loads
     class_weights = parse_class_weights(args.class_weights)
+    from linemark.commands.generate import parse_size
+
+    render_size = parse_size(args.render_size, "--render-size")
     if not args.box_iou_weight >= 0:
         raise ConfigError(f"--box-iou-weight: field 'box_iou_weight' is {args.box_iou_weight}, expected a number >= 0")
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from linemark.net.train import TrainOptions, train
     opts = TrainOptions(config=args.config, out=args.out, minutes=args.minutes, steps=args.steps, data_seed=args.data_seed,
                         batch=args.batch, lr=args.lr, tasks=tasks, seqs_per_preset=args.seqs_per_preset,
-                        frames=args.frames, threads=args.threads, data_root=args.data_root,
+                        frames=args.frames, threads=args.threads, data_root=args.data_root, render_size=render_size,
                         channels_last=args.channels_last, contact_weight=args.contact_weight,
                         contact_heatmap=args.contact_heatmap, contact_own_conv=args.contact_own_conv,
                         contact_detach=args.contact_detach, seg_loss=args.seg_loss, class_weights=class_weights,

@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from linemark.fileio import atomic_write_text
 from linemark.net.cache import NetCache, build_cache
-from linemark.net.data_plan import PRESET_NAMES, ensure_sequences, network_bev_spec, test_plan
+from linemark.net.data_plan import PRESET_NAMES, RENDER_SIZE, ensure_sequences, network_bev_spec, test_plan
 from linemark.net.metrics import BoxFitMeter, ContactMeter, DetMeter, SegMeter, eval_ignore
 from linemark.net.runtime import LineMarkRuntime
 
@@ -95,13 +95,16 @@ TEST_SEQS = 8  # per preset: single 30-frame sequences of one preset range from 
 
 
 def evaluate_presets(rt: LineMarkRuntime, root: Path, presets: tuple[str, ...] = PRESET_NAMES, seqs: int = TEST_SEQS,
-                     frames: int = 30, progress: bool = True) -> dict[str, dict[str, float]]:
-    """Per-preset metrics on the held-out test plan (generated under ``root`` if absent)."""
+                     frames: int = 30, progress: bool = True,
+                     render_size: tuple[int, int] = RENDER_SIZE) -> dict[str, dict[str, float]]:
+    """Per-preset metrics on the held-out test plan (generated under ``root`` if absent, its views rendered at
+    ``render_size`` (W, H); a root holding another size is regenerated, so keep one root per size)."""
     by_preset: dict[str, list[NetCache]] = defaultdict(list)
     for s in test_plan(presets, seqs, frames):
-        d = ensure_sequences([s], root / "seq", progress=progress)[0]
+        d = ensure_sequences([s], root / "seq", image_size=render_size, progress=progress)[0]
         by_preset[s.preset].append(build_cache(d, root / "cache" / d.name, rt.input_size, rt.bev_shape, progress))
-    return {p: evaluate_caches(rt, cs, progress=progress) for p, cs in by_preset.items()}
+    return {p: {**evaluate_caches(rt, cs, progress=progress), "render_size": list(render_size)}
+            for p, cs in by_preset.items()}
 
 
 def main() -> None:
@@ -113,6 +116,9 @@ def main() -> None:
                          "1-14 was the first 2 of them, too few to rank two models)")
     ap.add_argument("--frames", type=int, default=30, help="frames per test sequence")
     ap.add_argument("--presets", default=",".join(PRESET_NAMES))
+    ap.add_argument("--render-size", default="x".join(map(str, RENDER_SIZE)), metavar="WxH",
+                    help="camera image size of the test sequences (default %(default)s; 1280x960 is the paper's). "
+                         "Use one --root per size: a root rendered at another size is regenerated")
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--no-contact-snap", action="store_true",
                     help="a model with the contact heatmap: keep the regressed key points (ablation)")
@@ -124,11 +130,18 @@ def main() -> None:
         test_plan(presets)      # the one check of the preset names, before the model loads
     except ValueError as exc:
         ap.error(f"--presets: {exc}")
+    from linemark.commands.generate import parse_size
+    from linemark.errors import ConfigError
+    try:
+        render_size = parse_size(args.render_size, "--render-size")
+    except ConfigError as exc:
+        ap.error(str(exc))
     rt = LineMarkRuntime.load(args.model)
     rt.snap_contacts = not args.no_contact_snap
     rt.calibrated = rt.calibration is not None and not args.no_calibration
     print(f"segmentation argmax: {'class weights ' + ', '.join(f'{w:g}' for w in rt.class_weights) if rt.class_weights else 'plain'}")
-    res = evaluate_presets(rt, Path(args.root), presets, args.seqs, args.frames)
+    print(f"test views rendered at {render_size[0]}x{render_size[1]}")
+    res = evaluate_presets(rt, Path(args.root), presets, args.seqs, args.frames, render_size=render_size)
     for p, r in res.items():
         print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "
               f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AP50 {r['ap50']:.3f} AR50 {r['ar50']:.3f}, AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from linemark.errors import ConfigError
 from linemark.net.cache import build_cache
-from linemark.net.data_plan import DataPlan, ensure_sequences
+from linemark.net.data_plan import RENDER_SIZE, DataPlan, ensure_sequences
 from linemark.net.dataset import LineMarkDataset, collate
 from linemark.net.losses import DEFAULT_CLASS_WEIGHTS, DEFAULT_CONTACT_WEIGHT, linemark_loss
 from linemark.net.metrics import DetMeter, SegMeter, eval_ignore
@@ -58,6 +58,7 @@ class TrainOptions:
     save_every_s: float = 300.0
     log_every: int = 50
     data_root: str | None = None  # default: <out>/data
+    render_size: tuple[int, int] = RENDER_SIZE  # (W, H) of the rendered views the data is generated at
     channels_last: bool = False  # NHWC weights and inputs: the same model, ~14 % less time per step (session 8)
     contact_weight: float = DEFAULT_CONTACT_WEIGHT  # weight of the contact key point's L1 in the loss
     contact_heatmap: bool = False  # the config with the contact key point heatmap (NetConfig.contact_heatmap)
@@ -141,7 +142,7 @@ def prepare_datasets(opts: TrainOptions, cfg: NetConfig, progress: bool = True):
     plan = DataPlan(opts.data_seed, opts.seqs_per_preset, opts.frames, opts.val_frames)
     caches = {}
     for split, specs in (("train", plan.train()), ("val", plan.val())):
-        dirs = ensure_sequences(specs, data_root / split, progress=progress)
+        dirs = ensure_sequences(specs, data_root / split, image_size=tuple(opts.render_size), progress=progress)
         caches[split] = [build_cache(d, data_root / "cache" / split / d.name, cfg.fisheye_size, cfg.bev_size, progress)
                          for d in dirs]
     train_ds = LineMarkDataset(caches["train"], cfg, augment=True, seed=opts.seed)

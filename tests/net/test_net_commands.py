@@ -47,12 +47,16 @@ def test_train_command_round_trips_the_options():
     from dataclasses import asdict
 
     pytest.importorskip("torch")
+    from linemark.commands.generate import parse_size
     from linemark.commands.train import add_parser, command_for, parse_class_weights
     from linemark.net.train import TrainOptions
 
     opts = TrainOptions(config="small", out="runs/x", minutes=60.0, steps=7500, tasks=("seg", "det"),
-                        data_root="runs/small/data", channels_last=True, contact_weight=0.5, contact_heatmap=True)
+                        data_root="runs/small/data", channels_last=True, contact_weight=0.5, contact_heatmap=True,
+                        render_size=(1280, 960))
     cmd = command_for(asdict(opts))
+    assert "--render-size 1280x960" in cmd
+    assert "--render-size" not in command_for({**asdict(opts), "render_size": [640, 480]})   # the default, as JSON stores it
     assert cmd.startswith("linemark train --config small --out runs/x --minutes 60 --steps 7500 --data-seed 1000")
     assert "--tasks" not in cmd and "--batch" not in cmd      # defaults are left out
     assert "--channels-last" in cmd and "--contact-heatmap" in cmd and "#" not in cmd
@@ -60,6 +64,7 @@ def test_train_command_round_trips_the_options():
     back = {k: getattr(args, k) for k in asdict(opts) if hasattr(args, k)}
     back["tasks"] = tuple(back["tasks"].split(","))
     back["class_weights"] = parse_class_weights(back["class_weights"])
+    back["render_size"] = parse_size(back["render_size"])
     assert back == {k: v for k, v in asdict(opts).items() if k in back}
     # an option without a flag cannot be reproduced by the command: it says so
     assert command_for({**asdict(opts), "log_every": 3}).endswith("# not reproducible: log_every differs from its default")
