@@ -24,7 +24,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                                    "write them into the model's sidecar JSON. The probabilities are unchanged.",
                        epilog="example: linemark calibrate --model linemark/models/small.onnx --root runs/calib")
     p.add_argument("--model", default=None, help="ONNX model (default: the shipped small); its sidecar is updated")
-    p.add_argument("--root", default="runs/calib", help="where the calibration sequences and caches live")
+    p.add_argument("--root", default=None,
+                   help="where the calibration sequences and caches live (default runs/calib, or runs/calib-WxH "
+                        "for a model trained on views rendered at another size than 640x480)")
     p.add_argument("--seqs", type=int, default=2, help="calibration sequences per preset (default 2)")
     p.add_argument("--frames", type=int, default=30, help="frames per calibration sequence (default 30)")
     p.add_argument("--presets", default=None, help="comma-separated presets (default: all five)")
@@ -41,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from linemark.fileio import atomic_write_text
     from linemark.net.cache import build_cache
     from linemark.net.calibration import CalibrationSet, ClassCalibration, line_iou
-    from linemark.net.data_plan import CALIB_SEED_BASE, PRESET_NAMES, calib_plan, ensure_sequences
+    from linemark.net.data_plan import CALIB_SEED_BASE, PRESET_NAMES, calib_plan, ensure_sequences, sized_root
     from linemark.net.evaluate import CLASS_NAMES as ALL_CLASSES  # background first
     from linemark.net.runtime import LineMarkRuntime
     from linemark.net.sidecar import file_sha256, write_calibration
@@ -60,10 +62,11 @@ def run(args: argparse.Namespace) -> int:
         return 0
     rt.calibrated = False           # the probabilities are what is fitted; labels do not matter here
     progress = not args.no_progress
-    root = Path(args.root)
+    render_size = rt.training_render_size    # rendered like the model's training data
+    root = Path(args.root) if args.root else sized_root("runs/calib", render_size)
     by_preset: dict[str, CalibrationSet] = {}
     for s in specs:
-        d = ensure_sequences([s], root / "seq", progress=progress)[0]
+        d = ensure_sequences([s], root / "seq", image_size=render_size, progress=progress)[0]
         c = build_cache(d, root / "cache" / d.name, rt.input_size, rt.bev_shape, progress)
         cs = by_preset.setdefault(s.preset, CalibrationSet(rt.config.num_classes))
         for i in tqdm(range(len(c)), desc=f"calibrate {d.name}", disable=not progress, leave=False):

@@ -69,7 +69,15 @@ def preset_plan(base: int, presets: tuple[str, ...], seqs: int, frames: int, wha
             for p in presets for k in range(seqs)]
 
 
-RENDER_SIZE = (640, 480)
+RENDER_SIZE = (640, 480)   # (W, H) of the rendered views of sessions 1-15's data; the paper's are 1280x960
+
+
+def sized_root(base: str | Path, render_size: tuple[int, int]) -> Path:
+    """``base`` for views of :data:`RENDER_SIZE`, ``base-WxH`` for any other size: one folder per size, since
+    :func:`ensure_sequences` regenerates a sequence rendered at another size than asked."""
+    if tuple(render_size) == RENDER_SIZE:
+        return Path(base)
+    return Path(f"{base}-{render_size[0]}x{render_size[1]}")
 
 
 def network_bev_spec(bev_size: tuple[int, int]) -> BevSpec:

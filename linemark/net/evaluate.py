@@ -19,7 +19,14 @@ from tqdm import tqdm
 
 from linemark.fileio import atomic_write_text
 from linemark.net.cache import NetCache, build_cache
-from linemark.net.data_plan import PRESET_NAMES, RENDER_SIZE, ensure_sequences, network_bev_spec, test_plan
+from linemark.net.data_plan import (
+    PRESET_NAMES,
+    RENDER_SIZE,
+    ensure_sequences,
+    network_bev_spec,
+    sized_root,
+    test_plan,
+)
 from linemark.net.metrics import BoxFitMeter, ContactMeter, DetMeter, SegMeter, eval_ignore
 from linemark.net.runtime import LineMarkRuntime
 
@@ -110,15 +117,17 @@ def evaluate_presets(rt: LineMarkRuntime, root: Path, presets: tuple[str, ...] =
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default=None, help="ONNX model (default: the shipped small)")
-    ap.add_argument("--root", default="runs/test", help="where the test sequences and caches live")
+    ap.add_argument("--root", default=None,
+                    help="where the test sequences and caches live (default runs/test for 640x480 views, "
+                         "runs/test-WxH for other sizes)")
     ap.add_argument("--seqs", type=int, default=TEST_SEQS,
                     help=f"test sequences per preset (default {TEST_SEQS}: 240 frames per preset; the set of sessions "
                          "1-14 was the first 2 of them, too few to rank two models)")
     ap.add_argument("--frames", type=int, default=30, help="frames per test sequence")
     ap.add_argument("--presets", default=",".join(PRESET_NAMES))
-    ap.add_argument("--render-size", default="x".join(map(str, RENDER_SIZE)), metavar="WxH",
-                    help="camera image size of the test sequences (default %(default)s; 1280x960 is the paper's). "
-                         "Use one --root per size: a root rendered at another size is regenerated")
+    ap.add_argument("--render-size", default=None, metavar="WxH",
+                    help="camera image size of the test sequences (default: the size the model's training data "
+                         "was rendered at, from its sidecar; 640x480 for older models; 1280x960 is the paper's)")
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--no-contact-snap", action="store_true",
                     help="a model with the contact heatmap: keep the regressed key points (ablation)")
@@ -133,15 +142,17 @@ def main() -> None:
     from linemark.commands.generate import parse_size
     from linemark.errors import ConfigError
     try:
-        render_size = parse_size(args.render_size, "--render-size")
+        render_size = parse_size(args.render_size, "--render-size") if args.render_size else None
     except ConfigError as exc:
         ap.error(str(exc))
     rt = LineMarkRuntime.load(args.model)
+    render_size = render_size or rt.training_render_size
+    root = Path(args.root) if args.root else sized_root("runs/test", render_size)
     rt.snap_contacts = not args.no_contact_snap
     rt.calibrated = rt.calibration is not None and not args.no_calibration
     print(f"segmentation argmax: {'class weights ' + ', '.join(f'{w:g}' for w in rt.class_weights) if rt.class_weights else 'plain'}")
-    print(f"test views rendered at {render_size[0]}x{render_size[1]}")
-    res = evaluate_presets(rt, Path(args.root), presets, args.seqs, args.frames, render_size=render_size)
+    print(f"test views rendered at {render_size[0]}x{render_size[1]} ({root})")
+    res = evaluate_presets(rt, root, presets, args.seqs, args.frames, render_size=render_size)
     for p, r in res.items():
         print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "
               f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AP50 {r['ap50']:.3f} AR50 {r['ar50']:.3f}, AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "

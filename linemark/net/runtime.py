@@ -132,6 +132,13 @@ class LineMarkRuntime:
         """(H, W) of the network's BEV input."""
         return tuple(self.config.bev_size)  # type: ignore[return-value]
 
+    @property
+    def training_render_size(self) -> tuple[int, int]:
+        """(W, H) of the rendered views of the model's training data (sidecar ``training.options.render_size``;
+        640x480 for models exported before the option existed)."""
+        size = ((self.sidecar.get("training") or {}).get("options") or {}).get("render_size") or (640, 480)
+        return int(size[0]), int(size[1])
+
     def check_compatible(self, image_size: tuple[int, int], bev_shape: tuple[int, int], source: str = "rig") -> None:
         """ModelError unless fisheye images of ``image_size`` (W, H) and a BEV of ``bev_shape`` (H, W) fit
         the model's inputs. Sizes are resized; the BEV aspect must match within 2 % (another aspect is

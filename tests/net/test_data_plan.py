@@ -28,3 +28,9 @@ def test_training_validation_and_test_seeds_are_disjoint():
     test = {s.seed for s in data_plan.test_plan(seqs=10)}
     assert len(train) == len(PRESET_NAMES) * plan.seqs_per_preset
     assert not train & val and not train & test and not val & test
+
+
+def test_each_render_size_has_its_own_root():
+    assert data_plan.sized_root("runs/test", data_plan.RENDER_SIZE) == data_plan.Path("runs/test")
+    assert str(data_plan.sized_root("runs/test", (1280, 960))) == "runs/test-1280x960"
+    assert data_plan.sized_root("runs/calib", (1280, 960)) != data_plan.sized_root("runs/calib", (960, 640))

@@ -163,3 +163,15 @@ def test_exclusive_runtime_runs_one_graph_at_a_time_with_the_same_outputs(nano_m
         np.testing.assert_array_equal(o.masks.labels, ref.masks.labels)
         np.testing.assert_allclose(o.masks.probs, ref.masks.probs, atol=1e-6)
         assert o.timings_ms["inference"] >= 0
+
+
+def test_training_render_size_comes_from_the_sidecar(nano_model, tmp_path):
+    import json
+
+    assert LineMarkRuntime.load(nano_model).training_render_size == (640, 480)   # no training options: the old default
+    m = tmp_path / "m.onnx"
+    shutil.copy(nano_model, m)
+    side = json.loads(nano_model.with_suffix(".json").read_text())
+    side["training"] = {"options": {"render_size": [1280, 960]}}
+    m.with_suffix(".json").write_text(json.dumps(side))
+    assert LineMarkRuntime.load(m).training_render_size == (1280, 960)
