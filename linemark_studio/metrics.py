@@ -28,15 +28,16 @@ def gt_line_params(points_m: np.ndarray, spec: BevSpec) -> tuple[float, float] |
     return float(a), float(c)
 
 
-def gt_segments_of(gt, spec: BevSpec):
+def gt_segments_of(gt, spec: BevSpec, visibility=None):
     """The frame's ground-truth segments as ``linemark.eval`` matches against (None without the
-    library's matching). They depend on the frame only: callers cache them per frame (both runs and
-    every re-run score against the same ones)."""
+    library's matching; ``visibility``: the sequence's ``PaintVisibility``, so that paint behind parked cars
+    is not visible, as in ``linemark eval``). They depend on the frame only: callers cache them per frame
+    (both runs and every re-run score against the same ones)."""
     try:
-        from linemark.eval.matching import gt_segments
+        from linemark.eval.matching import frame_segments
     except ImportError:
         return None
-    return gt_segments(gt.lines, gt.bev_mask, spec)
+    return frame_segments(gt, spec, visibility=visibility)
 
 
 def frame_errors(filtered, gt, spec: BevSpec, segments=None) -> tuple[float, float]:

@@ -25,8 +25,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("sequences", type=Path, nargs="+", metavar="SEQ", help="sequence folder(s) with ground truth")
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the report as JSON")
     p.add_argument("--plot", type=Path, default=None, metavar="FILE.png", help="write the dC0/dC1 curves (Fig. 11)")
+    p.add_argument("--count-hidden-paint", action="store_true",
+                   help="count paint that the stitched BEV shows covered by a parked car as visible (the protocol "
+                        "before session 16): lines seen only behind cars then count as missed (docs/metrics.md)")
     add_common(p)
     return p
+
+
+def rule_from_args(args):
+    """The matching rule of ``linemark eval`` (``MatchRule`` defaults, ``--count-hidden-paint``)."""
+    from linemark.eval.matching import MatchRule
+
+    return MatchRule(count_hidden_paint=bool(getattr(args, "count_hidden_paint", False)))
 
 
 def run(args) -> int:
@@ -48,7 +58,7 @@ def run(args) -> int:
         try:
             frames = None if args.frames is None else list(range(min(args.frames, len(seq))))
             evals.append(evaluate_sequence(seq, config, args.perception, args.seed, frames,
-                                           progress=not args.no_progress, runtime=runtime))
+                                           progress=not args.no_progress, rule=rule_from_args(args), runtime=runtime))
         except NoGroundTruthError as exc:
             unscored.append(str(exc))
             print(f"cannot score: {exc}", file=sys.stderr)

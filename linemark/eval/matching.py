@@ -40,6 +40,7 @@ class MatchRule:
     min_visible_m: float = 2.0
     sample_step_m: float = 0.1
     mask_radius_px: int = 2
+    count_hidden_paint: bool = False   # True: paint behind a parked car (in the stitched BEV) counts as visible
 
 
 @dataclass(frozen=True)
@@ -106,6 +107,19 @@ def gt_segments(gt_lines, bev_mask: np.ndarray | None, spec: BevSpec, rule: Matc
             visible = float(hit.sum()) * rule.sample_step_m
         out.append(GtSegment(ln.instance_id, ln.type, s[0].copy(), s[-1].copy(), visible))
     return out
+
+
+def frame_segments(gt, spec: BevSpec, rule: MatchRule = MatchRule(), visibility=None) -> list[GtSegment]:
+    """A frame's ground-truth segments as every scorer matches against them (``gt``: its ``GroundTruth``).
+
+    With ``visibility`` (the rig's :class:`~linemark.data.visibility.PaintVisibility`) and
+    ``rule.count_hidden_paint`` False, paint that the stitched BEV shows covered by a parked car (the dominant
+    camera's ray meets the car first) is not part of a line's visible length, as the network's labels leave it
+    out: a line seen only behind cars is not eligible. ``visibility`` None keeps every painted pixel."""
+    mask = gt.bev_mask
+    if visibility is not None and mask is not None and not rule.count_hidden_paint:
+        mask = visibility.visible_mask(mask, gt.vehicles_3d)
+    return gt_segments(gt.lines, mask, spec, rule)
 
 
 def pair_errors(det_ends: np.ndarray, det_heading: float, gt: GtSegment, step_m: float) -> tuple[float, float, float]:

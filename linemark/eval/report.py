@@ -17,7 +17,7 @@ import numpy as np
 from linemark.errors import LineMarkError
 from linemark.eval.curves import error_stats
 from linemark.eval.diagnosis import FailureTally, format_tally, segment_coverage, tally_frame
-from linemark.eval.matching import MatchRule, gt_segments, match_frame
+from linemark.eval.matching import MatchRule, frame_segments, match_frame
 from linemark.eval.metrics import BoxScorer, LineScorer, SegScorer, camera_heights
 from linemark.landmarks import LandmarkType
 from linemark.results import STAGES
@@ -63,6 +63,7 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
     """Run the pipeline over an opened ``Sequence`` (or a path) and score every frame."""
     rule = rule or MatchRule()
     from linemark.data.sequence import Sequence
+    from linemark.data.visibility import PaintVisibility
     from linemark.pipeline import NetPerception, Pipeline, PipelineConfig, make_perception, run_sequence
 
     if not hasattr(seq, "rig"):
@@ -76,6 +77,7 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
     perc = NetPerception(runtime, config.score_threshold) if (perception == "net" and runtime is not None) \
         else make_perception(perception, seed=seed, score_threshold=config.score_threshold)
     pipe = Pipeline(seq.rig, seq.bev_spec, config, perc)
+    visibility = None if rule.count_hidden_paint else PaintVisibility(seq.rig, seq.bev_spec)
     ev = SequenceEval([seq.name], perception, config.filtering)
     ev.raw = LineScorer(seq.bev_spec, rule)
     ev.filtered = LineScorer(seq.bev_spec, rule) if config.filtering else None
@@ -83,7 +85,7 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
         gt = res.gt
         if gt is None:
             continue
-        segs = gt_segments(gt.lines, gt.bev_mask, seq.bev_spec, rule)
+        segs = frame_segments(gt, seq.bev_spec, rule, visibility)
         ev.score_lines(res.index, res.raw_lines, res.filtered_lines, segs,
                        segment_coverage(res.masks.labels, segs, seq.bev_spec, rule), rule)
         ev.boxes.add_boxes(res.vehicles, gt.vehicles_2d, gt.occlusion, camera_heights(seq.rig, gt.vehicles_2d.camera))

@@ -29,7 +29,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from linemark.eval.matching import MatchRule, gt_segments, match_frame
+from linemark.data.visibility import PaintVisibility
+from linemark.eval.matching import MatchRule, frame_segments, match_frame
 from linemark.eval.metrics import pair_param_errors
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import CAMERA_ORDER, Rig
@@ -79,6 +80,7 @@ class RerunSink:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rig, self.spec, self.log_images, self.rule = rig, spec, log_images, rule or MatchRule()
+        self._visibility = None
         self.rec = rr.RecordingStream(application_id, recording_id=recording_id)
         self.rec.save(str(self.path), default_blueprint=build_blueprint())
         self._log_static()
@@ -139,7 +141,9 @@ class RerunSink:
         gt = res.gt
         if gt is None:
             return
-        segs = gt_segments(gt.lines, gt.bev_mask, self.spec, self.rule)
+        if self._visibility is None and not self.rule.count_hidden_paint:
+            self._visibility = PaintVisibility(self.rig, self.spec)   # built on the first scored frame
+        segs = frame_segments(gt, self.spec, self.rule, self._visibility)
         for kind, lines in (("raw", res.raw_lines), ("filtered", f)):
             m = match_frame(lines, segs, self.rule)
             for t, gid, d0, d1 in pair_param_errors(lines, m, self.spec, self.rule):

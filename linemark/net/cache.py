@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
+from linemark.data.visibility import PaintVisibility
 from linemark.errors import SequenceError
 from linemark.fileio import atomic_write_text
 from linemark.geometry.rig import CAMERA_ORDER
@@ -63,29 +64,6 @@ class NetCache:
     def frame_contacts(self, i: int) -> np.ndarray:
         """(K, 2) contact key points of frame ``i``'s boxes (same order as :meth:`frame_boxes`)."""
         return self.contact[self.box_meta[:, 0] == i]
-
-
-def hidden_by_vehicles(ground_xy: np.ndarray, cam_xyz: np.ndarray, vehicles) -> np.ndarray:
-    """(N,) bool: the segment from camera centre ``cam_xyz`` (N, 3) to ground point ``ground_xy`` (N, 2)
-    (z = 0) passes through one of ``vehicles`` (:class:`~linemark.data.ground_truth.GtVehicle` boxes),
-    i.e. that ground point shows the vehicle in the stitched BEV, not the paint (slab test per box)."""
-    n = len(ground_xy)
-    hidden = np.zeros(n, bool)
-    if n == 0:
-        return hidden
-    g = np.concatenate([ground_xy, np.zeros((n, 1))], 1)
-    for v in vehicles:
-        c, s = np.cos(v.yaw_rad), np.sin(v.yaw_rad)
-        R = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1.0]])      # ego -> box axes
-        o = (cam_xyz - v.center_m) @ R.T
-        d = (g - v.center_m) @ R.T - o
-        half = v.size_m / 2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t0, t1 = (-half - o) / d, (half - o) / d
-        lo = np.nanmax(np.minimum(t0, t1), axis=1)
-        hi = np.nanmin(np.maximum(t0, t1), axis=1)
-        hidden |= (hi >= np.maximum(lo, 0.0)) & (lo <= 0.999)
-    return hidden
 
 
 def network_labels(mask: np.ndarray, bev_size: tuple[int, int], num_classes: int = 4,
@@ -126,8 +104,7 @@ def build_cache(seq_dir: str | os.PathLike, cache_dir: str | os.PathLike, fishey
     bh, bw = bev_size
     stitcher = Stitcher(seq.rig, seq.bev_spec)   # full resolution, as the pipeline stitches
     net_spec = seq.bev_spec.scaled_to(bh, bw)
-    dominant = Stitcher(seq.rig, net_spec).weights.argmax(0)   # (bh, bw) camera each BEV pixel shows most
-    cam_xyz = np.stack([seq.rig[c].T_ego_cam[:3, 3] for c in CAMERA_ORDER])
+    visibility = PaintVisibility(seq.rig, net_spec)   # paint the stitched BEV shows covered by a car
     frames = seq.intact_frames
     n = len(frames)
     cache_dir.mkdir(parents=True, exist_ok=True)
@@ -143,12 +120,7 @@ def build_cache(seq_dir: str | os.PathLike, cache_dir: str | os.PathLike, fishey
         imgs = [resize_for_network(im, (H, W)) for im in full]
         fish[k] = np.stack(imgs)
         lab = network_labels(fr.gt.bev_mask, (bh, bw))
-        vv, uu = np.nonzero(lab)
-        if len(vv):
-            cam = dominant[vv, uu]
-            hid = hidden_by_vehicles(net_spec.bev_px_to_ego(np.stack([uu, vv], 1).astype(np.float64))[:, :2],
-                                     cam_xyz[cam], fr.gt.vehicles_3d)
-            lab[vv[hid], uu[hid]] = IGNORE
+        lab[visibility.hidden(lab, fr.gt.vehicles_3d)] = IGNORE
         mask[k] = lab
         vb = fr.gt.vehicles_2d
         if len(vb):

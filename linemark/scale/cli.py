@@ -118,6 +118,7 @@ def run_command(args) -> int:
 
 def eval_command(args) -> int:
     """Body of ``linemark eval`` for ``--executor local|ray`` (same report as the serial loop)."""
+    from linemark.commands.eval import rule_from_args
     from linemark.commands.run import config_from_args
     from linemark.eval import NoGroundTruthError, format_report, merge, report_json
     from linemark.scale.batch import eval_sequences
@@ -126,7 +127,7 @@ def eval_command(args) -> int:
     _check_model(args.perception)
     with executor_from_args(args) as ex:
         res = eval_sequences(args.sequences, config, args.perception, args.seed, executor=ex, frames=args.frames,
-                             shard_frames=args.shard_frames, progress=not args.no_progress)
+                             rule=rule_from_args(args), shard_frames=args.shard_frames, progress=not args.no_progress)
     for msg in res.unscored:
         print(f"cannot score: {msg}", file=sys.stderr)
     _report_problems(res)

@@ -132,11 +132,14 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
 
     seq, pipe = _open(seq_path, job)
     out = PerceiveOutput(start, stop, boundary_rule=pipe.boundary_rule)
+    visibility = None
     if job.score:
+        from linemark.data.visibility import PaintVisibility
         from linemark.eval.diagnosis import segment_coverage
-        from linemark.eval.matching import gt_segments
+        from linemark.eval.matching import frame_segments
         from linemark.eval.metrics import BoxScorer, SegScorer, camera_heights
         out.boxes, out.seg = BoxScorer(), SegScorer()
+        visibility = None if job.rule.count_hidden_paint else PaintVisibility(seq.rig, seq.bev_spec)
     for i in range(start, stop):
         t = time.perf_counter()
         try:
@@ -151,7 +154,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
                           cars_m=res.cars_m)
         if job.score and frame.gt is not None:
             gt = frame.gt
-            rec.gt_segments = gt_segments(gt.lines, gt.bev_mask, seq.bev_spec, job.rule)
+            rec.gt_segments = frame_segments(gt, seq.bev_spec, job.rule, visibility)
             rec.gt_coverage = segment_coverage(res.masks.labels, rec.gt_segments, seq.bev_spec, job.rule)
             out.boxes.add_boxes(res.vehicles, gt.vehicles_2d, gt.occlusion, camera_heights(seq.rig, gt.vehicles_2d.camera))
             out.seg.add(res.masks.labels, gt.bev_mask)

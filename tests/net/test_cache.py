@@ -1,11 +1,10 @@
-"""Network cache helpers (linemark/net/cache.py, preprocess.py): labels at the network size, hidden paint."""
+"""Network cache helpers (linemark/net/cache.py, preprocess.py): labels at the network size (hidden paint: tests/data/test_visibility.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from linemark.data.ground_truth import GtVehicle
-from linemark.net.cache import IGNORE, hidden_by_vehicles, network_labels
+from linemark.net.cache import network_labels
 from linemark.net.preprocess import resize_for_network
 
 
@@ -18,16 +17,6 @@ def test_network_labels_keep_thin_lines_by_area_cover():
     assert (lab[:, 4] == 1).sum() >= 15 and set(np.unique(lab)) <= {0, 1, 3}
     assert (lab[8] == 3).sum() >= 14
     assert network_labels(m, (50, 40)) is m
-
-
-def test_hidden_by_vehicles_slab_test():
-    cam = np.array([[0.0, 1.0, 1.0]])
-    car = GtVehicle(1, [0.0, 4.0, 0.75], [4.0, 1.8, 1.5], 0.0)
-    g = np.array([[0.0, 6.0], [0.0, 2.5], [6.0, 1.0], [0.0, 4.0]])   # behind the car, before it, aside, under it
-    hid = hidden_by_vehicles(g, np.repeat(cam, 4, 0), [car])
-    assert hid.tolist() == [True, False, False, True]
-    assert hidden_by_vehicles(np.zeros((0, 2)), np.zeros((0, 3)), [car]).shape == (0,)
-    assert IGNORE == 255
 
 
 def test_resize_for_network_shrinks_by_area():
