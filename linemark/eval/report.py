@@ -77,7 +77,8 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
     perc = NetPerception(runtime, config.score_threshold) if (perception == "net" and runtime is not None) \
         else make_perception(perception, seed=seed, score_threshold=config.score_threshold)
     pipe = Pipeline(seq.rig, seq.bev_spec, config, perc)
-    visibility = None if rule.count_hidden_paint else PaintVisibility(seq.rig, seq.bev_spec)
+    # the pipeline's own stitcher (built once, shared with its stitch stage) gives the dominant camera per pixel
+    visibility = None if rule.count_hidden_paint else PaintVisibility(seq.rig, seq.bev_spec, pipe.stitcher)
     ev = SequenceEval([seq.name], perception, config.filtering)
     ev.raw = LineScorer(seq.bev_spec, rule)
     ev.filtered = LineScorer(seq.bev_spec, rule) if config.filtering else None

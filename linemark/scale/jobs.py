@@ -139,7 +139,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
         from linemark.eval.matching import frame_segments
         from linemark.eval.metrics import BoxScorer, SegScorer, camera_heights
         out.boxes, out.seg = BoxScorer(), SegScorer()
-        visibility = None if job.rule.count_hidden_paint else PaintVisibility(seq.rig, seq.bev_spec)
+        visibility = None if job.rule.count_hidden_paint else PaintVisibility(seq.rig, seq.bev_spec, pipe.stitcher)
     for i in range(start, stop):
         t = time.perf_counter()
         try:
