@@ -53,7 +53,6 @@ class StudioApp:
         self._tasks = ThreadPoolExecutor(max_workers=1, thread_name_prefix="studio-task")
         self._metrics_cache: dict[str, tuple[tuple, dict]] = {}
         self._segments_cache: dict[tuple[int, int], list] = {}
-        self._visibility: dict[int, object] = {}   # id(source) -> PaintVisibility
         self._make_runner = make_runner_fn
         self._runs = dict(runs or DEFAULT_RUNS)
         self.worker_enabled = worker_enabled
@@ -215,13 +214,8 @@ class StudioApp:
         if seg is None:
             from linemark_studio.metrics import gt_segments_of
 
-            vis = self._visibility.get(id(self.source))
-            if vis is None:   # which paint the stitched BEV shows behind cars: once per sequence
-                from linemark.data.visibility import PaintVisibility
-
-                vis = self._visibility[id(self.source)] = PaintVisibility(self.source.rig, self.source.bev_spec,
-                                                                          self.source.stitcher)
-            seg = self._segments_cache[key] = gt_segments_of(self.source.view(frame).gt, self.source.bev_spec, vis)
+            seg = self._segments_cache[key] = gt_segments_of(self.source.view(frame).gt, self.source.bev_spec,
+                                                              self.source.visibility)
         return seg
 
     # ------------------------------------------------------------- tasks (off the callbacks)
@@ -271,7 +265,6 @@ class StudioApp:
         self._runs = {r: old.params(r) for r in old.run_names}
         self._metrics_cache.clear()
         self._segments_cache.clear()
-        self._visibility.clear()
         self._attach(source)
         for s in list(self.sessions.values()):
             s.post("sequence_opened")

@@ -130,6 +130,7 @@ class SequenceSource:
         self._view_cache_frames = view_cache_frames
         self._lock = threading.Lock()
         self._stitcher = None
+        self._visibility = None
         self._stitch_lock = threading.Lock()
         self.report: list[str] = list(getattr(seq, "report", []))
 
@@ -151,6 +152,19 @@ class SequenceSource:
 
                     self._stitcher = Stitcher(self.rig, self.bev_spec)
         return self._stitcher
+
+    @property
+    def visibility(self):
+        """The sequence's ``PaintVisibility`` (which paint its stitched BEV shows behind parked cars), from
+        :attr:`stitcher`'s blend weights: built once, as ``linemark eval`` scores with it."""
+        if self._visibility is None:
+            from linemark.data.visibility import PaintVisibility
+
+            vis = PaintVisibility(self.rig, self.bev_spec, self.stitcher)
+            with self._stitch_lock:
+                if self._visibility is None:
+                    self._visibility = vis
+        return self._visibility
 
     def frame(self, i: int) -> FrameData:
         """The decoded frame ``i`` (cached); a corrupt frame gives black images and ``error`` set."""

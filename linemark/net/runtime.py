@@ -24,6 +24,7 @@ import numpy as np
 
 from linemark.errors import ModelError
 from linemark.net.calibration import ClassCalibration
+from linemark.net.data_plan import RENDER_SIZE
 from linemark.net.postprocess import bev_masks, decode_centernet
 from linemark.net.preprocess import resize_for_network, to_network
 from linemark.net.registry import REGISTRY, NetConfig
@@ -135,8 +136,8 @@ class LineMarkRuntime:
     @property
     def training_render_size(self) -> tuple[int, int]:
         """(W, H) of the rendered views of the model's training data (sidecar ``training.options.render_size``;
-        640x480 for models exported before the option existed)."""
-        size = ((self.sidecar.get("training") or {}).get("options") or {}).get("render_size") or (640, 480)
+        ``data_plan.RENDER_SIZE``, 640x480, for models exported before the option existed)."""
+        size = ((self.sidecar.get("training") or {}).get("options") or {}).get("render_size") or RENDER_SIZE
         return int(size[0]), int(size[1])
 
     def check_compatible(self, image_size: tuple[int, int], bev_shape: tuple[int, int], source: str = "rig") -> None:
