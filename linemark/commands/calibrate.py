@@ -30,6 +30,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--seqs", type=int, default=2, help="calibration sequences per preset (default 2)")
     p.add_argument("--frames", type=int, default=30, help="frames per calibration sequence (default 30)")
     p.add_argument("--presets", default=None, help="comma-separated presets (default: all five)")
+    p.add_argument("--render-size", default=None, metavar="WxH",
+                   help="camera image size of the calibration sequences (default: the size the model's training "
+                        "data was rendered at, from its sidecar; 1280x960 is the paper's)")
     p.add_argument("--dry-run", action="store_true", help="fit and report, leave the sidecar as it is")
     p.add_argument("--remove", action="store_true", help="remove the model's calibration (plain argmax) and exit")
     p.add_argument("--json", default=None, help="write the fit's report here")
@@ -40,6 +43,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from linemark.commands.generate import parse_size
     from linemark.fileio import atomic_write_text
     from linemark.net.cache import build_cache
     from linemark.net.calibration import CalibrationSet, ClassCalibration, line_iou
@@ -55,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         specs = calib_plan(presets, args.seqs, args.frames)
     except ValueError as exc:
         raise ConfigError(f"calibrate: --presets: {exc}") from None
+    render_size = parse_size(args.render_size, "--render-size") if args.render_size else None
     rt = LineMarkRuntime.load(args.model)
     if args.remove:
         p = write_calibration(rt.path, None)
@@ -62,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     rt.calibrated = False           # the probabilities are what is fitted; labels do not matter here
     progress = not args.no_progress
-    render_size = rt.training_render_size    # rendered like the model's training data
+    render_size = render_size or rt.training_render_size    # by default rendered like its training data
     root = Path(args.root) if args.root else sized_root("runs/calib", render_size)
     by_preset: dict[str, CalibrationSet] = {}
     for s in specs:
@@ -76,11 +81,13 @@ def run(args: argparse.Namespace) -> int:
     weights, before, after = pooled.fit()
     names = ALL_CLASSES[1:]    # the line classes, in the order of line_iou
     cmd = "linemark calibrate" + (f" --model {args.model}" if args.model else "") + (
-        f" --root {args.root}" if args.root != "runs/calib" else "") + (
+        f" --root {args.root}" if args.root else "") + (
         f" --seqs {args.seqs}" if args.seqs != 2 else "") + (f" --frames {args.frames}" if args.frames != 30 else "") + (
-        f" --presets {','.join(presets)}" if args.presets else "")
+        f" --presets {','.join(presets)}" if args.presets else "") + (
+        f" --render-size {args.render_size}" if args.render_size else "")
     fitted_on = {"seed_base": CALIB_SEED_BASE, "presets": list(presets), "seqs_per_preset": args.seqs,
-                 "frames_per_seq": args.frames, "frames": pooled.frames, "objective": "mean line IoU, pooled",
+                 "frames_per_seq": args.frames, "frames": pooled.frames,
+                 "render_size": list(render_size), "objective": "mean line IoU, pooled",
                  "grid": list(pooled.grid), "command": cmd}
     calib = ClassCalibration(weights, file_sha256(rt.path), fitted_on, tuple(before), tuple(after))
     report = {"model": str(rt.path), "class_weights": list(weights),

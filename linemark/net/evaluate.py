@@ -131,6 +131,7 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="write the results here")
     ap.add_argument("--no-contact-snap", action="store_true",
                     help="a model with the contact heatmap: keep the regressed key points (ablation)")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bars (for logs)")
     ap.add_argument("--no-calibration", action="store_true",
                     help="the plain argmax, without the class weights of the model's calibration (ablation)")
     args = ap.parse_args()
@@ -152,7 +153,8 @@ def main() -> None:
     rt.calibrated = rt.calibration is not None and not args.no_calibration
     print(f"segmentation argmax: {'class weights ' + ', '.join(f'{w:g}' for w in rt.class_weights) if rt.class_weights else 'plain'}")
     print(f"test views rendered at {render_size[0]}x{render_size[1]} ({root})")
-    res = evaluate_presets(rt, root, presets, args.seqs, args.frames, render_size=render_size)
+    res = evaluate_presets(rt, root, presets, args.seqs, args.frames, progress=not args.no_progress,
+                           render_size=render_size)
     for p, r in res.items():
         print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "
               f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AP50 {r['ap50']:.3f} AR50 {r['ar50']:.3f}, AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "

@@ -176,7 +176,11 @@ def test_calibrate_command_writes_dry_runs_and_removes(shipped_copy, tmp_path, c
     cal = json.loads(side.read_text())["calibration"]
     assert cal["class_weights"] == rep["class_weights"]
     assert cal["fitted_on"]["seed_base"] == 980_000 and cal["fitted_on"]["frames"] == 2
+    assert cal["fitted_on"]["render_size"] == [640, 480]      # the shipped model's training size
+    assert "--render-size" not in cal["fitted_on"]["command"] and "--root" in cal["fitted_on"]["command"]
     assert main(["calibrate", "--model", str(shipped_copy), "--remove"]) == 0
     assert "calibration" not in json.loads(side.read_text())
     assert main(["calibrate", "--model", str(shipped_copy), "--root", str(tmp_path / "calib"), "--presets", "snowy"]) == 2
     assert "unknown preset(s) snowy" in capsys.readouterr().err
+    assert main(["calibrate", "--model", str(shipped_copy), "--render-size", "big", "--dry-run"]) == 2
+    assert "--render-size: expected WIDTHxHEIGHT" in capsys.readouterr().err
