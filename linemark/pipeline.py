@@ -151,22 +151,30 @@ class NoisyGtPerception:
 
 
 class NetPerception:
-    """The shipped LineMarkNet through onnxruntime (:class:`linemark.net.runtime.LineMarkRuntime`)."""
+    """The shipped LineMarkNet through onnxruntime (:class:`linemark.net.runtime.LineMarkRuntime`).
+
+    The masks the fitting reads are the network's **plain argmax**, also for a model with a calibration
+    (``linemark calibrate``): the calibrated labels are fitted for the pixel IoU and paint the lines thinner,
+    which breaks faint lines into pieces and costs the filtered lines' error reduction
+    (``docs/evaluation.md``, session 17). ``calibrated_masks=True`` (``linemark eval --calibrated-masks``)
+    uses the calibrated labels instead, for comparison."""
 
     name = "net"
     needs_images = True
 
-    def __init__(self, runtime=None, score_threshold: float = 0.3) -> None:
+    def __init__(self, runtime=None, score_threshold: float = 0.3, calibrated_masks: bool = False) -> None:
         if runtime is None:
             from linemark.net.runtime import LineMarkRuntime
             runtime = LineMarkRuntime.load(None)
         self.runtime = runtime
         self.score_threshold = score_threshold
+        self.calibrated_masks = calibrated_masks
 
     def __call__(self, frame, bev, spec):
         if bev is None:
             raise ConfigError(f"frame {frame.index}: perception 'net' needs the stitched BEV (images missing)")
-        out = self.runtime.infer(frame.images_list(), bev, score_threshold=self.score_threshold)
+        out = self.runtime.infer(frame.images_list(), bev, score_threshold=self.score_threshold,
+                                 calibrated=self.calibrated_masks)
         return out.masks, out.vehicles, dict(out.timings_ms)
 
 

@@ -28,6 +28,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--count-hidden-paint", action="store_true",
                    help="count paint that the stitched BEV shows covered by a parked car as visible (the protocol "
                         "before session 16): lines seen only behind cars then count as missed (docs/metrics.md)")
+    p.add_argument("--calibrated-masks", action="store_true",
+                   help="with --perception net: fit the lines on the model's calibrated labels (linemark calibrate) "
+                        "instead of its plain argmax (the default; docs/evaluation.md); runs serially")
     add_common(p)
     return p
 
@@ -43,7 +46,7 @@ def run(args) -> int:
     from linemark.data.sequence import Sequence
     from linemark.eval import NoGroundTruthError, evaluate_sequence, format_report, merge, report_json
     from linemark.scale.cli import eval_command, wants_sharded
-    if getattr(args, "model", None) is not None:
+    if getattr(args, "model", None) is not None or args.calibrated_masks:
         args.executor = "serial"
     if wants_sharded(args):  # --executor local|ray: sharded, same numbers (linemark/scale, docs/scale.md)
         return eval_command(args)
@@ -58,7 +61,8 @@ def run(args) -> int:
         try:
             frames = None if args.frames is None else list(range(min(args.frames, len(seq))))
             evals.append(evaluate_sequence(seq, config, args.perception, args.seed, frames,
-                                           progress=not args.no_progress, rule=rule_from_args(args), runtime=runtime))
+                                           progress=not args.no_progress, rule=rule_from_args(args), runtime=runtime,
+                                           calibrated_masks=args.calibrated_masks))
         except NoGroundTruthError as exc:
             unscored.append(str(exc))
             print(f"cannot score: {exc}", file=sys.stderr)

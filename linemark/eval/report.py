@@ -59,8 +59,10 @@ class SequenceEval:
 
 
 def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, frames: list[int] | None = None,
-                      progress: bool = True, rule: MatchRule | None = None, runtime=None) -> SequenceEval:
-    """Run the pipeline over an opened ``Sequence`` (or a path) and score every frame."""
+                      progress: bool = True, rule: MatchRule | None = None, runtime=None,
+                      calibrated_masks: bool = False) -> SequenceEval:
+    """Run the pipeline over an opened ``Sequence`` (or a path) and score every frame. ``calibrated_masks``:
+    with ``runtime``, fit on its calibrated labels instead of the plain argmax (:class:`NetPerception`)."""
     rule = rule or MatchRule()
     from linemark.data.sequence import Sequence
     from linemark.data.visibility import PaintVisibility
@@ -74,7 +76,7 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
     config = config or PipelineConfig()
     if perception != "net":
         config = dataclasses.replace(config, stitch=False)
-    perc = NetPerception(runtime, config.score_threshold) if (perception == "net" and runtime is not None) \
+    perc = NetPerception(runtime, config.score_threshold, calibrated_masks) if (perception == "net" and runtime is not None) \
         else make_perception(perception, seed=seed, score_threshold=config.score_threshold)
     pipe = Pipeline(seq.rig, seq.bev_spec, config, perc)
     # the pipeline's own stitcher (built once, shared with its stitch stage) gives the dominant camera per pixel

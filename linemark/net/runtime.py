@@ -155,8 +155,10 @@ class LineMarkRuntime:
 
     # ------------------------------------------------------------------ inference
     def infer(self, fisheye: list[np.ndarray], bev: np.ndarray, score_threshold: float = 0.3,
-              top_k: int = 50) -> NetOutputs:
-        """Four (H, W, 3) uint8 RGB views in CAMERA_ORDER and a (Hb, Wb, 3) uint8 RGB BEV -> :class:`NetOutputs`."""
+              top_k: int = 50, calibrated: bool | None = None) -> NetOutputs:
+        """Four (H, W, 3) uint8 RGB views in CAMERA_ORDER and a (Hb, Wb, 3) uint8 RGB BEV -> :class:`NetOutputs`.
+        ``calibrated``: the masks' labels with the calibration's class weights (True) or the plain argmax
+        (False); None: as ``self.calibrated``."""
         t0 = time.perf_counter()
         if not isinstance(fisheye, (list, tuple)) or len(fisheye) != 4:
             n = len(fisheye) if hasattr(fisheye, "__len__") else "?"
@@ -174,7 +176,9 @@ class LineMarkRuntime:
         outs, graph_ms = self._run(x_fish, x_bev)
         t2 = time.perf_counter()
         if "seg_probs" in outs:
-            masks = bev_masks(outs["seg_probs"][0], bev.shape[:2], self.class_weights)
+            weights = self.class_weights if calibrated is None else (
+                self.calibration.class_weights if calibrated and self.calibration is not None else None)
+            masks = bev_masks(outs["seg_probs"][0], bev.shape[:2], weights)
         else:
             masks = BevMasks.from_labels(np.zeros(bev.shape[:2], np.uint8), self.config.num_classes)
         if "heatmap" in outs:

@@ -152,8 +152,11 @@ def test_runtime_applies_the_sidecar_weights(shipped_copy):
     out1 = rt.infer(fish, bev)
     np.testing.assert_array_equal(out1.masks.probs, out0.masks.probs)
     np.testing.assert_array_equal(out1.masks.labels, argmax_classes(out0.masks.probs, w))
+    np.testing.assert_array_equal(rt.infer(fish, bev, calibrated=False).masks.labels, out0.masks.labels)
+    assert not np.array_equal(out1.masks.labels, out0.masks.labels)      # the weights do change the stripe
     rt.calibrated = False
     np.testing.assert_array_equal(rt.infer(fish, bev).masks.labels, out0.masks.labels)
+    np.testing.assert_array_equal(rt.infer(fish, bev, calibrated=True).masks.labels, out1.masks.labels)
     with pytest.raises(ModelError, match="another model file"):
         write_calibration(shipped_copy, ClassCalibration(w, "0" * 64).to_dict())
     write_calibration(shipped_copy, None)
@@ -176,7 +179,9 @@ def test_calibrate_command_writes_dry_runs_and_removes(shipped_copy, tmp_path, c
     cal = json.loads(side.read_text())["calibration"]
     assert cal["class_weights"] == rep["class_weights"]
     assert cal["fitted_on"]["seed_base"] == 980_000 and cal["fitted_on"]["frames"] == 2
-    assert cal["fitted_on"]["render_size"] == [640, 480]      # the shipped model's training size
+    from linemark.net.runtime import LineMarkRuntime
+    # rendered like the model's training data by default
+    assert cal["fitted_on"]["render_size"] == list(LineMarkRuntime.load(shipped_copy).training_render_size)
     assert "--render-size" not in cal["fitted_on"]["command"] and "--root" in cal["fitted_on"]["command"]
     assert main(["calibrate", "--model", str(shipped_copy), "--remove"]) == 0
     assert "calibration" not in json.loads(side.read_text())
@@ -184,3 +189,28 @@ def test_calibrate_command_writes_dry_runs_and_removes(shipped_copy, tmp_path, c
     assert "unknown preset(s) snowy" in capsys.readouterr().err
     assert main(["calibrate", "--model", str(shipped_copy), "--render-size", "big", "--dry-run"]) == 2
     assert "--render-size: expected WIDTHxHEIGHT" in capsys.readouterr().err
+
+
+def test_the_pipeline_fits_on_the_plain_argmax_unless_asked(shipped_copy):
+    """NetPerception hands the fitting the plain argmax of a calibrated model; calibrated_masks=True the
+    calibrated labels (linemark eval --calibrated-masks)."""
+    from types import SimpleNamespace
+
+    from linemark.net.runtime import LineMarkRuntime
+    from linemark.net.sidecar import file_sha256, write_calibration
+    from linemark.pipeline import NetPerception
+
+    rng = np.random.default_rng(1)
+    views = [rng.integers(0, 255, (192, 256, 3), dtype=np.uint8) for _ in range(4)]
+    frame = SimpleNamespace(index=0, images_list=lambda: views)
+    bev = np.full((240, 192, 3), 90, np.uint8)
+    bev[:, 90:93] = 235
+    w = (1.0, 0.2, 5.0, 5.0)
+    write_calibration(shipped_copy, ClassCalibration(w, file_sha256(shipped_copy)).to_dict())
+    rt = LineMarkRuntime.load(shipped_copy)
+    plain, _, _ = NetPerception(rt)(frame, bev, None)
+    calib, _, _ = NetPerception(rt, calibrated_masks=True)(frame, bev, None)
+    np.testing.assert_array_equal(plain.labels, argmax_classes(plain.probs))
+    np.testing.assert_array_equal(calib.labels, argmax_classes(plain.probs, w))
+    assert not np.array_equal(plain.labels, calib.labels)
+    assert rt.calibrated          # the runtime's own setting is left as it was
