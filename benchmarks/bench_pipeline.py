@@ -56,15 +56,16 @@ def main() -> None:
     perc = make_perception(a.perception, model=a.model)
     # 1. fitting + backend alone
     inputs = []
+    stitcher = Pipeline(seq.rig, seq.bev_spec, cfg, perc).stitcher if perc.needs_images else None
     for i in range(n):
         f = seq[i] if perc.needs_images else None
         if f is None:
             from linemark.data.sequence import Frame
             f = Frame(i, float(seq.timestamps_s[i]), {}, seq.pose(i), seq.ground_truth(i))
             bev = None
-        else:
-            bev = Pipeline(seq.rig, seq.bev_spec, cfg, perc).stitcher.stitch(f.images_list()) if i == 0 else None
-        masks, boxes, _ = perc(f, bev, seq.bev_spec) if not perc.needs_images else (None, None, None)
+        else:       # the network's masks and boxes, computed first (not timed here)
+            bev = stitcher.stitch(f.images_list())
+        masks, boxes, _ = perc(f, bev, seq.bev_spec)
         inputs.append((masks, boxes, f.T_world_ego, f.timestamp_s))
     trackers = [LineTracker(seq.bev_spec, cfg.backend) for _ in range(max(a.repeat, 1))]
     rule = Pipeline(seq.rig, seq.bev_spec, cfg, perc).boundary_rule
