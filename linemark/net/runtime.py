@@ -86,7 +86,10 @@ class LineMarkRuntime:
     @property
     def class_weights(self) -> tuple[float, ...] | None:
         """The weights :meth:`infer` applies before the argmax, or None (plain argmax)."""
-        return self.calibration.class_weights if self.calibrated and self.calibration is not None else None
+        return self._weights(self.calibrated)
+
+    def _weights(self, calibrated: bool) -> tuple[float, ...] | None:
+        return self.calibration.class_weights if calibrated and self.calibration is not None else None
 
     @classmethod
     def load(cls, path_or_name: str | os.PathLike | None = None, threads: int = 2,
@@ -176,8 +179,7 @@ class LineMarkRuntime:
         outs, graph_ms = self._run(x_fish, x_bev)
         t2 = time.perf_counter()
         if "seg_probs" in outs:
-            weights = self.class_weights if calibrated is None else (
-                self.calibration.class_weights if calibrated and self.calibration is not None else None)
+            weights = self._weights(self.calibrated if calibrated is None else calibrated)
             masks = bev_masks(outs["seg_probs"][0], bev.shape[:2], weights)
         else:
             masks = BevMasks.from_labels(np.zeros(bev.shape[:2], np.uint8), self.config.num_classes)
