@@ -153,7 +153,7 @@ def build_world(cfg: SynthConfig, rng: np.random.Generator) -> World:
     row_kinds = [str(rng.choice(kinds, p=p_kind)) for _ in range(2 * cfg.num_aisles)]
     size_x = 2 * END_AISLE_M + CROSS_AISLE_M + 2 * SLOTS_PER_BLOCK * 2.5
     blocks = _blocks(size_x)
-    parking_colour = "yellow" if rng.random() < 0.25 else "white"
+    parking_colour = "yellow" if rng.random() < cfg.yellow_parking else "white"
     parts = (strokes, texts, solids, vehicles)
     y = 0.6
     aisles_y: list[tuple[float, float]] = []

@@ -33,6 +33,7 @@ class SynthConfig:
     num_moving: int = 2
     wear: float = 0.15
     gap_rate_per_m: float = 0.0
+    yellow_parking: float = 0.25
     route: str = "aisles"
     speed_mps: float = 3.0
     stop_probability: float = 0.5
@@ -63,6 +64,10 @@ PRESETS: dict[str, SynthConfig] = {
     "worn": SynthConfig(
         name="worn", description="old garage: faded and broken paint, dim light, stains",
         wear=0.6, gap_rate_per_m=0.12, lighting="dim", noise_sigma=3.0),
+    "yellow": SynthConfig(
+        name="yellow", description="yellow slot lines in most lots and more angled rows (the lots the default "
+        "test set finds hardest; a training mix, session 18)",
+        yellow_parking=0.85, slot_weights=(0.4, 0.45, 0.15)),
 }
 
 

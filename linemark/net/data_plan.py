@@ -1,6 +1,7 @@
 """Which synthetic sequences a training run uses (torch-free): presets mixed, disjoint seeds per split.
 
-Seeds: training sequence k of preset p uses ``data_seed + 100 * p + k``; validation adds 50 (so the two
+Seeds: training sequence k of preset p uses ``data_seed + 100 * p + k`` (p: the preset's place in
+:data:`ALL_PRESETS`); validation adds 50 (so the two
 never meet for k < 50); the held-out test sets of the model card use ``TEST_SEED_BASE + 100 * p + k``,
 far from any training seed; the calibration of the class weights (:mod:`linemark.net.calibration`) uses
 ``CALIB_SEED_BASE + 100 * p + k``, far from both.
@@ -15,6 +16,11 @@ from pathlib import Path
 from linemark.geometry.bev import BevSpec
 
 PRESET_NAMES = ("default", "night", "occluded", "perpendicular", "worn")
+"""The evaluated presets: a training run's default mix and the model card's test sets."""
+EXTRA_PRESETS = ("yellow",)
+"""Presets a run may add to its mix (``linemark train --presets``) and that can be tested like the others.
+They come after :data:`PRESET_NAMES`, so adding one changes no seed of the five."""
+ALL_PRESETS = PRESET_NAMES + EXTRA_PRESETS
 TEST_SEED_BASE = 900_000
 CALIB_SEED_BASE = 980_000   # above the pipeline's held-out (950 000+) and tuning (970 000+) sequences
 
@@ -39,13 +45,18 @@ class DataPlan:
     val_frames: int = 20
     presets: tuple[str, ...] = PRESET_NAMES
 
+    def __post_init__(self) -> None:
+        _check_presets(self.presets, "DataPlan")
+
     def train(self) -> list[SeqSpec]:
-        return [SeqSpec(f"{p}_{self.data_seed + 100 * i + k}", p, self.data_seed + 100 * i + k, self.frames)
-                for i, p in enumerate(self.presets) for k in range(self.seqs_per_preset)]
+        return [SeqSpec(f"{p}_{self._seed(p, k)}", p, self._seed(p, k), self.frames)
+                for p in self.presets for k in range(self.seqs_per_preset)]
 
     def val(self) -> list[SeqSpec]:
-        return [SeqSpec(f"{p}_{self.data_seed + 100 * i + 50}", p, self.data_seed + 100 * i + 50, self.val_frames)
-                for i, p in enumerate(self.presets)]
+        return [SeqSpec(f"{p}_{self._seed(p, 50)}", p, self._seed(p, 50), self.val_frames) for p in self.presets]
+
+    def _seed(self, preset: str, k: int) -> int:
+        return self.data_seed + 100 * ALL_PRESETS.index(preset) + k
 
 
 def test_plan(presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2, frames: int = 30) -> list[SeqSpec]:
@@ -61,12 +72,16 @@ def calib_plan(presets: tuple[str, ...] = PRESET_NAMES, seqs: int = 2, frames: i
 
 
 def preset_plan(base: int, presets: tuple[str, ...], seqs: int, frames: int, what: str = "plan") -> list[SeqSpec]:
-    """``seqs`` sequences of ``frames`` per preset, seeds ``base + 100 * PRESET_NAMES.index(p) + k``."""
-    unknown = [p for p in presets if p not in PRESET_NAMES]
-    if unknown:
-        raise ValueError(f"{what}: unknown preset(s) {', '.join(unknown)} (known: {', '.join(PRESET_NAMES)})")
-    return [SeqSpec(f"{p}_{base + 100 * PRESET_NAMES.index(p) + k}", p, base + 100 * PRESET_NAMES.index(p) + k, frames)
+    """``seqs`` sequences of ``frames`` per preset, seeds ``base + 100 * ALL_PRESETS.index(p) + k``."""
+    _check_presets(presets, what)
+    return [SeqSpec(f"{p}_{base + 100 * ALL_PRESETS.index(p) + k}", p, base + 100 * ALL_PRESETS.index(p) + k, frames)
             for p in presets for k in range(seqs)]
+
+
+def _check_presets(presets: tuple[str, ...], what: str) -> None:
+    unknown = [p for p in presets if p not in ALL_PRESETS]
+    if unknown:
+        raise ValueError(f"{what}: unknown preset(s) {', '.join(unknown)} (known: {', '.join(ALL_PRESETS)})")
 
 
 RENDER_SIZE = (640, 480)   # (W, H) of the rendered views of sessions 1-15's data; the paper's are 1280x960

@@ -1,7 +1,7 @@
 """Evaluation of an exported model with the onnxruntime runtime on held-out synthetic sequences.
 
-``python -m linemark.net.evaluate --model linemark/models/small.onnx --root runs/test`` generates the
-test sequences of :func:`linemark.net.data_plan.test_plan` (seeds never trained on; 8 x 30 frames per preset)
+``python -m linemark.net.evaluate --model linemark/models/small.onnx`` generates the
+test sequences of :func:`linemark.net.data_plan.test_plan` (seeds never trained on; 16 x 30 frames per preset)
 if absent, caches their stitched BEVs and prints/writes per-preset IoU per line class, vehicle AP/AR at IoU 0.7 and the
 ground-contact key point error of the boxes at the operating threshold 0.3, in network input pixels
 (protocol in :mod:`linemark.net.metrics`). Torch-free.
@@ -20,6 +20,7 @@ from tqdm import tqdm
 from linemark.fileio import atomic_write_text
 from linemark.net.cache import NetCache, build_cache
 from linemark.net.data_plan import (
+    EXTRA_PRESETS,
     PRESET_NAMES,
     RENDER_SIZE,
     ensure_sequences,
@@ -98,7 +99,8 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
     return res
 
 
-TEST_SEQS = 8  # per preset: single 30-frame sequences of one preset range from AP@0.7 0.34 to 0.77 (session 15)
+TEST_SEQS = 16  # per preset. Single 30-frame sequences range from AP@0.7 0.34 to 0.77 (session 15) and from parking
+# IoU 0.52 to 0.84 (session 17), whose two halves of 8 differed by 0.06: 16 since session 18 (8 before)
 
 
 def evaluate_presets(rt: LineMarkRuntime, root: Path, presets: tuple[str, ...] = PRESET_NAMES, seqs: int = TEST_SEQS,
@@ -121,10 +123,11 @@ def main() -> None:
                     help="where the test sequences and caches live (default runs/test for 640x480 views, "
                          "runs/test-WxH for other sizes)")
     ap.add_argument("--seqs", type=int, default=TEST_SEQS,
-                    help=f"test sequences per preset (default {TEST_SEQS}: 240 frames per preset; the set of sessions "
-                         "1-14 was the first 2 of them, too few to rank two models)")
+                    help=f"test sequences per preset (default {TEST_SEQS}: 480 frames per preset; sessions 15-17 used the "
+                         "first 8 of them, sessions 1-14 the first 2, too few to rank two models)")
     ap.add_argument("--frames", type=int, default=30, help="frames per test sequence")
-    ap.add_argument("--presets", default=",".join(PRESET_NAMES))
+    ap.add_argument("--presets", default=",".join(PRESET_NAMES),
+                    help=f"comma-separated presets (default: the five evaluated ones; also: {', '.join(EXTRA_PRESETS)})")
     ap.add_argument("--render-size", default=None, metavar="WxH",
                     help="camera image size of the test sequences (default: the size the model's training data "
                          "was rendered at, from its sidecar; 640x480 for older models; 1280x960 is the paper's)")

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from linemark.errors import ConfigError
 from linemark.net.cache import build_cache
-from linemark.net.data_plan import RENDER_SIZE, DataPlan, ensure_sequences
+from linemark.net.data_plan import PRESET_NAMES, RENDER_SIZE, DataPlan, ensure_sequences
 from linemark.net.dataset import LineMarkDataset, collate
 from linemark.net.losses import DEFAULT_CLASS_WEIGHTS, DEFAULT_CONTACT_WEIGHT, linemark_loss
 from linemark.net.metrics import DetMeter, SegMeter, eval_ignore
@@ -50,6 +50,7 @@ class TrainOptions:
     lr: float = 2e-3
     weight_decay: float = 1e-4
     tasks: tuple[str, ...] = ("seg", "det")
+    presets: tuple[str, ...] = PRESET_NAMES  # the training mix (data_plan.ALL_PRESETS); the default: the five
     seqs_per_preset: int = 8
     frames: int = 50
     val_frames: int = 20
@@ -139,7 +140,7 @@ def _save(path: Path, state: dict) -> None:
 def prepare_datasets(opts: TrainOptions, cfg: NetConfig, progress: bool = True):
     out = Path(opts.out)
     data_root = Path(opts.data_root) if opts.data_root else out / "data"
-    plan = DataPlan(opts.data_seed, opts.seqs_per_preset, opts.frames, opts.val_frames)
+    plan = DataPlan(opts.data_seed, opts.seqs_per_preset, opts.frames, opts.val_frames, tuple(opts.presets))
     caches = {}
     for split, specs in (("train", plan.train()), ("val", plan.val())):
         dirs = ensure_sequences(specs, data_root / split, image_size=tuple(opts.render_size), progress=progress)

@@ -30,6 +30,21 @@ def test_training_validation_and_test_seeds_are_disjoint():
     assert not train & val and not train & test and not val & test
 
 
+def test_an_added_preset_changes_no_seed_of_the_five():
+    five, six = DataPlan(), DataPlan(presets=(*PRESET_NAMES, "yellow"))
+    assert six.train()[: len(five.train())] == five.train() and six.val()[:5] == five.val()
+    yellow = [s for s in six.train() if s.preset == "yellow"]
+    assert [s.seed for s in yellow] == [1500 + k for k in range(8)] and six.val()[5].seed == 1550
+    # a subset of the mix keeps each preset's seeds, as the test sets do
+    assert DataPlan(presets=("worn",)).train() == [s for s in five.train() if s.preset == "worn"]
+    assert data_plan.test_plan(("yellow",), seqs=1)[0].seed == TEST_SEED_BASE + 500
+
+
+def test_unknown_training_preset_is_named():
+    with pytest.raises(ValueError, match="DataPlan: unknown preset.*fog"):
+        DataPlan(presets=("default", "fog"))
+
+
 def test_each_render_size_has_its_own_root():
     assert data_plan.sized_root("runs/test", data_plan.RENDER_SIZE) == data_plan.Path("runs/test")
     assert str(data_plan.sized_root("runs/test", (1280, 960))) == "runs/test-1280x960"

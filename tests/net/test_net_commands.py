@@ -27,6 +27,10 @@ def test_train_bad_arguments_exit_2(capsys):
     assert "class_weights" in capsys.readouterr().err
     assert main(["train", "--box-iou-weight", "-1"]) == 2
     assert "box_iou_weight" in capsys.readouterr().err
+    assert main(["train", "--presets", "default,fog"]) == 2
+    assert "field 'presets' is 'default,fog'" in capsys.readouterr().err
+    assert main(["train", "--presets", "default,default"]) == 2
+    assert "presets" in capsys.readouterr().err
 
 
 def test_export_missing_checkpoint_exits_2(tmp_path, capsys):
@@ -63,6 +67,7 @@ def test_train_command_round_trips_the_options():
     args = add_parser(argparse.ArgumentParser().add_subparsers()).parse_args(shlex.split(cmd)[2:])
     back = {k: getattr(args, k) for k in asdict(opts) if hasattr(args, k)}
     back["tasks"] = tuple(back["tasks"].split(","))
+    back["presets"] = tuple(back["presets"].split(","))
     back["class_weights"] = parse_class_weights(back["class_weights"])
     back["render_size"] = parse_size(back["render_size"])
     assert back == {k: v for k, v in asdict(opts).items() if k in back}
@@ -75,6 +80,10 @@ def test_train_command_round_trips_the_options():
     # the segmentation loss and the class weights, as a checkpoint's JSON stores them (a list)
     lov = command_for({**asdict(opts), "seg_loss": "lovasz", "class_weights": [1.0, 1.0, 1.0, 1.0]})
     assert "--seg-loss lovasz --class-weights 1,1,1,1" in lov and "#" not in lov
+    # the training mix: left out at the five presets (as JSON stores them, a list), named when it adds one
+    assert "--presets" not in command_for({**asdict(opts), "presets": list(opts.presets)})
+    mix = command_for({**asdict(opts), "presets": [*opts.presets, "yellow"]})
+    assert "--presets default,night,occluded,perpendicular,worn,yellow" in mix and "#" not in mix
     giou = command_for({**asdict(opts), "box_iou_weight": 2.0})
     assert "--box-iou-weight 2" in giou and "#" not in giou
     args = add_parser(argparse.ArgumentParser().add_subparsers()).parse_args(shlex.split(giou)[2:])
