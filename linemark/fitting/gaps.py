@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
@@ -53,36 +54,86 @@ def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfi
     out: list[FittedLine] = []
     pieces: list[int] = []           # indices into ``out`` of cut pieces
     for k, ln in enumerate(lines):
-        if k not in gapped:
+        cut_pieces = _cut(masks[int(ln.type.mask_class)], ln, tol, gap_px) if k in gapped else None
+        if cut_pieces is None:
             out.append(ln)
             continue
-        cls = int(ln.type.mask_class)
-        pts = _band_pixels(masks[cls], ln, tol)
-        rel = pts - ln.point_px
-        t = rel @ ln.direction_px
-        order = np.argsort(t, kind="stable")
-        ts = t[order]
-        cuts = np.flatnonzero(np.diff(ts) > gap_px)
-        if len(ts) < 2 or len(cuts) == 0:
-            out.append(ln)
-            continue
-        piece_pts = pts[order]
-        for seg in np.split(np.arange(len(ts)), cuts + 1):
-            if len(seg) >= 2:
-                piece = _refit(ln, piece_pts[seg])
-                # once more on the pixels within half the band of the refitted line: the band around the
-                # original line can hold the edge of a neighbour (a double line 9 px apart)
-                rel = piece_pts[seg] - piece.point_px
-                close = np.abs(rel @ np.array([-piece.direction_px[1], piece.direction_px[0]])) <= tol / 2
-                if np.count_nonzero(close) >= 2:
-                    piece = _refit(ln, piece_pts[seg][close])
-                pieces.append(len(out))
-                out.append(piece)
+        for piece in cut_pieces:
+            pieces.append(len(out))
+            out.append(piece)
     kept = [k for k in range(len(out)) if keep(out[k])]
     if not pieces:                   # nothing was cut: no piece can duplicate anything
         return [out[k] for k in kept]
     piece_set = set(pieces)
     return _drop_duplicates([out[k] for k in kept], {n for n, k in enumerate(kept) if k in piece_set}, tol)
+
+
+def _cut(mask: np.ndarray, ln: FittedLine, tol: float, gap_px: float) -> list[FittedLine] | None:
+    """The pieces of ``ln`` (a line with a gap, :func:`_have_gaps`): the class pixels of its band sorted
+    along it, cut where consecutive ones are more than ``gap_px`` apart; each piece of >= 2 pixels is
+    refitted to its pixels (:func:`_principal_line`), then once more to those within half the band of that
+    fit (the band around the original line can hold the edge of a neighbour, a double line 9 px apart)
+    where >= 2 remain. None when there is nothing to cut.
+
+    The pieces are contiguous in the sorted order, so every per-piece sum is one ``reduceat`` over all of
+    them (the pixel moments as exact integers); the few per-piece numbers are then Python floats."""
+    u, v, t = _band_pixels(mask, ln, tol)
+    if len(t) < 2:
+        return None
+    du, dv = ln.direction_px.tolist()
+    order = np.argsort(t, kind="stable")
+    ts = t[order]
+    cuts = np.flatnonzero(np.diff(ts) > gap_px) + 1
+    if len(cuts) == 0:
+        return None
+    bounds = np.concatenate(([0], cuts, [len(ts)]))
+    sizes = np.diff(bounds)
+    if not np.any(sizes >= 2):
+        return []
+    # every stretch between two cuts is a segment; those of one pixel give no line and are dropped at the end
+    u, v = u[order], v[order]
+    starts = bounds[:-1]
+    piece_of = np.repeat(np.arange(len(starts)), sizes)
+    moments = np.stack([np.ones_like(u), u, v, u * u, v * v, u * v], axis=1)      # (N, 6) int64
+    first = [_principal_line(m, like=(du, dv)) for m in np.add.reduceat(moments, starts).tolist()]
+    c1 = np.array([c for c, _ in first])
+    d1 = np.array([d for _, d in first])
+    # once more on the pixels within half the band of each piece's line
+    ru, rv = u - c1[piece_of, 0], v - c1[piece_of, 1]
+    close = np.abs(rv * d1[piece_of, 0] - ru * d1[piece_of, 1]) <= tol / 2
+    close_sums = np.add.reduceat(moments * close[:, None], starts).tolist()
+    final = [_principal_line(m2, like=(du, dv)) if m2[0] >= 2 else f for m2, f in zip(close_sums, first, strict=True)]
+    again = np.array([m2[0] >= 2 for m2 in close_sums])
+    use = np.where(again[piece_of], close, True)
+    c = np.array([c for c, _ in final])
+    d = np.array([d for _, d in final])
+    t = (u - c[piece_of, 0]) * d[piece_of, 0] + (v - c[piece_of, 1]) * d[piece_of, 1]
+    t0 = np.minimum.reduceat(np.where(use, t, np.inf), starts).tolist()
+    t1 = np.maximum.reduceat(np.where(use, t, -np.inf), starts).tolist()
+    n = np.add.reduceat(use, starts).tolist()
+    return [FittedLine(ln.type, c[k], d[k], t0[k], t1[k], int(n[k]), ln.score)
+            for k in np.flatnonzero(sizes >= 2).tolist()]
+
+
+def _principal_line(m: list[int], like: tuple[float, float]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """The line through a set of integer pixels from its moments ``m`` = [n, S_u, S_v, S_uu, S_vv, S_uv]
+    (Python ints): centroid (u, v) and principal axis (the major eigenvector of the 2 x 2 scatter in closed
+    form, oriented like ``like``). From the integer sums ``n S_uv - S_u S_v`` etc. the scatter is exact, so
+    it is decided exactly when it is axis-aligned; the axis is then exactly (1, 0) or (0, 1), and pixel bands
+    are cut on exact half-integers."""
+    n, su, sv, suu, svv, suv = m
+    a, b, x = n * suu - su * su, n * svv - sv * sv, n * suv - su * sv      # n x the central moments, exact
+    if x == 0:
+        d = (1.0, 0.0) if a >= b else (0.0, 1.0)
+    else:
+        a, b, x = float(a), float(b), float(x)
+        lam = 0.5 * (a + b) + math.hypot(0.5 * (a - b), x)
+        e = (lam - b, x) if a >= b else (x, lam - a)
+        nrm = math.hypot(*e)
+        d = (e[0] / nrm, e[1] / nrm)
+    if d[0] * like[0] + d[1] * like[1] < 0:
+        d = (-d[0], -d[1])
+    return (su / n, sv / n), d
 
 
 _GAP_STEP_PX = 3.0  # sampling step along a line (paint is >= 3 px wide)
@@ -114,19 +165,25 @@ def _have_gaps(mask: np.ndarray, lines: list[FittedLine], tol: float, gap_px: fl
     return out.tolist()
 
 
-def _band_pixels(mask: np.ndarray, ln: FittedLine, tol: float) -> np.ndarray:
-    """(N, 2) (u, v) pixels of ``mask`` within ``tol`` px across ``ln`` and its extent (+- tol), from the
-    bounding box of the band only."""
+def _band_pixels(mask: np.ndarray, ln: FittedLine, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pixels of ``mask`` within ``tol`` px across ``ln`` and its extent (+- tol), from the bounding box
+    of the band only, in row-major order: (N,) int columns u, (N,) int rows v and (N,) float their position
+    t along the line from ``ln.point_px``."""
     h, w = mask.shape
     ends = ln.endpoints_px()
     lo = np.maximum(np.floor(ends.min(axis=0) - tol - 1), 0).astype(int)
     hi = np.minimum(np.ceil(ends.max(axis=0) + tol + 2), [w, h]).astype(int)
-    v, u = np.nonzero(mask[lo[1]:hi[1], lo[0]:hi[0]])
-    pts = np.stack([u + lo[0], v + lo[1]], axis=1).astype(np.float64)
-    rel = pts - ln.point_px
-    t = rel @ ln.direction_px
-    d = rel @ np.array([-ln.direction_px[1], ln.direction_px[0]])
-    return pts[(np.abs(d) <= tol) & (t >= ln.t0 - tol) & (t <= ln.t1 + tol)]
+    crop = mask[lo[1]:hi[1], lo[0]:hi[0]]
+    found = cv2.findNonZero(crop.view(np.uint8)) if crop.size else None    # (row-major, as np.nonzero; faster)
+    if found is None:
+        e = np.zeros(0, np.int64)
+        return e, e, np.zeros(0)
+    uv = found.reshape(-1, 2).astype(np.int64) + lo
+    (pu, pv), (du, dv) = ln.point_px.tolist(), ln.direction_px.tolist()
+    ru, rv = uv[:, 0] - pu, uv[:, 1] - pv
+    t = ru * du + rv * dv
+    sel = (np.abs(rv * du - ru * dv) <= tol) & (t >= ln.t0 - tol) & (t <= ln.t1 + tol)
+    return uv[sel, 0], uv[sel, 1], t[sel]
 
 
 def _drop_duplicates(lines: list[FittedLine], pieces: set[int], tol: float) -> list[FittedLine]:
@@ -156,23 +213,3 @@ def _drop_duplicates(lines: list[FittedLine], pieces: set[int], tol: float) -> l
                 keep[i] = False
                 break
     return [ln for ln, k in zip(lines, keep, strict=True) if k]
-
-
-def _refit(ln: FittedLine, pts: np.ndarray) -> FittedLine:
-    """The line through ``pts`` (N, 2) (u, v): centroid and principal axis (the major eigenvector of the
-    2 x 2 scatter in closed form; exactly axis-aligned when the scatter is: pixel bands are then cut
-    on exact half-integers, as with an eigen-solver), oriented like ``ln``."""
-    c = pts.mean(axis=0)
-    q = pts - c
-    (suu, suv), (_, svv) = (q.T @ q).tolist()
-    if suv == 0.0:
-        d = np.array([1.0, 0.0]) if suu >= svv else np.array([0.0, 1.0])
-    else:
-        lam = 0.5 * (suu + svv) + math.hypot(0.5 * (suu - svv), suv)
-        e = (lam - svv, suv) if suu >= svv else (suv, lam - suu)
-        nrm = math.hypot(*e)
-        d = np.array([e[0] / nrm, e[1] / nrm])
-    if d @ ln.direction_px < 0:
-        d = -d
-    t = q @ d
-    return FittedLine(ln.type, c, d, float(t.min()), float(t.max()), len(pts), ln.score)
