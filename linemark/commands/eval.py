@@ -45,7 +45,11 @@ def rule_from_args(args):
 def run(args) -> int:
     from linemark.data.sequence import Sequence
     from linemark.eval import NoGroundTruthError, evaluate_sequence, format_report, merge, report_json
+    from linemark.errors import ConfigError
     from linemark.scale.cli import eval_command, wants_sharded
+    if args.calibrated_masks and args.perception != "net":
+        raise ConfigError(f"--calibrated-masks: field 'perception' is {args.perception!r}; the calibrated labels are "
+                          "the network's, so the flag needs --perception net")
     if getattr(args, "model", None) is not None or args.calibrated_masks:
         args.executor = "serial"
     if wants_sharded(args):  # --executor local|ray: sharded, same numbers (linemark/scale, docs/scale.md)

@@ -13,6 +13,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from linemark.errors import SequenceError
 from linemark.geometry.bev import BevSpec
 
 PRESET_NAMES = ("default", "night", "occluded", "perpendicular", "worn")
@@ -89,7 +90,7 @@ RENDER_SIZE = (640, 480)   # (W, H) of the rendered views of sessions 1-15's dat
 
 def sized_root(base: str | Path, render_size: tuple[int, int]) -> Path:
     """``base`` for views of :data:`RENDER_SIZE`, ``base-WxH`` for any other size: one folder per size, since
-    :func:`ensure_sequences` regenerates a sequence rendered at another size than asked."""
+    :func:`ensure_sequences` refuses a sequence rendered at another size than asked."""
     if tuple(render_size) == RENDER_SIZE:
         return Path(base)
     return Path(f"{base}-{render_size[0]}x{render_size[1]}")
@@ -98,6 +99,16 @@ def sized_root(base: str | Path, render_size: tuple[int, int]) -> Path:
 def network_bev_spec(bev_size: tuple[int, int]) -> BevSpec:
     """The default BEV extent (18 m x 14.4 m) at the network's BEV size (H, W)."""
     return BevSpec().scaled_to(*bev_size)
+
+
+def _other_size(path: Path, frames: int) -> tuple[int, int] | None:
+    """The view size of the finished sequence at ``path`` when it is one this generator would keep at its own
+    size (:func:`_complete` there), else None: a size mismatch is then a mistake of the caller, not stale data."""
+    try:
+        size = tuple(json.loads(path.read_text()).get("image_size", []))
+    except (OSError, ValueError, AttributeError):
+        return None
+    return size if len(size) == 2 and _complete(path, frames, size) else None
 
 
 def _complete(path: Path, frames: int, image_size: tuple[int, int]) -> bool:
@@ -126,6 +137,11 @@ def ensure_sequences(specs: list[SeqSpec], root: Path, image_size: tuple[int, in
     out = []
     for s in specs:
         d = root / s.name
+        other = _other_size(d / "sequence.json", s.frames)
+        if other is not None and tuple(other) != tuple(image_size):
+            raise SequenceError(f"{d / 'sequence.json'}: field 'image_size' is {other[0]}x{other[1]}, but "
+                                f"{image_size[0]}x{image_size[1]} views were asked for: keep one root per render "
+                                "size (nothing was regenerated)")
         if not _complete(d / "sequence.json", s.frames, image_size):
             generate_sequence(d, frames=s.frames, seed=s.seed, preset=s.preset, image_size=tuple(image_size),
                               bev_spec=bev_spec or BevSpec(), force=True, progress=progress)

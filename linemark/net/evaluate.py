@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -156,8 +157,13 @@ def main() -> None:
     rt.calibrated = rt.calibration is not None and not args.no_calibration
     print(f"segmentation argmax: {'class weights ' + ', '.join(f'{w:g}' for w in rt.class_weights) if rt.class_weights else 'plain'}")
     print(f"test views rendered at {render_size[0]}x{render_size[1]} ({root})")
-    res = evaluate_presets(rt, root, presets, args.seqs, args.frames, progress=not args.no_progress,
-                           render_size=render_size)
+    from linemark.errors import LineMarkError
+    try:
+        res = evaluate_presets(rt, root, presets, args.seqs, args.frames, progress=not args.no_progress,
+                               render_size=render_size)
+    except LineMarkError as exc:       # e.g. a root holding test views of another size
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     for p, r in res.items():
         print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "
               f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AP50 {r['ap50']:.3f} AR50 {r['ar50']:.3f}, AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "

@@ -53,6 +53,12 @@ def test_only_unscorable_exits_2(seqs, capsys):
         evaluate_sequence(Sequence.open(seqs[1]), perception="gt", progress=False)
 
 
+def test_calibrated_masks_need_the_network(seqs, tmp_path, capsys):
+    j = tmp_path / "e.json"
+    assert main(["eval", str(seqs[0]), "--perception", "gt", "--calibrated-masks", "--json", str(j), "--no-progress"]) == 2
+    assert "--calibrated-masks: field 'perception' is 'gt'" in capsys.readouterr().err and not j.exists()
+
+
 def test_run_without_gt_works_with_gt_perception_refused(seqs, tmp_path, capsys):
     assert main(["run", str(seqs[1]), "--out", str(tmp_path / "o"), "--perception", "gt", "--no-progress", "--executor", "serial"]) == 2
     assert "needs ground truth" in capsys.readouterr().err

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from linemark.net.cache import network_labels
 from linemark.net.preprocess import resize_for_network
@@ -45,3 +46,24 @@ def test_data_plan_regenerates_sequences_of_another_generator_or_size(tmp_path):
     assert not _complete(p, 30, (640, 480))
     p.write_text("{broken")
     assert not _complete(p, 30, (640, 480))
+
+
+def test_a_root_of_another_render_size_is_refused_not_regenerated(tmp_path):
+    import json
+
+    from linemark.data.synth import GENERATOR_VERSION
+    from linemark.errors import SequenceError
+    from linemark.net.data_plan import SeqSpec, ensure_sequences
+
+    d = tmp_path / "seq" / "default_900000"
+    d.mkdir(parents=True)
+    meta = {"num_frames": 3, "complete": True, "image_size": [640, 480], "meta": {"generator_version": GENERATOR_VERSION}}
+    (d / "sequence.json").write_text(json.dumps(meta))
+    before = (d / "sequence.json").read_bytes()
+    spec = SeqSpec("default_900000", "default", 900000, 3)
+    with pytest.raises(SequenceError, match=r"sequence.json: field 'image_size' is 640x480, but 1280x960 views"):
+        ensure_sequences([spec], tmp_path / "seq", image_size=(1280, 960), progress=False)
+    assert (d / "sequence.json").read_bytes() == before and sorted(p.name for p in d.iterdir()) == ["sequence.json"]
+    # at its own size it is complete: kept as it is
+    assert ensure_sequences([spec], tmp_path / "seq", image_size=(640, 480), progress=False) == [d]
+    assert (d / "sequence.json").read_bytes() == before
