@@ -44,8 +44,8 @@ def rule_from_args(args):
 
 def run(args) -> int:
     from linemark.data.sequence import Sequence
-    from linemark.eval import NoGroundTruthError, evaluate_sequence, format_report, merge, report_json
     from linemark.errors import ConfigError
+    from linemark.eval import NoGroundTruthError, evaluate_sequence, format_report, merge, report_json
     from linemark.scale.cli import eval_command, wants_sharded
     if args.calibrated_masks and args.perception != "net":
         raise ConfigError(f"--calibrated-masks: field 'perception' is {args.perception!r}; the calibrated labels are "
