@@ -29,7 +29,7 @@ from linemark.net.data_plan import (
     sized_root,
     test_plan,
 )
-from linemark.net.metrics import BoxFitMeter, ContactMeter, DetMeter, SegMeter, eval_ignore
+from linemark.net.metrics import BoxFitMeter, ContactMeter, DetMeter, SegMeter, bootstrap_iou_std, eval_ignore
 from linemark.net.runtime import LineMarkRuntime
 
 CLASS_NAMES = ("background", "parking", "lane", "median")
@@ -59,7 +59,9 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
     regions = region_masks(rt.bev_shape)
     seg_region = {name: SegMeter() for name in regions}
     t_inf = []
+    per_seq = []         # each sequence's confusion: the bootstrap's unit
     for c in caches:
+        before = seg.confusion.copy()
         for i in tqdm(range(len(c)), desc=f"eval {c.root.name}", disable=not progress, leave=False):
             out = rt.infer(list(np.asarray(c.fisheye[i])), np.asarray(c.bev[i]), score_threshold=det_threshold)
             t_inf.append(out.timings_ms["inference"])
@@ -76,8 +78,13 @@ def evaluate_caches(rt: LineMarkRuntime, caches: list[NetCache], det_threshold: 
             det_op.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], gb, gc, ign)
             fit.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], gb, gc, ign)
             kp.add(v.boxes_xyxy[keep], v.scores[keep], v.camera[keep], v.contact_uv[keep], gb, gc, c.frame_contacts(i))
+        per_seq.append(seg.confusion - before)
     iou, prec, rec = seg.iou(), seg.precision(), seg.recall()
     res = {f"iou_{n}": float(iou[k]) for k, n in enumerate(CLASS_NAMES)}
+    # how far the pooled IoU could move on another set of as many sequences (bootstrap over the sequences)
+    boot = bootstrap_iou_std(np.array(per_seq)) if per_seq else np.full(len(CLASS_NAMES), np.nan)
+    res.update({f"iou_{n}_boot_std": float(boot[k]) for k, n in enumerate(CLASS_NAMES)})
+    res["sequences"] = len(caches)
     res.update({f"precision_{n}": float(prec[k]) for k, n in enumerate(CLASS_NAMES)})
     res.update({f"recall_{n}": float(rec[k]) for k, n in enumerate(CLASS_NAMES)})
     # the line IoU by BEV region, with each region's share of the labelled pixels of the class
@@ -165,7 +172,9 @@ def main() -> None:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None
     for p, r in res.items():
-        print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} | "
+        print(f"{p:>13}: IoU parking {r['iou_parking']:.3f} lane {r['iou_lane']:.3f} median {r['iou_median']:.3f} "
+              f"(+- {r['iou_parking_boot_std']:.3f} / {r['iou_lane_boot_std']:.3f} / {r['iou_median_boot_std']:.3f} over "
+              f"{r['sequences']} sequences) | "
               f"AP70 {r['ap70']:.3f} AR70 {r['ar70']:.3f} (AP50 {r['ap50']:.3f} AR50 {r['ar50']:.3f}, AR@0.3 {r['ar70_at_0.3']:.3f}, {r['gt_vehicles']} cars, "
               f"{r['frames']} frames) | contact key point error {r['contact_err_median_px']:.2f} px median "
               f"(p90 {r['contact_err_p90_px']:.2f}, bias {r['contact_du_median_px']:+.2f}, {r['contact_dv_median_px']:+.2f})")

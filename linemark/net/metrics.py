@@ -55,6 +55,25 @@ def confusion_iou(confusion: np.ndarray) -> np.ndarray:
         return np.where(union > 0, tp / np.maximum(union, 1), np.nan)
 
 
+def bootstrap_iou_std(confusions: np.ndarray, resamples: int = 2000, seed: int = 0) -> np.ndarray:
+    """(S, C, C) one confusion matrix per sequence -> (C,) standard deviation of the pooled IoU per class when
+    the S sequences are resampled with replacement (``resamples`` times, seeded: the same numbers every run).
+    The test sets are a few layouts (sequences), and the pixels of one layout are not independent, so the
+    sequence is the unit; NaN for a class that no resample scores, 0 for a single sequence."""
+    confusions = np.asarray(confusions, np.int64)
+    s = len(confusions)
+    if s == 0:
+        return np.full(confusions.shape[1] if confusions.ndim == 3 else 0, np.nan)
+    rng = np.random.default_rng(seed)
+    pooled = confusions[rng.integers(0, s, (resamples, s))].sum(axis=1)           # (R, C, C)
+    tp = np.diagonal(pooled, axis1=1, axis2=2).astype(np.float64)
+    union = pooled.sum(axis=1) + pooled.sum(axis=2) - tp
+    with np.errstate(invalid="ignore", divide="ignore"):
+        iou = np.where(union > 0, tp / np.maximum(union, 1), np.nan)
+    with np.errstate(invalid="ignore"):
+        return np.array([np.nanstd(col) if np.isfinite(col).any() else np.nan for col in iou.T])
+
+
 @dataclass
 class SegMeter:
     """Accumulates the confusion matrix of the classes over frames: ``confusion[g, p]`` counts the

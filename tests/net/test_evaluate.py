@@ -25,6 +25,11 @@ def test_evaluate_caches_reports_every_metric(nano_rt, fake_cache):
         assert k in r and (np.isnan(r[k]) or 0.0 <= r[k] <= 1.0)
     assert r["ar50"] >= r["ar70"]   # a box that overlaps a car by 0.7 overlaps it by 0.5
     assert r["frames"] == len(fake_cache) and r["gt_vehicles"] == 4 * len(fake_cache)
+    assert r["sequences"] == 1 and all(abs(r[f"iou_{n}_boot_std"]) < 1e-12 or np.isnan(r[f"iou_{n}_boot_std"])
+                                       for n in ("parking", "lane", "median"))   # one sequence: no spread
+    two = evaluate_caches(nano_rt, [fake_cache, fake_cache], progress=False)
+    assert two["sequences"] == 2 and two["iou_parking"] == pytest.approx(r["iou_parking"])
+    assert two["iou_parking_boot_std"] == pytest.approx(0.0, abs=1e-12) or np.isnan(r["iou_parking"])   # two equal ones
 
     by_region = r["iou_by_region"]
     assert set(by_region) == set(REGIONS)

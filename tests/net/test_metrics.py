@@ -113,3 +113,23 @@ def test_box_fit_meter_reports_the_tightness_of_the_found_boxes():
     assert s["edge_y1_abs_median"] == 0.0 and s["edge_mae_median"] == pytest.approx(0.0)
     assert s["w_bias"] == pytest.approx(np.sqrt(1.1) - 1) and s["h_bias"] == pytest.approx(0.0)
     assert BoxFitMeter().summary()["n"] == 0 and np.isnan(BoxFitMeter().summary()["iou_median"])
+
+
+def test_bootstrap_iou_std_resamples_sequences():
+    from linemark.net.metrics import bootstrap_iou_std
+
+    good = np.array([[90, 10], [10, 90]])           # class 1: IoU 90 / 110
+    bad = np.array([[90, 10], [60, 40]])            # class 1: IoU 40 / 110
+    same = bootstrap_iou_std(np.stack([good] * 6))
+    assert same.shape == (2,) and np.allclose(same, 0.0)
+    mixed = bootstrap_iou_std(np.stack([good, bad] * 3))
+    # pooled IoU of class 1 over k good and 6 - k bad sequences; k ~ Binomial(6, 1/2)
+    from math import comb
+    k = np.arange(7)
+    iou = (90 * k + 40 * (6 - k)) / (110 * k + 110 * (6 - k))
+    p = np.array([comb(6, int(j)) for j in k]) / 64
+    expected = np.sqrt(p @ (iou - p @ iou) ** 2)
+    assert mixed[1] == pytest.approx(expected, rel=0.1) and mixed[1] > 0
+    assert np.array_equal(mixed, bootstrap_iou_std(np.stack([good, bad] * 3)))   # seeded
+    absent = bootstrap_iou_std(np.stack([np.array([[5, 0], [0, 0]])] * 3))
+    assert absent[0] == 0.0 and np.isnan(absent[1])   # a class no sequence has: NaN, not 0
