@@ -48,9 +48,10 @@ def eval_ignore(boxes_xyxy: np.ndarray, occlusion: np.ndarray, image_height: int
 
 
 def confusion_iou(confusion: np.ndarray) -> np.ndarray:
-    """(C, C) confusion (rows labelled, columns predicted) -> (C,) IoU per class; NaN for a class absent from both."""
-    tp = np.diag(confusion).astype(np.float64)
-    union = confusion.sum(0) + confusion.sum(1) - tp
+    """(..., C, C) confusion (rows labelled, columns predicted) -> (..., C) IoU per class; NaN for a class
+    absent from both."""
+    tp = np.diagonal(confusion, axis1=-2, axis2=-1).astype(np.float64)
+    union = confusion.sum(-2) + confusion.sum(-1) - tp
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.where(union > 0, tp / np.maximum(union, 1), np.nan)
 
@@ -65,11 +66,7 @@ def bootstrap_iou_std(confusions: np.ndarray, resamples: int = 2000, seed: int =
     if s == 0:
         return np.full(confusions.shape[1] if confusions.ndim == 3 else 0, np.nan)
     rng = np.random.default_rng(seed)
-    pooled = confusions[rng.integers(0, s, (resamples, s))].sum(axis=1)           # (R, C, C)
-    tp = np.diagonal(pooled, axis1=1, axis2=2).astype(np.float64)
-    union = pooled.sum(axis=1) + pooled.sum(axis=2) - tp
-    with np.errstate(invalid="ignore", divide="ignore"):
-        iou = np.where(union > 0, tp / np.maximum(union, 1), np.nan)
+    iou = confusion_iou(confusions[rng.integers(0, s, (resamples, s))].sum(axis=1))   # (R, C)
     with np.errstate(invalid="ignore"):
         return np.array([np.nanstd(col) if np.isfinite(col).any() else np.nan for col in iou.T])
 
