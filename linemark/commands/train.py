@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 
 from linemark.errors import ConfigError
+from linemark.net.data_plan import PRESET_NAMES
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -29,7 +30,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--tasks", default="seg,det", help="heads to train: seg, det or seg,det (ablation)")
     p.add_argument("--batch", type=int, default=2, help="frames per step (default 2)")
     p.add_argument("--lr", type=float, default=2e-3, help="peak AdamW learning rate (cosine over the budget)")
-    p.add_argument("--presets", default="default,night,occluded,perpendicular,worn", metavar="P1,P2,...",
+    p.add_argument("--presets", default=",".join(PRESET_NAMES), metavar="P1,P2,...",
                    help="presets of the training mix, --seqs-per-preset sequences each (default: the five evaluated "
                         "ones; 'yellow' adds lots with yellow slot lines and more angled rows). A preset's seeds "
                         "do not depend on which others are in the mix")
@@ -86,8 +87,11 @@ def parse_class_weights(text: str) -> tuple[float, ...]:
 
 
 #: TrainOptions fields whose command-line flag takes another form than ``--field-name VALUE``
-_FLAG_VALUE = {"presets": lambda v: ",".join(v) if isinstance(v, (list, tuple)) else str(v),
-               "tasks": lambda v: ",".join(v) if isinstance(v, (list, tuple)) else str(v),
+def _joined(v) -> str:
+    return ",".join(v) if isinstance(v, (list, tuple)) else str(v)
+
+
+_FLAG_VALUE = {"presets": _joined, "tasks": _joined,
                "render_size": lambda v: v if isinstance(v, str) else "x".join(str(int(x)) for x in v),
                "class_weights": lambda v: ",".join(f"{float(x):g}" for x in (v.split(",") if isinstance(v, str) else v))}
 #: options named in the command even at their default: what the run is (model, folder, budget, data)
@@ -147,14 +151,14 @@ def run(args: argparse.Namespace) -> int:
     tasks = tuple(t.strip() for t in args.tasks.split(",") if t.strip())
     if not tasks or any(t not in ("seg", "det") for t in tasks):
         raise ConfigError(f"--tasks: field 'tasks' is {args.tasks!r}, expected seg, det or seg,det")
-    from linemark.net.data_plan import ALL_PRESETS
+    from linemark.net.data_plan import DataPlan
     from linemark.net.registry import get_config
 
     presets = tuple(t.strip() for t in args.presets.split(",") if t.strip())
-    bad = [t for t in presets if t not in ALL_PRESETS]
-    if not presets or bad or len(set(presets)) != len(presets):
-        raise ConfigError(f"--presets: field 'presets' is {args.presets!r}, expected distinct names among "
-                          f"{', '.join(ALL_PRESETS)}")
+    try:
+        DataPlan(presets=presets)       # the one check of the names, before torch loads
+    except ValueError as exc:
+        raise ConfigError(f"--presets: field 'presets' is {args.presets!r}: {exc}") from None
     get_config(args.config)  # unknown names fail before torch loads
     class_weights = parse_class_weights(args.class_weights)
     from linemark.commands.generate import parse_size

@@ -80,9 +80,13 @@ def preset_plan(base: int, presets: tuple[str, ...], seqs: int, frames: int, wha
 
 
 def _check_presets(presets: tuple[str, ...], what: str) -> None:
+    """ValueError naming the unknown presets, or a list that is empty or names one twice (its sequences would
+    be generated and counted twice)."""
     unknown = [p for p in presets if p not in ALL_PRESETS]
     if unknown:
         raise ValueError(f"{what}: unknown preset(s) {', '.join(unknown)} (known: {', '.join(ALL_PRESETS)})")
+    if not presets or len(set(presets)) != len(presets):
+        raise ValueError(f"{what}: the presets {', '.join(presets) or '(none)'} must be distinct and at least one")
 
 
 RENDER_SIZE = (640, 480)   # (W, H) of the rendered views of sessions 1-15's data; the paper's are 1280x960
@@ -101,29 +105,25 @@ def network_bev_spec(bev_size: tuple[int, int]) -> BevSpec:
     return BevSpec().scaled_to(*bev_size)
 
 
-def _other_size(path: Path, frames: int) -> tuple[int, int] | None:
-    """The view size of the finished sequence at ``path`` when it is one this generator would keep at its own
-    size (:func:`_complete` there), else None: a size mismatch is then a mistake of the caller, not stale data."""
-    try:
-        size = tuple(json.loads(path.read_text()).get("image_size", []))
-    except (OSError, ValueError, AttributeError):
-        return None
-    return size if len(size) == 2 and _complete(path, frames, size) else None
-
-
-def _complete(path: Path, frames: int, image_size: tuple[int, int]) -> bool:
-    """A finished sequence of ``frames`` frames at ``image_size`` whose images, masks and boxes are this
-    generator version's (network training reads nothing else: a version that changed only the line
-    labels, see ``IMAGE_COMPATIBLE_VERSIONS``, is not regenerated)."""
+def _finished_size(path: Path, frames: int) -> tuple[int, int] | None:
+    """The view size (W, H) of the finished sequence of ``frames`` frames at ``path`` (its ``sequence.json``)
+    whose images, masks and boxes are this generator version's, else None (network training reads nothing
+    else: a version that changed only the line labels, see ``IMAGE_COMPATIBLE_VERSIONS``, is kept)."""
     from linemark.data.synth import IMAGE_COMPATIBLE_VERSIONS
 
     try:
         d = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return False
-    return (bool(d.get("complete", True)) and d.get("num_frames") == frames
-            and (d.get("meta") or {}).get("generator_version") in IMAGE_COMPATIBLE_VERSIONS
-            and list(d.get("image_size", [])) == list(image_size))
+        size = tuple(int(x) for x in d.get("image_size", []))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return None
+    finished = (bool(d.get("complete", True)) and d.get("num_frames") == frames
+                and (d.get("meta") or {}).get("generator_version") in IMAGE_COMPATIBLE_VERSIONS)
+    return size if finished and len(size) == 2 else None
+
+
+def _complete(path: Path, frames: int, image_size: tuple[int, int]) -> bool:
+    """:func:`_finished_size` is ``image_size``: the sequence can be reused as it is."""
+    return _finished_size(path, frames) == tuple(image_size)
 
 
 def ensure_sequences(specs: list[SeqSpec], root: Path, image_size: tuple[int, int] = RENDER_SIZE,
@@ -137,12 +137,13 @@ def ensure_sequences(specs: list[SeqSpec], root: Path, image_size: tuple[int, in
     out = []
     for s in specs:
         d = root / s.name
-        other = _other_size(d / "sequence.json", s.frames)
-        if other is not None and tuple(other) != tuple(image_size):
-            raise SequenceError(f"{d / 'sequence.json'}: field 'image_size' is {other[0]}x{other[1]}, but "
+        size = _finished_size(d / "sequence.json", s.frames)
+        # a finished sequence of another size is the caller's mistake, not stale data: refused, kept
+        if size is not None and size != tuple(image_size):
+            raise SequenceError(f"{d / 'sequence.json'}: field 'image_size' is {size[0]}x{size[1]}, but "
                                 f"{image_size[0]}x{image_size[1]} views were asked for: keep one root per render "
                                 "size (nothing was regenerated)")
-        if not _complete(d / "sequence.json", s.frames, image_size):
+        if size is None:
             generate_sequence(d, frames=s.frames, seed=s.seed, preset=s.preset, image_size=tuple(image_size),
                               bev_spec=bev_spec or BevSpec(), force=True, progress=progress)
         out.append(d)

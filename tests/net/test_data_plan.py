@@ -43,6 +43,10 @@ def test_an_added_preset_changes_no_seed_of_the_five():
 def test_unknown_training_preset_is_named():
     with pytest.raises(ValueError, match="DataPlan: unknown preset.*fog"):
         DataPlan(presets=("default", "fog"))
+    with pytest.raises(ValueError, match="distinct"):
+        DataPlan(presets=("default", "worn", "default"))   # its sequences would be trained on twice
+    with pytest.raises(ValueError, match="at least one"):
+        DataPlan(presets=())
 
 
 def test_each_render_size_has_its_own_root():
