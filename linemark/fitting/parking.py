@@ -83,9 +83,24 @@ def _longitudinal_runs(mask: np.ndarray, bbox: tuple[int, int, int, int], axis_a
     c1 = min(int(np.ceil(max(xs) + 1)) + 1, side)
     k0 = max(int(np.floor(min(ys) - 1)) // row_step - length, 0)
     k1 = min(int(np.ceil(max(ys) + 1)) // row_step + 1 + length, n_rows)
-    rot = cv2.warpAffine(crop, np.hstack([R, oc[:, None]]), (c1, min(k1 * row_step, side)), flags=cv2.INTER_NEAREST)
-    kept = cv2.morphologyEx(rot[k0 * row_step::row_step, c0:], cv2.MORPH_OPEN, kernel)
+    rot = _warp_rows(crop, np.hstack([R, oc[:, None]]), c1, min(k1 * row_step, side), row_step)
+    kept = cv2.morphologyEx(rot[k0:, c0:], cv2.MORPH_OPEN, kernel)
     return kept, (k0, c0), R, o, (n_rows, side)
+
+
+def _warp_rows(src: np.ndarray, M: np.ndarray, width: int, height: int, row_step: int) -> np.ndarray:
+    """Every ``row_step``-th row of ``cv2.warpAffine(src, M, (width, height), flags=cv2.INTER_NEAREST)``
+    ((ceil(height / row_step), width), same dtype), without warping the rows in between.
+
+    The warp maps each output pixel (x, y) through the inverse of ``M`` on its own; output row k of the
+    inverse map with its y column scaled by ``row_step`` is output row ``k * row_step`` of the plain one.
+    For a power-of-two step the scaling is exact in floating point, so every pixel is the same (tested);
+    any other step warps all rows and slices them."""
+    if row_step & (row_step - 1):
+        return cv2.warpAffine(src, M, (width, height), flags=cv2.INTER_NEAREST)[::row_step]
+    inv = cv2.invertAffineTransform(M)
+    inv[:, 1] *= row_step
+    return cv2.warpAffine(src, inv, (width, -(-height // row_step)), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
 
 
 def _border_rows(sub: np.ndarray, ks: np.ndarray, g0: int, R: np.ndarray, o: tuple[float, float], row_step: int,
