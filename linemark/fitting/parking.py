@@ -103,41 +103,40 @@ def _warp_rows(src: np.ndarray, M: np.ndarray, width: int, height: int, row_step
     return cv2.warpAffine(src, inv, (width, -(-height // row_step)), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
 
 
-def _border_rows(sub: np.ndarray, ks: np.ndarray, g0: int, R: np.ndarray, o: tuple[float, float], row_step: int,
-                 width_px: int, margin_px: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _border_rows(sub: np.ndarray, k_first: int, g0: int, R: np.ndarray, o: tuple[float, float], row_step: int,
+                 width_px: int, margin_px: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """Rows of a group whose pixels reach a side border of the BEV (u = -0.5 or W - 0.5): (K,) bool for
     the border at larger group columns, (K,) bool for the one at smaller columns, and each row's first
-    and last set column.
+    and last set column; None when no row of the group can reach a border (the usual case).
 
-    ``sub`` (K, S) holds the group's kept pixels, rows ``ks`` (kept-mask rows, rotated v' = k * row_step),
-    columns ``g0 ..`` (u' - c0, with ``o`` already shifted by c0). A line that leaves the BEV sideways has
-    only part of its paint width on such rows, so their centre lies inside the true one: up to half the
-    paint width (3 px of a 0.18 m line at 0.03 m/px) for a line along the border."""
+    ``sub`` (K, S) holds the group's kept pixels, rows ``k_first ..`` of the kept mask (rotated
+    v' = k * row_step), columns ``g0 ..`` (u' - c0, with ``o`` already shifted by c0). A line that leaves
+    the BEV sideways has only part of its paint width on such rows, so their centre lies inside the true
+    one: up to half the paint width (3 px of a 0.18 m line at 0.03 m/px) for a line along the border."""
     (r00, r01), (r10, r11) = R.tolist()
     if abs(r00) < 0.5:                  # the side borders run along these rows, not across them
-        none = np.zeros(len(ks), bool)
-        return none, none, np.zeros(len(ks), np.intp), np.zeros(len(ks), np.intp)
+        return None
     # u = r00 (u' - o0) + r10 (v' - o1): the group-column of the border u = b on each row, linear in the
     # row, so its extremes over the rows are at the first and the last row: the usual case (the group's
     # columns clear of both borders on every row) is decided there, in Python floats
     ends_lo, ends_hi = [], []
-    for kk in (int(ks[0]), int(ks[-1])):
+    for kk in (k_first, k_first + len(sub) - 1):
         ve = kk * row_step - o[1]
         r_e = (width_px - 0.5 - r10 * ve) / r00 + o[0] - g0
         l_e = (-0.5 - r10 * ve) / r00 + o[0] - g0
         ends_lo.append(min(l_e, r_e))
         ends_hi.append(max(l_e, r_e))
     if sub.shape[1] - 0.5 < min(ends_hi) - margin_px and -0.5 > max(ends_lo) + margin_px:
-        none = np.zeros(len(ks), bool)
-        return none, none, np.zeros(len(ks), np.intp), np.zeros(len(ks), np.intp)
-    v = ks.astype(np.float64) * row_step - o[1]
+        return None
+    v = np.arange(k_first, k_first + len(sub), dtype=np.float64) * row_step - o[1]
     right = (width_px - 0.5 - r10 * v) / r00 + o[0] - g0
     left = (-0.5 - r10 * v) / r00 + o[0] - g0
     lo, hi = np.minimum(left, right), np.maximum(left, right)
     has = sub.max(axis=1) > 0
     first = np.argmax(sub > 0, axis=1)
     last = sub.shape[1] - 1 - np.argmax(sub[:, ::-1] > 0, axis=1)
-    return has & (last + 0.5 >= hi - margin_px), has & (first - 0.5 <= lo + margin_px), first, last
+    cut_hi, cut_lo = has & (last + 0.5 >= hi - margin_px), has & (first - 0.5 <= lo + margin_px)
+    return (cut_hi, cut_lo, first, last) if cut_hi.any() or cut_lo.any() else None
 
 
 def _uncut_rows(count: np.ndarray, col_sum: np.ndarray, border, w_ref: float | None, min_rows: int
@@ -183,44 +182,40 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     (r00, r01), (r10, r11) = R.tolist()
     o0, o1 = float(o[0]), float(o[1])
     lines = []
-    col_index = np.arange(kept.shape[1], dtype=np.float32)
     groups = []
     for g0, g1 in zip(starts, ends, strict=True):
-        sub = kept[:, g0: g1 + 1]
-        # the image moments of the group (exact integer sums): per row the pixel count and the sum of the
-        # columns (exact integers), then over the rows
-        per_row = cv2.reduce(sub, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[:, 0]
-        rows = np.flatnonzero(per_row)
-        k_min, k_max = int(rows[0]), int(rows[-1])
-        count = per_row[k_min: k_max + 1].astype(np.float64)
-        n = int(count.sum())
+        # the group's rows k_min .. k_max (``sub``: its pixels there) and its image moments
+        # m_pq = sum of column^p row^q over its pixels, column from g0, row = row of ``kept``
+        _, k_min, _, n_rows = cv2.boundingRect(kept[:, g0: g1 + 1])
+        k_max = k_min + n_rows - 1
+        sub = kept[k_min: k_max + 1, g0: g1 + 1]
+        mo = cv2.moments(sub)                    # (0/1 pixels: the plain moments; faster than binaryImage)
+        n = int(mo["m00"])
         if n < 2 or (k_max - k_min) * row_step < 1:
             continue
-        border = None
-        if width_px is not None:
-            border = _border_rows(sub[k_min: k_max + 1], k0 + k_min + np.arange(k_max - k_min + 1), g0, R, o,
-                                  row_step, width_px)
-        groups.append((g0, g1, sub, k_min, k_max, count, n, border))
-    # the paint width (pixels per row) of the lines where they are whole: for the rows cut by the border
-    # (only needed, so only computed, when some group has such rows)
-    cut_any = [b is not None and bool(b[0].any() or b[1].any()) for *_, b in groups]
+        # (cv2's rows count from k_min; exact integers in doubles, so shifting them is exact)
+        m = (mo["m00"], mo["m10"], mo["m01"] + k_min * mo["m00"], mo["m11"] + k_min * mo["m10"],
+             mo["m02"] + 2 * k_min * mo["m01"] + k_min * k_min * mo["m00"])
+        border = None if width_px is None else _border_rows(sub, k0 + k_min, g0, R, o, row_step, width_px)
+        groups.append((g0, g1, sub, k_min, k_max, m, n, border))
+    # the rows a side border cuts (rare) are reweighted (:func:`_uncut_rows`), with the paint width (pixels
+    # per row) of the lines where they are whole: the per-row sums, only where needed
     w_ref = None
-    if any(cut_any):
-        widths = [c[~(b[0] | b[1])] for *_, c, _, b in groups if b is not None]
+    if any(b is not None for *_, b in groups):
+        counts = [_row_sums(sub)[0] for _, _, sub, *_ in groups]
+        widths = [c if b is None else c[~(b[0] | b[1])] for c, (*_, b) in zip(counts, groups, strict=True)]
         widths = np.concatenate(widths) if widths else np.zeros(0)
         widths = widths[widths > 0]
         w_ref = float(np.median(widths)) if len(widths) >= cfg.min_scan_rows else None
-    for (g0, g1, sub, k_min, k_max, count, n, border), is_cut in zip(groups, cut_any, strict=True):
-        # (float32 is exact for these integer sums; errstate: BLAS can leave a stale "invalid" flag when other
-        # threads run onnxruntime, which numpy would report as a warning about this exact product)
-        with np.errstate(invalid="ignore"):
-            col_sum = (sub[k_min: k_max + 1] @ col_index[: g1 - g0 + 1]).astype(np.float64)
-        k = np.arange(k_min, k_max + 1, dtype=np.float64)
-        if is_cut:
-            count, col_sum = _uncut_rows(count, col_sum, border, w_ref, cfg.min_scan_rows)
-        nw = float(count.sum())             # = n unless border rows were reweighted
-        m10, m01 = float(col_sum.sum()), float(k @ count)
-        m11, m02 = float(k @ col_sum), float((k * k) @ count)
+    for g0, g1, sub, k_min, k_max, m, n, border in groups:
+        if border is None:
+            nw, m10, m01, m11, m02 = m
+        else:
+            count, col_sum = _uncut_rows(*_row_sums(sub), border, w_ref, cfg.min_scan_rows)
+            k = np.arange(k_min, k_max + 1, dtype=np.float64)
+            nw = float(count.sum())             # = n unless border rows were reweighted
+            m10, m01 = float(col_sum.sum()), float(k @ count)
+            m11, m02 = float(k @ col_sum), float((k * k) @ count)
         if nw <= 0 or m02 - m01 * m01 / nw <= 0:
             continue
         # least squares u' = a v' + c over the pixels u' = g0 + column, v' = (k0 + row) * row_step:
@@ -235,12 +230,22 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
         p_u, p_v = a * v_mid + c, v_mid
         reach = int(abs(a) * (g1 - g0) / row_step) + 1
         k_top, k_bottom = min(k_min + reach, k_max), max(k_max - reach, k_min)
-        t_hi = max(_t_ends(sub[k_min: k_top + 1], k0 + k_min, g0, row_step, p_u, p_v, d0, d1))
-        t_lo = min(_t_ends(sub[k_bottom: k_max + 1], k0 + k_bottom, g0, row_step, p_u, p_v, d0, d1))
+        t_hi = max(_t_ends(sub[: k_top - k_min + 1], k0 + k_min, g0, row_step, p_u, p_v, d0, d1))
+        t_lo = min(_t_ends(sub[k_bottom - k_min:], k0 + k_bottom, g0, row_step, p_u, p_v, d0, d1))
         pu, pv = p_u - o0, p_v - o1
         lines.append(FittedLine(LandmarkType.PARKING, np.array([r00 * pu + r10 * pv, r01 * pu + r11 * pv]),
                                 np.array([r00 * d0 + r10 * d1, r01 * d0 + r11 * d1]), float(t_lo), float(t_hi), n))
     return lines
+
+
+def _row_sums(sub: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of ``sub`` (K, S) 0/1 uint8: the pixel count and the sum of the columns (K,) float64, exact."""
+    count = cv2.reduce(sub, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S)[:, 0].astype(np.float64)
+    # (float32 is exact for these integer sums; errstate: BLAS can leave a stale "invalid" flag when other
+    # threads run onnxruntime, which numpy would report as a warning about this exact product)
+    with np.errstate(invalid="ignore"):
+        col_sum = (sub @ np.arange(sub.shape[1], dtype=np.float32)).astype(np.float64)
+    return count, col_sum
 
 
 def _t_ends(rows: np.ndarray, k_first: int, g0: int, row_step: int, p_u: float, p_v: float, d0: float,

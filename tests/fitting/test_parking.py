@@ -110,3 +110,21 @@ def test_aisle_across_the_bev_is_not_border_corrected():
     lines = sorted(fit_parking(m, FittingConfig(), M, heading_rad=np.pi / 2), key=lambda ln: ln.point_px[1])
     assert len(lines) == 2
     assert [ln.point_px[1] for ln in lines] == pytest.approx([200, 400], abs=0.6)
+
+
+@pytest.mark.parametrize("row_step", [1, 2, 3, 4])
+def test_warp_rows_is_every_kth_row_of_the_warp(row_step):
+    """``_warp_rows`` = the rows 0, k, 2k, ... of the full nearest-neighbour warp, pixel for pixel."""
+    import cv2
+
+    from linemark.fitting.oriented import rotation_to_vertical
+    from linemark.fitting.parking import _warp_rows
+
+    rng = np.random.default_rng(3)
+    src = (rng.random((157, 211)) < 0.3).astype(np.uint8)
+    for deg in (0.7, 3.0, 31.0, 89.2, 121.5):
+        R, o, (side, _) = rotation_to_vertical(np.deg2rad(deg), src.shape)
+        M = np.hstack([R, o[:, None]])
+        for width, height in ((side, side), (side - 17, side - 40)):
+            full = cv2.warpAffine(src, M, (width, height), flags=cv2.INTER_NEAREST)
+            np.testing.assert_array_equal(_warp_rows(src, M, width, height, row_step), full[::row_step])
