@@ -63,10 +63,8 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
 
     out = split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough, cut=not paper)
     heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
-    parking = labels == int(MaskClass.PARKING)
-    park = fit_parking(parking, cfg, m_per_px, heading)
-    out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, cut=not paper,
-                             class_masks={int(MaskClass.PARKING): parking}))
+    park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
+    out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, cut=not paper))
     return out
 
 

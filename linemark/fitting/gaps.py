@@ -27,34 +27,32 @@ SOLID_TYPES = (LandmarkType.PARKING, LandmarkType.MEDIAN)
 
 
 def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
-                  keep=None, class_masks: dict[int, np.ndarray] | None = None, cut: bool = True) -> list[FittedLine]:
+                  keep=None, cut: bool = True) -> list[FittedLine]:
     """``lines`` fitted on the class-id mask ``labels`` (H, W) -> the same lines, solid ones cut at their
     gaps; ``keep`` (a line -> bool, e.g. its minimum length) filters the lines before duplicates are
-    dropped, so that a fragment never wins over the whole line it duplicates; ``class_masks``: class id ->
-    ``labels == id`` where the caller has it already; ``cut`` False (or ``split_gap_m`` 0): only ``keep``.
+    dropped, so that a fragment never wins over the whole line it duplicates; ``cut`` False (or
+    ``split_gap_m`` 0): only ``keep``.
 
     A line is first sampled along its band (:func:`_have_gaps`): only a line with a gap is cut, from the class
-    pixels of its band (so a frame without gaps costs a few hundred look-ups per solid line)."""
+    pixels of its band (so a frame without gaps costs a few hundred look-ups per solid line). Both read
+    ``labels`` where they look (no whole class mask is made)."""
     keep = keep or (lambda ln: True)
     if not cut or cfg.split_gap_m <= 0 or not lines:
         return [ln for ln in lines if keep(ln)]
     gap_px = cfg.split_gap_m / m_per_px
     tol = cfg.extent_tolerance_px
-    masks: dict[int, np.ndarray] = dict(class_masks or {})
-    # the lines that may hold a gap (solid, longer than the gap), sampled all at once per class mask
+    # the lines that may hold a gap (solid, longer than the gap), sampled all at once per class
     candidates: dict[int, list[int]] = {}
     for k, ln in enumerate(lines):
         if ln.type in SOLID_TYPES and ln.length_px > gap_px:
             candidates.setdefault(int(ln.type.mask_class), []).append(k)
     gapped: set[int] = set()
     for cls, ks in candidates.items():
-        if cls not in masks:
-            masks[cls] = labels == cls
-        gapped.update(k for k, g in zip(ks, _have_gaps(masks[cls], [lines[k] for k in ks], tol, gap_px), strict=True) if g)
+        gapped.update(k for k, g in zip(ks, _have_gaps(labels, cls, [lines[k] for k in ks], tol, gap_px), strict=True) if g)
     out: list[FittedLine] = []
     pieces: list[int] = []           # indices into ``out`` of cut pieces
     for k, ln in enumerate(lines):
-        cut_pieces = _cut(masks[int(ln.type.mask_class)], ln, tol, gap_px) if k in gapped else None
+        cut_pieces = _cut(labels, int(ln.type.mask_class), ln, tol, gap_px) if k in gapped else None
         if cut_pieces is None:
             out.append(ln)
             continue
@@ -68,8 +66,9 @@ def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfi
     return _drop_duplicates([out[k] for k in kept], {n for n, k in enumerate(kept) if k in piece_set}, tol)
 
 
-def _cut(mask: np.ndarray, ln: FittedLine, tol: float, gap_px: float) -> list[FittedLine] | None:
-    """The pieces of ``ln`` (a line with a gap, :func:`_have_gaps`): the class pixels of its band sorted
+def _cut(labels: np.ndarray, cls: int, ln: FittedLine, tol: float, gap_px: float) -> list[FittedLine] | None:
+    """The pieces of ``ln`` (a line with a gap, :func:`_have_gaps`): the pixels of class ``cls`` of
+    ``labels`` (H, W) in its band sorted
     along it, cut where consecutive ones are more than ``gap_px`` apart; each piece of >= 2 pixels is
     refitted to its pixels (:func:`_principal_line`), then once more to those within half the band of that
     fit (the band around the original line can hold the edge of a neighbour, a double line 9 px apart)
@@ -77,7 +76,7 @@ def _cut(mask: np.ndarray, ln: FittedLine, tol: float, gap_px: float) -> list[Fi
 
     The pieces are contiguous in the sorted order, so every per-piece sum is one ``reduceat`` over all of
     them (the pixel moments as exact integers); the few per-piece numbers are then Python floats."""
-    u, v, t = _band_pixels(mask, ln, tol)
+    u, v, t = _band_pixels(labels, cls, ln, tol)
     if len(t) < 2:
         return None
     du, dv = ln.direction_px.tolist()
@@ -139,11 +138,12 @@ def _principal_line(m: list[int], like: tuple[float, float]) -> tuple[tuple[floa
 _GAP_STEP_PX = 3.0  # sampling step along a line (paint is >= 3 px wide)
 
 
-def _have_gaps(mask: np.ndarray, lines: list[FittedLine], tol: float, gap_px: float) -> list[bool]:
-    """Per line of ``lines``: whether its band (``tol`` px either side) holds no pixel of ``mask`` over more
-    than ``gap_px`` along the line, between pixels that it holds (sampled every 3 px along, at the centre
-    and half the band either side: paint is >= 3 px wide); all lines sampled in one pass."""
-    h, w = mask.shape
+def _have_gaps(labels: np.ndarray, cls: int, lines: list[FittedLine], tol: float, gap_px: float) -> list[bool]:
+    """Per line of ``lines``: whether its band (``tol`` px either side) holds no pixel of class ``cls`` of
+    ``labels`` (H, W) over more than ``gap_px`` along the line, between pixels that it holds (sampled every
+    3 px along, at the centre and half the band either side: paint is >= 3 px wide); all lines sampled in
+    one pass."""
+    h, w = labels.shape
     step = _GAP_STEP_PX
     t_each = [np.arange(ln.t0 - tol, ln.t1 + tol + step, step) for ln in lines]
     line_of = np.repeat(np.arange(len(lines)), [len(t) for t in t_each])
@@ -155,7 +155,7 @@ def _have_gaps(mask: np.ndarray, lines: list[FittedLine], tol: float, gap_px: fl
     v = (p[:, 1:] + ts[:, None] * d[:, 1:] + offs[None, :] * d[:, :1] + 0.5).astype(np.intp)
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
     hit = np.zeros(u.shape, bool)
-    hit[inside] = mask[v[inside], u[inside]]
+    hit[inside] = labels[v[inside], u[inside]] == cls
     occ = np.flatnonzero(hit.any(axis=1))
     lid = line_of[occ]
     # consecutive occupied samples of one line further apart than the gap
@@ -165,15 +165,15 @@ def _have_gaps(mask: np.ndarray, lines: list[FittedLine], tol: float, gap_px: fl
     return out.tolist()
 
 
-def _band_pixels(mask: np.ndarray, ln: FittedLine, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The pixels of ``mask`` within ``tol`` px across ``ln`` and its extent (+- tol), from the bounding box
-    of the band only, in row-major order: (N,) int columns u, (N,) int rows v and (N,) float their position
-    t along the line from ``ln.point_px``."""
-    h, w = mask.shape
+def _band_pixels(labels: np.ndarray, cls: int, ln: FittedLine, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pixels of class ``cls`` of ``labels`` (H, W) within ``tol`` px across ``ln`` and its extent
+    (+- tol), from the bounding box of the band only, in row-major order: (N,) int columns u, (N,) int rows
+    v and (N,) float their position t along the line from ``ln.point_px``."""
+    h, w = labels.shape
     ends = ln.endpoints_px()
     lo = np.maximum(np.floor(ends.min(axis=0) - tol - 1), 0).astype(int)
     hi = np.minimum(np.ceil(ends.max(axis=0) + tol + 2), [w, h]).astype(int)
-    crop = mask[lo[1]:hi[1], lo[0]:hi[0]]
+    crop = labels[lo[1]:hi[1], lo[0]:hi[0]] == cls
     found = cv2.findNonZero(crop.view(np.uint8)) if crop.size else None    # (row-major, as np.nonzero; faster)
     if found is None:
         e = np.zeros(0, np.int64)
