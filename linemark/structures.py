@@ -158,4 +158,11 @@ class LineDetections:
         parts = [p for p in parts if len(p)]
         if not parts:
             return LineDetections.empty()
-        return LineDetections(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(LineDetections)})
+        # the parts' fields have their dtypes and shapes already, and so have the concatenations: no
+        # validation (a noticeable part of the backend's step on a handful of lines)
+        out = object.__new__(LineDetections)
+        out.__dict__.update({name: np.concatenate([getattr(p, name) for p in parts]) for name in _LINE_FIELDS})
+        return out
+
+
+_LINE_FIELDS = tuple(f.name for f in fields(LineDetections))

@@ -97,7 +97,7 @@ def detections_from_lines(types: list[int], points: list[tuple[float, float]], d
     m, eu, ev = spec.m_per_px, spec.ego_u, spec.ego_v
     half_pi = math.pi / 2
     nan = float("nan")
-    slope, intercept, lateral, heading, center, extent = [], [], [], [], [], []
+    rows = []
     for (pu, pv), (du, dv), (t0, t1) in zip(points, directions, extents, strict=True):
         # ego direction (dx, dy) = (-dv, -du) * m; fold to heading in (-pi/2, pi/2]
         h = math.atan2(-du, -dv)
@@ -113,11 +113,8 @@ def detections_from_lines(types: list[int], points: list[tuple[float, float]], d
         # the ends (endpoints_px) in ego metres (bev_px_to_ego: x = (ego_v - v) m, y = (ego_u - u) m)
         u0, v0, u1, v1 = pu + t0 * du, pv + t0 * dv, pu + t1 * du, pv + t1 * dv
         x0, y0, x1, y1 = (ev - v0) * m, (eu - u0) * m, (ev - v1) * m, (eu - u1) * m
-        slope.append(a)
-        intercept.append(c)
-        lateral.append((eu - c) * m)
-        heading.append(h)
-        center.append(((x0 + x1) / 2, (y0 + y1) / 2))
-        extent.append(((x0, y0), (x1, y1)))
-    return LineDetections(type=types, slope_px_per_px=slope, intercept_px=intercept, lateral_m=lateral,
-                          heading_rad=heading, center_m=center, extent_m=extent, **extra)
+        rows.append((a, c, (eu - c) * m, h, (x0 + x1) / 2, (y0 + y1) / 2, x0, y0, x1, y1))
+    # one (N, 10) array, the fields are views of its columns
+    f = np.array(rows, np.float64).reshape(len(rows), 10)
+    return LineDetections(type=types, slope_px_per_px=f[:, 0], intercept_px=f[:, 1], lateral_m=f[:, 2],
+                          heading_rad=f[:, 3], center_m=f[:, 4:6], extent_m=f[:, 6:].reshape(-1, 2, 2), **extra)
