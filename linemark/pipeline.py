@@ -22,7 +22,7 @@ import numpy as np
 from linemark.backend import BackendConfig, LineTracker
 from linemark.errors import ConfigError, SequenceError
 from linemark.fitting import FittingConfig, fit_frame, to_detections
-from linemark.fitting.boundary import boundary_from_cars, vehicle_cars
+from linemark.fitting.boundary import boundary_from_cars, parked_cars
 from linemark.fitting.fit import aisle_heading_of
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import Rig
@@ -249,13 +249,15 @@ class Pipeline:
         return self._stitcher
 
     def fit_stage(self, masks: BevMasks, vehicles: VehicleBoxes, aisle_prior_rad: float | None
-                  ) -> tuple[np.ndarray | None, LineDetections]:
-        """The fitting stage: (the parked cars (K, 2) ego m, None without a rig; the raw fitted lines).
+                  ) -> tuple[np.ndarray | None, np.ndarray | None, LineDetections]:
+        """The fitting stage: (the parked cars (K, 2) ego m and their variances (K,) m^2
+        (:func:`~linemark.fitting.boundary.parked_cars`), both None without a rig; the raw fitted lines).
         A pure function of its arguments and ``config.fitting`` (the pipeline's state enters only as
         ``aisle_prior_rad``): two pipelines that differ only in the backend may share its output."""
-        cars = vehicle_cars(vehicles, self.rig, self.config.fitting) if self.rig is not None else None
-        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting, aisle_prior_rad, cars_m=cars)
-        return cars, raw
+        cars, var = parked_cars(vehicles, self.rig, self.config.fitting) if self.rig is not None else (None, None)
+        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting, aisle_prior_rad, cars_m=cars,
+                        cars_var_m2=var)
+        return cars, var, raw
 
     def process(self, frame, decode_ms: float = 0.0) -> FrameResult:
         """One frame (``linemark.data.sequence.Frame``) -> :class:`FrameResult` with per-stage times."""
@@ -276,20 +278,22 @@ class Pipeline:
         if not pt:
             ms["inference"] = total
         t = time.perf_counter()
-        cars, raw = self.fit_stage(masks, vehicles, self._aisle_prior(frame.T_world_ego))
+        cars, cars_var, raw = self.fit_stage(masks, vehicles, self._aisle_prior(frame.T_world_ego))
         self._remember_aisle(raw, frame.T_world_ego)
         ms["fitting"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         events: tuple[str, ...] = ()
         if self.config.filtering:
-            out = self.tracker.step(raw, frame.T_world_ego, frame.timestamp_s, cars_m=cars, boundary_rule=self.boundary_rule)
+            out = self.tracker.step(raw, frame.T_world_ego, frame.timestamp_s, cars_m=cars, boundary_rule=self.boundary_rule,
+                                    cars_var_m2=cars_var)
             raw, filtered, events = out.raw, out.filtered, out.events
         else:
             filtered = raw
         ms["backend"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         res = FrameResult(frame.index, frame.timestamp_s, bev, masks, vehicles, raw, filtered, ms,
-                          frame.T_world_ego, events, self.config.filtering, frame.gt, cars_m=cars)
+                          frame.T_world_ego, events, self.config.filtering, frame.gt, cars_m=cars,
+                          cars_var_m2=cars_var)
         ms["publish"] = (time.perf_counter() - t) * 1e3
         return res
 

@@ -34,7 +34,8 @@ class FrameResult:
     :data:`STAGES`; ``T_world_ego`` (4, 4) or None; ``events`` = backend lifecycle events;
     ``gt`` = the frame's ground truth when known (for sinks that plot errors; not in the JSON);
     ``cars_m`` (K, 2) ego metres = the parked cars the boundary line is drawn through (None without a rig;
-    in the JSON as ``parked_cars_m``)."""
+    in the JSON as ``parked_cars_m``), ``cars_var_m2`` (K,) m^2 their variances (the key-point noise of the
+    cameras that saw them; not in the JSON)."""
 
     index: int
     timestamp_s: float
@@ -49,6 +50,7 @@ class FrameResult:
     filtering: bool = True
     gt: Any = field(default=None, repr=False, compare=False)
     cars_m: np.ndarray | None = field(default=None, repr=False, compare=False)
+    cars_var_m2: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def total_ms(self) -> float:

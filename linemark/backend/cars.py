@@ -11,8 +11,10 @@ the world is each car, so the backend filters the cars instead:
    the odometry (``T_curr_prev``), its variance growing by ``car_proc_std_m`` ** 2 per reference interval;
 2. this frame's cars (key points after multi-view association) are associated to the predicted ones,
    nearest first, within ``car_gate_m``; a matched car is updated (an isotropic Kalman update with
-   measurement noise ``car_meas_std_m``, growing linearly with the distance beyond ``car_noise_ref_m``:
-   a weighted running mean that forgets slowly and trusts near views most); a second key point within
+   measurement noise the car's variance from the fitting stage (by the cameras that saw it, growing with
+   the distance: :func:`~linemark.fitting.boundary.parked_cars`), else ``car_meas_std_m`` growing
+   linearly with the distance beyond ``car_noise_ref_m``: a weighted running mean that forgets slowly and
+   trusts near and square-on views most); a second key point within
    ``car_merge_m`` of a car matched in this frame (another camera's view that multi-view association, at 25 cm, left
    apart) updates that car too if ``car_merge_views`` (off by default); an unmatched one starts a new
    track; a track without a measurement for more than ``car_max_misses`` frames dies;
@@ -30,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from linemark.backend.config import BackendConfig
+from linemark.fitting.boundary import keypoint_variance
 
 
 class ParkedCarFilter:
@@ -56,14 +59,16 @@ class ParkedCarFilter:
             self.xy = self.xy @ T[:2, :2].T + T[:2, 3]
             self.var = self.var + qscale * self.config.car_proc_std_m ** 2
 
-    def update(self, cars_m: np.ndarray) -> np.ndarray:
+    def update(self, cars_m: np.ndarray, var_m2: np.ndarray | None = None) -> np.ndarray:
         """This frame's cars (K, 2) ego m -> (K, 2) their filtered positions (same order; their variances
-        in :attr:`out_var`); then the lifecycle (unseen tracks age, old ones die)."""
+        in :attr:`out_var`); then the lifecycle (unseen tracks age, old ones die). ``var_m2`` (K,) m^2: each
+        car's measurement variance (:func:`~linemark.fitting.boundary.parked_cars`: by the cameras that saw
+        it); without it, ``car_meas_std_m`` growing linearly beyond ``car_noise_ref_m`` (key points farther
+        away are worse: the fisheye IPM stretches a pixel with distance)."""
         z = np.asarray(cars_m, np.float64).reshape(-1, 2)
         c = self.config
-        # key points farther away are worse (the fisheye IPM stretches a pixel with distance): the noise grows
-        # linearly beyond ``car_noise_ref_m``
-        r2 = (c.car_meas_std_m * np.maximum(1.0, np.hypot(z[:, 0], z[:, 1]) / c.car_noise_ref_m)) ** 2
+        r2 = (keypoint_variance(z, c.car_meas_std_m, c.car_noise_ref_m) if var_m2 is None
+              else np.asarray(var_m2, np.float64).reshape(len(z)).copy())
         out = z.copy()
         out_var = r2.copy()
         pairs: list[tuple[int, int]] = []

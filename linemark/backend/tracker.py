@@ -134,10 +134,11 @@ class LineTracker:
 
     # ------------------------------------------------------------------ step
     def step(self, detections: LineDetections, T_world_ego: np.ndarray | None, timestamp_s: float,
-             cars_m: np.ndarray | None = None, boundary_rule=None) -> BackendOutput:
+             cars_m: np.ndarray | None = None, boundary_rule=None, cars_var_m2: np.ndarray | None = None) -> BackendOutput:
         """Filter one frame's raw detections (ego frame of this frame) -> :class:`BackendOutput`.
 
-        ``cars_m`` (K, 2) ego m: the frame's parked cars, and ``boundary_rule`` (cars (K, 2)[, their
+        ``cars_m`` (K, 2) ego m: the frame's parked cars (``cars_var_m2`` (K,) m^2: their measurement variances,
+        :func:`~linemark.fitting.boundary.parked_cars`; None: the car filter's own model), and ``boundary_rule`` (cars (K, 2)[, their
         variances (K,) m^2] -> :class:`LineDetections` of boundary lines): with both (and
         ``boundary_from_cars``), the boundary lines come from the filtered cars (see the module doc)."""
         events: list[str] = []
@@ -148,7 +149,7 @@ class LineTracker:
         car_lines = None
         if car_mode:
             self.cars.predict(T_cp, qscale)
-            xy = self.cars.update(cars_m)
+            xy = self.cars.update(cars_m, cars_var_m2)
             c = self.config
             car_lines = (boundary_rule(xy, self.cars.out_var + c.car_weight_floor_m ** 2) if c.boundary_weighted
                          else boundary_rule(xy))

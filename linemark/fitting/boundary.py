@@ -131,6 +131,8 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
     ok = (vehicles.scores >= cfg.boundary_min_score) & (cam >= 0) & (cam < len(CAMERA_ORDER))
     if cfg.boundary_parked_only:
         ok &= vehicles.parked
+    if len(cfg.keypoint_cameras) < len(CAMERA_ORDER):
+        ok &= np.isin(cam, [CAMERA_ORDER.index(c) for c in cfg.keypoint_cameras])
     idx = np.flatnonzero(ok)
     if len(idx) == 0:
         return np.zeros((0, 2)), np.zeros(0, np.int8)
@@ -155,19 +157,23 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
     return g[good], cam[good].astype(np.int8)
 
 
-def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -> np.ndarray:
+def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float,
+                    var_m2: np.ndarray | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Merge key points of different cameras closer than ``radius_m`` (union-find) -> (K, 2) cars, in the
-    order of their union-find roots."""
+    order of their union-find roots: the mean of their key points. With ``var_m2`` (M,) the key points'
+    variances m^2: the inverse-variance weighted mean, and ((K, 2) cars, (K,) their variances) is returned."""
     n = len(points_m)
     if n < 2:
-        return np.asarray(points_m, np.float64).reshape(-1, 2).copy()
+        xy = np.asarray(points_m, np.float64).reshape(-1, 2).copy()
+        return xy if var_m2 is None else (xy, np.asarray(var_m2, np.float64).reshape(-1).copy())
     x, y = points_m[:, 0], points_m[:, 1]
     dx, dy = x[:, None] - x[None], y[:, None] - y[None]
     close = (np.sqrt(dx * dx + dy * dy) < radius_m) & (camera[:, None] != camera[None])    # = np.linalg.norm
     ii, jj = np.divmod(np.flatnonzero(close), n)       # row-major (flat: numpy's 2-D nonzero is slow)
     upper = ii < jj                                     # each pair once, i < j
     if not upper.any():                    # nothing to merge: every key point is a car
-        return np.asarray(points_m, np.float64).copy()
+        xy = np.asarray(points_m, np.float64).copy()
+        return xy if var_m2 is None else (xy, np.asarray(var_m2, np.float64).reshape(-1).copy())
     ii, jj = ii[upper], jj[upper]
     parent = list(range(n))
 
@@ -182,8 +188,21 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -
     roots = [find(i) for i in range(n)]
     index = {r: k for k, r in enumerate(sorted(set(roots)))}
     lab = np.array([index[r] for r in roots], np.int64)
+    if var_m2 is not None:
+        w = 1.0 / np.asarray(var_m2, np.float64).reshape(-1)
+        sw = np.bincount(lab, w)
+        xy = np.stack([np.bincount(lab, w * points_m[:, 0]) / sw, np.bincount(lab, w * points_m[:, 1]) / sw], axis=1)
+        return xy, 1.0 / sw
     cnt = np.bincount(lab).astype(np.float64)
     return np.stack([np.bincount(lab, points_m[:, 0]) / cnt, np.bincount(lab, points_m[:, 1]) / cnt], axis=1)
+
+
+def keypoint_variance(points_m: np.ndarray, std_m: np.ndarray | float, ref_m: float) -> np.ndarray:
+    """(M,) m^2: the variance of ground key points (M, 2) ego m whose noise is ``std_m`` (scalar or (M,)) at up
+    to ``ref_m`` from the ego centre and grows linearly beyond (the fisheye IPM stretches a pixel with
+    distance)."""
+    p = np.asarray(points_m, np.float64).reshape(-1, 2)
+    return (np.asarray(std_m, np.float64) * np.maximum(1.0, np.hypot(p[:, 0], p[:, 1]) / ref_m)) ** 2
 
 
 def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.ndarray:
@@ -194,6 +213,19 @@ def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.nda
     if len(pts) == 0:
         return np.zeros((0, 2))
     return associate_views(pts, cams, cfg.boundary_assoc_m)
+
+
+def parked_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 1-2 with each key point weighted by its camera's noise (``cfg.keypoint_std_m``, growing beyond
+    ``cfg.keypoint_noise_ref_m``: :func:`keypoint_variance`): ((K, 2) ego x, y metres of the parked cars, (K,)
+    the variance m^2 of each, after the inverse-variance merge of its views). The pipeline's cars: the raw
+    boundary line weights its row by them, and the backend's car filter takes them as measurement noise."""
+    ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
+    pts, cams = vehicle_keypoints(vehicles if ok.all() else vehicles[ok], rig, cfg)
+    if len(pts) == 0:
+        return np.zeros((0, 2)), np.zeros(0)
+    var = keypoint_variance(pts, np.asarray(cfg.keypoint_std_m, np.float64)[cams.astype(np.intp)], cfg.keypoint_noise_ref_m)
+    return associate_views(pts, cams, cfg.boundary_assoc_m, var)
 
 
 def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig,

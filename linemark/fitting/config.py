@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from linemark.errors import ConfigError
+from linemark.geometry.rig import CAMERA_ORDER
 from linemark.landmarks import BOUNDARY_MAX_LATERAL_M, BOUNDARY_PAD_M, BOUNDARY_ROW_TOL_M
 
 FIT_METHODS = ("oriented", "paper")
@@ -46,6 +47,18 @@ class FittingConfig:
     boundary_extent_pad_m: float = BOUNDARY_PAD_M     # the line extends this far beyond the first and last key point
     boundary_min_score: float = 0.5    # vehicle boxes below this score are not key points
     boundary_parked_only: bool = True  # only boxes flagged parked (stationary) give key points
+    # key-point noise (std, m) of one box's ground key point per camera (CAMERA_ORDER: front, rear, left, right) at up
+    # to ``keypoint_noise_ref_m`` from the ego centre, growing linearly beyond: it weights the views of a car in the
+    # multi-view association, the cars of a row in the raw boundary line and each car's measurement in the backend's
+    # car filter. Measured for the shipped network on the tuning layouts (``python -m linemark.eval.keypoints``,
+    # docs/evaluation.md): the side cameras see a car's facing edge square on, the front and rear ones at a grazing angle
+    keypoint_std_m: tuple[float, float, float, float] = (0.56, 0.56, 0.30, 0.30)
+    keypoint_noise_ref_m: float = 4.0
+    # the cameras whose boxes give key points at all: by default the side ones. The front and rear cameras see
+    # the rows beside the ego at a grazing angle, where the network's key points are worst (lateral rms about
+    # twice the side cameras'), and one stray key point of theirs becomes the nearest car of a side, which
+    # weighting cannot undo (the row is chosen before it is averaged; docs/evaluation.md, session 19)
+    keypoint_cameras: tuple[str, ...] = ("left", "right")
     # the boundary line is placed this far farther from the ego than its cars' (weighted) mean, m: a knob for
     # calibrating a perception's offset; 0, because the shipped network's changes sign between sequences (docs/evaluation.md)
     boundary_outward_m: float = 0.0
@@ -63,6 +76,13 @@ class FittingConfig:
             raise ConfigError(f"fitting config: field 'max_passes' must be >= 1, got {self.max_passes}")
         if not abs(self.boundary_outward_m) < 2.0:      # also NaN: a calibration, not another row of cars
             raise ConfigError(f"fitting config: field 'boundary_outward_m' must lie in (-2, 2) m, got {self.boundary_outward_m}")
-        for name in ("min_line_length_m", "min_solid_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m"):
+        if len(self.keypoint_std_m) != 4 or not all(float(v) > 0 for v in self.keypoint_std_m):
+            raise ConfigError(f"fitting config: field 'keypoint_std_m' must be 4 stds > 0 (front, rear, left, right), "
+                              f"got {self.keypoint_std_m}")
+        if not self.keypoint_cameras or not set(self.keypoint_cameras) <= set(CAMERA_ORDER):
+            raise ConfigError(f"fitting config: field 'keypoint_cameras' must name some of {CAMERA_ORDER}, "
+                              f"got {self.keypoint_cameras}")
+        for name in ("min_line_length_m", "min_solid_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m",
+                     "keypoint_noise_ref_m"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"fitting config: field '{name}' must be > 0, got {getattr(self, name)}")

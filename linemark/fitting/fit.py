@@ -101,19 +101,20 @@ def aisle_heading(lines: list[FittedLine]) -> float:
 
 def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: BevSpec,
               cfg: FittingConfig | None = None, aisle_heading_rad: float | None = None,
-              cars_m: np.ndarray | None = None) -> LineDetections:
+              cars_m: np.ndarray | None = None, cars_var_m2: np.ndarray | None = None) -> LineDetections:
     """All line landmarks of one frame. ``masks`` at ``spec``; ``vehicles`` in the rig's fisheye pixels
     (``rig`` None skips the vehicle boundary line); ``aisle_heading_rad``: prior aisle angle in this ego
     frame for the parking lines when no lane/median line is visible (see :func:`fit_painted`);
     ``cars_m``: the frame's parked cars (:func:`~linemark.fitting.boundary.vehicle_cars` of ``vehicles``)
-    when the caller has them already."""
+    when the caller has them already, with ``cars_var_m2`` their variances (:func:`~linemark.fitting.boundary.parked_cars`:
+    the boundary line's offset is then their inverse-variance weighted mean)."""
     cfg = cfg or FittingConfig()
     labels = masks.labels
     if labels.shape != spec.shape:
         raise ValueError(f"masks {labels.shape} do not match the BEV spec {spec.shape}")
     lines = fit_painted(labels, cfg, spec.m_per_px, aisle_heading_rad)
     if rig is not None and cars_m is not None:
-        lines.extend(boundary_from_cars(cars_m, spec, rig.footprint.width_m / 2, cfg))
+        lines.extend(boundary_from_cars(cars_m, spec, rig.footprint.width_m / 2, cfg, cars_var_m2))
     elif rig is not None and len(vehicles):
         lines.extend(fit_boundary(vehicles, rig, spec, cfg))
     # lines with a non-finite value are dropped; the rest -> LineDetections (as to_detections)

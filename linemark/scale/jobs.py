@@ -62,6 +62,7 @@ class FrameRecord:
     gt_segments: list | None = None   # eval only: linemark.eval.matching.GtSegment of this frame
     gt_coverage: np.ndarray | None = None  # eval only: their mask coverage (linemark.eval.diagnosis)
     cars_m: np.ndarray | None = None  # the parked cars (K, 2) ego m of the boundary line (for the filter)
+    cars_var_m2: np.ndarray | None = None  # ... and their variances (K,) m^2
 
 
 @dataclass
@@ -151,7 +152,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
             continue
         res = pipe.process(frame, decode_ms=(time.perf_counter() - t) * 1e3)
         rec = FrameRecord(res.index, res.timestamp_s, res.T_world_ego, res.vehicles, res.raw_lines, dict(res.stage_ms),
-                          cars_m=res.cars_m)
+                          cars_m=res.cars_m, cars_var_m2=res.cars_var_m2)
         if job.score and frame.gt is not None:
             gt = frame.gt
             rec.gt_segments = frame_segments(gt, seq.bev_spec, job.rule, visibility)
@@ -204,11 +205,12 @@ class OrderedFilter:
         raw, filtered, events = rec.raw_lines, rec.raw_lines, ()
         if self.config.filtering:
             o = self.tracker.step(rec.raw_lines, rec.T_world_ego, rec.timestamp_s, cars_m=rec.cars_m,
-                                  boundary_rule=self.boundary_rule)
+                                  boundary_rule=self.boundary_rule, cars_var_m2=rec.cars_var_m2)
             raw, filtered, events = o.raw, o.filtered, o.events
         ms = dict(rec.stage_ms)
         ms["backend"] = (time.perf_counter() - t) * 1e3
         # masks / bev / gt stay in the worker; the JSON writer and scorers do not need them.
         res = FrameResult(rec.index, rec.timestamp_s, None, None, rec.vehicles, raw, filtered, ms,  # type: ignore[arg-type]
-                          rec.T_world_ego, tuple(events), self.config.filtering, cars_m=rec.cars_m)
+                          rec.T_world_ego, tuple(events), self.config.filtering, cars_m=rec.cars_m,
+                          cars_var_m2=rec.cars_var_m2)
         self.on_frame(res, rec)

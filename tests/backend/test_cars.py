@@ -55,6 +55,21 @@ def test_new_cars_start_tracks_and_unseen_cars_die():
     assert len(f) == 1 and f.xy[0].tolist() == pytest.approx([9.0, -4.0])
 
 
+def test_given_variances_are_the_measurement_noise():
+    f = ParkedCarFilter(BackendConfig(car_meas_std_m=0.3))
+    f.update(np.array([[3.0, 4.0], [3.0, -4.0]]), var_m2=np.array([0.04, 0.36]))
+    assert f.var.tolist() == pytest.approx([0.04, 0.36])
+    # a second look: the car with the precise first measurement moves less towards a poor second one
+    out = f.update(np.array([[3.0, 5.0], [3.0, -3.0]]), var_m2=np.array([0.36, 0.04]))
+    assert out[0, 1] == pytest.approx(4.0 + 0.04 / 0.40)
+    assert out[1, 1] == pytest.approx(-4.0 + 0.36 / 0.40)
+    assert f.out_var.tolist() == pytest.approx([0.04 * 0.36 / 0.40] * 2)
+    # without variances: car_meas_std_m, growing beyond car_noise_ref_m (4 m): a car at 8 m has twice the std
+    g = ParkedCarFilter(BackendConfig(car_meas_std_m=0.3, car_noise_ref_m=4.0))
+    g.update(np.array([[0.0, 3.0], [0.0, 8.0]]))
+    assert g.var.tolist() == pytest.approx([0.09, 0.36])
+
+
 def test_tracker_publishes_boundary_lines_from_the_filtered_cars():
     rng = np.random.default_rng(2)
     cars_world = [(-2.0, 4.0), (2.0, 4.0), (0.0, -3.0)]

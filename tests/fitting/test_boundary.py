@@ -133,12 +133,12 @@ def test_boundary_lines_shorter_than_the_minimum_length_are_dropped():
     probs = np.zeros((4, *SPEC.shape), np.float32)
     probs[0] = 1
     masks = BevMasks(probs=probs, labels=np.zeros(SPEC.shape, np.uint8))       # no painted line
-    near_end = boxes_at({"front": [[x_max + 0.6, 3.0]]})
+    near_end = boxes_at({"left": [[x_max + 0.6, 3.0]]})
     # 0.3 m inside the BEV: kept with a shorter minimum, dropped by the default (1 m), also in fit_frame
     assert len(fit_boundary(near_end, RIG, SPEC, FittingConfig(min_line_length_m=0.2))) == 1
     assert len(fit_boundary(near_end, RIG, SPEC, FittingConfig())) == 0
     assert len(fit_frame(masks, near_end, RIG, SPEC, FittingConfig())) == 0      # dropped: < min_line_length_m
-    inside = boxes_at({"front": [[x_max - 1.0, 3.0]]})
+    inside = boxes_at({"left": [[x_max - 1.0, 3.0]]})
     assert len(fit_frame(masks, inside, RIG, SPEC, FittingConfig())) == 1
 
 
@@ -154,3 +154,52 @@ def test_boundary_outward_calibration_moves_both_lines_away_from_the_ego():
     for bad in (float("nan"), 2.5):
         with pytest.raises(ConfigError, match="boundary_outward_m"):
             FittingConfig(boundary_outward_m=bad)
+
+
+def test_associate_views_weighted_mean_and_variance():
+    pts = np.array([[1.0, 3.0], [1.0, 3.2], [5.0, 3.0]])
+    cams = np.array([2, 0, 2])
+    var = np.array([0.04, 0.16, 0.09])
+    xy, v = associate_views(pts, cams, 0.25, var)
+    merged = np.argmin(np.abs(xy[:, 0] - 1.0))
+    # inverse-variance weights 25 and 6.25: y = (25 * 3.0 + 6.25 * 3.2) / 31.25
+    assert xy[merged] == pytest.approx([1.0, 3.04])
+    assert v[merged] == pytest.approx(1.0 / 31.25)
+    assert v[1 - merged] == pytest.approx(0.09)
+    # without variances: the plain mean, as before
+    assert associate_views(pts, cams, 0.25)[merged] == pytest.approx([1.0, 3.1])
+
+
+def test_keypoint_variance_grows_beyond_the_reference_distance():
+    from linemark.fitting.boundary import keypoint_variance
+
+    v = keypoint_variance(np.array([[0.0, 3.0], [6.0, 8.0]]), np.array([0.2, 0.5]), 4.0)
+    assert v == pytest.approx([0.04, (0.5 * 10.0 / 4.0) ** 2])
+
+
+def test_parked_cars_weight_views_by_camera_noise():
+    from linemark.fitting.boundary import parked_cars
+
+    # one car seen by the left camera at y 3.0 and by the front camera 0.2 m off (within the 0.25 m association)
+    vb = boxes_at({"left": [[2.0, 3.0]], "front": [[2.0, 3.2]]})
+    cfg = FittingConfig(keypoint_std_m=(0.6, 0.6, 0.2, 0.2), keypoint_cameras=tuple(CAMERA_ORDER))
+    xy, var = parked_cars(vb, RIG, cfg)
+    assert len(xy) == 1
+    w_side, w_front = 1 / 0.2 ** 2, 1 / 0.6 ** 2
+    assert xy[0, 1] == pytest.approx((w_side * 3.0 + w_front * 3.2) / (w_side + w_front), abs=0.01)
+    assert var[0] == pytest.approx(1 / (w_side + w_front), rel=0.05)
+    # the front camera left out (the default: the side cameras only): the left camera's key point alone
+    xy2, var2 = parked_cars(vb, RIG, FittingConfig())
+    assert xy2 == pytest.approx(np.array([[2.0, 3.0]]), abs=0.01)
+    assert var2 == pytest.approx([0.25 ** 2])
+    assert len(parked_cars(VehicleBoxes.empty(), RIG, cfg)[0]) == 0
+
+
+@pytest.mark.parametrize("field, value", [("keypoint_std_m", (0.3, 0.3, 0.3)), ("keypoint_std_m", (0.3, 0.0, 0.3, 0.3)),
+                                          ("keypoint_cameras", ()), ("keypoint_cameras", ("left", "top")),
+                                          ("keypoint_noise_ref_m", 0.0)])
+def test_keypoint_config_is_checked(field, value):
+    from linemark.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=field):
+        FittingConfig(**{field: value})

@@ -1,0 +1,182 @@
+"""How precise are a perception's vehicle key points on the ground, camera by camera?
+
+The stationary-vehicle boundary line runs through the parked cars' ground key points (the middle of the
+footprint edge facing the ego: ``VehicleBoxes.contact_uv`` placed on the ground with the fisheye IPM,
+``linemark/fitting/boundary.py``). This script runs a perception over sequences with ground truth, pairs
+each of its confident parked boxes with the ground-truth box of the same camera it overlaps most (IoU >=
+``--min-iou``, each ground-truth box once, best pairs first), and compares the two key points on the ground:
+the **lateral error** (the one that places the line; + away from the ego) and the longitudinal one, per
+camera. Its suggested ``FittingConfig.keypoint_std_m`` is each camera's root-mean-square lateral error over
+the key points within ``--max-lateral`` m to the side (where the boundary rule looks), the front and rear
+cameras pooled and the two side cameras pooled (the rig is symmetric; a layout is not).
+
+    python -m linemark.eval.keypoints runs/tune1280/default_970000 runs/tune1280/default_970003 --json kp.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from linemark.errors import LineMarkError
+from linemark.fileio import atomic_write_text
+from linemark.geometry.rig import CAMERA_ORDER, Rig
+from linemark.net.metrics import pairwise_iou
+from linemark.structures import VehicleBoxes
+
+PAIRS = (("front", "rear"), ("left", "right"))    # cameras pooled for the suggested stds
+
+
+@dataclass(frozen=True)
+class KeypointErrors:
+    """Paired key points on the ground, all fields of length N: ``camera`` (N,) index into CAMERA_ORDER;
+    ``gt_m`` (N, 2) the true key point (ego x, y m); ``lateral_m`` (N,) error across the ego heading,
+    + away from the ego; ``longitudinal_m`` (N,) error along it (+ forward)."""
+
+    camera: np.ndarray
+    gt_m: np.ndarray
+    lateral_m: np.ndarray
+    longitudinal_m: np.ndarray
+
+    @classmethod
+    def concat(cls, parts: list[KeypointErrors]) -> KeypointErrors:
+        if not parts:
+            return cls(np.zeros(0, np.int8), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("camera", "gt_m", "lateral_m", "longitudinal_m")))
+
+
+def pair_keypoints(det: VehicleBoxes, gt: VehicleBoxes, rig: Rig, min_score: float = 0.5,
+                   min_iou: float = 0.5) -> KeypointErrors:
+    """One frame: the detected parked boxes (score >= ``min_score``, with a key point) paired with the
+    ground-truth parked boxes of their camera (greedy by IoU, >= ``min_iou``), their key points on the
+    ground compared (pairs whose key point misses the ground in either are left out)."""
+    from linemark.fitting.boundary import _rig_lut
+
+    lut = _rig_lut(rig)
+    parts = []
+    for cam in range(len(CAMERA_ORDER)):
+        a = np.flatnonzero((det.camera == cam) & (det.scores >= min_score) & det.parked
+                           & np.all(np.isfinite(det.contact_uv), axis=1))
+        b = np.flatnonzero((gt.camera == cam) & gt.parked & np.all(np.isfinite(gt.contact_uv), axis=1))
+        if not len(a) or not len(b):
+            continue
+        iou = pairwise_iou(det.boxes_xyxy[a].astype(np.float64), gt.boxes_xyxy[b].astype(np.float64))
+        pairs, used_a, used_b = [], set(), set()
+        for flat in np.argsort(-iou, axis=None, kind="stable").tolist():
+            i, j = divmod(flat, len(b))
+            if iou[i, j] < min_iou:
+                break
+            if i in used_a or j in used_b:
+                continue
+            used_a.add(i)
+            used_b.add(j)
+            pairs.append((a[i], b[j]))
+        if not pairs:
+            continue
+        ia, ib = np.array(pairs).T
+        cams = np.full(len(pairs), cam, np.int64)
+        pd = lut(det.contact_uv[ia].astype(np.float64), cams)
+        pg = lut(gt.contact_uv[ib].astype(np.float64), cams)
+        ok = np.all(np.isfinite(pd), axis=1) & np.all(np.isfinite(pg), axis=1)
+        pd, pg = pd[ok], pg[ok]
+        side = np.where(pg[:, 1] >= 0, 1.0, -1.0)
+        parts.append(KeypointErrors(cams[ok].astype(np.int8), pg, side * (pd[:, 1] - pg[:, 1]), pd[:, 0] - pg[:, 0]))
+    return KeypointErrors.concat(parts)
+
+
+def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float) -> dict:
+    """Per camera and per pooled pair (:data:`PAIRS`): n, median, robust std (1.4826 MAD) and rms of the
+    lateral error, median longitudinal error, over key points with ``min_lateral_m < |y| <= max_lateral_m``;
+    ``keypoint_std_m``: the pooled rms in CAMERA_ORDER (None where a pair has fewer than 20 key points)."""
+    near = (np.abs(err.gt_m[:, 1]) > min_lateral_m) & (np.abs(err.gt_m[:, 1]) <= max_lateral_m)
+
+    def stats(sel: np.ndarray) -> dict:
+        lat, lon = err.lateral_m[sel], err.longitudinal_m[sel]
+        if len(lat) == 0:
+            return {"n": 0}
+        med = float(np.median(lat))
+        return {"n": int(len(lat)), "lateral_median_m": round(med, 4),
+                "lateral_robust_std_m": round(float(1.4826 * np.median(np.abs(lat - med))), 4),
+                "lateral_rms_m": round(float(np.sqrt(np.mean(lat * lat))), 4),
+                "longitudinal_median_m": round(float(np.median(lon)), 4)}
+
+    out = {"cameras": {name: stats(near & (err.camera == k)) for k, name in enumerate(CAMERA_ORDER)}, "pooled": {}}
+    std: dict[str, float | None] = {}
+    for pair in PAIRS:
+        sel = near & np.isin(err.camera, [CAMERA_ORDER.index(c) for c in pair])
+        s = out["pooled"]["+".join(pair)] = stats(sel)
+        for c in pair:
+            std[c] = s["lateral_rms_m"] if s["n"] >= 20 else None
+    out["keypoint_std_m"] = [std[c] for c in CAMERA_ORDER]
+    return out
+
+
+def format_summary(s: dict) -> str:
+    lines = ["lateral error of the ground key points (+ away from the ego), m:",
+             f"  {'camera':12s} {'n':>6s} {'median':>8s} {'rob.std':>8s} {'rms':>8s}   longitudinal median"]
+    for name, d in list(s["cameras"].items()) + list(s["pooled"].items()):
+        if d["n"] == 0:
+            lines.append(f"  {name:12s} {0:6d}")
+            continue
+        lines.append(f"  {name:12s} {d['n']:6d} {d['lateral_median_m']:+8.3f} {d['lateral_robust_std_m']:8.3f} "
+                     f"{d['lateral_rms_m']:8.3f}   {d['longitudinal_median_m']:+.3f}")
+    lines.append("suggested FittingConfig.keypoint_std_m (front, rear, left, right): "
+                 + ", ".join("-" if v is None else f"{v:.2f}" for v in s["keypoint_std_m"]))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m linemark.eval.keypoints", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("sequences", type=Path, nargs="+", metavar="SEQ", help="sequence folder(s) with ground truth")
+    ap.add_argument("--model", default=None, help="the network (default: the shipped one)")
+    ap.add_argument("--perception", default="net", choices=("net", "gt", "gt-noisy"))
+    ap.add_argument("--min-score", type=float, default=0.5, help="boxes below this score are left out (the fitting's default)")
+    ap.add_argument("--min-iou", type=float, default=0.5, help="a detected box pairs with a true one from this IoU")
+    ap.add_argument("--max-lateral", type=float, default=6.0, help="key points farther to the side (m) are not summarised")
+    ap.add_argument("--min-lateral", type=float, default=1.0, help="... nor those closer (beside the ego, m)")
+    ap.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the summary as JSON")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        err = collect(a.sequences, a.perception, a.model, a.min_score, a.min_iou, progress=not a.no_progress)
+    except LineMarkError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    s = summarize(err, a.max_lateral, a.min_lateral)
+    s["sequences"] = [str(p) for p in a.sequences]
+    print(format_summary(s))
+    if a.json:
+        atomic_write_text(a.json, json.dumps(s, indent=1))
+    return 0
+
+
+def collect(sequences: list[Path], perception: str = "net", model: str | None = None, min_score: float = 0.5,
+            min_iou: float = 0.5, progress: bool = True) -> KeypointErrors:
+    """:func:`pair_keypoints` over every frame of ``sequences`` (each needs ground truth)."""
+    from linemark.data.sequence import Sequence
+    from linemark.pipeline import Pipeline, PipelineConfig, make_perception
+    from tqdm import tqdm
+
+    perc = make_perception(perception, model=model)
+    parts = []
+    for path in sequences:
+        seq = Sequence.open(path)
+        if not seq.has_ground_truth:
+            raise LineMarkError(f"{seq.root}: no ground truth (sequence.json field 'has_ground_truth' is false)")
+        stitcher = Pipeline(seq.rig, seq.bev_spec, PipelineConfig(), perc).stitcher if perc.needs_images else None
+        for i in tqdm(range(len(seq)), desc=f"key points {seq.name}", unit="frame", disable=not progress, leave=False):
+            f = seq[i]
+            bev = stitcher.stitch(f.images_list()) if stitcher is not None else None
+            _, boxes, _ = perc(f, bev, seq.bev_spec)
+            parts.append(pair_keypoints(boxes, f.gt.vehicles_2d, seq.rig, min_score, min_iou))
+    return KeypointErrors.concat(parts)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,78 @@
+"""Key-point precision per camera (linemark/eval/keypoints.py)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from linemark.eval.keypoints import KeypointErrors, main, pair_keypoints, summarize
+from linemark.geometry.ipm import ground_to_pixel
+from linemark.geometry.rig import CAMERA_ORDER, CameraName
+from linemark.geometry.synthetic_rig import synthetic_rig
+from linemark.structures import VehicleBoxes
+
+RIG = synthetic_rig((640, 480))
+
+
+def boxes(cam: str, contacts_m, score=1.0, shift_px=0.0):
+    """One box per ground contact point (ego m), drawn around its image in ``cam``."""
+    uv = ground_to_pixel(RIG[cam], np.asarray(contacts_m, float))
+    b = np.stack([uv[:, 0] - 40 + shift_px, uv[:, 1] - 60, uv[:, 0] + 40 + shift_px, uv[:, 1] + 5], axis=1)
+    n = len(b)
+    return VehicleBoxes(b, np.full(n, score), np.full(n, CAMERA_ORDER.index(CameraName(cam))), contact_uv=uv)
+
+
+def test_paired_keypoints_give_the_ground_error_signed_away_from_the_ego():
+    gt = boxes("left", [[1.0, 3.0], [4.0, 3.0]])
+    det = boxes("left", [[1.0, 3.2], [4.1, 2.9]])          # 0.2 m outward; 0.1 m inward, 0.1 m ahead
+    e = pair_keypoints(det, gt, RIG)
+    order = np.argsort(e.gt_m[:, 0])
+    assert e.lateral_m[order] == pytest.approx([0.2, -0.1], abs=0.01)
+    assert e.longitudinal_m[order] == pytest.approx([0.0, 0.1], abs=0.01)
+    assert e.camera.tolist() == [2, 2]
+    # on the right side "away from the ego" is -y
+    r = pair_keypoints(boxes("right", [[1.0, -3.3]]), boxes("right", [[1.0, -3.0]]), RIG)
+    assert r.lateral_m == pytest.approx([0.3], abs=0.01)
+
+
+def test_low_scores_other_cameras_and_poor_overlap_are_not_paired():
+    gt = boxes("left", [[1.0, 3.0]])
+    assert len(pair_keypoints(boxes("left", [[1.0, 3.0]], score=0.3), gt, RIG).lateral_m) == 0
+    assert len(pair_keypoints(boxes("right", [[1.0, -3.0]]), gt, RIG).lateral_m) == 0
+    assert len(pair_keypoints(boxes("left", [[1.0, 3.0]], shift_px=70.0), gt, RIG).lateral_m) == 0
+
+
+def test_summary_pools_the_camera_pairs_and_suggests_their_rms():
+    rng = np.random.default_rng(0)
+    n = 200
+    cam = np.repeat([0, 1, 2, 3], n // 4).astype(np.int8)
+    std = np.array([0.4, 0.4, 0.1, 0.1])[cam]
+    gt = np.stack([rng.uniform(-8, 8, n), rng.choice([-4.0, 4.0], n)], axis=1)
+    lat = rng.normal(0, std)
+    s = summarize(KeypointErrors(cam, gt, lat, np.zeros(n)), max_lateral_m=6.0, min_lateral_m=1.0)
+    fr = s["pooled"]["front+rear"]["lateral_rms_m"]
+    lr = s["pooled"]["left+right"]["lateral_rms_m"]
+    assert s["keypoint_std_m"] == [fr, fr, lr, lr]
+    assert 0.3 < fr < 0.5 and 0.07 < s["keypoint_std_m"][2] < 0.13
+    # key points beyond the lateral range are not summarised
+    far = summarize(KeypointErrors(cam, gt * [1, 2], lat, np.zeros(n)), max_lateral_m=6.0, min_lateral_m=1.0)
+    assert far["pooled"]["front+rear"]["n"] == 0 and far["keypoint_std_m"] == [None] * 4
+
+
+def test_cli_on_ground_truth_finds_no_error(tmp_path, capsys):
+    from linemark.data import synth
+    from linemark.geometry.bev import BevSpec
+
+    seq = synth.generate_sequence(tmp_path / "tiny", 3, 0, image_size=(320, 240), bev_spec=BevSpec(200, 160, 0.06),
+                                  progress=False)
+    out = tmp_path / "kp.json"
+    assert main([str(seq), "--perception", "gt", "--no-progress", "--json", str(out), "--max-lateral", "12"]) == 0
+    d = json.loads(out.read_text())
+    paired = [c for c in d["cameras"].values() if c["n"]]
+    assert paired and all(c["lateral_rms_m"] == 0.0 for c in paired)
+    assert "suggested FittingConfig.keypoint_std_m" in capsys.readouterr().out
+
+
+def test_cli_reports_a_sequence_without_ground_truth(tmp_path, capsys):
+    assert main([str(tmp_path / "missing"), "--perception", "gt", "--no-progress"]) == 2
+    assert "error:" in capsys.readouterr().err
