@@ -131,7 +131,7 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
     ok = (vehicles.scores >= cfg.boundary_min_score) & (cam >= 0) & (cam < len(CAMERA_ORDER))
     if cfg.boundary_parked_only:
         ok &= vehicles.parked
-    if len(cfg.keypoint_cameras) < len(CAMERA_ORDER):
+    if cfg.keypoint_cameras is not None and len(set(cfg.keypoint_cameras)) < len(CAMERA_ORDER):
         ok &= np.isin(cam, [CAMERA_ORDER.index(c) for c in cfg.keypoint_cameras])
     idx = np.flatnonzero(ok)
     if len(idx) == 0:

@@ -54,11 +54,13 @@ class FittingConfig:
     # docs/evaluation.md): the side cameras see a car's facing edge square on, the front and rear ones at a grazing angle
     keypoint_std_m: tuple[float, float, float, float] = (0.56, 0.56, 0.30, 0.30)
     keypoint_noise_ref_m: float = 4.0
-    # the cameras whose boxes give key points at all: by default the side ones. The front and rear cameras see
-    # the rows beside the ego at a grazing angle, where the network's key points are worst (lateral rms about
-    # twice the side cameras'), and one stray key point of theirs becomes the nearest car of a side, which
-    # weighting cannot undo (the row is chosen before it is averaged; docs/evaluation.md, session 19)
-    keypoint_cameras: tuple[str, ...] = ("left", "right")
+    # the cameras whose boxes give key points at all; None: the perception's choice (its ``keypoint_cameras``,
+    # applied by the Pipeline), every camera without one. The shipped network's are the side cameras: the front
+    # and rear ones see the rows beside the ego at a grazing angle, where its key points are worst (lateral rms
+    # about twice the side cameras'), and one stray key point of theirs becomes the nearest car of a side, which
+    # weighting cannot undo (the row is chosen before it is averaged; docs/evaluation.md, session 19). Ground
+    # truth's key points are exact from every camera
+    keypoint_cameras: tuple[str, ...] | None = None
     # the boundary line is placed this far farther from the ego than its cars' (weighted) mean, m: a knob for
     # calibrating a perception's offset; 0, because the shipped network's changes sign between sequences (docs/evaluation.md)
     boundary_outward_m: float = 0.0
@@ -79,7 +81,7 @@ class FittingConfig:
         if len(self.keypoint_std_m) != 4 or not all(float(v) > 0 for v in self.keypoint_std_m):
             raise ConfigError(f"fitting config: field 'keypoint_std_m' must be 4 stds > 0 (front, rear, left, right), "
                               f"got {self.keypoint_std_m}")
-        if not self.keypoint_cameras or not set(self.keypoint_cameras) <= set(CAMERA_ORDER):
+        if self.keypoint_cameras is not None and (not self.keypoint_cameras or not set(self.keypoint_cameras) <= set(CAMERA_ORDER)):
             raise ConfigError(f"fitting config: field 'keypoint_cameras' must name some of {CAMERA_ORDER}, "
                               f"got {self.keypoint_cameras}")
         for name in ("min_line_length_m", "min_solid_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m",

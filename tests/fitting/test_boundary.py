@@ -133,12 +133,12 @@ def test_boundary_lines_shorter_than_the_minimum_length_are_dropped():
     probs = np.zeros((4, *SPEC.shape), np.float32)
     probs[0] = 1
     masks = BevMasks(probs=probs, labels=np.zeros(SPEC.shape, np.uint8))       # no painted line
-    near_end = boxes_at({"left": [[x_max + 0.6, 3.0]]})
+    near_end = boxes_at({"front": [[x_max + 0.6, 3.0]]})
     # 0.3 m inside the BEV: kept with a shorter minimum, dropped by the default (1 m), also in fit_frame
     assert len(fit_boundary(near_end, RIG, SPEC, FittingConfig(min_line_length_m=0.2))) == 1
     assert len(fit_boundary(near_end, RIG, SPEC, FittingConfig())) == 0
     assert len(fit_frame(masks, near_end, RIG, SPEC, FittingConfig())) == 0      # dropped: < min_line_length_m
-    inside = boxes_at({"left": [[x_max - 1.0, 3.0]]})
+    inside = boxes_at({"front": [[x_max - 1.0, 3.0]]})
     assert len(fit_frame(masks, inside, RIG, SPEC, FittingConfig())) == 1
 
 
@@ -182,16 +182,16 @@ def test_parked_cars_weight_views_by_camera_noise():
 
     # one car seen by the left camera at y 3.0 and by the front camera 0.2 m off (within the 0.25 m association)
     vb = boxes_at({"left": [[2.0, 3.0]], "front": [[2.0, 3.2]]})
-    cfg = FittingConfig(keypoint_std_m=(0.6, 0.6, 0.2, 0.2), keypoint_cameras=tuple(CAMERA_ORDER))
+    cfg = FittingConfig(keypoint_std_m=(0.6, 0.6, 0.2, 0.2))         # every camera (keypoint_cameras None)
     xy, var = parked_cars(vb, RIG, cfg)
     assert len(xy) == 1
     w_side, w_front = 1 / 0.2 ** 2, 1 / 0.6 ** 2
     assert xy[0, 1] == pytest.approx((w_side * 3.0 + w_front * 3.2) / (w_side + w_front), abs=0.01)
     assert var[0] == pytest.approx(1 / (w_side + w_front), rel=0.05)
-    # the front camera left out (the default: the side cameras only): the left camera's key point alone
-    xy2, var2 = parked_cars(vb, RIG, FittingConfig())
+    # the front camera left out (the shipped network's choice): the left camera's key point alone
+    xy2, var2 = parked_cars(vb, RIG, FittingConfig(keypoint_cameras=("left", "right")))
     assert xy2 == pytest.approx(np.array([[2.0, 3.0]]), abs=0.01)
-    assert var2 == pytest.approx([0.25 ** 2])
+    assert var2 == pytest.approx([0.30 ** 2])           # the default side-camera std, within 4 m
     assert len(parked_cars(VehicleBoxes.empty(), RIG, cfg)[0]) == 0
 
 
@@ -203,3 +203,13 @@ def test_keypoint_config_is_checked(field, value):
 
     with pytest.raises(ConfigError, match=field):
         FittingConfig(**{field: value})
+
+
+def test_the_pipeline_takes_the_perceptions_keypoint_cameras_unless_the_config_names_them():
+    from linemark.pipeline import GtPerception, NetPerception, Pipeline, PipelineConfig
+
+    assert Pipeline(RIG, SPEC, PipelineConfig(), GtPerception()).config.fitting.keypoint_cameras is None
+    net = NetPerception(runtime=object())            # (not run: only its declared key-point cameras are read)
+    assert Pipeline(RIG, SPEC, PipelineConfig(), net).config.fitting.keypoint_cameras == ("left", "right")
+    mine = PipelineConfig(fitting=FittingConfig(keypoint_cameras=("front", "left", "right")))
+    assert Pipeline(RIG, SPEC, mine, net).config.fitting.keypoint_cameras == ("front", "left", "right")

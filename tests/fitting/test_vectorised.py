@@ -233,7 +233,7 @@ def _ref_keypoints(vehicles, rig, cfg):
     pts, cams = [], []
     for ci, cam in enumerate(CAMERA_ORDER):
         sel = v.camera == ci
-        if not np.any(sel) or cam not in cfg.keypoint_cameras:
+        if not np.any(sel) or cfg.keypoint_cameras is not None and cam not in cfg.keypoint_cameras:
             continue
         b = v.boxes_xyxy[sel].astype(np.float64)
         kp = v.contact_uv[sel].astype(np.float64)
@@ -283,7 +283,7 @@ def test_keypoints_and_association_equal_reference(seed, no_contact):
     contact[rng.random(n) < no_contact] = np.nan
     vb = VehicleBoxes(boxes, rng.uniform(0.2, 1.0, n), rng.integers(0, 4, n), parked=rng.random(n) < 0.8,
                       contact_uv=contact)
-    cfg = FittingConfig() if seed % 2 else FittingConfig(keypoint_cameras=tuple(CAMERA_ORDER))   # the side ones / all
+    cfg = FittingConfig(keypoint_cameras=("left", "right")) if seed % 2 else FittingConfig()    # the side ones / all
     pts, cams = boundary.vehicle_keypoints(vb, RIG, cfg)
     rp, rc = _ref_keypoints(vb, RIG, cfg)
     assert np.array_equal(pts, rp) and np.array_equal(cams, rc) and cams.dtype == rc.dtype
