@@ -3,7 +3,7 @@
     python benchmarks/bench_pipeline.py SEQ [--frames 200] [--perception gt|gt-noisy|net] [--json FILE]
 
 1. fitting + backend: wall and CPU (thread) time; the frames' perception outputs (ground-truth masks/boxes, or the network's) are computed
-   first, then the pipeline's fitting stage (the frame's parked cars, ``fit_frame``) + ``LineTracker.step``
+   first, then the pipeline's fitting stage (``Pipeline.fit_stage``: the parked cars and their variances, ``fit_frame``) + ``LineTracker.step``
    (with the cars and the boundary rule, as ``Pipeline.process`` calls it) are timed alone over all frames
    (median, p95, max ms);
 2. the whole pipeline (decode, stitch, preprocess, inference, postprocess, fitting, backend, publish) per
@@ -24,8 +24,6 @@ import numpy as np
 
 from linemark.backend import LineTracker
 from linemark.data.sequence import Sequence
-from linemark.fitting import fit_frame
-from linemark.fitting.boundary import vehicle_cars
 from linemark.pipeline import Pipeline, PipelineConfig, make_perception
 from linemark.results import STAGES
 
@@ -68,19 +66,19 @@ def main() -> None:
         masks, boxes, _ = perc(f, bev, seq.bev_spec)
         inputs.append((masks, boxes, f.T_world_ego, f.timestamp_s))
     trackers = [LineTracker(seq.bev_spec, cfg.backend) for _ in range(max(a.repeat, 1))]
-    rule = Pipeline(seq.rig, seq.bev_spec, cfg, perc).boundary_rule
+    staged = Pipeline(seq.rig, seq.bev_spec, cfg, perc)     # its fitting stage (the perception's key-point cameras)
+    rule = staged.boundary_rule
 
     def fit(masks, boxes):
-        cars = vehicle_cars(boxes, seq.rig, cfg.fitting)
-        return cars, fit_frame(masks, boxes, seq.rig, seq.bev_spec, cfg.fitting, cars_m=cars)
+        return staged.fit_stage(masks, boxes, None)          # (cars, their variances, raw lines)
     fit_ms, be_ms, cpu_ms, best_ms = [], [], [], []
     if inputs[0][0] is not None:
         fit(inputs[0][0], inputs[0][1])   # warm-up
         for masks, boxes, T, t in inputs:
             c0, t0 = time.thread_time(), time.perf_counter()
-            cars, raw = fit(masks, boxes)
+            cars, var, raw = fit(masks, boxes)
             t1 = time.perf_counter()
-            trackers[0].step(raw, T, t, cars_m=cars, boundary_rule=rule)
+            trackers[0].step(raw, T, t, cars_m=cars, boundary_rule=rule, cars_var_m2=var)
             t2, c2 = time.perf_counter(), time.thread_time()
             fit_ms.append((t1 - t0) * 1e3)
             be_ms.append((t2 - t1) * 1e3)
@@ -88,9 +86,9 @@ def main() -> None:
             fits, steps = [(t1 - t0) * 1e3], [(t2 - t1) * 1e3]
             for tr in trackers[1:]:
                 s0 = time.perf_counter()
-                cars, raw = fit(masks, boxes)
+                cars, var, raw = fit(masks, boxes)
                 s1 = time.perf_counter()
-                tr.step(raw, T, t, cars_m=cars, boundary_rule=rule)
+                tr.step(raw, T, t, cars_m=cars, boundary_rule=rule, cars_var_m2=var)
                 s2 = time.perf_counter()
                 fits.append((s1 - s0) * 1e3)
                 steps.append((s2 - s1) * 1e3)

@@ -159,9 +159,10 @@ def main(argv: list[str] | None = None) -> int:
 def collect(sequences: list[Path], perception: str = "net", model: str | None = None, min_score: float = 0.5,
             min_iou: float = 0.5, progress: bool = True) -> KeypointErrors:
     """:func:`pair_keypoints` over every frame of ``sequences`` (each needs ground truth)."""
+    from tqdm import tqdm
+
     from linemark.data.sequence import Sequence
     from linemark.pipeline import Pipeline, PipelineConfig, make_perception
-    from tqdm import tqdm
 
     perc = make_perception(perception, model=model)
     parts = []
