@@ -11,7 +11,6 @@ The pipeline never imports a UI or the Rerun SDK; sinks consume :class:`~linemar
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -59,9 +58,6 @@ class Perception(Protocol):
 
     name: str
     needs_images: bool
-    # the cameras whose vehicle key points the boundary line may use (None: all); the Pipeline applies it
-    # where ``FittingConfig.keypoint_cameras`` is None
-    keypoint_cameras: tuple[str, ...] | None
 
     def __call__(self, frame, bev: np.ndarray | None, spec: BevSpec) -> tuple[BevMasks, VehicleBoxes, dict[str, float]]: ...
 
@@ -77,7 +73,6 @@ class GtPerception:
 
     name = "gt"
     needs_images = False
-    keypoint_cameras = None       # exact key points from every camera
 
     def __call__(self, frame, bev, spec):
         gt = _gt_of(frame)
@@ -113,7 +108,6 @@ class NoisyGtPerception:
 
     name = "gt-noisy"
     needs_images = False
-    keypoint_cameras = None
 
     def __init__(self, seed: int = 0, noise: NoiseModel = NoiseModel()) -> None:
         self.seed = int(seed)
@@ -167,9 +161,6 @@ class NetPerception:
 
     name = "net"
     needs_images = True
-    # its key points from the front and rear cameras are twice as far off laterally as the side cameras'
-    # (``python -m linemark.eval.keypoints``, docs/evaluation.md session 19): the boundary line uses the side ones
-    keypoint_cameras = ("left", "right")
 
     def __init__(self, runtime=None, score_threshold: float = 0.3, calibrated_masks: bool = False) -> None:
         if runtime is None:
@@ -223,11 +214,8 @@ class Pipeline:
                  perception: Perception | None = None) -> None:
         self.rig = rig
         self.bev_spec = bev_spec
-        self.perception = perception if perception is not None else NetPerception(score_threshold=config.score_threshold)
-        cams = getattr(self.perception, "keypoint_cameras", None)
-        if config.fitting.keypoint_cameras is None and cams is not None:     # the perception's trusted key points
-            config = dataclasses.replace(config, fitting=dataclasses.replace(config.fitting, keypoint_cameras=tuple(cams)))
         self.config = config
+        self.perception = perception if perception is not None else NetPerception(score_threshold=config.score_threshold)
         self.tracker = LineTracker(bev_spec, config.backend)
         self.boundary_rule = BoundaryRule(bev_spec, rig.footprint.width_m / 2, config.fitting) if rig is not None else None
         self._stitcher = None
@@ -263,7 +251,8 @@ class Pipeline:
     def fit_stage(self, masks: BevMasks, vehicles: VehicleBoxes, aisle_prior_rad: float | None
                   ) -> tuple[np.ndarray | None, np.ndarray | None, LineDetections]:
         """The fitting stage: (the parked cars (K, 2) ego m and their variances (K,) m^2
-        (:func:`~linemark.fitting.boundary.parked_cars`), both None without a rig; the raw fitted lines).
+        (:func:`~linemark.fitting.boundary.parked_cars`: None without ``keypoint_std_m``), both None without a rig;
+        the raw fitted lines).
         A pure function of its arguments and ``config.fitting`` (the pipeline's state enters only as
         ``aisle_prior_rad``): two pipelines that differ only in the backend may share its output."""
         cars, var = parked_cars(vehicles, self.rig, self.config.fitting) if self.rig is not None else (None, None)

@@ -215,11 +215,14 @@ def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.nda
     return associate_views(pts, cams, cfg.boundary_assoc_m)
 
 
-def parked_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
+def parked_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray | None]:
     """Steps 1-2 with each key point weighted by its camera's noise (``cfg.keypoint_std_m``, growing beyond
     ``cfg.keypoint_noise_ref_m``: :func:`keypoint_variance`): ((K, 2) ego x, y metres of the parked cars, (K,)
     the variance m^2 of each, after the inverse-variance merge of its views). The pipeline's cars: the raw
-    boundary line weights its row by them, and the backend's car filter takes them as measurement noise."""
+    boundary line weights its row by them, and the backend's car filter takes them as measurement noise.
+    Without ``keypoint_std_m`` (None, the default): :func:`vehicle_cars` and None."""
+    if cfg.keypoint_std_m is None:
+        return vehicle_cars(vehicles, rig, cfg), None
     ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
     pts, cams = vehicle_keypoints(vehicles if ok.all() else vehicles[ok], rig, cfg)
     if len(pts) == 0:

@@ -48,18 +48,15 @@ class FittingConfig:
     boundary_min_score: float = 0.5    # vehicle boxes below this score are not key points
     boundary_parked_only: bool = True  # only boxes flagged parked (stationary) give key points
     # key-point noise (std, m) of one box's ground key point per camera (CAMERA_ORDER: front, rear, left, right) at up
-    # to ``keypoint_noise_ref_m`` from the ego centre, growing linearly beyond: it weights the views of a car in the
-    # multi-view association, the cars of a row in the raw boundary line and each car's measurement in the backend's
-    # car filter. Measured for the shipped network on the tuning layouts (``python -m linemark.eval.keypoints``,
-    # docs/evaluation.md): the side cameras see a car's facing edge square on, the front and rear ones at a grazing angle
-    keypoint_std_m: tuple[float, float, float, float] = (0.56, 0.56, 0.30, 0.30)
+    # to ``keypoint_noise_ref_m`` from the ego centre, growing linearly beyond: given, it weights the views of a car in
+    # the multi-view association, the cars of a row in the raw boundary line and each car's measurement in the
+    # backend's car filter (``parked_cars``); None (the default): plain means, and the filter's own
+    # ``car_meas_std_m``. The shipped network's, measured on the tuning layouts by ``python -m linemark.eval.keypoints``:
+    # 0.56 / 0.56 / 0.30 / 0.30. Not the default: on 20 layouts it helped on some and hurt on others
+    # (docs/evaluation.md, session 19)
+    keypoint_std_m: tuple[float, float, float, float] | None = None
     keypoint_noise_ref_m: float = 4.0
-    # the cameras whose boxes give key points at all; None: the perception's choice (its ``keypoint_cameras``,
-    # applied by the Pipeline), every camera without one. The shipped network's are the side cameras: the front
-    # and rear ones see the rows beside the ego at a grazing angle, where its key points are worst (lateral rms
-    # about twice the side cameras'), and one stray key point of theirs becomes the nearest car of a side, which
-    # weighting cannot undo (the row is chosen before it is averaged; docs/evaluation.md, session 19). Ground
-    # truth's key points are exact from every camera
+    # the cameras whose boxes give key points at all; None: every camera (the side cameras alone: see session 19)
     keypoint_cameras: tuple[str, ...] | None = None
     # the boundary line is placed this far farther from the ego than its cars' (weighted) mean, m: a knob for
     # calibrating a perception's offset; 0, because the shipped network's changes sign between sequences (docs/evaluation.md)
@@ -78,7 +75,7 @@ class FittingConfig:
             raise ConfigError(f"fitting config: field 'max_passes' must be >= 1, got {self.max_passes}")
         if not abs(self.boundary_outward_m) < 2.0:      # also NaN: a calibration, not another row of cars
             raise ConfigError(f"fitting config: field 'boundary_outward_m' must lie in (-2, 2) m, got {self.boundary_outward_m}")
-        if len(self.keypoint_std_m) != 4 or not all(float(v) > 0 for v in self.keypoint_std_m):
+        if self.keypoint_std_m is not None and (len(self.keypoint_std_m) != 4 or not all(float(v) > 0 for v in self.keypoint_std_m)):
             raise ConfigError(f"fitting config: field 'keypoint_std_m' must be 4 stds > 0 (front, rear, left, right), "
                               f"got {self.keypoint_std_m}")
         if self.keypoint_cameras is not None and (not self.keypoint_cameras or not set(self.keypoint_cameras) <= set(CAMERA_ORDER)):

@@ -183,15 +183,16 @@ def test_parked_cars_weight_views_by_camera_noise():
     # one car seen by the left camera at y 3.0 and by the front camera 0.2 m off (within the 0.25 m association)
     vb = boxes_at({"left": [[2.0, 3.0]], "front": [[2.0, 3.2]]})
     cfg = FittingConfig(keypoint_std_m=(0.6, 0.6, 0.2, 0.2))         # every camera (keypoint_cameras None)
+    assert parked_cars(vb, RIG, FittingConfig())[1] is None           # no noise model: plain means
     xy, var = parked_cars(vb, RIG, cfg)
     assert len(xy) == 1
     w_side, w_front = 1 / 0.2 ** 2, 1 / 0.6 ** 2
     assert xy[0, 1] == pytest.approx((w_side * 3.0 + w_front * 3.2) / (w_side + w_front), abs=0.01)
     assert var[0] == pytest.approx(1 / (w_side + w_front), rel=0.05)
-    # the front camera left out (the shipped network's choice): the left camera's key point alone
-    xy2, var2 = parked_cars(vb, RIG, FittingConfig(keypoint_cameras=("left", "right")))
+    # the front camera left out: the left camera's key point alone
+    xy2, var2 = parked_cars(vb, RIG, FittingConfig(keypoint_std_m=(0.56, 0.56, 0.30, 0.30), keypoint_cameras=("left", "right")))
     assert xy2 == pytest.approx(np.array([[2.0, 3.0]]), abs=0.01)
-    assert var2 == pytest.approx([0.30 ** 2])           # the default side-camera std, within 4 m
+    assert var2 == pytest.approx([0.30 ** 2])           # the side-camera std, within 4 m
     assert len(parked_cars(VehicleBoxes.empty(), RIG, cfg)[0]) == 0
 
 
@@ -204,12 +205,3 @@ def test_keypoint_config_is_checked(field, value):
     with pytest.raises(ConfigError, match=field):
         FittingConfig(**{field: value})
 
-
-def test_the_pipeline_takes_the_perceptions_keypoint_cameras_unless_the_config_names_them():
-    from linemark.pipeline import GtPerception, NetPerception, Pipeline, PipelineConfig
-
-    assert Pipeline(RIG, SPEC, PipelineConfig(), GtPerception()).config.fitting.keypoint_cameras is None
-    net = NetPerception(runtime=object())            # (not run: only its declared key-point cameras are read)
-    assert Pipeline(RIG, SPEC, PipelineConfig(), net).config.fitting.keypoint_cameras == ("left", "right")
-    mine = PipelineConfig(fitting=FittingConfig(keypoint_cameras=("front", "left", "right")))
-    assert Pipeline(RIG, SPEC, mine, net).config.fitting.keypoint_cameras == ("front", "left", "right")
