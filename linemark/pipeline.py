@@ -11,6 +11,7 @@ The pipeline never imports a UI or the Rerun SDK; sinks consume :class:`~linemar
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -58,6 +59,9 @@ class Perception(Protocol):
 
     name: str
     needs_images: bool
+    # the ground noise (m) of its vehicle key points per camera (front, rear, left, right), None when they are
+    # exact or unmeasured; the Pipeline takes it where ``FittingConfig.keypoint_std_m`` is None
+    keypoint_std_m: tuple[float, float, float, float] | None
 
     def __call__(self, frame, bev: np.ndarray | None, spec: BevSpec) -> tuple[BevMasks, VehicleBoxes, dict[str, float]]: ...
 
@@ -73,6 +77,7 @@ class GtPerception:
 
     name = "gt"
     needs_images = False
+    keypoint_std_m = None          # exact key points
 
     def __call__(self, frame, bev, spec):
         gt = _gt_of(frame)
@@ -108,6 +113,7 @@ class NoisyGtPerception:
 
     name = "gt-noisy"
     needs_images = False
+    keypoint_std_m = None
 
     def __init__(self, seed: int = 0, noise: NoiseModel = NoiseModel()) -> None:
         self.seed = int(seed)
@@ -167,6 +173,7 @@ class NetPerception:
             from linemark.net.runtime import LineMarkRuntime
             runtime = LineMarkRuntime.load(None)
         self.runtime = runtime
+        self.keypoint_std_m = getattr(runtime, "keypoint_std_m", None)    # measured per model (its sidecar)
         self.score_threshold = score_threshold
         self.calibrated_masks = calibrated_masks
 
@@ -214,8 +221,11 @@ class Pipeline:
                  perception: Perception | None = None) -> None:
         self.rig = rig
         self.bev_spec = bev_spec
-        self.config = config
         self.perception = perception if perception is not None else NetPerception(score_threshold=config.score_threshold)
+        std = getattr(self.perception, "keypoint_std_m", None)
+        if config.fitting.keypoint_std_m is None and std is not None:       # the perception's measured key-point noise
+            config = dataclasses.replace(config, fitting=dataclasses.replace(config.fitting, keypoint_std_m=tuple(std)))
+        self.config = config
         self.tracker = LineTracker(bev_spec, config.backend)
         self.boundary_rule = BoundaryRule(bev_spec, rig.footprint.width_m / 2, config.fitting) if rig is not None else None
         self._stitcher = None

@@ -36,6 +36,16 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--boundary-outward", type=float, default=None, metavar="M",
                    help="place the stationary-vehicle boundary line this many metres farther from the ego than its "
                         "cars' mean: a calibration of a perception's inward bias (default 0; docs/evaluation.md)")
+    p.add_argument("--boundary-recentre", type=float, default=None, metavar="M",
+                   help="with a key-point noise model, re-select each side's row of parked cars as those within M "
+                        "metres of its median offset (0: the row anchored at the nearest car, as ground truth draws it; "
+                        "default 0.8)")
+    p.add_argument("--keypoint-std", default=None, metavar="F,R,L,R",
+                   help="vehicle key-point noise (m) of the front, rear, left and right cameras: weights the views, the "
+                        "row and the car filter (python -m linemark.eval.keypoints measures it; default: the perception's, "
+                        "i.e. the network's sidecar; none for ground truth: plain means)")
+    p.add_argument("--keypoint-cameras", default=None, metavar="CAMS",
+                   help="comma-separated cameras whose vehicle key points the boundary line uses (default: all)")
     p.add_argument("--model", default=None, metavar="NAME|PATH",
                    help="with --perception net: the model (a registry name or an .onnx with its sidecar; default: "
                         "the shipped model); runs in this process (--executor serial)")
@@ -48,12 +58,22 @@ def add_common(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args):
     from linemark.backend import BackendConfig
+    from linemark.errors import ConfigError
     from linemark.fitting import FittingConfig
     from linemark.pipeline import PipelineConfig
 
     extra = {} if args.scan_interval is None else {"scan_interval_px": args.scan_interval}
     if getattr(args, "boundary_outward", None) is not None:
         extra["boundary_outward_m"] = args.boundary_outward
+    if getattr(args, "boundary_recentre", None) is not None:
+        extra["boundary_recentre_m"] = args.boundary_recentre
+    if getattr(args, "keypoint_std", None) is not None:
+        try:
+            extra["keypoint_std_m"] = tuple(float(v) for v in args.keypoint_std.split(","))
+        except ValueError:
+            raise ConfigError(f"--keypoint-std: field 'keypoint_std_m' must be four numbers F,R,L,R, got {args.keypoint_std!r}") from None
+    if getattr(args, "keypoint_cameras", None) is not None:
+        extra["keypoint_cameras"] = tuple(c.strip() for c in args.keypoint_cameras.split(",") if c.strip())
     fit = FittingConfig(method=args.fitting, **extra)
     be = BackendConfig() if args.sigma_threshold is None else \
         BackendConfig(sigma_threshold=args.sigma_threshold, gate_sigma=max(30.0, 3 * args.sigma_threshold))

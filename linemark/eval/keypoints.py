@@ -8,9 +8,12 @@ each of its confident parked boxes with the ground-truth box of the same camera 
 the **lateral error** (the one that places the line; + away from the ego) and the longitudinal one, per
 camera. Its suggested ``FittingConfig.keypoint_std_m`` is each camera's root-mean-square lateral error over
 the key points within ``--max-lateral`` m to the side (where the boundary rule looks), the front and rear
-cameras pooled and the two side cameras pooled (the rig is symmetric; a layout is not).
+cameras pooled and the two side cameras pooled (the rig is symmetric; a layout is not). With
+``--write-sidecar`` it is stored in the model's sidecar (field ``keypoints``), where the pipeline takes it
+(``Perception.keypoint_std_m``): the shipped model's was measured on the three tuning layouts,
 
-    python -m linemark.eval.keypoints runs/tune1280/default_970000 runs/tune1280/default_970003 --json kp.json
+    python -m linemark.eval.keypoints runs/tune1280/default_970000 runs/tune1280/default_970003 \\
+        runs/tune1280/occluded_970100 --write-sidecar
 """
 
 from __future__ import annotations
@@ -141,30 +144,50 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-lateral", type=float, default=6.0, help="key points farther to the side (m) are not summarised")
     ap.add_argument("--min-lateral", type=float, default=1.0, help="... nor those closer (beside the ego, m)")
     ap.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the summary as JSON")
+    ap.add_argument("--write-sidecar", action="store_true",
+                    help="store the suggested keypoint_std_m in the model's sidecar (needs --perception net), where the "
+                         "pipeline takes it")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
-        err = collect(a.sequences, a.perception, a.model, a.min_score, a.min_iou, progress=not a.no_progress)
+        if a.write_sidecar and a.perception != "net":
+            raise LineMarkError(f"--write-sidecar: field 'perception' is {a.perception!r}; the key-point noise is a "
+                                "network's, so the flag needs --perception net")
+        runtime = None
+        if a.perception == "net":
+            from linemark.net.runtime import LineMarkRuntime
+            runtime = LineMarkRuntime.load(a.model)
+        err = collect(a.sequences, a.perception, runtime, a.min_score, a.min_iou, progress=not a.no_progress)
+        s = summarize(err, a.max_lateral, a.min_lateral)
+        s["sequences"] = [str(p) for p in a.sequences]
+        print(format_summary(s))
+        if a.json:
+            atomic_write_text(a.json, json.dumps(s, indent=1))
+        if a.write_sidecar:
+            if None in s["keypoint_std_m"]:
+                raise LineMarkError("--write-sidecar: fewer than 20 key points of a camera pair; the sidecar is unchanged")
+            from linemark.net.sidecar import file_sha256, write_keypoint_noise
+            p = write_keypoint_noise(runtime.path, {
+                "keypoint_std_m": s["keypoint_std_m"], "onnx_sha256": file_sha256(runtime.path),
+                "measured_on": s["sequences"], "pooled": s["pooled"],
+                "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"]) + " --write-sidecar"})
+            print(f"keypoint_std_m written to {p}")
     except LineMarkError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    s = summarize(err, a.max_lateral, a.min_lateral)
-    s["sequences"] = [str(p) for p in a.sequences]
-    print(format_summary(s))
-    if a.json:
-        atomic_write_text(a.json, json.dumps(s, indent=1))
     return 0
 
 
-def collect(sequences: list[Path], perception: str = "net", model: str | None = None, min_score: float = 0.5,
+def collect(sequences: list[Path], perception: str = "net", runtime=None, min_score: float = 0.5,
             min_iou: float = 0.5, progress: bool = True) -> KeypointErrors:
-    """:func:`pair_keypoints` over every frame of ``sequences`` (each needs ground truth)."""
+    """:func:`pair_keypoints` over every frame of ``sequences`` (each needs ground truth); ``runtime``: the
+    network for ``perception`` "net" (default: the shipped one)."""
     from tqdm import tqdm
 
     from linemark.data.sequence import Sequence
-    from linemark.pipeline import Pipeline, PipelineConfig, make_perception
+    from linemark.pipeline import NetPerception, Pipeline, PipelineConfig, make_perception
 
-    perc = make_perception(perception, model=model)
+    perc = NetPerception(runtime) if perception == "net" and runtime is not None else make_perception(perception)
     parts = []
     for path in sequences:
         seq = Sequence.open(path)

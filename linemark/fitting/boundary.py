@@ -253,6 +253,8 @@ def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, c
             continue
         lat_min = min(abs(y) for _, y, _ in c)
         sel = [(x, y, wk) for x, y, wk in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
+        if cfg.boundary_recentre_m > 0 and cfg.keypoint_std_m is not None:     # noisy key points (see the config)
+            sel = _recentred_row(c, sel, cfg.boundary_recentre_m)
         y = sum(wk * y for _, y, wk in sel) / sum(wk for _, _, wk in sel)    # their (weighted) mean
         y += side * cfg.boundary_outward_m                                     # away from the ego
         x0 = max(min(x for x, _, _ in sel) - pad, x_min)
@@ -263,6 +265,23 @@ def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, c
         half = (x1 - x0) / 2 / spec.m_per_px
         lines.append(FittedLine(LandmarkType.VEHICLE_BOUNDARY, p, np.array([0.0, -1.0]), -half, half, len(sel)))
     return lines
+
+
+def _recentred_row(cars: list[tuple[float, float, float]], row: list[tuple[float, float, float]], half_window_m: float,
+                   rounds: int = 2) -> list[tuple[float, float, float]]:
+    """The cars (x, y, weight) of one side within ``half_window_m`` laterally of the row's median offset,
+    the median taken again on that set (``rounds`` times): a window centred on the row instead of anchored at
+    its laterally nearest car. Under key-point noise the nearest car is the one that erred most towards the
+    ego, so the anchored window takes in every inward error and cuts off the outward ones (the line lands
+    inward); the centred one is symmetric. ``row`` (the anchored selection) when the window would be empty."""
+    out = row
+    for _ in range(rounds):
+        mid = float(np.median([abs(y) for _, y, _ in out]))
+        nxt = [car for car in cars if abs(abs(car[1]) - mid) <= half_window_m]
+        if not nxt:
+            break
+        out = nxt
+    return out
 
 
 def fit_boundary(vehicles: VehicleBoxes, rig: Rig, spec: BevSpec, cfg: FittingConfig) -> list[FittedLine]:

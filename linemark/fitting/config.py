@@ -45,15 +45,20 @@ class FittingConfig:
     boundary_lateral_tol_m: float = BOUNDARY_ROW_TOL_M    # cars this much farther out than the nearest still count
     boundary_max_lateral_m: float = BOUNDARY_MAX_LATERAL_M   # key points farther out to the side (or outside the BEV) are ignored
     boundary_extent_pad_m: float = BOUNDARY_PAD_M     # the line extends this far beyond the first and last key point
+    # with a key-point noise model (``keypoint_std_m``), each side's row is re-selected as the cars within this
+    # lateral distance of its median offset (twice: the window centred on the row, not anchored at its nearest
+    # car, which under key-point noise is the most inward error); 0, or exact key points (no noise model: ground
+    # truth): the anchored row of the shared definition (landmarks.BOUNDARY_ROW_TOL_M), as ground truth draws it
+    boundary_recentre_m: float = 0.8
     boundary_min_score: float = 0.5    # vehicle boxes below this score are not key points
     boundary_parked_only: bool = True  # only boxes flagged parked (stationary) give key points
     # key-point noise (std, m) of one box's ground key point per camera (CAMERA_ORDER: front, rear, left, right) at up
     # to ``keypoint_noise_ref_m`` from the ego centre, growing linearly beyond: given, it weights the views of a car in
     # the multi-view association, the cars of a row in the raw boundary line and each car's measurement in the
-    # backend's car filter (``parked_cars``); None (the default): plain means, and the filter's own
-    # ``car_meas_std_m``. The shipped network's, measured on the tuning layouts by ``python -m linemark.eval.keypoints``:
-    # 0.56 / 0.56 / 0.30 / 0.30. Not the default: on 20 layouts it helped on some and hurt on others
-    # (docs/evaluation.md, session 19)
+    # backend's car filter (``parked_cars``), and it switches on the re-centred row (``boundary_recentre_m``);
+    # None (the default): the perception's own (``Perception.keypoint_std_m``: the network's from its sidecar,
+    # ``python -m linemark.eval.keypoints --write-sidecar``; the shipped one's 0.56 / 0.56 / 0.30 / 0.30), else
+    # none: plain means, the anchored row and the filter's own ``car_meas_std_m`` (ground truth's key points are exact)
     keypoint_std_m: tuple[float, float, float, float] | None = None
     keypoint_noise_ref_m: float = 4.0
     # the cameras whose boxes give key points at all; None: every camera (the side cameras alone: see session 19)
@@ -73,6 +78,8 @@ class FittingConfig:
             raise ConfigError(f"fitting config: field 'split_gap_m' must be >= 0, got {self.split_gap_m}")
         if self.max_passes < 1:
             raise ConfigError(f"fitting config: field 'max_passes' must be >= 1, got {self.max_passes}")
+        if not 0.0 <= self.boundary_recentre_m < 5.0:
+            raise ConfigError(f"fitting config: field 'boundary_recentre_m' must lie in [0, 5) m, got {self.boundary_recentre_m}")
         if not abs(self.boundary_outward_m) < 2.0:      # also NaN: a calibration, not another row of cars
             raise ConfigError(f"fitting config: field 'boundary_outward_m' must lie in (-2, 2) m, got {self.boundary_outward_m}")
         if self.keypoint_std_m is not None and (len(self.keypoint_std_m) != 4 or not all(float(v) > 0 for v in self.keypoint_std_m)):

@@ -28,7 +28,7 @@ from linemark.net.data_plan import RENDER_SIZE
 from linemark.net.postprocess import bev_masks, decode_centernet
 from linemark.net.preprocess import resize_for_network, to_network
 from linemark.net.registry import REGISTRY, NetConfig
-from linemark.net.sidecar import read_sidecar, sidecar_path
+from linemark.net.sidecar import keypoint_std, read_sidecar, sidecar_path
 from linemark.structures import BevMasks, VehicleBoxes
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -82,6 +82,9 @@ class LineMarkRuntime:
         # the class weights before the segmentation's argmax (linemark calibrate); False: the plain argmax
         self.calibration = ClassCalibration.from_sidecar(sidecar, str(sidecar_path(path)), self.config.num_classes)
         self.calibrated = self.calibration is not None
+        # the vehicle key points' ground noise per camera (front, rear, left, right; m), None if not measured:
+        # the pipeline's boundary line weights and re-centres its rows with it (FittingConfig.keypoint_std_m)
+        self.keypoint_std_m = keypoint_std(sidecar.get("keypoints"), str(sidecar_path(path)))
 
     @property
     def class_weights(self) -> tuple[float, ...] | None:

@@ -63,6 +63,31 @@ def write_calibration(onnx_path: str | os.PathLike, calibration: dict[str, Any] 
     return p
 
 
+def write_keypoint_noise(onnx_path: str | os.PathLike, keypoints: dict[str, Any]) -> Path:
+    """Set the sidecar's ``"keypoints"`` field (the vehicle key points' ground noise per camera,
+    ``python -m linemark.eval.keypoints --write-sidecar``), atomically; the rest is kept as it is. It must have
+    been measured on this ONNX file (its ``onnx_sha256``) and hold ``keypoint_std_m``: four stds > 0."""
+    d = read_sidecar(onnx_path)
+    p = sidecar_path(onnx_path)
+    if keypoints.get("onnx_sha256") != d.get("onnx_sha256"):
+        raise ModelError(f"{p}: the key-point noise was measured on another model file (field 'onnx_sha256')")
+    keypoint_std(keypoints, str(p))
+    d["keypoints"] = keypoints
+    atomic_write_text(p, json.dumps(d, indent=1))
+    return p
+
+
+def keypoint_std(keypoints: dict[str, Any] | None, where: str) -> tuple[float, float, float, float] | None:
+    """The ``keypoint_std_m`` (front, rear, left, right; m) of a sidecar's ``"keypoints"`` field, None without
+    one; :class:`ModelError` naming the file and field when it is not four stds > 0."""
+    if keypoints is None:
+        return None
+    v = keypoints.get("keypoint_std_m") if isinstance(keypoints, dict) else None
+    if not (isinstance(v, list) and len(v) == 4 and all(isinstance(x, int | float) and x > 0 for x in v)):
+        raise ModelError(f"{where}: field 'keypoints.keypoint_std_m' must be four stds > 0 (front, rear, left, right), got {v!r}")
+    return tuple(float(x) for x in v)
+
+
 def read_sidecar(onnx_path: str | os.PathLike) -> dict[str, Any]:
     """The sidecar of ``onnx_path``; :class:`ModelError` naming the file and field when unusable."""
     p = sidecar_path(onnx_path)

@@ -76,3 +76,8 @@ def test_cli_on_ground_truth_finds_no_error(tmp_path, capsys):
 def test_cli_reports_a_sequence_without_ground_truth(tmp_path, capsys):
     assert main([str(tmp_path / "missing"), "--perception", "gt", "--no-progress"]) == 2
     assert "error:" in capsys.readouterr().err
+
+
+def test_write_sidecar_needs_the_network(tmp_path, capsys):
+    assert main([str(tmp_path), "--perception", "gt", "--write-sidecar", "--no-progress"]) == 2
+    assert "needs --perception net" in capsys.readouterr().err

@@ -62,3 +62,23 @@ def test_calibrated_masks_need_the_network(seqs, tmp_path, capsys):
 def test_run_without_gt_works_with_gt_perception_refused(seqs, tmp_path, capsys):
     assert main(["run", str(seqs[1]), "--out", str(tmp_path / "o"), "--perception", "gt", "--no-progress", "--executor", "serial"]) == 2
     assert "needs ground truth" in capsys.readouterr().err
+
+
+def test_cli_boundary_and_keypoint_flags_reach_the_fitting_config(seqs, tmp_path, capsys):
+    import argparse
+
+    from linemark.commands.run import add_common, config_from_args
+    p = argparse.ArgumentParser()
+    add_common(p)
+    cfg = config_from_args(p.parse_args(["--boundary-recentre", "0.8", "--keypoint-std", "0.5,0.5,0.3,0.3",
+                                         "--keypoint-cameras", "left, right"])).fitting
+    assert (cfg.boundary_recentre_m, cfg.keypoint_std_m, cfg.keypoint_cameras) == (0.8, (0.5, 0.5, 0.3, 0.3), ("left", "right"))
+    j = tmp_path / "e.json"
+    assert main(["eval", str(seqs[0]), "--perception", "gt", "--keypoint-std", "0.5,0.5,0.3,0.3", "--json", str(j),
+                 "--no-progress", "--executor", "serial"]) == 0
+    assert json.loads(j.read_text())["lines"]["parking"]["fd_pct"] == 0.0
+    # bad values: one line naming the field, exit 2
+    assert main(["eval", str(seqs[0]), "--keypoint-std", "0.5,x", "--no-progress", "--executor", "serial"]) == 2
+    assert main(["eval", str(seqs[0]), "--keypoint-cameras", "top", "--no-progress", "--executor", "serial"]) == 2
+    err = capsys.readouterr().err
+    assert "keypoint_std_m" in err and "keypoint_cameras" in err

@@ -205,3 +205,28 @@ def test_keypoint_config_is_checked(field, value):
     with pytest.raises(ConfigError, match=field):
         FittingConfig(**{field: value})
 
+
+
+def test_recentred_row_is_centred_on_the_row_not_on_its_most_inward_car():
+    from linemark.fitting.boundary import boundary_from_cars
+    from linemark.fitting.lines import to_detections
+
+    # a row at y = 4.0 whose key points err by -0.6 .. +0.65 m: the anchored window (1.0 m from the nearest car,
+    # 3.4 m) takes in 3.4 .. 4.4 and cuts off the two outward errors, so the line lands inward
+    ys = [3.4, 3.8, 3.9, 4.1, 4.2, 4.45, 4.65]
+    cars = np.array([[x, y] for x, y in zip(np.linspace(-6, 6, len(ys)), ys, strict=True)])
+    def offset(cfg):
+        return float(to_detections(boundary_from_cars(cars, SPEC, 0.95, cfg), SPEC).center_m[0, 1])
+    noisy = (0.3, 0.3, 0.3, 0.3)
+    anchored = offset(FittingConfig())                          # exact key points (no noise model): the shared rule
+    assert anchored == pytest.approx(np.mean(ys[:5]))
+    assert offset(FittingConfig(keypoint_std_m=noisy, boundary_recentre_m=0.0)) == pytest.approx(anchored)
+    centred = offset(FittingConfig(keypoint_std_m=noisy, boundary_recentre_m=0.7))  # 3.9 +- 0.7: six cars, then 4.0 +- 0.7: all
+    assert centred == pytest.approx(np.mean(ys))
+    assert abs(centred - 4.0) < abs(anchored - 4.0)
+    # a second row 3 m further out stays out of either window
+    both = np.concatenate([cars, [[0.0, 7.2], [3.0, 7.3]]])
+    assert float(to_detections(boundary_from_cars(both, SPEC, 0.95, FittingConfig(keypoint_std_m=noisy, boundary_recentre_m=0.7)),
+                               SPEC).center_m[0, 1]) == pytest.approx(centred)
+    with pytest.raises(Exception, match="boundary_recentre_m"):
+        FittingConfig(boundary_recentre_m=-0.1)

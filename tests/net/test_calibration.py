@@ -214,3 +214,41 @@ def test_the_pipeline_fits_on_the_plain_argmax_unless_asked(shipped_copy):
     np.testing.assert_array_equal(calib.labels, argmax_classes(plain.probs, w))
     assert not np.array_equal(plain.labels, calib.labels)
     assert rt.calibrated          # the runtime's own setting is left as it was
+
+
+def test_keypoint_noise_in_the_sidecar_reaches_the_pipeline(shipped_copy):
+    from linemark.fitting import FittingConfig
+    from linemark.geometry.bev import BevSpec
+    from linemark.geometry.synthetic_rig import synthetic_rig
+    from linemark.net.runtime import LineMarkRuntime
+    from linemark.net.sidecar import file_sha256, write_keypoint_noise
+    from linemark.pipeline import GtPerception, NetPerception, Pipeline, PipelineConfig
+
+    side = json.loads(shipped_copy.with_suffix(".json").read_text())
+    side.pop("keypoints", None)
+    shipped_copy.with_suffix(".json").write_text(json.dumps(side))
+    rig, spec = synthetic_rig((640, 480)), BevSpec()
+    plain = NetPerception(LineMarkRuntime.load(shipped_copy))
+    assert plain.keypoint_std_m is None
+    assert Pipeline(rig, spec, PipelineConfig(), plain).config.fitting.keypoint_std_m is None
+    sha = file_sha256(shipped_copy)
+    write_keypoint_noise(shipped_copy, {"keypoint_std_m": [0.5, 0.5, 0.3, 0.3], "onnx_sha256": sha})
+    net = NetPerception(LineMarkRuntime.load(shipped_copy))
+    assert net.keypoint_std_m == (0.5, 0.5, 0.3, 0.3)
+    assert Pipeline(rig, spec, PipelineConfig(), net).config.fitting.keypoint_std_m == (0.5, 0.5, 0.3, 0.3)
+    # a config that names its own noise keeps it; ground truth has none (exact key points)
+    mine = PipelineConfig(fitting=FittingConfig(keypoint_std_m=(0.4, 0.4, 0.2, 0.2)))
+    assert Pipeline(rig, spec, mine, net).config.fitting.keypoint_std_m == (0.4, 0.4, 0.2, 0.2)
+    assert Pipeline(rig, spec, PipelineConfig(), GtPerception()).config.fitting.keypoint_std_m is None
+    # bad fields: refused before anything is written, naming the file and the field
+    before = shipped_copy.with_suffix(".json").read_text()
+    with pytest.raises(ModelError, match="another model file"):
+        write_keypoint_noise(shipped_copy, {"keypoint_std_m": [0.5, 0.5, 0.3, 0.3], "onnx_sha256": "0" * 64})
+    with pytest.raises(ModelError, match=r"small.json: field 'keypoints.keypoint_std_m'"):
+        write_keypoint_noise(shipped_copy, {"keypoint_std_m": [0.5, 0.0, 0.3, 0.3], "onnx_sha256": sha})
+    assert shipped_copy.with_suffix(".json").read_text() == before
+    side = json.loads(before)
+    side["keypoints"]["keypoint_std_m"] = [0.5, 0.5]
+    shipped_copy.with_suffix(".json").write_text(json.dumps(side))
+    with pytest.raises(ModelError, match=r"field 'keypoints.keypoint_std_m'"):
+        LineMarkRuntime.load(shipped_copy)
