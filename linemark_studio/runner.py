@@ -202,6 +202,7 @@ class _PreparedPerception:
     def __init__(self, inner):
         self.inner = inner
         self.name = inner.name
+        self.keypoint_std_m = getattr(inner, "keypoint_std_m", None)   # its key-point noise (the Pipeline's boundary rows)
         self.next: Prepared | None = None
         self.current: Prepared | None = None  # the one being processed (its fitting memo)
 
