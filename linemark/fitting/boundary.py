@@ -19,6 +19,8 @@
 
 from __future__ import annotations
 
+import statistics
+
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
@@ -276,7 +278,7 @@ def _recentred_row(cars: list[tuple[float, float, float]], row: list[tuple[float
     inward); the centred one is symmetric. ``row`` (the anchored selection) when the window would be empty."""
     out = row
     for _ in range(rounds):
-        mid = float(np.median([abs(y) for _, y, _ in out]))
+        mid = statistics.median(abs(y) for _, y, _ in out)     # (Python's: a handful of cars, no array)
         nxt = [car for car in cars if abs(abs(car[1]) - mid) <= half_window_m]
         if not nxt:
             break
