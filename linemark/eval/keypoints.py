@@ -133,6 +133,48 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
+def plot_errors(path: str | Path, err: KeypointErrors, max_lateral_m: float, min_lateral_m: float, title: str = "") -> None:
+    """Write a PNG: per camera, the histogram of the lateral error (top) and the lateral error against the
+    true key point's position along the ego (bottom), over the key points :func:`summarize` counts."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from linemark.fileio import atomic_write_bytes
+
+    near = (np.abs(err.gt_m[:, 1]) > min_lateral_m) & (np.abs(err.gt_m[:, 1]) <= max_lateral_m)
+    fig, axes = plt.subplots(2, len(CAMERA_ORDER), figsize=(14, 6), sharey="row")
+    bins = np.linspace(-1.5, 1.5, 61)
+    for k, name in enumerate(CAMERA_ORDER):
+        sel = near & (err.camera == k)
+        lat = err.lateral_m[sel]
+        top, bottom = axes[0, k], axes[1, k]
+        top.hist(np.clip(lat, bins[0], bins[-1]), bins=bins, color="tab:blue")
+        rms = float(np.sqrt(np.mean(lat * lat))) if len(lat) else float("nan")
+        med = float(np.median(lat)) if len(lat) else float("nan")
+        top.set_title(f"{name}: n {len(lat)}, median {med:+.2f} m, rms {rms:.2f} m", fontsize=9)
+        top.axvline(0.0, color="k", lw=0.8)
+        for t in (-0.15, 0.15):
+            top.axvline(t, color="tab:red", lw=0.8, ls="--")
+        top.set_xlabel("lateral error (m, + away from the ego)")
+        bottom.scatter(err.gt_m[sel, 0], np.clip(lat, bins[0], bins[-1]), s=2, alpha=0.3)
+        bottom.axhline(0.0, color="k", lw=0.8)
+        bottom.set_xlabel("true key point x (m, ego forward)")
+        bottom.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("key points")
+    axes[1, 0].set_ylabel("lateral error (m)")
+    if title:
+        fig.suptitle(title + "  (dashed: the 0.15 m a boundary line may be off)", fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m linemark.eval.keypoints", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -144,6 +186,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-lateral", type=float, default=6.0, help="key points farther to the side (m) are not summarised")
     ap.add_argument("--min-lateral", type=float, default=1.0, help="... nor those closer (beside the ego, m)")
     ap.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the summary as JSON")
+    ap.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
+                    help="write the lateral errors per camera (histogram, and against the position along the ego)")
     ap.add_argument("--write-sidecar", action="store_true",
                     help="store the suggested keypoint_std_m in the model's sidecar (needs --perception net), where the "
                          "pipeline takes it")
@@ -163,6 +207,9 @@ def main(argv: list[str] | None = None) -> int:
         print(format_summary(s))
         if a.json:
             atomic_write_text(a.json, json.dumps(s, indent=1))
+        if a.plot:
+            plot_errors(a.plot, err, a.max_lateral, a.min_lateral,
+                        title=f"{a.perception} key points on {len(a.sequences)} sequence(s)")
         if a.write_sidecar:
             if None in s["keypoint_std_m"]:
                 raise LineMarkError("--write-sidecar: fewer than 20 key points of a camera pair; the sidecar is unchanged")

@@ -65,8 +65,10 @@ def test_cli_on_ground_truth_finds_no_error(tmp_path, capsys):
 
     seq = synth.generate_sequence(tmp_path / "tiny", 3, 0, image_size=(320, 240), bev_spec=BevSpec(200, 160, 0.06),
                                   progress=False)
-    out = tmp_path / "kp.json"
-    assert main([str(seq), "--perception", "gt", "--no-progress", "--json", str(out), "--max-lateral", "12"]) == 0
+    out, png = tmp_path / "kp.json", tmp_path / "kp.png"
+    assert main([str(seq), "--perception", "gt", "--no-progress", "--json", str(out), "--max-lateral", "12",
+                 "--plot", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
     d = json.loads(out.read_text())
     paired = [c for c in d["cameras"].values() if c["n"]]
     assert paired and all(c["lateral_rms_m"] == 0.0 for c in paired)
