@@ -8,7 +8,11 @@ each of its confident parked boxes with the ground-truth box of the same camera 
 the **lateral error** (the one that places the line; + away from the ego) and the longitudinal one, per
 camera. Its suggested ``FittingConfig.keypoint_std_m`` is each camera's root-mean-square lateral error over
 the key points within ``--max-lateral`` m to the side (where the boundary rule looks), the front and rear
-cameras pooled and the two side cameras pooled (the rig is symmetric; a layout is not). With
+cameras pooled and the two side cameras pooled (the rig is symmetric; a layout is not). It is the rms over
+every distance, not divided by the growth with distance that ``keypoint_std_m`` is applied with, so it overstates
+the noise at the reference distance (the shipped model's, divided by that growth: 0.23 m front / rear, 0.14 m
+side): the side cameras' value (0.30 m) is the backend's tuned ``car_meas_std_m``, so the weights keep the car
+filter's operating point for them and take the measured front / side ratio for the others. With
 ``--write-sidecar`` it is stored in the model's sidecar (field ``keypoints``), where the pipeline takes it
 (``Perception.keypoint_std_m``): the shipped model's was measured on the three tuning layouts,
 
