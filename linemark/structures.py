@@ -133,11 +133,8 @@ class LineDetections:
             object.__setattr__(self, name, np.asarray(getattr(self, name), np.float64).reshape(n))
         object.__setattr__(self, "center_m", np.asarray(self.center_m, np.float64).reshape(n, 2))
         object.__setattr__(self, "extent_m", np.asarray(self.extent_m, np.float64).reshape(n, 2, 2))
-        defaults = {"score": (np.float64, 1.0), "sigma": (np.float64, np.nan), "track_id": (np.int32, -1),
-                    "accepted": (bool, True)}
-        for name, (dt, val) in defaults.items():
-            v = getattr(self, name)
-            object.__setattr__(self, name, np.full(n, val, dt) if v is None else np.asarray(v, dt).reshape(n))
+        for name, v in _optional_fields(n, {name: getattr(self, name) for name in _OPTIONAL}).items():
+            object.__setattr__(self, name, v)
 
     def __len__(self) -> int:
         return len(self.type)
@@ -153,6 +150,24 @@ class LineDetections:
         z = np.zeros(0)
         return cls(np.zeros(0, np.int8), z, z, z, z, np.zeros((0, 2)), np.zeros((0, 2, 2)))
 
+    @classmethod
+    def from_arrays(cls, type: np.ndarray, slope_px_per_px: np.ndarray, intercept_px: np.ndarray,
+                    lateral_m: np.ndarray, heading_rad: np.ndarray, center_m: np.ndarray, extent_m: np.ndarray,
+                    **optional) -> LineDetections:
+        """A :class:`LineDetections` of fields that have their dtypes and shapes already (``type`` (N,)
+        int8, the float fields float64 (N,), ``center_m`` (N, 2), ``extent_m`` (N, 2, 2)), without
+        validating them; ``optional``: ``score`` / ``sigma`` / ``track_id`` / ``accepted`` (anything
+        array-like of length N, converted as the constructor does; missing ones take its defaults). For
+        the producers that build the arrays themselves (a frame has a handful of lines: the constructor's
+        two dozen numpy calls were a noticeable part of it)."""
+        out = object.__new__(cls)
+        out.__dict__.update(type=type, slope_px_per_px=slope_px_per_px, intercept_px=intercept_px, lateral_m=lateral_m,
+                            heading_rad=heading_rad, center_m=center_m, extent_m=extent_m)
+        out.__dict__.update(_optional_fields(len(type), {name: optional.pop(name, None) for name in _OPTIONAL}))
+        if optional:
+            raise TypeError(f"LineDetections.from_arrays: unknown fields {sorted(optional)}")
+        return out
+
     @staticmethod
     def concat(parts: list[LineDetections]) -> LineDetections:
         parts = [p for p in parts if len(p)]
@@ -166,3 +181,13 @@ class LineDetections:
 
 
 _LINE_FIELDS = tuple(f.name for f in fields(LineDetections))
+
+# the optional fields of LineDetections: (dtype, default value)
+_OPTIONAL = {"score": (np.float64, 1.0), "sigma": (np.float64, np.nan), "track_id": (np.int32, -1), "accepted": (bool, True)}
+
+
+def _optional_fields(n: int, given: dict[str, object]) -> dict[str, np.ndarray]:
+    """The optional :class:`LineDetections` fields of N lines: each given value as an (N,) array of its
+    dtype, None -> the field's default."""
+    return {name: np.full(n, val, dt) if given[name] is None else np.asarray(given[name], dt).reshape(n)
+            for name, (dt, val) in _OPTIONAL.items()}

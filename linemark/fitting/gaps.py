@@ -74,39 +74,44 @@ def _cut(labels: np.ndarray, cls: int, ln: FittedLine, tol: float, gap_px: float
     fit (the band around the original line can hold the edge of a neighbour, a double line 9 px apart)
     where >= 2 remain. None when there is nothing to cut.
 
-    The pieces are contiguous in the sorted order, so every per-piece sum is one ``reduceat`` over all of
-    them (the pixel moments as exact integers); the few per-piece numbers are then Python floats."""
+    The pixels are grouped by piece, so every per-piece sum is one ``reduceat`` over all of them (the
+    pixel moments as exact integers); the few per-piece numbers are then Python floats."""
     u, v, t = _band_pixels(labels, cls, ln, tol)
     if len(t) < 2:
         return None
     du, dv = ln.direction_px.tolist()
-    order = np.argsort(t, kind="stable")
-    ts = t[order]
-    cuts = np.flatnonzero(np.diff(ts) > gap_px) + 1
-    if len(cuts) == 0:
+    ts = np.sort(t)
+    gaps = np.flatnonzero(np.diff(ts) > gap_px)
+    if len(gaps) == 0:
         return None
-    bounds = np.concatenate(([0], cuts, [len(ts)]))
+    bounds = np.concatenate(([0], gaps + 1, [len(ts)]))
     sizes = np.diff(bounds)
     if not np.any(sizes >= 2):
         return []
-    # every stretch between two cuts is a segment; those of one pixel give no line and are dropped at the end
+    # every stretch between two cuts is a segment; those of one pixel give no line and are dropped at the end.
+    # The pixels are grouped by segment (a segment's first t is where it starts), not sorted along the line:
+    # every per-segment number below is an exact integer sum, a count, a min or a max, independent of
+    # the order within a segment (sorting the values alone and the small segment ids is the cheaper sort)
+    segment = np.searchsorted(ts[gaps + 1], t, side="right")
+    order = np.argsort(segment, kind="stable")
     u, v = u[order], v[order]
     starts = bounds[:-1]
-    piece_of = np.repeat(np.arange(len(starts)), sizes)
-    moments = np.stack([np.ones_like(u), u, v, u * u, v * v, u * v], axis=1)      # (N, 6) int64
-    first = [_principal_line(m, like=(du, dv)) for m in np.add.reduceat(moments, starts).tolist()]
-    c1 = np.array([c for c, _ in first])
-    d1 = np.array([d for _, d in first])
-    # once more on the pixels within half the band of each piece's line
-    ru, rv = u - c1[piece_of, 0], v - c1[piece_of, 1]
-    close = np.abs(rv * d1[piece_of, 0] - ru * d1[piece_of, 1]) <= tol / 2
-    close_sums = np.add.reduceat(moments * close[:, None], starts).tolist()
+    piece_of = segment[order]
+    # (the per-pixel arrays are contiguous rows, (6, N) and (4, N): numpy is slow on narrow (N, k) columns)
+    moments = np.stack([np.ones_like(u), u, v, u * u, v * v, u * v])      # (6, N) int64
+    first = [_principal_line(m, like=(du, dv)) for m in np.add.reduceat(moments, starts, axis=1).T.tolist()]
+    # once more on the pixels within half the band of each piece's line: (cu, cv, du, dv) per pixel
+    cu, cv, lu, lv = np.array([(*c, *d) for c, d in first]).T[:, piece_of]
+    ru, rv = u - cu, v - cv
+    close = np.abs(rv * lu - ru * lv) <= tol / 2
+    close_sums = np.add.reduceat(moments * close, starts, axis=1).T.tolist()
     final = [_principal_line(m2, like=(du, dv)) if m2[0] >= 2 else f for m2, f in zip(close_sums, first, strict=True)]
     again = np.array([m2[0] >= 2 for m2 in close_sums])
     use = np.where(again[piece_of], close, True)
     c = np.array([c for c, _ in final])
     d = np.array([d for _, d in final])
-    t = (u - c[piece_of, 0]) * d[piece_of, 0] + (v - c[piece_of, 1]) * d[piece_of, 1]
+    cu, cv, lu, lv = np.concatenate([c, d], axis=1).T[:, piece_of]
+    t = (u - cu) * lu + (v - cv) * lv
     t0 = np.minimum.reduceat(np.where(use, t, np.inf), starts).tolist()
     t1 = np.maximum.reduceat(np.where(use, t, -np.inf), starts).tolist()
     n = np.add.reduceat(use, starts).tolist()
@@ -142,27 +147,33 @@ def _have_gaps(labels: np.ndarray, cls: int, lines: list[FittedLine], tol: float
     """Per line of ``lines``: whether its band (``tol`` px either side) holds no pixel of class ``cls`` of
     ``labels`` (H, W) over more than ``gap_px`` along the line, between pixels that it holds (sampled every
     3 px along, at the centre and half the band either side: paint is >= 3 px wide); all lines sampled in
-    one pass."""
+    one pass.
+
+    The M samples of all lines are the columns of contiguous (3, M) arrays (one row per offset; each
+    coordinate ``p + t d + offset n + 0.5``, truncated), looked up in the flattened ``labels`` with one
+    ``take``: a frame has one or two such lines, and numpy's cost on strided (M, 3, 2) views and on
+    reductions over short axes was most of the time."""
     h, w = labels.shape
     step = _GAP_STEP_PX
     t_each = [np.arange(ln.t0 - tol, ln.t1 + tol + step, step) for ln in lines]
-    line_of = np.repeat(np.arange(len(lines)), [len(t) for t in t_each])
+    sizes = [len(t) for t in t_each]
     ts = np.concatenate(t_each)
-    d = np.array([ln.direction_px for ln in lines])[line_of]
-    p = np.array([ln.point_px for ln in lines])[line_of]
-    offs = np.array([-0.5 * tol, 0.0, 0.5 * tol])
-    u = (p[:, :1] + ts[:, None] * d[:, :1] + offs[None, :] * -d[:, 1:] + 0.5).astype(np.intp)
-    v = (p[:, 1:] + ts[:, None] * d[:, 1:] + offs[None, :] * d[:, :1] + 0.5).astype(np.intp)
-    inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    hit = np.zeros(u.shape, bool)
-    hit[inside] = labels[v[inside], u[inside]] == cls
-    occ = np.flatnonzero(hit.any(axis=1))
-    lid = line_of[occ]
+    # rows: point u, v, direction du, dv, normal -dv, du of each sample's line, (6, M)
+    geo = np.repeat(np.array([(pu, pv, du, dv, -dv, du) for (pu, pv), (du, dv)
+                              in ((ln.point_px.tolist(), ln.direction_px.tolist()) for ln in lines)]).T, sizes, axis=1)
+    offs = np.array([[-0.5 * tol], [0.0], [0.5 * tol]])
+    u = (geo[0] + ts * geo[2] + offs * geo[4] + 0.5).astype(np.intp)      # (3, M)
+    v = (geo[1] + ts * geo[3] + offs * geo[5] + 0.5).astype(np.intp)
+    inside = (u.view(np.uintp) < w) & (v.view(np.uintp) < h)             # (negative: huge unsigned)
+    hit = (labels.reshape(-1).take(np.where(inside, v * w + u, 0)) == cls) & inside
+    occ = np.flatnonzero(hit[0] | hit[1] | hit[2])
     # consecutive occupied samples of one line further apart than the gap
-    big = (np.diff(occ) * step > gap_px) & (lid[1:] == lid[:-1])
-    out = np.zeros(len(lines), bool)
-    out[lid[1:][big]] = True
-    return out.tolist()
+    line_of = np.repeat(np.arange(len(lines)), sizes)[occ].tolist()
+    out = [False] * len(lines)
+    for j in np.flatnonzero(np.diff(occ) * step > gap_px).tolist():
+        if line_of[j] == line_of[j + 1]:
+            out[line_of[j]] = True
+    return out
 
 
 def _band_pixels(labels: np.ndarray, cls: int, ln: FittedLine, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -178,12 +189,14 @@ def _band_pixels(labels: np.ndarray, cls: int, ln: FittedLine, tol: float) -> tu
     if found is None:
         e = np.zeros(0, np.int64)
         return e, e, np.zeros(0)
-    uv = found.reshape(-1, 2).astype(np.int64) + lo
+    u, v = found.reshape(-1, 2).T.astype(np.int64)     # (contiguous rows: numpy is slow on (N, 2) columns)
+    u += lo[0]
+    v += lo[1]
     (pu, pv), (du, dv) = ln.point_px.tolist(), ln.direction_px.tolist()
-    ru, rv = uv[:, 0] - pu, uv[:, 1] - pv
+    ru, rv = u - pu, v - pv
     t = ru * du + rv * dv
     sel = (np.abs(rv * du - ru * dv) <= tol) & (t >= ln.t0 - tol) & (t <= ln.t1 + tol)
-    return uv[sel, 0], uv[sel, 1], t[sel]
+    return u[sel], v[sel], t[sel]
 
 
 def _drop_duplicates(lines: list[FittedLine], pieces: set[int], tol: float) -> list[FittedLine]:

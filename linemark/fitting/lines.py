@@ -114,7 +114,9 @@ def detections_from_lines(types: list[int], points: list[tuple[float, float]], d
         u0, v0, u1, v1 = pu + t0 * du, pv + t0 * dv, pu + t1 * du, pv + t1 * dv
         x0, y0, x1, y1 = (ev - v0) * m, (eu - u0) * m, (ev - v1) * m, (eu - u1) * m
         rows.append((a, c, (eu - c) * m, h, (x0 + x1) / 2, (y0 + y1) / 2, x0, y0, x1, y1))
-    # one (N, 10) array, the fields are views of its columns
+    # one (N, 10) array, the fields are views of its columns (of the container's dtypes and shapes: no
+    # validation)
     f = np.array(rows, np.float64).reshape(len(rows), 10)
-    return LineDetections(type=types, slope_px_per_px=f[:, 0], intercept_px=f[:, 1], lateral_m=f[:, 2],
-                          heading_rad=f[:, 3], center_m=f[:, 4:6], extent_m=f[:, 6:].reshape(-1, 2, 2), **extra)
+    return LineDetections.from_arrays(
+        np.array(types, np.int8).reshape(len(rows)), f[:, 0], f[:, 1], f[:, 2], f[:, 3], f[:, 4:6],
+        f[:, 6:].reshape(-1, 2, 2), **extra)

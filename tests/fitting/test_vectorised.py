@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from _fitting_masks import line_mask
 
-from linemark.fitting import boundary, parking
+from linemark.fitting import boundary, gaps, parking
 from linemark.fitting.config import FittingConfig
 from linemark.fitting.lines import FittedLine, extent_along, fit_u_of_v, line_from_u_of_v, to_detections
 from linemark.fitting.oriented import rotation_to_vertical
@@ -15,7 +15,7 @@ from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import CAMERA_ORDER
 from linemark.geometry.synthetic_rig import synthetic_rig
 from linemark.landmarks import LandmarkType
-from linemark.structures import VehicleBoxes
+from linemark.structures import LineDetections, VehicleBoxes
 
 RNG_SEEDS = range(12)
 
@@ -324,3 +324,87 @@ def test_to_detections_equals_vectorised_reference():
         assert np.array_equal(np.isnan(got), np.isnan(ref))
         assert np.allclose(np.nan_to_num(got), np.nan_to_num(ref), rtol=1e-12, atol=1e-12)
     assert d.type.tolist() == [int(ln.type) for ln in lines] and d.score.tolist() == [ln.score for ln in lines]
+
+
+# ------------------------------------------------------------------ gaps
+def _ref_have_gaps(labels, cls, lines, tol, gap_px):
+    h, w = labels.shape
+    out = []
+    for ln in lines:
+        (pu, pv), (du, dv) = ln.point_px, ln.direction_px
+        occupied = []
+        for k, t in enumerate(np.arange(ln.t0 - tol, ln.t1 + tol + 3.0, 3.0)):
+            for off in (-0.5 * tol, 0.0, 0.5 * tol):
+                u, v = int(pu + t * du + off * -dv + 0.5), int(pv + t * dv + off * du + 0.5)
+                if 0 <= u < w and 0 <= v < h and labels[v, u] == cls:
+                    occupied.append(k)
+                    break
+        out.append(bool(np.any(np.diff(occupied) * 3.0 > gap_px)))
+    return out
+
+
+def _moments(u, v):
+    return [int(x.sum()) for x in (np.ones_like(u), u, v, u * u, v * v, u * v)]
+
+
+def _ref_cut(labels, cls, ln, tol, gap_px):
+    """gaps._cut with the pixels sorted along the line and plain per-piece sums (the code it replaced)."""
+    u, v, t = gaps._band_pixels(labels, cls, ln, tol)
+    order = np.argsort(t, kind="stable")
+    u, v, t = u[order], v[order], t[order]
+    bounds = np.concatenate(([0], np.flatnonzero(np.diff(t) > gap_px) + 1, [len(t)]))
+    like = tuple(ln.direction_px.tolist())
+    out = []
+    for a, b in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+        pu, pv = u[a:b], v[a:b]
+        if len(pu) < 2:
+            continue
+        (cu, cv), (du, dv) = gaps._principal_line(_moments(pu, pv), like)
+        close = np.abs((pv - cv) * du - (pu - cu) * dv) <= tol / 2
+        if close.sum() >= 2:
+            (cu, cv), (du, dv) = gaps._principal_line(_moments(pu[close], pv[close]), like)
+        else:
+            close = np.ones(len(pu), bool)
+        tt = (pu[close] - cu) * du + (pv[close] - cv) * dv
+        out.append((cu, cv, du, dv, float(tt.min()), float(tt.max()), int(close.sum())))
+    return out
+
+
+@pytest.mark.parametrize("seed", RNG_SEEDS)
+def test_have_gaps_and_cut_equal_reference(seed):
+    rng = np.random.default_rng(seed)
+    labels = np.zeros((600, 480), np.uint8)
+    labels[_random_lines_mask(rng, n=4)] = 1
+    labels[rng.random(labels.shape) < 0.002] = 1                  # stray pixels in the bands
+    labels[:, rng.integers(0, 480, 3)] = 2                        # another class across
+    tol, gap_px = 4.0, 30.0
+    lines = []
+    for _ in range(5):
+        a = rng.uniform(0, np.pi)
+        lines.append(FittedLine(LandmarkType.PARKING, rng.uniform([-20, -20], [500, 620]), np.array([np.cos(a), np.sin(a)]),
+                                float(rng.uniform(-400, 0)), float(rng.uniform(0, 400))))
+    assert gaps._have_gaps(labels, 1, lines, tol, gap_px) == _ref_have_gaps(labels, 1, lines, tol, gap_px)
+    n_cut = 0
+    for ln in lines:
+        got, ref = gaps._cut(labels, 1, ln, tol, gap_px), _ref_cut(labels, 1, ln, tol, gap_px)
+        n_cut += bool(got)
+        if got is None:
+            u, v, t = gaps._band_pixels(labels, 1, ln, tol)
+            assert len(t) < 2 or not np.any(np.diff(np.sort(t)) > gap_px)
+            continue
+        assert [(*p.point_px.tolist(), *p.direction_px.tolist(), p.t0, p.t1, p.n_points) for p in got] == ref
+    assert n_cut > 0                                                # (the stray pixels make gaps)
+
+
+def test_line_detections_from_arrays_equal_the_validating_constructor():
+    spec = BevSpec()
+    lines = [FittedLine(LandmarkType.LANE, np.array([100.0, 200.0]), np.array([0.6, -0.8]), -50.0, 80.0, score=0.5),
+             FittedLine(LandmarkType.PARKING, np.array([300.0, 50.0]), np.array([1.0, 0.0]), -10.0, 10.0)]
+    d = to_detections(lines, spec)
+    ref = LineDetections(**{f: getattr(d, f) for f in LineDetections.__dataclass_fields__})
+    for f in LineDetections.__dataclass_fields__:
+        a, b = getattr(d, f), getattr(ref, f)
+        assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b, equal_nan=True), f
+    with pytest.raises(TypeError):
+        LineDetections.from_arrays(d.type, d.slope_px_per_px, d.intercept_px, d.lateral_m, d.heading_rad, d.center_m,
+                                   d.extent_m, colour=[1, 2])
