@@ -9,11 +9,13 @@
    column is not where the facing edge touches the bottom row): 0.4-1.5 m towards the ego for side
    cameras on the synthetic garage, which is why the contact key point exists (``docs/fitting.md``);
 2. multi-view association: two key points from *different* cameras are the same car when they are
-   within ``boundary_assoc_m`` (25 cm, paper §3.3.1); associated points are averaged;
+   within ``boundary_assoc_m`` (25 cm, paper §3.3.1); associated points are averaged (with a key-point noise
+   model, ``keypoint_std_m`` per camera: by inverse variance, :func:`parked_cars`);
 3. per side (left y > 0, right y < 0), among the cars outside the ego's width and inside the BEV: the
    cars closest to the ego laterally (within ``boundary_lateral_tol_m`` of the nearest one);
 4. the boundary is the line through them parallel to the ego heading (heading 0, lateral = the mean
-   y of those cars), from the first to the last of them, padded by ``boundary_extent_pad_m`` (half a
+   y of those cars; with a noise model the row is first re-centred on its median, ``boundary_recentre_m``,
+   and the mean is weighted), from the first to the last of them, padded by ``boundary_extent_pad_m`` (half a
    car's facing edge: the key point is the edge's middle) and clipped to the BEV.
 """
 
@@ -207,11 +209,16 @@ def keypoint_variance(points_m: np.ndarray, std_m: np.ndarray | float, ref_m: fl
     return (np.asarray(std_m, np.float64) * np.maximum(1.0, np.hypot(p[:, 0], p[:, 1]) / ref_m)) ** 2
 
 
+def _finite_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`vehicle_keypoints` of the boxes whose coordinates are all finite."""
+    ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
+    return vehicle_keypoints(vehicles if ok.all() else vehicles[ok], rig, cfg)
+
+
 def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.ndarray:
     """Steps 1-2: the parked cars of a frame as (K, 2) ego x, y metres (key points, views associated);
     boxes with a non-finite coordinate are ignored."""
-    ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
-    pts, cams = vehicle_keypoints(vehicles if ok.all() else vehicles[ok], rig, cfg)
+    pts, cams = _finite_keypoints(vehicles, rig, cfg)
     if len(pts) == 0:
         return np.zeros((0, 2))
     return associate_views(pts, cams, cfg.boundary_assoc_m)
@@ -225,8 +232,7 @@ def parked_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[n
     Without ``keypoint_std_m`` (None, the default): :func:`vehicle_cars` and None."""
     if cfg.keypoint_std_m is None:
         return vehicle_cars(vehicles, rig, cfg), None
-    ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
-    pts, cams = vehicle_keypoints(vehicles if ok.all() else vehicles[ok], rig, cfg)
+    pts, cams = _finite_keypoints(vehicles, rig, cfg)
     if len(pts) == 0:
         return np.zeros((0, 2)), np.zeros(0)
     var = keypoint_variance(pts, np.asarray(cfg.keypoint_std_m, np.float64)[cams.astype(np.intp)], cfg.keypoint_noise_ref_m)
