@@ -33,7 +33,7 @@ import numpy as np
 from linemark.errors import LineMarkError
 from linemark.fileio import atomic_write_text
 from linemark.geometry.rig import CAMERA_ORDER, Rig
-from linemark.net.metrics import pairwise_iou
+from linemark.net.metrics import greedy_pairs
 from linemark.structures import VehicleBoxes
 
 PAIRS = (("front", "rear"), ("left", "right"))    # cameras pooled for the suggested stds
@@ -60,40 +60,25 @@ class KeypointErrors:
 def pair_keypoints(det: VehicleBoxes, gt: VehicleBoxes, rig: Rig, min_score: float = 0.5,
                    min_iou: float = 0.5) -> KeypointErrors:
     """One frame: the detected parked boxes (score >= ``min_score``, with a key point) paired with the
-    ground-truth parked boxes of their camera (greedy by IoU, >= ``min_iou``), their key points on the
-    ground compared (pairs whose key point misses the ground in either are left out)."""
-    from linemark.fitting.boundary import _rig_lut
+    ground-truth parked boxes of their camera (:func:`~linemark.net.metrics.greedy_pairs`, the network
+    evaluation's pairing: by decreasing score, IoU >= ``min_iou``), their key points on the ground compared
+    (pairs whose key point misses the ground in either are left out)."""
+    from linemark.fitting.boundary import keypoints_to_ground
 
-    lut = _rig_lut(rig)
-    parts = []
-    for cam in range(len(CAMERA_ORDER)):
-        a = np.flatnonzero((det.camera == cam) & (det.scores >= min_score) & det.parked
-                           & np.all(np.isfinite(det.contact_uv), axis=1))
-        b = np.flatnonzero((gt.camera == cam) & gt.parked & np.all(np.isfinite(gt.contact_uv), axis=1))
-        if not len(a) or not len(b):
-            continue
-        iou = pairwise_iou(det.boxes_xyxy[a].astype(np.float64), gt.boxes_xyxy[b].astype(np.float64))
-        pairs, used_a, used_b = [], set(), set()
-        for flat in np.argsort(-iou, axis=None, kind="stable").tolist():
-            i, j = divmod(flat, len(b))
-            if iou[i, j] < min_iou:
-                break
-            if i in used_a or j in used_b:
-                continue
-            used_a.add(i)
-            used_b.add(j)
-            pairs.append((a[i], b[j]))
-        if not pairs:
-            continue
-        ia, ib = np.array(pairs).T
-        cams = np.full(len(pairs), cam, np.int64)
-        pd = lut(det.contact_uv[ia].astype(np.float64), cams)
-        pg = lut(gt.contact_uv[ib].astype(np.float64), cams)
-        ok = np.all(np.isfinite(pd), axis=1) & np.all(np.isfinite(pg), axis=1)
-        pd, pg = pd[ok], pg[ok]
-        side = np.where(pg[:, 1] >= 0, 1.0, -1.0)
-        parts.append(KeypointErrors(cams[ok].astype(np.int8), pg, side * (pd[:, 1] - pg[:, 1]), pd[:, 0] - pg[:, 0]))
-    return KeypointErrors.concat(parts)
+    det_ok = (det.scores >= min_score) & det.parked & np.all(np.isfinite(det.contact_uv), axis=1)
+    gt_ok = gt.parked & np.all(np.isfinite(gt.contact_uv), axis=1)
+    pairs = greedy_pairs(det.boxes_xyxy.astype(np.float64), det.scores, det.camera, gt.boxes_xyxy.astype(np.float64),
+                         gt.camera, min_iou, det_ok, gt_ok)
+    if not pairs:
+        return KeypointErrors.concat([])
+    ia, ib = np.array([(d, g) for d, g, _ in pairs]).T
+    cams = det.camera[ia].astype(np.int64)
+    pd = keypoints_to_ground(rig, det.contact_uv[ia].astype(np.float64), cams)
+    pg = keypoints_to_ground(rig, gt.contact_uv[ib].astype(np.float64), cams)
+    ok = np.all(np.isfinite(pd), axis=1) & np.all(np.isfinite(pg), axis=1)
+    pd, pg = pd[ok], pg[ok]
+    side = np.where(pg[:, 1] >= 0, 1.0, -1.0)
+    return KeypointErrors(cams[ok].astype(np.int8), pg, side * (pd[:, 1] - pg[:, 1]), pd[:, 0] - pg[:, 0])
 
 
 def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float) -> dict:

@@ -128,6 +128,12 @@ def _rig_lut(rig: Rig) -> _RigLut:
     return lut
 
 
+def keypoints_to_ground(rig: Rig, pixels: np.ndarray, camera: np.ndarray) -> np.ndarray:
+    """(N, 2) fisheye pixels of cameras ``camera`` (N,) (indices into CAMERA_ORDER) -> (N, 2) ground (x, y) ego
+    metres by the rig's tabulated IPM (NaN where the ray misses the ground or the pixel is outside the image)."""
+    return _rig_lut(rig)(np.asarray(pixels, np.float64).reshape(-1, 2), np.asarray(camera, np.int64).reshape(-1))
+
+
 def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
     """Ground key points of the usable boxes -> ((M, 2) ego x, y metres, (M,) camera index), camera by
     camera in ``CAMERA_ORDER``, boxes in their order within a camera (all cameras in one vectorised pass)."""
