@@ -54,8 +54,9 @@ def _gt_params(gt: GtSegment, spec: BevSpec) -> tuple[str, np.ndarray]:
 
 
 def pair_param_errors(dets: LineDetections, match: FrameMatch, spec: BevSpec,
-                      rule: MatchRule | None = None) -> list[tuple[int, int, float, float]]:
-    """(type, gt instance id, dC0, dC1) of every detection matched to an eligible ground-truth line."""
+                      rule: MatchRule | None = None, signed: bool = False) -> list[tuple[int, int, float, float]]:
+    """(type, gt instance id, dC0, dC1) of every detection matched to an eligible ground-truth line
+    (``signed``: detection - ground truth instead of the absolute difference)."""
     eligible = match.eligible(rule or MatchRule())
     out = []
     for i in np.nonzero(match.det_gt >= 0)[0]:
@@ -65,7 +66,8 @@ def pair_param_errors(dets: LineDetections, match: FrameMatch, spec: BevSpec,
         gt = match.gts[j]
         axis, z_gt = _gt_params(gt, spec)
         z = measurement(dets.center_m[i], float(dets.heading_rad[i]), axis, spec)
-        out.append((int(gt.type), gt.instance_id, float(abs(z[3] - z_gt[3])), float(abs(z[2] - z_gt[2]))))
+        d0, d1 = float(z[3] - z_gt[3]), float(z[2] - z_gt[2])
+        out.append((int(gt.type), gt.instance_id, d0, d1) if signed else (int(gt.type), gt.instance_id, abs(d0), abs(d1)))
     return out
 
 
@@ -77,6 +79,7 @@ class LineScorer:
     rule: MatchRule = field(default_factory=MatchRule)
     counts: dict[LandmarkType, TypeCounts] = field(default_factory=lambda: {t: TypeCounts() for t in LandmarkType})
     errors: list[tuple[int, int, int, float, float]] = field(default_factory=list)   # frame, type, gt id, dC0, dC1
+    signed: list[tuple[float, float]] = field(default_factory=list)   # the same rows' dC0, dC1 with their sign
 
     def add(self, frame_index: int, dets: LineDetections, match: FrameMatch) -> None:
         eligible = match.eligible(self.rule)
@@ -88,8 +91,9 @@ class LineScorer:
             g_t = np.array([int(g.type) == int(t) for g in match.gts], bool)
             c.gt_lines += int((g_t & eligible).sum())
             c.missed += int((g_t & eligible & (match.gt_det < 0)).sum())
-        for t, gid, d0, d1 in pair_param_errors(dets, match, self.spec, self.rule):
-            self.errors.append((frame_index, t, gid, d0, d1))
+        for t, gid, d0, d1 in pair_param_errors(dets, match, self.spec, self.rule, signed=True):
+            self.errors.append((frame_index, t, gid, abs(d0), abs(d1)))
+            self.signed.append((d0, d1))
 
     def error_array(self) -> np.ndarray:
         """(E, 5) rows (frame, type, gt instance id, dC0, dC1)."""

@@ -17,6 +17,7 @@ import numpy as np
 from linemark.errors import LineMarkError
 from linemark.eval.curves import error_stats
 from linemark.eval.diagnosis import FailureTally, format_tally, segment_coverage, tally_frame
+from linemark.eval.headroom import ALL_TYPES, PAINTED, headroom
 from linemark.eval.matching import MatchRule, frame_segments, match_frame
 from linemark.eval.metrics import BoxScorer, LineScorer, SegScorer, camera_heights
 from linemark.landmarks import LandmarkType
@@ -114,6 +115,7 @@ def merge(evals: list[SequenceEval]) -> SequenceEval:
                 for f in dataclasses.fields(src.counts[t]):
                     setattr(dst.counts[t], f.name, getattr(dst.counts[t], f.name) + getattr(src.counts[t], f.name))
             dst.errors += [(fr + offset, *rest) for fr, *rest in src.errors]
+            dst.signed += src.signed
         out.boxes.merge(e.boxes)
         out.failures.merge(e.failures)
         out.seg.confusion += e.seg.confusion
@@ -156,7 +158,7 @@ def _common_pairs(raw: LineScorer, filt: LineScorer) -> dict:
 
     out = stats(keys)
     out["per_type"] = {t.slug: stats([k for k in keys if k[2] == int(t)]) for t in LandmarkType}
-    painted = [k for k in keys if k[2] != int(LandmarkType.VEHICLE_BOUNDARY)]
+    painted = [k for k in keys if k[2] in PAINTED]
     out["painted"] = stats(painted)
     return out
 
@@ -182,6 +184,7 @@ def report_json(ev: SequenceEval) -> dict:
         "segmentation_iou": ev.seg.iou(),
         "stage_ms_mean": {k: float(np.mean(v)) if v else 0.0 for k, v in ev.stage_ms.items()},
         "failures": ev.failures.to_json(),
+        "filter_headroom": {"painted": headroom(ev.raw, PAINTED), "all": headroom(ev.raw, ALL_TYPES)},
     }
     if ev.filtered is not None:
         d["lines_filtered"] = {t.slug: ev.filtered.counts[t].to_json() for t in LandmarkType}
@@ -231,6 +234,14 @@ def format_report(d: dict) -> str:
             if cc["raw"]["dC0"]["n"]:
                 r2 = cc["p95_reduction_pct"]
                 lines.append(f"    {name:17s} n={cc['raw']['dC0']['n']:5d}  p95 reduction dC0 {r2['dC0']}%  dC1 {r2['dC1']}%")
+    for group, h in d.get("filter_headroom", {}).items():
+        if h["n"] >= 2:
+            red = h["p95_reduction_pct"]
+            ws = {k: " / ".join("-" if v[k] is None else f"{v[k]:.1f}" for v in red.values()) for k in ("dC0", "dC1")}
+            lines.append(f"  headroom, {group} lines: an ideal causal mean of the raw errors over the last {' / '.join(red)} "
+                         f"frames would cut p95 dC0 by {ws['dC0']} %, dC1 by {ws['dC1']} % (lag-1 autocorrelation "
+                         f"{h['lag1_autocorr']['dC0']} / {h['lag1_autocorr']['dC1']}, bias share {h['bias_share']['dC0']} / "
+                         f"{h['bias_share']['dC1']}; docs/evaluation.md)")
     if "failures" in d:
         fl = format_tally(d["failures"])
         if fl:
