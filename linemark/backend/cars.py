@@ -69,55 +69,73 @@ class ParkedCarFilter:
         c = self.config
         r2 = (keypoint_variance(z, c.car_meas_std_m, c.car_noise_ref_m) if var_m2 is None
               else np.asarray(var_m2, np.float64).reshape(len(z)).copy())
-        out = z.copy()
-        out_var = r2.copy()
-        pairs: list[tuple[int, int]] = []
-        if len(self.xy) and len(z):
-            d = np.linalg.norm(self.xy[:, None, :] - z[None, :, :], axis=2)      # (N, K)
-            order = np.argsort(d, axis=None)
-            # nearest first, within the gate: (plain ints and floats: a handful of cars per frame)
-            n_gate = int(np.searchsorted(d.ravel()[order], c.car_gate_m, side="right"))
-            used_t, used_z = set(), set()
-            for flat in order[:n_gate].tolist():
-                ti, zi = divmod(flat, len(z))
-                if ti in used_t or zi in used_z:
-                    continue
-                used_t.add(ti)
-                used_z.add(zi)
-                pairs.append((ti, zi))
+        ti, zi = self._associate(z, c.car_gate_m)
         seen = np.zeros(len(self.xy), bool)
-        if pairs:   # one update per matched car (a car and a key point are in at most one pair)
-            ti, zi = np.array(pairs).T
-            k = self.var[ti] / (self.var[ti] + r2[zi])
-            self.xy[ti] += k[:, None] * (z[zi] - self.xy[ti])
-            self.var[ti] *= 1.0 - k
-            self.hits[ti] += 1
-            seen[ti] = True
-        matched_z = {zi for _, zi in pairs}
-        if c.car_merge_views and pairs and len(z) > len(matched_z):
+        if ti:    # one update per matched car (a car and a key point are in at most one pair)
+            t, k = np.array(ti), np.array(zi)
+            self._update_cars(t, z[k], r2[k])
+            self.hits[t] += 1
+            seen[t] = True
+        matched_z = set(zi)
+        if c.car_merge_views and ti and len(z) > len(matched_z):
             # a second key point of a car already matched this frame (another camera's view of it that
             # multi-view association, at 25 cm, did not merge) updates that car instead of starting a new one
-            tids = np.array([ti for ti, _ in pairs])
-            for zi in sorted(set(range(len(z))) - matched_z):
-                dd = np.linalg.norm(self.xy[tids] - z[zi], axis=1)
-                k = int(np.argmin(dd))
-                if dd[k] <= c.car_merge_m:
-                    ti = int(tids[k])
-                    g = self.var[ti] / (self.var[ti] + r2[zi])
-                    self.xy[ti] += g * (z[zi] - self.xy[ti])
-                    self.var[ti] *= 1.0 - g
-                    pairs.append((ti, zi))
-                    matched_z.add(zi)
-        if pairs:                     # every measurement of a car reports its final position of this frame
-            ti, zi = np.array(pairs).T
-            out[zi] = self.xy[ti]
-            out_var[zi] = self.var[ti]
+            tids = np.array(ti)
+            for k in sorted(set(range(len(z))) - matched_z):
+                dd = np.linalg.norm(self.xy[tids] - z[k], axis=1)
+                j = int(np.argmin(dd))
+                if dd[j] <= c.car_merge_m:
+                    t = int(tids[j])
+                    self._update_cars(tids[j: j + 1], z[k: k + 1], r2[k: k + 1])
+                    ti.append(t)
+                    zi.append(k)
+                    matched_z.add(k)
+        out = z.copy()
+        out_var = r2.copy()
+        if ti:                        # every measurement of a car reports its final position of this frame
+            t, k = np.array(ti), np.array(zi)
+            out[k] = self.xy[t]
+            out_var[k] = self.var[t]
         self.out_var = out_var
         self.misses = np.where(seen, 0, self.misses + 1)
-        new = sorted(set(range(len(z))) - matched_z)
+        new = np.ones(len(z), bool)
+        new[zi] = False
         keep = self.misses <= c.car_max_misses
         self.xy = np.concatenate([self.xy[keep], z[new]])
         self.var = np.concatenate([self.var[keep], r2[new]])
-        self.misses = np.concatenate([self.misses[keep], np.zeros(len(new), np.int64)])
-        self.hits = np.concatenate([self.hits[keep], np.ones(len(new), np.int64)])
+        self.misses = np.concatenate([self.misses[keep], np.zeros(np.count_nonzero(new), np.int64)])
+        self.hits = np.concatenate([self.hits[keep], np.ones(np.count_nonzero(new), np.int64)])
         return out
+
+    def _associate(self, z: np.ndarray, gate_m: float) -> tuple[list[int], list[int]]:
+        """Greedy nearest-first association of this frame's cars ``z`` (K, 2) ego m to the predicted ones,
+        within ``gate_m`` -> (track indices, car indices) of the pairs, nearest first (a track and a car are
+        in at most one pair). Only the pairs within the gate are sorted (by distance, ties in row-major
+        order): a frame has a few dozen of them among about a thousand track-car distances."""
+        ti: list[int] = []
+        zi: list[int] = []
+        if not len(self.xy) or not len(z):
+            return ti, zi
+        dx = self.xy[:, :1] - z[:, 0]
+        dy = self.xy[:, 1:] - z[:, 1]
+        d = np.sqrt(dx * dx + dy * dy).ravel()          # (N K,) = np.linalg.norm of the differences
+        cand = np.flatnonzero(d <= gate_m)
+        cand = cand[np.argsort(d[cand], kind="stable")]
+        used_t, used_z = set(), set()
+        for t, k in zip(*(a.tolist() for a in np.divmod(cand, len(z))), strict=True):
+            if t in used_t or k in used_z:
+                continue
+            used_t.add(t)
+            used_z.add(k)
+            ti.append(t)
+            zi.append(k)
+        return ti, zi
+
+    def _update_cars(self, t: np.ndarray, z: np.ndarray, r2: np.ndarray) -> None:
+        """Isotropic Kalman update of the cars ``t`` (M,) (distinct) by the measurements ``z`` (M, 2) ego m of
+        variances ``r2`` (M,) m^2."""
+        var = self.var[t]
+        k = var / (var + r2)
+        xy = self.xy[t]
+        self.xy[t] = xy + k[:, None] * (z - xy)
+        self.var[t] = var * (1.0 - k)
