@@ -83,12 +83,13 @@ class _RigLut:
 
     def __init__(self, rig: Rig) -> None:
         self.luts = [_lut(rig, cam) for cam in CAMERA_ORDER]
-        self.flat = np.concatenate([lt.table.reshape(-1, 2) for lt in self.luts])
+        # (2, S): the x and the y of every cell of every table, as rows (numpy is slow on (S, 2) columns)
+        self.flat = np.concatenate([lt.table.reshape(-1, 2) for lt in self.luts]).T.copy()
         sizes = [lt.table.shape[0] * lt.table.shape[1] for lt in self.luts]
         self.offset = np.concatenate(([0], np.cumsum(sizes)[:-1])).astype(np.int64)
         self.nxy = np.array([(lt.table.shape[1], lt.table.shape[0]) for lt in self.luts], np.int64)
-        self.corner = np.array([0, 0, 1, 1])                  # the 4 cells c00, c10, c01, c11: row offset
-        self.corner_u = np.array([0, 1, 0, 1])                # and column offset
+        self.corner = np.array([[0], [0], [1], [1]])          # the 4 cells c00, c10, c01, c11: row offset
+        self.corner_u = np.array([[0], [1], [0], [1]])        # and column offset
         self.step = np.array([lt.step for lt in self.luts], np.float64)
         self.same_tables = bool(np.all(self.nxy == self.nxy[0]) and np.all(self.step == self.step[0]))
         self.image_wh = np.array([rig[cam].image_size for cam in CAMERA_ORDER], np.float64)
@@ -98,24 +99,25 @@ class _RigLut:
 
     def __call__(self, pixels: np.ndarray, camera: np.ndarray) -> np.ndarray:
         """(N, 2) pixels of cameras ``camera`` (N,) (indices into CAMERA_ORDER) -> (N, 2) ground (x, y), as
-        ``GroundLut.__call__`` per camera."""
+        ``GroundLut.__call__`` per camera (the same operations on each value). Worked on (2, N) rows, u and v
+        (x and y) apart: the result is the transpose of a (2, N) array."""
         if self.same_tables:                                    # the usual case: one table size and step
-            nxy, step = self.nxy[0], self.step[0]
-            nx = int(nxy[0])
+            nxy, step = self.nxy[0][:, None], self.step[0]      # (2, 1), scalar
         else:
-            nxy, step = self.nxy[camera], self.step[camera][:, None]
-            nx = nxy[:, :1]
-        f = pixels / step
-        i0 = np.clip(np.floor(f).astype(int), 0, nxy - 2)
-        a = np.clip(f - i0, 0, 1)
-        base = (self.offset[camera][:, None] + i0[:, 1:] * nx + i0[:, :1]) + self.corner * nx + self.corner_u
-        c = self.flat[base]                                     # (N, 4, 2): c00, c10, c01, c11
-        au, av = a[:, :1], a[:, 1:]
+            nxy, step = self.nxy[camera].T, self.step[camera]   # (2, N), (N,)
+        f = pixels.T / step                                     # (2, N) u, v in table cells
+        # = np.clip(np.floor(f).astype(int), 0, nxy - 2): truncating is flooring once clipped at 0
+        i0 = np.minimum(np.maximum(f.astype(np.int64), 0), nxy - 2)
+        a = np.minimum(np.maximum(f - i0, 0.0), 1.0)
+        nx = nxy[0]
+        cells = (self.offset[camera] + i0[1] * nx + i0[0]) + self.corner * nx + self.corner_u      # (4, N)
+        c = self.flat[:, cells]                                 # (2, 4, N): x, y of c00, c10, c01, c11
+        au, av = a
         bu, bv = 1 - au, 1 - av
         out = bu * bv * c[:, 0] + au * bv * c[:, 1] + bu * av * c[:, 2] + au * av * c[:, 3]
-        outside = ~np.all((f >= 0) & (f <= nxy - 1), axis=1)
-        out[outside] = np.nan
-        return out
+        inside = (f >= 0) & (f <= nxy - 1)
+        out[:, ~(inside[0] & inside[1])] = np.nan
+        return out.T
 
 
 _RIG_LUTS: dict[int, _RigLut] = {}
@@ -154,7 +156,7 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
     # without one (the contact outside the view) are skipped, not replaced by the biased bottom mid-point
     legacy = not np.isfinite(vehicles.contact_uv).any()
     if not legacy:
-        has_kp = np.all(np.isfinite(kp), axis=1)
+        has_kp = np.isfinite(kp[:, 0] + kp[:, 1])      # = np.all(np.isfinite(kp), axis=1) (float32 values)
         px, cam = kp[has_kp], cam[has_kp]
     else:                                   # no contact points at all: the paper's key point
         b = vehicles.boxes_xyxy[idx].astype(np.float64)
@@ -163,7 +165,7 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
         uncut = (b[:, 3] < h - 1.5) & (b[:, 0] > 0.5) & (b[:, 2] < w - 1.5)
         px, cam = np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1)[uncut], cam[uncut]
     g = lut(px, cam)
-    good = np.all(np.isfinite(g), axis=1)
+    good = np.isfinite(g[:, 0] + g[:, 1])               # = np.all(np.isfinite(g), axis=1) (metres, or NaN)
     return g[good], cam[good].astype(np.int8)
 
 
@@ -217,8 +219,9 @@ def keypoint_variance(points_m: np.ndarray, std_m: np.ndarray | float, ref_m: fl
 
 def _finite_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
     """:func:`vehicle_keypoints` of the boxes whose coordinates are all finite."""
-    ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
-    return vehicle_keypoints(vehicles if ok.all() else vehicles[ok], rig, cfg)
+    if np.isfinite(vehicles.boxes_xyxy).all():          # the usual case: no per-box test
+        return vehicle_keypoints(vehicles, rig, cfg)
+    return vehicle_keypoints(vehicles[np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)], rig, cfg)
 
 
 def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.ndarray:
