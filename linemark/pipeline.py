@@ -22,8 +22,8 @@ import numpy as np
 
 from linemark.backend import BackendConfig, LineTracker
 from linemark.errors import ConfigError, SequenceError
-from linemark.fitting import FittingConfig, fit_frame, to_detections
-from linemark.fitting.boundary import boundary_from_cars, parked_cars
+from linemark.fitting import FittingConfig, fit_frame
+from linemark.fitting.boundary import boundary_detections, parked_cars
 from linemark.fitting.fit import aisle_heading_of
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import Rig
@@ -211,7 +211,7 @@ class BoundaryRule:
     fitting: FittingConfig
 
     def __call__(self, cars_m: np.ndarray, var_m2: np.ndarray | None = None) -> LineDetections:
-        return to_detections(boundary_from_cars(cars_m, self.spec, self.half_width_m, self.fitting, var_m2), self.spec)
+        return boundary_detections(cars_m, self.spec, self.half_width_m, self.fitting, var_m2)
 
 
 class Pipeline:

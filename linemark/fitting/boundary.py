@@ -26,12 +26,14 @@ import statistics
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.lines import FittedLine
+from linemark.fitting.lines import FittedLine, detections_from_lines
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.ipm import pixel_to_ground
 from linemark.geometry.rig import CAMERA_ORDER, Rig
 from linemark.landmarks import LandmarkType
-from linemark.structures import VehicleBoxes
+from linemark.structures import LineDetections, VehicleBoxes
+
+BOUNDARY_DIRECTION_PX = (0.0, -1.0)    # the BEV direction (du, dv) of every boundary line: the ego heading
 
 
 class GroundLut:
@@ -255,6 +257,26 @@ def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, c
     ``var_m2`` (K,) m^2, when given (the backend's filtered cars): the line's lateral offset is the
     inverse-variance weighted mean of the row's cars instead of their plain mean.
     Lines shorter than ``cfg.min_line_length_m`` inside the BEV are dropped, as every fitted line."""
+    return [FittedLine(LandmarkType.VEHICLE_BOUNDARY, np.array(p), np.array(BOUNDARY_DIRECTION_PX), -half, half, n)
+            for p, half, n in boundary_segments(cars_m, spec, half_width_m, cfg, var_m2)]
+
+
+def boundary_detections(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig,
+                        var_m2: np.ndarray | None = None) -> LineDetections:
+    """``to_detections(boundary_from_cars(...), spec)`` (the same values), without the :class:`FittedLine`
+    objects: the boundary rule the backend applies to its filtered cars every frame."""
+    segs = boundary_segments(cars_m, spec, half_width_m, cfg, var_m2)
+    if not segs:
+        return LineDetections.empty()
+    return detections_from_lines([int(LandmarkType.VEHICLE_BOUNDARY)] * len(segs), [p for p, _, _ in segs],
+                                 [BOUNDARY_DIRECTION_PX] * len(segs), [(-half, half) for _, half, _ in segs], spec)
+
+
+def boundary_segments(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig,
+                      var_m2: np.ndarray | None = None) -> list[tuple[tuple[float, float], float, int]]:
+    """:func:`boundary_from_cars` in plain floats: per line (left first) its centre (u, v) BEV px, its half
+    length px (the extent is [-half, half] along :data:`BOUNDARY_DIRECTION_PX` from the centre) and its number
+    of cars."""
     x_min, x_max, y_min, y_max = spec.extent_m
     lat_max = min(cfg.boundary_max_lateral_m, max(-y_min, y_max))
     pad = cfg.boundary_extent_pad_m
@@ -278,9 +300,8 @@ def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, c
         x1 = min(max(x for x, _, _ in sel) + pad, x_max)
         if x1 - x0 < cfg.min_line_length_m:
             continue
-        p = np.array([spec.ego_u - y / spec.m_per_px, spec.ego_v - (x0 + x1) / 2 / spec.m_per_px])   # ego_to_bev_px
-        half = (x1 - x0) / 2 / spec.m_per_px
-        lines.append(FittedLine(LandmarkType.VEHICLE_BOUNDARY, p, np.array([0.0, -1.0]), -half, half, len(sel)))
+        p = (spec.ego_u - y / spec.m_per_px, spec.ego_v - (x0 + x1) / 2 / spec.m_per_px)   # ego_to_bev_px
+        lines.append((p, (x1 - x0) / 2 / spec.m_per_px, len(sel)))
     return lines
 
 

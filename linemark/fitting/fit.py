@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from linemark.fitting.boundary import boundary_from_cars, fit_boundary
+from linemark.fitting.boundary import BOUNDARY_DIRECTION_PX, boundary_segments, fit_boundary
 from linemark.fitting.config import FittingConfig
 from linemark.fitting.gaps import SOLID_TYPES, split_at_gaps
 from linemark.fitting.lines import FittedLine, detections_from_lines
@@ -113,21 +113,29 @@ def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: Be
     if labels.shape != spec.shape:
         raise ValueError(f"masks {labels.shape} do not match the BEV spec {spec.shape}")
     lines = fit_painted(labels, cfg, spec.m_per_px, aisle_heading_rad)
-    if rig is not None and cars_m is not None:
-        lines.extend(boundary_from_cars(cars_m, spec, rig.footprint.width_m / 2, cfg, cars_var_m2))
-    elif rig is not None and len(vehicles):
-        lines.extend(fit_boundary(vehicles, rig, spec, cfg))
+    if rig is None:
+        segments = []
+    elif cars_m is not None:      # (the boundary lines as plain floats: no FittedLine objects)
+        segments = boundary_segments(cars_m, spec, rig.footprint.width_m / 2, cfg, cars_var_m2)
+    else:
+        lines.extend(fit_boundary(vehicles, rig, spec, cfg) if len(vehicles) else [])
+        segments = []
     # lines with a non-finite value are dropped; the rest -> LineDetections (as to_detections)
     types, points, dirs, extents, scores = [], [], [], [], []
-    for ln in lines:
-        (pu, pv), (du, dv) = ln.point_px.tolist(), ln.direction_px.tolist()
-        t0, t1 = float(ln.t0), float(ln.t1)
-        if math.isfinite(pu + pv + du + dv + t0 + t1):
-            types.append(int(ln.type))
-            points.append((pu, pv))
-            dirs.append((du, dv))
+
+    def add(kind: int, p: tuple[float, float], d: tuple[float, float], t0: float, t1: float, score: float) -> None:
+        if math.isfinite(p[0] + p[1] + d[0] + d[1] + t0 + t1):
+            types.append(kind)
+            points.append(p)
+            dirs.append(d)
             extents.append((t0, t1))
-            scores.append(ln.score)
+            scores.append(score)
+
+    for ln in lines:
+        add(int(ln.type), tuple(ln.point_px.tolist()), tuple(ln.direction_px.tolist()), float(ln.t0), float(ln.t1),
+            ln.score)
+    for p, half, _ in segments:
+        add(int(LandmarkType.VEHICLE_BOUNDARY), p, BOUNDARY_DIRECTION_PX, -half, half, 1.0)
     if not types:
         return LineDetections.empty()
     return detections_from_lines(types, points, dirs, extents, spec, score=scores)
