@@ -28,7 +28,6 @@ Per frame (:meth:`LineTracker.step`):
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field
 
@@ -227,7 +226,8 @@ class LineTracker:
         """Publish the boundary lines drawn through the filtered cars (one id per side while the side has
         a line); fill in the raw boundary lines' sigma against the published line of their side."""
         boundary = int(LandmarkType.VEHICLE_BOUNDARY)
-        sides = [1 if y > 0 else -1 for y in car_lines.center_m[:, 1].tolist()] if len(car_lines) else []
+        centres, headings = car_lines.center_m.tolist(), car_lines.heading_rad.tolist()
+        sides = [1 if y > 0 else -1 for _, y in centres]
         for side in (1, -1):
             if side not in sides and side in self._side_ids:
                 events.append(f"track {self._side_ids.pop(side)}: died (no parked car on its side)")
@@ -240,15 +240,15 @@ class LineTracker:
             ids.append(self._side_ids[side])
         pub_sigma = np.full(len(car_lines), np.nan)
         thr = self.config.sigma_threshold_for(boundary)
+        m = self.spec.m_per_px
         for i in np.flatnonzero((det.type == boundary) & valid).tolist():
-            side = 1 if det.center_m[i, 1] > 0 else -1
+            cx, cy = det.center_m[i].tolist()
+            side = 1 if cy > 0 else -1
             if side not in sides:
                 continue
             k = sides.index(side)
-            x = measurement_f(float(car_lines.center_m[k, 0]), float(car_lines.center_m[k, 1]),
-                              float(car_lines.heading_rad[k]), "v", self.spec.m_per_px)
-            z = measurement_f(float(det.center_m[i, 0]), float(det.center_m[i, 1]), float(det.heading_rad[i]), "v",
-                              self.spec.m_per_px)
+            x = measurement_f(*centres[k], headings[k], "v", m)
+            z = measurement_f(cx, cy, float(det.heading_rad[i]), "v", m)
             s = inconsistency_f(*z, x[2], x[3], self._lambdas)
             sigma[i], track_id[i], accepted[i] = s, ids[k], s <= thr
             pub_sigma[k] = s
@@ -457,9 +457,8 @@ def kf_update_batch(filters: list[KalmanFilter], z: np.ndarray) -> np.ndarray:
 def _with_fields(det: LineDetections, **fields: np.ndarray) -> LineDetections:
     """``det`` with some fields replaced by arrays already of the right dtype and length (a shallow copy:
     ``dataclasses.replace`` would re-validate every field, a noticeable part of the step on a handful of
-    lines)."""
-    out = copy.copy(det)
-    for name, value in fields.items():
-        object.__setattr__(out, name, value)
+    lines; ``copy.copy`` of the frozen dataclass costs more than filling a new one's fields)."""
+    out = object.__new__(LineDetections)
+    out.__dict__.update(det.__dict__, **fields)
     return out
 
