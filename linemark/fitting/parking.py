@@ -46,7 +46,7 @@ def longitudinal_runs(mask: np.ndarray, axis_angle: float, min_run_px: int, row_
 
 
 def _bbox(mask: np.ndarray) -> tuple[int, int, int, int]:
-    """(v0, v1, u0, u1): rows v0..v1-1 and columns u0..u1-1 hold every pixel of ``mask`` (not empty)."""
+    """(v0, v1, u0, u1): rows v0..v1-1 and columns u0..u1-1 hold every pixel of ``mask`` (v0 == v1: no pixel)."""
     u0, v0, w, h = cv2.boundingRect(mask.view(np.uint8))
     return v0, v0 + h, u0, u0 + w
 
@@ -176,9 +176,14 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     if len(cols) == 0:
         return []
     o = (float(o[0]) - c0, float(o[1]))          # columns of ``kept`` are u' - c0
-    splits = np.flatnonzero(np.diff(cols) > cfg.parking_group_gap_px) + 1
-    starts = cols[np.concatenate(([0], splits))].tolist()
-    ends = cols[np.concatenate((splits - 1, [len(cols) - 1]))].tolist()
+    # groups: runs of columns with gaps of at most parking_group_gap_px (Python ints: a few dozen columns)
+    cols = cols.tolist()
+    starts, ends = [cols[0]], []
+    for prev, col in zip(cols[:-1], cols[1:], strict=True):
+        if col - prev > cfg.parking_group_gap_px:
+            ends.append(prev)
+            starts.append(col)
+    ends.append(cols[-1])
     (r00, r01), (r10, r11) = R.tolist()
     o0, o1 = float(o[0]), float(o[1])
     lines = []
@@ -253,13 +258,12 @@ def _t_ends(rows: np.ndarray, k_first: int, g0: int, row_step: int, p_u: float, 
     """Position t along the line of the first and the last set pixel of each row of ``rows`` (rows
     ``k_first ..`` of the kept mask): t is linear in the column, so a row's extremes are at those two."""
     out = []
-    for r, row in enumerate(rows.tolist()):
-        cols = [i for i, v in enumerate(row) if v]
-        if not cols:
+    for r, row in enumerate(rows.tolist()):       # (0/1 values: the set columns are the 1s)
+        if 1 not in row:
             continue
         dv = ((k_first + r) * row_step - p_v) * d1
-        out.append(((cols[0] + g0) - p_u) * d0 + dv)
-        out.append(((cols[-1] + g0) - p_u) * d0 + dv)
+        out.append(((row.index(1) + g0) - p_u) * d0 + dv)
+        out.append(((len(row) - 1 - row[::-1].index(1) + g0) - p_u) * d0 + dv)
     return out
 
 
@@ -267,13 +271,13 @@ def fit_parking(mask: np.ndarray, cfg: FittingConfig, m_per_px: float,
                 heading_rad: float = 0.0) -> list[FittedLine]:
     """Longitudinal parking lines of the parking mask (H, W) bool; ``heading_rad`` is the ego-frame
     angle of the aisle (from the lane/median fit, else 0 = the ego heading)."""
-    if not mask.any():
+    bbox = _bbox(mask)
+    if bbox[0] == bbox[1]:              # no pixel
         return []
     min_run = int(round(cfg.parking_min_run_m / m_per_px))
     angle = _axis_angle_of_heading(heading_rad)
     lines: list[FittedLine] = []
     step = max(cfg.scan_interval_px // 2, 1)
-    bbox = _bbox(mask)
     for _ in range(2):
         kept, (k0, c0), R, o, _ = _longitudinal_runs(mask, bbox, angle, min_run, step)
         lines = _fit_groups(kept, R, o, cfg, step, k0, c0, width_px=mask.shape[1])
