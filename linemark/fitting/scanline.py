@@ -82,14 +82,14 @@ def scan_runs(mask: np.ndarray, interval_px: int, min_run_px: int = 1, class_id:
 
 def most_frequent_count(counts: np.ndarray) -> int:
     """Step 2: the most frequent non-zero intersection count (ties -> the larger); 0 if none."""
-    freq = np.bincount(np.asarray(counts, np.int64))
+    freq = np.bincount(np.asarray(counts, np.int64)).tolist()     # (Python ints: a handful of counts)
     if len(freq) < 2:
         return 0
     freq[0] = 0                     # a scan line that meets nothing carries no information
-    best = freq.max()
+    best = max(freq)
     if best == 0:
         return 0
-    return int(len(freq) - 1 - np.argmax(freq[::-1] == best))    # the largest count with the top frequency
+    return len(freq) - 1 - freq[::-1].index(best)    # the largest count with the top frequency
 
 
 def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,
@@ -124,16 +124,17 @@ def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingC
     pu = a * v_mean + c
     norm = np.hypot(a, 1.0)
     du, dvv = -a / norm, -1.0 / norm
-    # visible extent: the run centres of all scan lines within extent_tolerance_px of the line
+    # visible extent: the run centres of all scan lines within extent_tolerance_px of the line; (L, R) arrays,
+    # one row per line (numpy is slow on reductions over the short axis of (R, L) ones)
     cu = (runs.start_u + runs.end_u) / 2.0
-    cv = runs.rows[runs.run_scan].astype(np.float64)
-    ru = cu[:, None] - pu[None, :]
-    rv = (cv - v_mean)[:, None]
-    t = ru * du + rv * dvv
-    near = np.abs(ru * dvv - rv * du) <= cfg.extent_tolerance_px
-    any_near = near.any(axis=0)
-    t0 = np.where(near, t, np.inf).min(axis=0)
-    t1 = np.where(near, t, -np.inf).max(axis=0)
+    rv = runs.rows[runs.run_scan].astype(np.float64) - v_mean
+    ru = cu - pu[:, None]
+    du_, dv_ = du[:, None], dvv[:, None]
+    t = ru * du_ + rv * dv_
+    near = np.abs(ru * dv_ - rv * du_) <= cfg.extent_tolerance_px
+    any_near = near.any(axis=1)
+    t0 = np.where(near, t, np.inf).min(axis=1)
+    t1 = np.where(near, t, -np.inf).max(axis=1)
     lines: list[FittedLine] = []
     for k in range(n_lines):
         if not any_near[k]:
@@ -143,5 +144,5 @@ def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingC
     # the runs a fitted line explains: centre within extent_tolerance_px, inside its extent padded by one scan
     # interval (a line without near runs has t0 = inf and explains nothing)
     pad = cfg.scan_interval_px
-    explained = (near & (t >= t0 - pad) & (t <= t1 + pad)).any(axis=1)
+    explained = (near & (t >= (t0 - pad)[:, None]) & (t <= (t1 + pad)[:, None])).any(axis=0)
     return ScanFit(lines, runs, c_star, v_rows.astype(np.int64), explained)
