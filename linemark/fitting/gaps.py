@@ -14,6 +14,7 @@ mask, not in the landmark) does not split a line.
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import cv2
@@ -165,14 +166,18 @@ def _have_gaps(labels: np.ndarray, cls: int, lines: list[FittedLine], tol: float
     u = (geo[0] + ts * geo[2] + offs * geo[4] + 0.5).astype(np.intp)      # (3, M)
     v = (geo[1] + ts * geo[3] + offs * geo[5] + 0.5).astype(np.intp)
     inside = (u.view(np.uintp) < w) & (v.view(np.uintp) < h)             # (negative: huge unsigned)
-    hit = (labels.reshape(-1).take(np.where(inside, v * w + u, 0)) == cls) & inside
+    # (a sample outside reads some pixel, "clip": it is not a hit anyway)
+    hit = (labels.reshape(-1).take(v * w + u, mode="clip") == cls) & inside
     occ = np.flatnonzero(hit[0] | hit[1] | hit[2])
-    # consecutive occupied samples of one line further apart than the gap
-    line_of = np.repeat(np.arange(len(lines)), sizes)[occ].tolist()
+    # consecutive occupied samples of one line further apart than the gap (line k's samples are the
+    # ones before its end ends[k], from the previous line's end)
+    ends = np.cumsum(sizes).tolist()
     out = [False] * len(lines)
     for j in np.flatnonzero(np.diff(occ) * step > gap_px).tolist():
-        if line_of[j] == line_of[j + 1]:
-            out[line_of[j]] = True
+        a, b = int(occ[j]), int(occ[j + 1])
+        k = bisect.bisect_right(ends, a)
+        if b < ends[k]:
+            out[k] = True
     return out
 
 
