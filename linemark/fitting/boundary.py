@@ -282,19 +282,24 @@ def boundary_segments(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cf
     pad = cfg.boundary_extent_pad_m
     pts = np.asarray(cars_m, np.float64).reshape(-1, 2).tolist()
     w = [1.0] * len(pts) if var_m2 is None else (1.0 / np.maximum(np.asarray(var_m2, np.float64).reshape(-1), 1e-6)).tolist()
-    # the cars outside the ego's width and inside the BEV (scalar math: a frame has a few dozen)
-    near = [(x, y, wk) for (x, y), wk in zip(pts, w, strict=True)
-            if half_width_m < abs(y) <= lat_max and x_min - pad <= x <= x_max + pad]
+    # per side (left: y > 0, first) the cars outside the ego's width and inside the BEV, as (x, |y|, weight)
+    # (scalar math: a frame has a few dozen)
+    rows: dict[float, list[tuple[float, float, float]]] = {1.0: [], -1.0: []}
+    x_lo, x_hi = x_min - pad, x_max + pad
+    for (x, y), wk in zip(pts, w, strict=True):
+        ay = abs(y)
+        if half_width_m < ay <= lat_max and x_lo <= x <= x_hi:
+            rows[1.0 if y > 0 else -1.0].append((x, ay, wk))
     lines = []
-    for side in (1.0, -1.0):
-        c = [(x, y, wk) for x, y, wk in near if (y > 0) == (side > 0)]
+    for side, c in rows.items():
         if not c:
             continue
-        lat_min = min(abs(y) for _, y, _ in c)
-        sel = [(x, y, wk) for x, y, wk in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
+        lat_lim = min(ay for _, ay, _ in c) + cfg.boundary_lateral_tol_m
+        sel = [car for car in c if car[1] <= lat_lim]
         if cfg.boundary_recentre_m > 0 and cfg.keypoint_std_m is not None:     # noisy key points (see the config)
             sel = _recentred_row(c, sel, cfg.boundary_recentre_m)
-        y = sum(wk * y for _, y, wk in sel) / sum(wk for _, _, wk in sel)    # their (weighted) mean
+        # their (weighted) mean offset (of |y|, signed after: the sums of -y are exactly the negated ones)
+        y = side * (sum(wk * ay for _, ay, wk in sel) / sum(wk for _, _, wk in sel))
         y += side * cfg.boundary_outward_m                                     # away from the ego
         x0 = max(min(x for x, _, _ in sel) - pad, x_min)
         x1 = min(max(x for x, _, _ in sel) + pad, x_max)
@@ -307,15 +312,15 @@ def boundary_segments(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cf
 
 def _recentred_row(cars: list[tuple[float, float, float]], row: list[tuple[float, float, float]], half_window_m: float,
                    rounds: int = 2) -> list[tuple[float, float, float]]:
-    """The cars (x, y, weight) of one side within ``half_window_m`` laterally of the row's median offset,
+    """The cars (x, |y|, weight) of one side within ``half_window_m`` laterally of the row's median offset,
     the median taken again on that set (``rounds`` times): a window centred on the row instead of anchored at
     its laterally nearest car. Under key-point noise the nearest car is the one that erred most towards the
     ego, so the anchored window takes in every inward error and cuts off the outward ones (the line lands
     inward); the centred one is symmetric. ``row`` (the anchored selection) when the window would be empty."""
     out = row
     for _ in range(rounds):
-        mid = statistics.median(abs(y) for _, y, _ in out)     # (Python's: a handful of cars, no array)
-        nxt = [car for car in cars if abs(abs(car[1]) - mid) <= half_window_m]
+        mid = statistics.median([ay for _, ay, _ in out])     # (Python's: a handful of cars, no array)
+        nxt = [car for car in cars if abs(car[1] - mid) <= half_window_m]
         if not nxt:
             break
         out = nxt
