@@ -141,25 +141,26 @@ def keypoints_to_ground(rig: Rig, pixels: np.ndarray, camera: np.ndarray) -> np.
 def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
     """Ground key points of the usable boxes -> ((M, 2) ego x, y metres, (M,) camera index), camera by
     camera in ``CAMERA_ORDER``, boxes in their order within a camera (all cameras in one vectorised pass)."""
-    cam = vehicles.camera.astype(np.int64)
-    ok = (vehicles.scores >= cfg.boundary_min_score) & (cam >= 0) & (cam < len(CAMERA_ORDER))
+    # a source that gives contact points at all (ground truth v2, LineMarkNet) is trusted alone: its boxes
+    # without one (the contact outside the view) are skipped, not replaced by the biased bottom mid-point
+    finite = np.isfinite(vehicles.contact_uv)
+    legacy = not finite.any()
+    # (the int8 camera index as uint8: a negative one is >= 128, out of range as well)
+    ok = (vehicles.scores >= cfg.boundary_min_score) & (vehicles.camera.view(np.uint8) < len(CAMERA_ORDER))
+    if not legacy:
+        ok &= finite[:, 0] & finite[:, 1]
     if cfg.boundary_parked_only:
         ok &= vehicles.parked
     if cfg.keypoint_cameras is not None and len(set(cfg.keypoint_cameras)) < len(CAMERA_ORDER):
-        ok &= np.isin(cam, [CAMERA_ORDER.index(c) for c in cfg.keypoint_cameras])
+        ok &= np.isin(vehicles.camera, [CAMERA_ORDER.index(c) for c in cfg.keypoint_cameras])
     idx = np.flatnonzero(ok)
     if len(idx) == 0:
         return np.zeros((0, 2)), np.zeros(0, np.int8)
-    idx = idx[np.argsort(cam[idx], kind="stable")]          # camera by camera, box order within a camera
-    cam = cam[idx]
-    kp = vehicles.contact_uv[idx].astype(np.float64)
+    idx = idx[np.argsort(vehicles.camera[idx], kind="stable")]      # camera by camera, box order within a camera
+    cam = vehicles.camera[idx].astype(np.int64)
     lut = _rig_lut(rig)
-    # a source that gives contact points at all (ground truth v2, LineMarkNet) is trusted alone: its boxes
-    # without one (the contact outside the view) are skipped, not replaced by the biased bottom mid-point
-    legacy = not np.isfinite(vehicles.contact_uv).any()
     if not legacy:
-        has_kp = np.isfinite(kp[:, 0] + kp[:, 1])      # = np.all(np.isfinite(kp), axis=1) (float32 values)
-        px, cam = kp[has_kp], cam[has_kp]
+        px = vehicles.contact_uv[idx].astype(np.float64)
     else:                                   # no contact points at all: the paper's key point
         b = vehicles.boxes_xyxy[idx].astype(np.float64)
         w, h = lut.image_wh[cam, 0], lut.image_wh[cam, 1]
