@@ -16,7 +16,7 @@ import numpy as np
 from linemark.fitting.boundary import BOUNDARY_DIRECTION_PX, boundary_segments, fit_boundary
 from linemark.fitting.config import FittingConfig
 from linemark.fitting.gaps import SOLID_TYPES, split_at_gaps
-from linemark.fitting.lines import FittedLine, detections_from_lines
+from linemark.fitting.lines import FittedLine, detections_from_lines, doubled_angle_sum
 from linemark.fitting.oriented import fit_oriented
 from linemark.fitting.parking import fit_parking
 from linemark.fitting.scanline import fit_scanlines, scan_runs
@@ -91,12 +91,10 @@ def aisle_heading(lines: list[FittedLine]) -> float:
     """Length-weighted mean ego heading (rad, mod pi) of the given lines; 0 (the ego heading) if none."""
     if not lines:
         return 0.0
-    w = np.array([ln.length_px for ln in lines])
-    # ego heading of BEV direction (du, dv): atan2(-du, -dv); doubled angles make it sign-free
-    d = np.array([ln.direction_px for ln in lines])
-    h = np.arctan2(-d[:, 0], -d[:, 1])
-    z = np.sum(w * np.exp(2j * h))
-    return float(np.angle(z) / 2) if abs(z) > 0 else 0.0
+    # ego heading of BEV direction (du, dv): atan2(-du, -dv)
+    z = doubled_angle_sum([ln.length_px for ln in lines],
+                          [math.atan2(-du, -dv) for du, dv in (ln.direction_px.tolist() for ln in lines)])
+    return math.atan2(z.imag, z.real) / 2 if abs(z) > 0 else 0.0
 
 
 def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: BevSpec,

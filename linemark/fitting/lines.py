@@ -51,6 +51,15 @@ class FittedLine:
         return self.point_px + np.array([[self.t0], [self.t1]]) * self.direction_px
 
 
+def doubled_angle_sum(weights: list[float], angles_rad: list[float]) -> complex:
+    """``np.sum(w * np.exp(2j * a))`` of the (N,) weights and angles (rad): the sum whose angle / 2 is their
+    weighted mean angle mod pi (doubled angles make it sign-free). The terms in Python floats (a frame has a
+    handful of lines: numpy's per-call cost would dominate; cos and sin are libm's, as numpy's complex exp),
+    summed by numpy (its pairwise order), so the value is numpy's."""
+    terms = [w * complex(math.cos(2 * a), math.sin(2 * a)) for w, a in zip(weights, angles_rad, strict=True)]
+    return complex(np.sum(np.array(terms, np.complex128)))
+
+
 def fit_u_of_v(u: np.ndarray, v: np.ndarray) -> tuple[float, float]:
     """Least squares ``u = a * v + c`` over (N,) points (N >= 2, >= 2 distinct rows) -> (a, c)."""
     v_mean, u_mean = float(v.mean()), float(u.mean())

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.lines import FittedLine
+from linemark.fitting.lines import FittedLine, doubled_angle_sum
 from linemark.fitting.oriented import rotation_to_vertical
 from linemark.landmarks import LandmarkType
 
@@ -29,7 +29,7 @@ from linemark.landmarks import LandmarkType
 def _axis_angle_of_heading(heading_rad: float) -> float:
     """Ego heading of a line -> its direction angle in BEV (u, v) from +u, in [0, pi)."""
     # ego direction (cos h, sin h) -> BEV (du, dv) = (-sin h, -cos h)
-    return float(np.mod(np.arctan2(-np.cos(heading_rad), -np.sin(heading_rad)), np.pi))
+    return math.atan2(-math.cos(heading_rad), -math.sin(heading_rad)) % math.pi
 
 
 def longitudinal_runs(mask: np.ndarray, axis_angle: float, min_run_px: int, row_step: int = 1
@@ -283,10 +283,9 @@ def fit_parking(mask: np.ndarray, cfg: FittingConfig, m_per_px: float,
         lines = _fit_groups(kept, R, o, cfg, step, k0, c0, width_px=mask.shape[1])
         if not lines:
             return []
-        w = np.array([ln.n_points for ln in lines], np.float64)
-        d = np.array([ln.direction_px for ln in lines])
-        z = np.sum(w * np.exp(2j * np.arctan2(d[:, 1], d[:, 0])))
-        refined = float(np.mod(np.angle(z) / 2, np.pi))
+        z = doubled_angle_sum([float(ln.n_points) for ln in lines],
+                              [math.atan2(dv, du) for du, dv in (ln.direction_px.tolist() for ln in lines)])
+        refined = (math.atan2(z.imag, z.real) / 2) % math.pi         # (= np.mod)
         diff = abs((refined - angle + np.pi / 2) % np.pi - np.pi / 2)
         if diff <= np.deg2rad(1.0) or diff > np.deg2rad(15.0):
             break
