@@ -68,14 +68,14 @@ class ParkedCarFilter:
         z = np.asarray(cars_m, np.float64).reshape(-1, 2)
         c = self.config
         r2 = (keypoint_variance(z, c.car_meas_std_m, c.car_noise_ref_m) if var_m2 is None
-              else np.asarray(var_m2, np.float64).reshape(len(z)).copy())
+              else np.asarray(var_m2, np.float64).reshape(len(z)))      # (read only)
         ti, zi = self._associate(z, c.car_gate_m)
-        seen = np.zeros(len(self.xy), bool)
+        misses = self.misses + 1
         if ti:    # one update per matched car (a car and a key point are in at most one pair)
             t, k = np.array(ti), np.array(zi)
             self._update_cars(t, z[k], r2[k])
             self.hits[t] += 1
-            seen[t] = True
+            misses[t] = 0
         matched_z = set(zi)
         if c.car_merge_views and ti and len(z) > len(matched_z):
             # a second key point of a car already matched this frame (another camera's view of it that
@@ -97,14 +97,14 @@ class ParkedCarFilter:
             out[k] = self.xy[t]
             out_var[k] = self.var[t]
         self.out_var = out_var
-        self.misses = np.where(seen, 0, self.misses + 1)
         new = np.ones(len(z), bool)
         new[zi] = False
-        keep = self.misses <= c.car_max_misses
+        n_new = len(z) - len(zi)            # (zi: distinct)
+        keep = misses <= c.car_max_misses
         self.xy = np.concatenate([self.xy[keep], z[new]])
         self.var = np.concatenate([self.var[keep], r2[new]])
-        self.misses = np.concatenate([self.misses[keep], np.zeros(np.count_nonzero(new), np.int64)])
-        self.hits = np.concatenate([self.hits[keep], np.ones(np.count_nonzero(new), np.int64)])
+        self.misses = np.concatenate([misses[keep], np.zeros(n_new, np.int64)])
+        self.hits = np.concatenate([self.hits[keep], np.ones(n_new, np.int64)])
         return out
 
     def _associate(self, z: np.ndarray, gate_m: float) -> tuple[list[int], list[int]]:
