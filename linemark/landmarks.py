@@ -30,12 +30,14 @@ class LandmarkType(IntEnum):
     @property
     def mask_class(self) -> MaskClass | None:
         """The segmentation class of this landmark, or ``None`` for the virtual boundary line."""
-        return MaskClass(int(self)) if self != LandmarkType.VEHICLE_BOUNDARY else None
+        return _MASK_CLASS_OF[self]          # (a table: the fitting asks per line and frame)
 
     @property
     def slug(self) -> str:
         return self.name.lower()
 
+
+_MASK_CLASS_OF = {t: MaskClass(int(t)) if t != LandmarkType.VEHICLE_BOUNDARY else None for t in LandmarkType}
 
 NUM_MASK_CLASSES = len(MaskClass)
 PAINTED_TYPES = (LandmarkType.PARKING, LandmarkType.LANE, LandmarkType.MEDIAN)

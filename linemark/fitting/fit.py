@@ -81,8 +81,10 @@ def _min_length(line: FittedLine, cfg: FittingConfig, shape: tuple[int, int]) ->
         (pu, pv), (du, dv) = line.point_px.tolist(), line.direction_px.tolist()
         u_hi, v_hi = (w - 1) - BORDER_PX, (h - 1) - BORDER_PX
         # (the two ends of the extent, as endpoints_px() computes them, in Python floats)
-        ends = [(pu + t * du, pv + t * dv) for t in (float(line.t0), float(line.t1))]
-        if not any(u < BORDER_PX or v < BORDER_PX or u > u_hi or v > v_hi for u, v in ends):
+        t0, t1 = float(line.t0), float(line.t1)
+        u0, v0, u1, v1 = pu + t0 * du, pv + t0 * dv, pu + t1 * du, pv + t1 * dv
+        if not (u0 < BORDER_PX or v0 < BORDER_PX or u0 > u_hi or v0 > v_hi
+                or u1 < BORDER_PX or v1 < BORDER_PX or u1 > u_hi or v1 > v_hi):
             return max(cfg.min_line_length_m, cfg.min_solid_length_m)
     return cfg.min_line_length_m
 
