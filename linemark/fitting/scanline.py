@@ -70,7 +70,8 @@ def scan_runs(mask: np.ndarray, interval_px: int, min_run_px: int = 1, class_id:
         return ScanRuns(rows, np.zeros(0, np.intp), e, e)
     flat = np.flatnonzero(sub)
     r, u = np.divmod(flat, w)
-    brk = np.flatnonzero(np.diff(flat + r) != 1)        # flat + r = r * (w + 1) + u
+    key = flat + r                                      # = r * (w + 1) + u
+    brk = np.flatnonzero(key[1:] - key[:-1] != 1)       # (= np.diff, without its Python overhead)
     first = np.concatenate(([0], brk + 1))
     last = np.concatenate((brk, [len(flat) - 1]))
     rs, us, ue = r[first], u[first], u[last]
