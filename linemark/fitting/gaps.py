@@ -159,21 +159,21 @@ def _have_gaps(labels: np.ndarray, cls: int, lines: list[FittedLine], tol: float
     t_each = [np.arange(ln.t0 - tol, ln.t1 + tol + step, step) for ln in lines]
     sizes = [len(t) for t in t_each]
     ts = np.concatenate(t_each)
-    # rows: point u, v, direction du, dv, normal -dv, du of each sample's line, (6, M)
-    geo = np.repeat(np.array([(pu, pv, du, dv, -dv, du) for (pu, pv), (du, dv)
-                              in ((ln.point_px.tolist(), ln.direction_px.tolist()) for ln in lines)]).T, sizes, axis=1)
+    # each sample's line: point (u, v), direction (du, dv) and normal (-dv, du), (2, M) each
+    p, d, nrm = np.repeat(np.array([(pt, (du, dv), (-dv, du)) for pt, (du, dv)
+                                    in ((ln.point_px.tolist(), ln.direction_px.tolist()) for ln in lines)
+                                    ]).transpose(1, 2, 0), sizes, axis=2)
     offs = np.array([[-0.5 * tol], [0.0], [0.5 * tol]])
-    u = (geo[0] + ts * geo[2] + offs * geo[4] + 0.5).astype(np.intp)      # (3, M)
-    v = (geo[1] + ts * geo[3] + offs * geo[5] + 0.5).astype(np.intp)
+    u, v = ((p + ts * d)[:, None] + offs * nrm[:, None] + 0.5).astype(np.intp)      # (3, M) each
     inside = (u.view(np.uintp) < w) & (v.view(np.uintp) < h)             # (negative: huge unsigned)
     # (a sample outside reads some pixel, "clip": it is not a hit anyway)
-    hit = (labels.reshape(-1).take(v * w + u, mode="clip") == cls) & inside
+    hit = (labels.take(v * w + u, mode="clip") == cls) & inside                 # (take: of the flat labels)
     occ = np.flatnonzero(hit[0] | hit[1] | hit[2])
     # consecutive occupied samples of one line further apart than the gap (line k's samples are the
     # ones before its end ends[k], from the previous line's end)
     ends = np.cumsum(sizes).tolist()
     out = [False] * len(lines)
-    for j in np.flatnonzero(np.diff(occ) * step > gap_px).tolist():
+    for j in np.flatnonzero((occ[1:] - occ[:-1]) * step > gap_px).tolist():
         a, b = int(occ[j]), int(occ[j + 1])
         k = bisect.bisect_right(ends, a)
         if b < ends[k]:
