@@ -119,8 +119,8 @@ class ParkedCarFilter:
         dx = self.xy[:, :1] - z[:, 0]
         dy = self.xy[:, 1:] - z[:, 1]
         d = np.sqrt(dx * dx + dy * dy).ravel()          # (N K,) = np.linalg.norm of the differences
-        cand = np.flatnonzero(d <= gate_m)
-        cand = cand[np.argsort(d[cand], kind="stable")]
+        cand = (d <= gate_m).nonzero()[0]
+        cand = cand[d[cand].argsort(kind="stable")]
         used_t, used_z = set(), set()
         for t, k in zip(*(a.tolist() for a in np.divmod(cand, len(z))), strict=True):
             if t in used_t or k in used_z:

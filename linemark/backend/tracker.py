@@ -118,7 +118,7 @@ class LineTracker:
             dt = self.config.reference_dt_s
         self._t_prev = timestamp_s
         scale = max(dt, 1e-3) / self.config.reference_dt_s
-        pose_ok = T_world_ego is not None and np.all(np.isfinite(T_world_ego))
+        pose_ok = T_world_ego is not None and bool(np.isfinite(T_world_ego).all())
         if self._T_world_ref is None:
             self._T_world_ref = np.asarray(T_world_ego, np.float64) if pose_ok else None
             return np.eye(4), scale
@@ -156,8 +156,8 @@ class LineTracker:
         sigma = np.full(n, np.nan)
         track_id = np.full(n, -1, np.int32)
         accepted = np.zeros(n, bool)
-        valid = np.isfinite(detections.heading_rad) & np.all(np.isfinite(detections.center_m), axis=1) \
-            & np.all(np.isfinite(detections.extent_m.reshape(n, 4)), axis=1)
+        valid = np.isfinite(detections.heading_rad) & np.isfinite(detections.center_m).all(axis=1) \
+            & np.isfinite(detections.extent_m.reshape(n, 4)).all(axis=1)
         matched_tracks: set[int] = set()
         challengers: list[int] = []
         updates: list[tuple[Track, int]] = []
@@ -241,7 +241,7 @@ class LineTracker:
         pub_sigma = np.full(len(car_lines), np.nan)
         thr = self.config.sigma_threshold_for(boundary)
         m = self.spec.m_per_px
-        for i in np.flatnonzero((det.type == boundary) & valid).tolist():
+        for i in ((det.type == boundary) & valid).nonzero()[0].tolist():
             cx, cy = det.center_m[i].tolist()
             side = 1 if cy > 0 else -1
             if side not in sides:

@@ -153,10 +153,10 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
         ok &= vehicles.parked
     if cfg.keypoint_cameras is not None and len(set(cfg.keypoint_cameras)) < len(CAMERA_ORDER):
         ok &= np.isin(vehicles.camera, [CAMERA_ORDER.index(c) for c in cfg.keypoint_cameras])
-    idx = np.flatnonzero(ok)
+    idx = ok.nonzero()[0]
     if len(idx) == 0:
         return np.zeros((0, 2)), np.zeros(0, np.int8)
-    idx = idx[np.argsort(vehicles.camera[idx], kind="stable")]      # camera by camera, box order within a camera
+    idx = idx[vehicles.camera[idx].argsort(kind="stable")]      # camera by camera, box order within a camera
     cam = vehicles.camera[idx].astype(np.int64)
     lut = _rig_lut(rig)
     if not legacy:
@@ -184,7 +184,7 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float,
     x, y = points_m[:, 0], points_m[:, 1]
     dx, dy = x[:, None] - x[None], y[:, None] - y[None]
     close = (np.sqrt(dx * dx + dy * dy) < radius_m) & (camera[:, None] != camera[None])    # = np.linalg.norm
-    ii, jj = np.divmod(np.flatnonzero(close), n)       # row-major (flat: numpy's 2-D nonzero is slow)
+    ii, jj = np.divmod(close.ravel().nonzero()[0], n)   # row-major (flat: numpy's 2-D nonzero is slow)
     upper = ii < jj                                     # each pair once, i < j
     if not upper.any():                    # nothing to merge: every key point is a car
         xy = np.asarray(points_m, np.float64).copy()

@@ -15,6 +15,7 @@ mask, not in the landmark) does not split a line.
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
 
 import cv2
@@ -82,24 +83,24 @@ def _cut(labels: np.ndarray, cls: int, ln: FittedLine, tol: float, gap_px: float
         return None
     du, dv = ln.direction_px.tolist()
     ts = np.sort(t)
-    gaps = np.flatnonzero(np.diff(ts) > gap_px)
+    gaps = (ts[1:] - ts[:-1] > gap_px).nonzero()[0]
     if len(gaps) == 0:
         return None
     bounds = np.concatenate(([0], gaps + 1, [len(ts)]))
-    sizes = np.diff(bounds)
-    if not np.any(sizes >= 2):
+    sizes = bounds[1:] - bounds[:-1]
+    if not (sizes >= 2).any():
         return []
     # every stretch between two cuts is a segment; those of one pixel give no line and are dropped at the end.
     # The pixels are grouped by segment (a segment's first t is where it starts), not sorted along the line:
     # every per-segment number below is an exact integer sum, a count, a min or a max, independent of
     # the order within a segment (sorting the values alone and the small segment ids is the cheaper sort)
-    segment = np.searchsorted(ts[gaps + 1], t, side="right")
-    order = np.argsort(segment, kind="stable")
+    segment = ts[gaps + 1].searchsorted(t, side="right")
+    order = segment.argsort(kind="stable")
     u, v = u[order], v[order]
     starts = bounds[:-1]
     piece_of = segment[order]
     # (the per-pixel arrays are contiguous rows, (6, N) and (4, N): numpy is slow on narrow (N, k) columns)
-    moments = np.stack([np.ones_like(u), u, v, u * u, v * v, u * v])      # (6, N) int64
+    moments = np.array([np.ones(len(u), u.dtype), u, v, u * u, v * v, u * v])      # (6, N) int64
     first = [_principal_line(m, like=(du, dv)) for m in np.add.reduceat(moments, starts, axis=1).T.tolist()]
     # once more on the pixels within half the band of each piece's line: (cu, cv, du, dv) per pixel
     cu, cv, lu, lv = np.array([(*c, *d) for c, d in first]).T[:, piece_of]
@@ -117,7 +118,7 @@ def _cut(labels: np.ndarray, cls: int, ln: FittedLine, tol: float, gap_px: float
     t1 = np.maximum.reduceat(np.where(use, t, -np.inf), starts).tolist()
     n = np.add.reduceat(use, starts).tolist()
     return [FittedLine(ln.type, c[k], d[k], t0[k], t1[k], int(n[k]), ln.score)
-            for k in np.flatnonzero(sizes >= 2).tolist()]
+            for k in (sizes >= 2).nonzero()[0].tolist()]
 
 
 def _principal_line(m: list[int], like: tuple[float, float]) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -168,12 +169,12 @@ def _have_gaps(labels: np.ndarray, cls: int, lines: list[FittedLine], tol: float
     inside = (u.view(np.uintp) < w) & (v.view(np.uintp) < h)             # (negative: huge unsigned)
     # (a sample outside reads some pixel, "clip": it is not a hit anyway)
     hit = (labels.take(v * w + u, mode="clip") == cls) & inside                 # (take: of the flat labels)
-    occ = np.flatnonzero(hit[0] | hit[1] | hit[2])
+    occ = (hit[0] | hit[1] | hit[2]).nonzero()[0]
     # consecutive occupied samples of one line further apart than the gap (line k's samples are the
     # ones before its end ends[k], from the previous line's end)
-    ends = np.cumsum(sizes).tolist()
+    ends = list(itertools.accumulate(sizes))
     out = [False] * len(lines)
-    for j in np.flatnonzero((occ[1:] - occ[:-1]) * step > gap_px).tolist():
+    for j in ((occ[1:] - occ[:-1]) * step > gap_px).nonzero()[0].tolist():
         a, b = int(occ[j]), int(occ[j + 1])
         k = bisect.bisect_right(ends, a)
         if b < ends[k]:

@@ -57,7 +57,7 @@ def doubled_angle_sum(weights: list[float], angles_rad: list[float]) -> complex:
     handful of lines: numpy's per-call cost would dominate; cos and sin are libm's, as numpy's complex exp),
     summed by numpy (its pairwise order), so the value is numpy's."""
     terms = [w * complex(math.cos(2 * a), math.sin(2 * a)) for w, a in zip(weights, angles_rad, strict=True)]
-    return complex(np.sum(np.array(terms, np.complex128)))
+    return complex(np.array(terms, np.complex128).sum())
 
 
 def fit_u_of_v(u: np.ndarray, v: np.ndarray) -> tuple[float, float]:

@@ -19,6 +19,7 @@ the heading, Fig. 12a: horizontal scan lines run *along* such lines).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import cv2
@@ -106,7 +107,7 @@ def rotation_to_vertical(axis_angle: float, shape: tuple[int, int]) -> tuple[np.
     c, s = np.cos(delta), np.sin(delta)
     R = np.array([[c, -s], [s, c]])
     h, w = shape
-    side = int(np.ceil(np.hypot(h, w))) + 2
+    side = math.ceil(np.hypot(h, w)) + 2
     centre = np.array([(w - 1) / 2, (h - 1) / 2])
     o = np.array([(side - 1) / 2, (side - 1) / 2]) - R @ centre
     return R, o, (side, side)
@@ -143,7 +144,7 @@ def _peel_rest(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConf
 
 def all_steep(runs: ScanRuns, cfg: FittingConfig) -> bool:
     """True when no scan-line run is longer than ``steep_run_px`` (every line crosses the rows steeply)."""
-    return not np.any(runs.end_u - runs.start_u + 1 > cfg.steep_run_px)
+    return not (runs.end_u - runs.start_u + 1 > cfg.steep_run_px).any()
 
 
 def fit_oriented(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,

@@ -25,6 +25,8 @@ from linemark.fitting.lines import FittedLine, doubled_angle_sum
 from linemark.fitting.oriented import rotation_to_vertical
 from linemark.landmarks import LandmarkType
 
+_HALF_DEGREE = math.radians(0.5)     # (= np.deg2rad: the same product)
+
 
 def _axis_angle_of_heading(heading_rad: float) -> float:
     """Ego heading of a line -> its direction angle in BEV (u, v) from +u, in [0, pi)."""
@@ -64,9 +66,9 @@ def _longitudinal_runs(mask: np.ndarray, bbox: tuple[int, int, int, int], axis_a
     border as before)."""
     v0, v1, u0, u1 = bbox
     crop = mask[v0:v1, u0:u1].view(np.uint8)
-    length = max(int(np.ceil(min_run_px / row_step)), 1)
+    length = max(math.ceil(min_run_px / row_step), 1)
     kernel = np.ones((length, 1), np.uint8)
-    if abs((np.pi / 2 - axis_angle + np.pi / 2) % np.pi - np.pi / 2) < np.deg2rad(0.5):
+    if abs((np.pi / 2 - axis_angle + np.pi / 2) % np.pi - np.pi / 2) < _HALF_DEGREE:
         R, o = np.eye(2), -np.array([u0, v0], np.float64)
         sub = crop[::row_step]
         return cv2.morphologyEx(sub, cv2.MORPH_OPEN, kernel), (0, 0), R, o, sub.shape
@@ -79,10 +81,10 @@ def _longitudinal_runs(mask: np.ndarray, bbox: tuple[int, int, int, int], axis_a
     corners = [(x, y) for x in (0, w - 1) for y in (0, h - 1)]
     xs = [r00 * x + r01 * y + float(oc[0]) for x, y in corners]
     ys = [r10 * x + r11 * y + float(oc[1]) for x, y in corners]
-    c0 = max(int(np.floor(min(xs) - 1)), 0)
-    c1 = min(int(np.ceil(max(xs) + 1)) + 1, side)
-    k0 = max(int(np.floor(min(ys) - 1)) // row_step - length, 0)
-    k1 = min(int(np.ceil(max(ys) + 1)) // row_step + 1 + length, n_rows)
+    c0 = max(math.floor(min(xs) - 1), 0)
+    c1 = min(math.ceil(max(xs) + 1) + 1, side)
+    k0 = max(math.floor(min(ys) - 1) // row_step - length, 0)
+    k1 = min(math.ceil(max(ys) + 1) // row_step + 1 + length, n_rows)
     rot = _warp_rows(crop, np.hstack([R, oc[:, None]]), c1, min(k1 * row_step, side), row_step)
     kept = cv2.morphologyEx(rot[k0:, c0:], cv2.MORPH_OPEN, kernel)
     return kept, (k0, c0), R, o, (n_rows, side)
@@ -172,7 +174,7 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     (:func:`_border_rows`) hold only part of the paint width; :func:`_uncut_rows` corrects their weight
     in the least squares (they still count for the visible extent)."""
     kept = kept.view(np.uint8)
-    cols = np.flatnonzero(kept.max(axis=0))      # (max, not any: no cast of the image to bool)
+    cols = kept.max(axis=0).nonzero()[0]         # (max, not any: no cast of the image to bool)
     if len(cols) == 0:
         return []
     o = (float(o[0]) - c0, float(o[1]))          # columns of ``kept`` are u' - c0

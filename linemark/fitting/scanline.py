@@ -68,10 +68,10 @@ def scan_runs(mask: np.ndarray, interval_px: int, min_run_px: int = 1, class_id:
     if not sub.any():                   # (cheaper than counting the pixels of an absent class)
         e = np.zeros(0, np.float64)
         return ScanRuns(rows, np.zeros(0, np.intp), e, e)
-    flat = np.flatnonzero(sub)
+    flat = sub.ravel().nonzero()[0]
     r, u = np.divmod(flat, w)
     key = flat + r                                      # = r * (w + 1) + u
-    brk = np.flatnonzero(key[1:] - key[:-1] != 1)       # (= np.diff, without its Python overhead)
+    brk = (key[1:] - key[:-1] != 1).nonzero()[0]         # (array methods: numpy's wrappers cost more here)
     first = np.concatenate(([0], brk + 1))
     last = np.concatenate((brk, [len(flat) - 1]))
     rs, us, ue = r[first], u[first], u[last]
@@ -106,7 +106,7 @@ def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingC
     counts = runs.counts
     c_star = most_frequent_count(counts)
     is_kept = counts == c_star
-    kept = np.flatnonzero(is_kept) if c_star else np.zeros(0, np.int64)
+    kept = is_kept.nonzero()[0] if c_star else np.zeros(0, np.int64)
     if c_star == 0 or len(kept) < cfg.min_scan_rows:
         return ScanFit([], runs, c_star, runs.rows[kept])
     sel = is_kept[runs.run_scan]
