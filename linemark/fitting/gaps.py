@@ -161,9 +161,9 @@ def _have_gaps(labels: np.ndarray, cls: int, lines: list[FittedLine], tol: float
     sizes = [len(t) for t in t_each]
     ts = np.concatenate(t_each)
     # each sample's line: point (u, v), direction (du, dv) and normal (-dv, du), (2, M) each
-    p, d, nrm = np.repeat(np.array([(pt, (du, dv), (-dv, du)) for pt, (du, dv)
-                                    in ((ln.point_px.tolist(), ln.direction_px.tolist()) for ln in lines)
-                                    ]).transpose(1, 2, 0), sizes, axis=2)
+    p, d, nrm = np.array([(pt, (du, dv), (-dv, du)) for pt, (du, dv)
+                          in ((ln.point_px.tolist(), ln.direction_px.tolist()) for ln in lines)
+                          ]).transpose(1, 2, 0).repeat(sizes, axis=2)
     offs = np.array([[-0.5 * tol], [0.0], [0.5 * tol]])
     u, v = ((p + ts * d)[:, None] + offs * nrm[:, None] + 0.5).astype(np.intp)      # (3, M) each
     inside = (u.view(np.uintp) < w) & (v.view(np.uintp) < h)             # (negative: huge unsigned)
