@@ -27,7 +27,9 @@ class Assignment:
 
 def assign(cost: np.ndarray, gate: float) -> Assignment:
     """Optimal one-to-one assignment on ``cost`` (T, D) with entries > ``gate`` (or NaN) forbidden."""
-    cost = np.atleast_2d(np.asarray(cost, np.float64))
+    cost = np.asarray(cost, np.float64)
+    if cost.ndim < 2:
+        cost = np.atleast_2d(cost)
     n_t, n_d = cost.shape
     if n_t == 0 or n_d == 0:
         return Assignment(np.zeros((0, 2), np.int64), np.arange(n_t), np.arange(n_d))

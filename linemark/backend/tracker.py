@@ -53,6 +53,7 @@ from linemark.landmarks import LandmarkType
 from linemark.structures import LineDetections
 
 TENTATIVE, CONFIRMED = "tentative", "confirmed"
+_EYE4 = np.eye(4)
 
 
 @dataclass
@@ -442,7 +443,7 @@ def kf_update_batch(filters: list[KalmanFilter], z: np.ndarray) -> np.ndarray:
     SI = np.linalg.inv(S)
     K = P @ SI
     X = X + K @ y
-    I_K = np.eye(4) - K
+    I_K = _EYE4 - K
     Kt = K.transpose(0, 2, 1)
     P = (I_K @ P) @ I_K.transpose(0, 2, 1) + (K @ R) @ Kt
     Zc, Xc, Pc = Z.copy(), X.copy(), P.copy()

@@ -85,7 +85,7 @@ def _longitudinal_runs(mask: np.ndarray, bbox: tuple[int, int, int, int], axis_a
     c1 = min(math.ceil(max(xs) + 1) + 1, side)
     k0 = max(math.floor(min(ys) - 1) // row_step - length, 0)
     k1 = min(math.ceil(max(ys) + 1) // row_step + 1 + length, n_rows)
-    rot = _warp_rows(crop, np.hstack([R, oc[:, None]]), c1, min(k1 * row_step, side), row_step)
+    rot = _warp_rows(crop, np.concatenate([R, oc[:, None]], axis=1), c1, min(k1 * row_step, side), row_step)
     kept = cv2.morphologyEx(rot[k0:, c0:], cv2.MORPH_OPEN, kernel)
     return kept, (k0, c0), R, o, (n_rows, side)
 
