@@ -94,6 +94,11 @@ class _RigLut:
         self.corner_u = np.array([[0], [1], [0], [1]])        # and column offset
         self.step = np.array([lt.step for lt in self.luts], np.float64)
         self.same_tables = bool(np.all(self.nxy == self.nxy[0]) and np.all(self.step == self.step[0]))
+        # the usual case's constants: the row length, (2, 1) the last cell's and the last corner's index (u, v),
+        # (4, 1) the offsets of a cell's 4 corners in the flat table
+        nxy = self.nxy[0][:, None]
+        self.nx, self.last_cell, self.last_corner = nxy[0], nxy - 2, nxy - 1
+        self.corner_cells = self.corner * self.nx + self.corner_u
         self.image_wh = np.array([rig[cam].image_size for cam in CAMERA_ORDER], np.float64)
 
     def valid_for(self, rig: Rig) -> bool:
@@ -104,20 +109,22 @@ class _RigLut:
         ``GroundLut.__call__`` per camera (the same operations on each value). Worked on (2, N) rows, u and v
         (x and y) apart: the result is the transpose of a (2, N) array."""
         if self.same_tables:                                    # the usual case: one table size and step
-            nxy, step = self.nxy[0][:, None], self.step[0]      # (2, 1), scalar
+            step, nx, last_cell, last_corner = self.step[0], self.nx, self.last_cell, self.last_corner
+            corners = self.corner_cells
         else:
             nxy, step = self.nxy[camera].T, self.step[camera]   # (2, N), (N,)
+            nx, last_cell, last_corner = nxy[0], nxy - 2, nxy - 1
+            corners = self.corner * nx + self.corner_u
         f = pixels.T / step                                     # (2, N) u, v in table cells
-        # = np.clip(np.floor(f).astype(int), 0, nxy - 2): truncating is flooring once clipped at 0
-        i0 = np.minimum(np.maximum(f.astype(np.int64), 0), nxy - 2)
+        # = np.clip(np.floor(f).astype(int), 0, last_cell): truncating is flooring once clipped at 0
+        i0 = np.minimum(np.maximum(f.astype(np.int64), 0), last_cell)
         a = np.minimum(np.maximum(f - i0, 0.0), 1.0)
-        nx = nxy[0]
-        cells = (self.offset[camera] + i0[1] * nx + i0[0]) + self.corner * nx + self.corner_u      # (4, N)
+        cells = (self.offset[camera] + i0[1] * nx + i0[0]) + corners     # (4, N)
         c = self.flat[:, cells]                                 # (2, 4, N): x, y of c00, c10, c01, c11
         au, av = a
         bu, bv = 1 - au, 1 - av
         out = bu * bv * c[:, 0] + au * bv * c[:, 1] + bu * av * c[:, 2] + au * av * c[:, 3]
-        inside = (f >= 0) & (f <= nxy - 1)
+        inside = (f >= 0) & (f <= last_corner)
         out[:, ~(inside[0] & inside[1])] = np.nan
         return out.T
 
