@@ -134,7 +134,7 @@ def _peel_rest(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConf
         if not fit.lines:
             break
         out.extend(fit.lines)
-        explained = fit.explained       # runs near a fitted line, within its extent (padded by a scan interval)
+        explained = fit.explained       # runs near a fitted line (within extent_tolerance_px)
         if not explained.any():
             break
         keep = ~explained

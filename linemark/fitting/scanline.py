@@ -113,13 +113,15 @@ def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingC
     n_lines = c_star // 2
     starts = runs.start_u[sel].reshape(len(kept), n_lines)
     ends = runs.end_u[sel].reshape(len(kept), n_lines)
-    v_rows = runs.rows[kept].astype(np.float64)
+    kept_rows = runs.rows[kept]
+    v_rows = kept_rows.astype(np.float64)
     # step 5, per line k: least squares u = a v + c through {(start_ik, v_i), (end_ik, v_i)} over kept rows i
     v_mean = float(v_rows.sum()) / len(v_rows)          # = v_rows.mean()
-    u_mean = (starts.sum(axis=0) + ends.sum(axis=0)) / (2 * len(kept))
+    both = starts + ends
+    u_mean = both.sum(axis=0) / (2 * len(kept))          # (integer columns: every sum is exact, in any order)
     dv = v_rows - v_mean
     denom = 2.0 * float(dv @ dv)
-    a = (dv @ (starts + ends - 2.0 * u_mean)) / denom if denom > 0 else np.zeros(n_lines)
+    a = (dv @ (both - 2.0 * u_mean)) / denom if denom > 0 else np.zeros(n_lines)
     c = u_mean - a * v_mean
     # line k: point (a v_mean + c, v_mean), unit direction (-a, -1) / |.| (towards smaller v)
     pu = a * v_mean + c
@@ -142,8 +144,6 @@ def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingC
             continue
         lines.append(FittedLine(landmark, np.array([pu[k], v_mean]), np.array([du[k], dvv[k]]),
                                 float(t0[k]), float(t1[k]), n_points=len(kept)))
-    # the runs a fitted line explains: centre within extent_tolerance_px, inside its extent padded by one scan
-    # interval (a line without near runs has t0 = inf and explains nothing)
-    pad = cfg.scan_interval_px
-    explained = (near & (t >= (t0 - pad)[:, None]) & (t <= (t1 + pad)[:, None])).any(axis=0)
-    return ScanFit(lines, runs, c_star, v_rows.astype(np.int64), explained)
+    # the runs a fitted line explains: those with their centre within extent_tolerance_px of it (all of them
+    # inside its extent, which is their span; a line without near runs explains nothing)
+    return ScanFit(lines, runs, c_star, kept_rows, near.any(axis=0))
