@@ -28,7 +28,6 @@ Per frame (:meth:`LineTracker.step`):
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field
 
@@ -54,6 +53,7 @@ from linemark.landmarks import LandmarkType
 from linemark.structures import LineDetections
 
 TENTATIVE, CONFIRMED = "tentative", "confirmed"
+_EYE4 = np.eye(4)
 
 
 @dataclass
@@ -119,7 +119,7 @@ class LineTracker:
             dt = self.config.reference_dt_s
         self._t_prev = timestamp_s
         scale = max(dt, 1e-3) / self.config.reference_dt_s
-        pose_ok = T_world_ego is not None and np.all(np.isfinite(T_world_ego))
+        pose_ok = T_world_ego is not None and bool(np.isfinite(T_world_ego).all())
         if self._T_world_ref is None:
             self._T_world_ref = np.asarray(T_world_ego, np.float64) if pose_ok else None
             return np.eye(4), scale
@@ -157,8 +157,8 @@ class LineTracker:
         sigma = np.full(n, np.nan)
         track_id = np.full(n, -1, np.int32)
         accepted = np.zeros(n, bool)
-        valid = np.isfinite(detections.heading_rad) & np.all(np.isfinite(detections.center_m), axis=1) \
-            & np.all(np.isfinite(detections.extent_m.reshape(n, 4)), axis=1)
+        valid = np.isfinite(detections.heading_rad) & np.isfinite(detections.center_m).all(axis=1) \
+            & np.isfinite(detections.extent_m.reshape(n, 4)).all(axis=1)
         matched_tracks: set[int] = set()
         challengers: list[int] = []
         updates: list[tuple[Track, int]] = []
@@ -227,7 +227,8 @@ class LineTracker:
         """Publish the boundary lines drawn through the filtered cars (one id per side while the side has
         a line); fill in the raw boundary lines' sigma against the published line of their side."""
         boundary = int(LandmarkType.VEHICLE_BOUNDARY)
-        sides = [1 if y > 0 else -1 for y in car_lines.center_m[:, 1].tolist()] if len(car_lines) else []
+        centres, headings = car_lines.center_m.tolist(), car_lines.heading_rad.tolist()
+        sides = [1 if y > 0 else -1 for _, y in centres]
         for side in (1, -1):
             if side not in sides and side in self._side_ids:
                 events.append(f"track {self._side_ids.pop(side)}: died (no parked car on its side)")
@@ -240,15 +241,15 @@ class LineTracker:
             ids.append(self._side_ids[side])
         pub_sigma = np.full(len(car_lines), np.nan)
         thr = self.config.sigma_threshold_for(boundary)
-        for i in np.flatnonzero((det.type == boundary) & valid).tolist():
-            side = 1 if det.center_m[i, 1] > 0 else -1
+        m = self.spec.m_per_px
+        for i in ((det.type == boundary) & valid).nonzero()[0].tolist():
+            cx, cy = det.center_m[i].tolist()
+            side = 1 if cy > 0 else -1
             if side not in sides:
                 continue
             k = sides.index(side)
-            x = measurement_f(float(car_lines.center_m[k, 0]), float(car_lines.center_m[k, 1]),
-                              float(car_lines.heading_rad[k]), "v", self.spec.m_per_px)
-            z = measurement_f(float(det.center_m[i, 0]), float(det.center_m[i, 1]), float(det.heading_rad[i]), "v",
-                              self.spec.m_per_px)
+            x = measurement_f(*centres[k], headings[k], "v", m)
+            z = measurement_f(cx, cy, float(det.heading_rad[i]), "v", m)
             s = inconsistency_f(*z, x[2], x[3], self._lambdas)
             sigma[i], track_id[i], accepted[i] = s, ids[k], s <= thr
             pub_sigma[k] = s
@@ -442,7 +443,7 @@ def kf_update_batch(filters: list[KalmanFilter], z: np.ndarray) -> np.ndarray:
     SI = np.linalg.inv(S)
     K = P @ SI
     X = X + K @ y
-    I_K = np.eye(4) - K
+    I_K = _EYE4 - K
     Kt = K.transpose(0, 2, 1)
     P = (I_K @ P) @ I_K.transpose(0, 2, 1) + (K @ R) @ Kt
     Zc, Xc, Pc = Z.copy(), X.copy(), P.copy()
@@ -457,9 +458,8 @@ def kf_update_batch(filters: list[KalmanFilter], z: np.ndarray) -> np.ndarray:
 def _with_fields(det: LineDetections, **fields: np.ndarray) -> LineDetections:
     """``det`` with some fields replaced by arrays already of the right dtype and length (a shallow copy:
     ``dataclasses.replace`` would re-validate every field, a noticeable part of the step on a handful of
-    lines)."""
-    out = copy.copy(det)
-    for name, value in fields.items():
-        object.__setattr__(out, name, value)
+    lines; ``copy.copy`` of the frozen dataclass costs more than filling a new one's fields)."""
+    out = object.__new__(LineDetections)
+    out.__dict__.update(det.__dict__, **fields)
     return out
 

@@ -26,12 +26,14 @@ import statistics
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.lines import FittedLine
+from linemark.fitting.lines import FittedLine, detections_from_lines
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.ipm import pixel_to_ground
 from linemark.geometry.rig import CAMERA_ORDER, Rig
 from linemark.landmarks import LandmarkType
-from linemark.structures import VehicleBoxes
+from linemark.structures import LineDetections, VehicleBoxes
+
+BOUNDARY_DIRECTION_PX = (0.0, -1.0)    # the BEV direction (du, dv) of every boundary line: the ego heading
 
 
 class GroundLut:
@@ -83,14 +85,20 @@ class _RigLut:
 
     def __init__(self, rig: Rig) -> None:
         self.luts = [_lut(rig, cam) for cam in CAMERA_ORDER]
-        self.flat = np.concatenate([lt.table.reshape(-1, 2) for lt in self.luts])
+        # (2, S): the x and the y of every cell of every table, as rows (numpy is slow on (S, 2) columns)
+        self.flat = np.concatenate([lt.table.reshape(-1, 2) for lt in self.luts]).T.copy()
         sizes = [lt.table.shape[0] * lt.table.shape[1] for lt in self.luts]
         self.offset = np.concatenate(([0], np.cumsum(sizes)[:-1])).astype(np.int64)
         self.nxy = np.array([(lt.table.shape[1], lt.table.shape[0]) for lt in self.luts], np.int64)
-        self.corner = np.array([0, 0, 1, 1])                  # the 4 cells c00, c10, c01, c11: row offset
-        self.corner_u = np.array([0, 1, 0, 1])                # and column offset
+        self.corner = np.array([[0], [0], [1], [1]])          # the 4 cells c00, c10, c01, c11: row offset
+        self.corner_u = np.array([[0], [1], [0], [1]])        # and column offset
         self.step = np.array([lt.step for lt in self.luts], np.float64)
         self.same_tables = bool(np.all(self.nxy == self.nxy[0]) and np.all(self.step == self.step[0]))
+        # the usual case's constants: the row length, (2, 1) the last cell's and the last corner's index (u, v),
+        # (4, 1) the offsets of a cell's 4 corners in the flat table
+        nxy = self.nxy[0][:, None]
+        self.nx, self.last_cell, self.last_corner = nxy[0], nxy - 2, nxy - 1
+        self.corner_cells = self.corner * self.nx + self.corner_u
         self.image_wh = np.array([rig[cam].image_size for cam in CAMERA_ORDER], np.float64)
 
     def valid_for(self, rig: Rig) -> bool:
@@ -98,24 +106,27 @@ class _RigLut:
 
     def __call__(self, pixels: np.ndarray, camera: np.ndarray) -> np.ndarray:
         """(N, 2) pixels of cameras ``camera`` (N,) (indices into CAMERA_ORDER) -> (N, 2) ground (x, y), as
-        ``GroundLut.__call__`` per camera."""
+        ``GroundLut.__call__`` per camera (the same operations on each value). Worked on (2, N) rows, u and v
+        (x and y) apart: the result is the transpose of a (2, N) array."""
         if self.same_tables:                                    # the usual case: one table size and step
-            nxy, step = self.nxy[0], self.step[0]
-            nx = int(nxy[0])
+            step, nx, last_cell, last_corner = self.step[0], self.nx, self.last_cell, self.last_corner
+            corners = self.corner_cells
         else:
-            nxy, step = self.nxy[camera], self.step[camera][:, None]
-            nx = nxy[:, :1]
-        f = pixels / step
-        i0 = np.clip(np.floor(f).astype(int), 0, nxy - 2)
-        a = np.clip(f - i0, 0, 1)
-        base = (self.offset[camera][:, None] + i0[:, 1:] * nx + i0[:, :1]) + self.corner * nx + self.corner_u
-        c = self.flat[base]                                     # (N, 4, 2): c00, c10, c01, c11
-        au, av = a[:, :1], a[:, 1:]
+            nxy, step = self.nxy[camera].T, self.step[camera]   # (2, N), (N,)
+            nx, last_cell, last_corner = nxy[0], nxy - 2, nxy - 1
+            corners = self.corner * nx + self.corner_u
+        f = pixels.T / step                                     # (2, N) u, v in table cells
+        # = np.clip(np.floor(f).astype(int), 0, last_cell): truncating is flooring once clipped at 0
+        i0 = np.minimum(np.maximum(f.astype(np.int64), 0), last_cell)
+        a = np.minimum(np.maximum(f - i0, 0.0), 1.0)
+        cells = (self.offset[camera] + i0[1] * nx + i0[0]) + corners     # (4, N)
+        c = self.flat[:, cells]                                 # (2, 4, N): x, y of c00, c10, c01, c11
+        au, av = a
         bu, bv = 1 - au, 1 - av
         out = bu * bv * c[:, 0] + au * bv * c[:, 1] + bu * av * c[:, 2] + au * av * c[:, 3]
-        outside = ~np.all((f >= 0) & (f <= nxy - 1), axis=1)
-        out[outside] = np.nan
-        return out
+        inside = (f >= 0) & (f <= last_corner)
+        out[:, ~(inside[0] & inside[1])] = np.nan
+        return out.T
 
 
 _RIG_LUTS: dict[int, _RigLut] = {}
@@ -137,25 +148,26 @@ def keypoints_to_ground(rig: Rig, pixels: np.ndarray, camera: np.ndarray) -> np.
 def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
     """Ground key points of the usable boxes -> ((M, 2) ego x, y metres, (M,) camera index), camera by
     camera in ``CAMERA_ORDER``, boxes in their order within a camera (all cameras in one vectorised pass)."""
-    cam = vehicles.camera.astype(np.int64)
-    ok = (vehicles.scores >= cfg.boundary_min_score) & (cam >= 0) & (cam < len(CAMERA_ORDER))
+    # a source that gives contact points at all (ground truth v2, LineMarkNet) is trusted alone: its boxes
+    # without one (the contact outside the view) are skipped, not replaced by the biased bottom mid-point
+    finite = np.isfinite(vehicles.contact_uv)
+    legacy = not finite.any()
+    # (the int8 camera index as uint8: a negative one is >= 128, out of range as well)
+    ok = (vehicles.scores >= cfg.boundary_min_score) & (vehicles.camera.view(np.uint8) < len(CAMERA_ORDER))
+    if not legacy:
+        ok &= finite[:, 0] & finite[:, 1]
     if cfg.boundary_parked_only:
         ok &= vehicles.parked
     if cfg.keypoint_cameras is not None and len(set(cfg.keypoint_cameras)) < len(CAMERA_ORDER):
-        ok &= np.isin(cam, [CAMERA_ORDER.index(c) for c in cfg.keypoint_cameras])
-    idx = np.flatnonzero(ok)
+        ok &= np.isin(vehicles.camera, [CAMERA_ORDER.index(c) for c in cfg.keypoint_cameras])
+    idx = ok.nonzero()[0]
     if len(idx) == 0:
         return np.zeros((0, 2)), np.zeros(0, np.int8)
-    idx = idx[np.argsort(cam[idx], kind="stable")]          # camera by camera, box order within a camera
-    cam = cam[idx]
-    kp = vehicles.contact_uv[idx].astype(np.float64)
+    idx = idx[vehicles.camera[idx].argsort(kind="stable")]      # camera by camera, box order within a camera
+    cam = vehicles.camera[idx].astype(np.int64)
     lut = _rig_lut(rig)
-    # a source that gives contact points at all (ground truth v2, LineMarkNet) is trusted alone: its boxes
-    # without one (the contact outside the view) are skipped, not replaced by the biased bottom mid-point
-    legacy = not np.isfinite(vehicles.contact_uv).any()
     if not legacy:
-        has_kp = np.all(np.isfinite(kp), axis=1)
-        px, cam = kp[has_kp], cam[has_kp]
+        px = vehicles.contact_uv[idx].astype(np.float64)
     else:                                   # no contact points at all: the paper's key point
         b = vehicles.boxes_xyxy[idx].astype(np.float64)
         w, h = lut.image_wh[cam, 0], lut.image_wh[cam, 1]
@@ -163,7 +175,7 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
         uncut = (b[:, 3] < h - 1.5) & (b[:, 0] > 0.5) & (b[:, 2] < w - 1.5)
         px, cam = np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1)[uncut], cam[uncut]
     g = lut(px, cam)
-    good = np.all(np.isfinite(g), axis=1)
+    good = np.isfinite(g[:, 0] + g[:, 1])               # = np.all(np.isfinite(g), axis=1) (metres, or NaN)
     return g[good], cam[good].astype(np.int8)
 
 
@@ -179,7 +191,7 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float,
     x, y = points_m[:, 0], points_m[:, 1]
     dx, dy = x[:, None] - x[None], y[:, None] - y[None]
     close = (np.sqrt(dx * dx + dy * dy) < radius_m) & (camera[:, None] != camera[None])    # = np.linalg.norm
-    ii, jj = np.divmod(np.flatnonzero(close), n)       # row-major (flat: numpy's 2-D nonzero is slow)
+    ii, jj = np.divmod(close.ravel().nonzero()[0], n)   # row-major (flat: numpy's 2-D nonzero is slow)
     upper = ii < jj                                     # each pair once, i < j
     if not upper.any():                    # nothing to merge: every key point is a car
         xy = np.asarray(points_m, np.float64).copy()
@@ -217,8 +229,9 @@ def keypoint_variance(points_m: np.ndarray, std_m: np.ndarray | float, ref_m: fl
 
 def _finite_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
     """:func:`vehicle_keypoints` of the boxes whose coordinates are all finite."""
-    ok = np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)
-    return vehicle_keypoints(vehicles if ok.all() else vehicles[ok], rig, cfg)
+    if np.isfinite(vehicles.boxes_xyxy).all():          # the usual case: no per-box test
+        return vehicle_keypoints(vehicles, rig, cfg)
+    return vehicle_keypoints(vehicles[np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)], rig, cfg)
 
 
 def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.ndarray:
@@ -252,46 +265,70 @@ def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, c
     ``var_m2`` (K,) m^2, when given (the backend's filtered cars): the line's lateral offset is the
     inverse-variance weighted mean of the row's cars instead of their plain mean.
     Lines shorter than ``cfg.min_line_length_m`` inside the BEV are dropped, as every fitted line."""
+    return [FittedLine(LandmarkType.VEHICLE_BOUNDARY, np.array(p), np.array(BOUNDARY_DIRECTION_PX), -half, half, n)
+            for p, half, n in boundary_segments(cars_m, spec, half_width_m, cfg, var_m2)]
+
+
+def boundary_detections(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig,
+                        var_m2: np.ndarray | None = None) -> LineDetections:
+    """``to_detections(boundary_from_cars(...), spec)`` (the same values), without the :class:`FittedLine`
+    objects: the boundary rule the backend applies to its filtered cars every frame."""
+    segs = boundary_segments(cars_m, spec, half_width_m, cfg, var_m2)
+    if not segs:
+        return LineDetections.empty()
+    return detections_from_lines([int(LandmarkType.VEHICLE_BOUNDARY)] * len(segs), [p for p, _, _ in segs],
+                                 [BOUNDARY_DIRECTION_PX] * len(segs), [(-half, half) for _, half, _ in segs], spec)
+
+
+def boundary_segments(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig,
+                      var_m2: np.ndarray | None = None) -> list[tuple[tuple[float, float], float, int]]:
+    """:func:`boundary_from_cars` in plain floats: per line (left first) its centre (u, v) BEV px, its half
+    length px (the extent is [-half, half] along :data:`BOUNDARY_DIRECTION_PX` from the centre) and its number
+    of cars."""
     x_min, x_max, y_min, y_max = spec.extent_m
     lat_max = min(cfg.boundary_max_lateral_m, max(-y_min, y_max))
     pad = cfg.boundary_extent_pad_m
     pts = np.asarray(cars_m, np.float64).reshape(-1, 2).tolist()
     w = [1.0] * len(pts) if var_m2 is None else (1.0 / np.maximum(np.asarray(var_m2, np.float64).reshape(-1), 1e-6)).tolist()
-    # the cars outside the ego's width and inside the BEV (scalar math: a frame has a few dozen)
-    near = [(x, y, wk) for (x, y), wk in zip(pts, w, strict=True)
-            if half_width_m < abs(y) <= lat_max and x_min - pad <= x <= x_max + pad]
+    # per side (left: y > 0, first) the cars outside the ego's width and inside the BEV, as (x, |y|, weight)
+    # (scalar math: a frame has a few dozen)
+    rows: dict[float, list[tuple[float, float, float]]] = {1.0: [], -1.0: []}
+    x_lo, x_hi = x_min - pad, x_max + pad
+    for (x, y), wk in zip(pts, w, strict=True):
+        ay = abs(y)
+        if half_width_m < ay <= lat_max and x_lo <= x <= x_hi:
+            rows[1.0 if y > 0 else -1.0].append((x, ay, wk))
     lines = []
-    for side in (1.0, -1.0):
-        c = [(x, y, wk) for x, y, wk in near if (y > 0) == (side > 0)]
+    for side, c in rows.items():
         if not c:
             continue
-        lat_min = min(abs(y) for _, y, _ in c)
-        sel = [(x, y, wk) for x, y, wk in c if abs(y) <= lat_min + cfg.boundary_lateral_tol_m]
+        lat_lim = min(ay for _, ay, _ in c) + cfg.boundary_lateral_tol_m
+        sel = [car for car in c if car[1] <= lat_lim]
         if cfg.boundary_recentre_m > 0 and cfg.keypoint_std_m is not None:     # noisy key points (see the config)
             sel = _recentred_row(c, sel, cfg.boundary_recentre_m)
-        y = sum(wk * y for _, y, wk in sel) / sum(wk for _, _, wk in sel)    # their (weighted) mean
+        # their (weighted) mean offset (of |y|, signed after: the sums of -y are exactly the negated ones)
+        y = side * (sum(wk * ay for _, ay, wk in sel) / sum(wk for _, _, wk in sel))
         y += side * cfg.boundary_outward_m                                     # away from the ego
         x0 = max(min(x for x, _, _ in sel) - pad, x_min)
         x1 = min(max(x for x, _, _ in sel) + pad, x_max)
         if x1 - x0 < cfg.min_line_length_m:
             continue
-        p = np.array([spec.ego_u - y / spec.m_per_px, spec.ego_v - (x0 + x1) / 2 / spec.m_per_px])   # ego_to_bev_px
-        half = (x1 - x0) / 2 / spec.m_per_px
-        lines.append(FittedLine(LandmarkType.VEHICLE_BOUNDARY, p, np.array([0.0, -1.0]), -half, half, len(sel)))
+        p = (spec.ego_u - y / spec.m_per_px, spec.ego_v - (x0 + x1) / 2 / spec.m_per_px)   # ego_to_bev_px
+        lines.append((p, (x1 - x0) / 2 / spec.m_per_px, len(sel)))
     return lines
 
 
 def _recentred_row(cars: list[tuple[float, float, float]], row: list[tuple[float, float, float]], half_window_m: float,
                    rounds: int = 2) -> list[tuple[float, float, float]]:
-    """The cars (x, y, weight) of one side within ``half_window_m`` laterally of the row's median offset,
+    """The cars (x, |y|, weight) of one side within ``half_window_m`` laterally of the row's median offset,
     the median taken again on that set (``rounds`` times): a window centred on the row instead of anchored at
     its laterally nearest car. Under key-point noise the nearest car is the one that erred most towards the
     ego, so the anchored window takes in every inward error and cuts off the outward ones (the line lands
     inward); the centred one is symmetric. ``row`` (the anchored selection) when the window would be empty."""
     out = row
     for _ in range(rounds):
-        mid = statistics.median(abs(y) for _, y, _ in out)     # (Python's: a handful of cars, no array)
-        nxt = [car for car in cars if abs(abs(car[1]) - mid) <= half_window_m]
+        mid = statistics.median([ay for _, ay, _ in out])     # (Python's: a handful of cars, no array)
+        nxt = [car for car in cars if abs(car[1] - mid) <= half_window_m]
         if not nxt:
             break
         out = nxt

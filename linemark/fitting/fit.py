@@ -13,10 +13,10 @@ import math
 
 import numpy as np
 
-from linemark.fitting.boundary import boundary_from_cars, fit_boundary
+from linemark.fitting.boundary import BOUNDARY_DIRECTION_PX, boundary_segments, fit_boundary
 from linemark.fitting.config import FittingConfig
 from linemark.fitting.gaps import SOLID_TYPES, split_at_gaps
-from linemark.fitting.lines import FittedLine, detections_from_lines
+from linemark.fitting.lines import FittedLine, detections_from_lines, doubled_angle_sum
 from linemark.fitting.oriented import fit_oriented
 from linemark.fitting.parking import fit_parking
 from linemark.fitting.scanline import fit_scanlines, scan_runs
@@ -81,8 +81,10 @@ def _min_length(line: FittedLine, cfg: FittingConfig, shape: tuple[int, int]) ->
         (pu, pv), (du, dv) = line.point_px.tolist(), line.direction_px.tolist()
         u_hi, v_hi = (w - 1) - BORDER_PX, (h - 1) - BORDER_PX
         # (the two ends of the extent, as endpoints_px() computes them, in Python floats)
-        ends = [(pu + t * du, pv + t * dv) for t in (float(line.t0), float(line.t1))]
-        if not any(u < BORDER_PX or v < BORDER_PX or u > u_hi or v > v_hi for u, v in ends):
+        t0, t1 = float(line.t0), float(line.t1)
+        u0, v0, u1, v1 = pu + t0 * du, pv + t0 * dv, pu + t1 * du, pv + t1 * dv
+        if not (u0 < BORDER_PX or v0 < BORDER_PX or u0 > u_hi or v0 > v_hi
+                or u1 < BORDER_PX or v1 < BORDER_PX or u1 > u_hi or v1 > v_hi):
             return max(cfg.min_line_length_m, cfg.min_solid_length_m)
     return cfg.min_line_length_m
 
@@ -91,12 +93,10 @@ def aisle_heading(lines: list[FittedLine]) -> float:
     """Length-weighted mean ego heading (rad, mod pi) of the given lines; 0 (the ego heading) if none."""
     if not lines:
         return 0.0
-    w = np.array([ln.length_px for ln in lines])
-    # ego heading of BEV direction (du, dv): atan2(-du, -dv); doubled angles make it sign-free
-    d = np.array([ln.direction_px for ln in lines])
-    h = np.arctan2(-d[:, 0], -d[:, 1])
-    z = np.sum(w * np.exp(2j * h))
-    return float(np.angle(z) / 2) if abs(z) > 0 else 0.0
+    # ego heading of BEV direction (du, dv): atan2(-du, -dv)
+    z = doubled_angle_sum([ln.length_px for ln in lines],
+                          [math.atan2(-du, -dv) for du, dv in (ln.direction_px.tolist() for ln in lines)])
+    return math.atan2(z.imag, z.real) / 2 if abs(z) > 0 else 0.0
 
 
 def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: BevSpec,
@@ -113,21 +113,29 @@ def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: Be
     if labels.shape != spec.shape:
         raise ValueError(f"masks {labels.shape} do not match the BEV spec {spec.shape}")
     lines = fit_painted(labels, cfg, spec.m_per_px, aisle_heading_rad)
-    if rig is not None and cars_m is not None:
-        lines.extend(boundary_from_cars(cars_m, spec, rig.footprint.width_m / 2, cfg, cars_var_m2))
-    elif rig is not None and len(vehicles):
-        lines.extend(fit_boundary(vehicles, rig, spec, cfg))
+    if rig is None:
+        segments = []
+    elif cars_m is not None:      # (the boundary lines as plain floats: no FittedLine objects)
+        segments = boundary_segments(cars_m, spec, rig.footprint.width_m / 2, cfg, cars_var_m2)
+    else:
+        lines.extend(fit_boundary(vehicles, rig, spec, cfg) if len(vehicles) else [])
+        segments = []
     # lines with a non-finite value are dropped; the rest -> LineDetections (as to_detections)
     types, points, dirs, extents, scores = [], [], [], [], []
-    for ln in lines:
-        (pu, pv), (du, dv) = ln.point_px.tolist(), ln.direction_px.tolist()
-        t0, t1 = float(ln.t0), float(ln.t1)
-        if math.isfinite(pu + pv + du + dv + t0 + t1):
-            types.append(int(ln.type))
-            points.append((pu, pv))
-            dirs.append((du, dv))
+
+    def add(kind: int, p: tuple[float, float], d: tuple[float, float], t0: float, t1: float, score: float) -> None:
+        if math.isfinite(p[0] + p[1] + d[0] + d[1] + t0 + t1):
+            types.append(kind)
+            points.append(p)
+            dirs.append(d)
             extents.append((t0, t1))
-            scores.append(ln.score)
+            scores.append(score)
+
+    for ln in lines:
+        add(int(ln.type), tuple(ln.point_px.tolist()), tuple(ln.direction_px.tolist()), float(ln.t0), float(ln.t1),
+            ln.score)
+    for p, half, _ in segments:
+        add(int(LandmarkType.VEHICLE_BOUNDARY), p, BOUNDARY_DIRECTION_PX, -half, half, 1.0)
     if not types:
         return LineDetections.empty()
     return detections_from_lines(types, points, dirs, extents, spec, score=scores)

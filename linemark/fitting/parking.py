@@ -21,15 +21,17 @@ import cv2
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.lines import FittedLine
+from linemark.fitting.lines import FittedLine, doubled_angle_sum
 from linemark.fitting.oriented import rotation_to_vertical
 from linemark.landmarks import LandmarkType
+
+_HALF_DEGREE = math.radians(0.5)     # (= np.deg2rad: the same product)
 
 
 def _axis_angle_of_heading(heading_rad: float) -> float:
     """Ego heading of a line -> its direction angle in BEV (u, v) from +u, in [0, pi)."""
     # ego direction (cos h, sin h) -> BEV (du, dv) = (-sin h, -cos h)
-    return float(np.mod(np.arctan2(-np.cos(heading_rad), -np.sin(heading_rad)), np.pi))
+    return math.atan2(-math.cos(heading_rad), -math.sin(heading_rad)) % math.pi
 
 
 def longitudinal_runs(mask: np.ndarray, axis_angle: float, min_run_px: int, row_step: int = 1
@@ -46,7 +48,7 @@ def longitudinal_runs(mask: np.ndarray, axis_angle: float, min_run_px: int, row_
 
 
 def _bbox(mask: np.ndarray) -> tuple[int, int, int, int]:
-    """(v0, v1, u0, u1): rows v0..v1-1 and columns u0..u1-1 hold every pixel of ``mask`` (not empty)."""
+    """(v0, v1, u0, u1): rows v0..v1-1 and columns u0..u1-1 hold every pixel of ``mask`` (v0 == v1: no pixel)."""
     u0, v0, w, h = cv2.boundingRect(mask.view(np.uint8))
     return v0, v0 + h, u0, u0 + w
 
@@ -64,9 +66,9 @@ def _longitudinal_runs(mask: np.ndarray, bbox: tuple[int, int, int, int], axis_a
     border as before)."""
     v0, v1, u0, u1 = bbox
     crop = mask[v0:v1, u0:u1].view(np.uint8)
-    length = max(int(np.ceil(min_run_px / row_step)), 1)
+    length = max(math.ceil(min_run_px / row_step), 1)
     kernel = np.ones((length, 1), np.uint8)
-    if abs((np.pi / 2 - axis_angle + np.pi / 2) % np.pi - np.pi / 2) < np.deg2rad(0.5):
+    if abs((np.pi / 2 - axis_angle + np.pi / 2) % np.pi - np.pi / 2) < _HALF_DEGREE:
         R, o = np.eye(2), -np.array([u0, v0], np.float64)
         sub = crop[::row_step]
         return cv2.morphologyEx(sub, cv2.MORPH_OPEN, kernel), (0, 0), R, o, sub.shape
@@ -79,11 +81,11 @@ def _longitudinal_runs(mask: np.ndarray, bbox: tuple[int, int, int, int], axis_a
     corners = [(x, y) for x in (0, w - 1) for y in (0, h - 1)]
     xs = [r00 * x + r01 * y + float(oc[0]) for x, y in corners]
     ys = [r10 * x + r11 * y + float(oc[1]) for x, y in corners]
-    c0 = max(int(np.floor(min(xs) - 1)), 0)
-    c1 = min(int(np.ceil(max(xs) + 1)) + 1, side)
-    k0 = max(int(np.floor(min(ys) - 1)) // row_step - length, 0)
-    k1 = min(int(np.ceil(max(ys) + 1)) // row_step + 1 + length, n_rows)
-    rot = _warp_rows(crop, np.hstack([R, oc[:, None]]), c1, min(k1 * row_step, side), row_step)
+    c0 = max(math.floor(min(xs) - 1), 0)
+    c1 = min(math.ceil(max(xs) + 1) + 1, side)
+    k0 = max(math.floor(min(ys) - 1) // row_step - length, 0)
+    k1 = min(math.ceil(max(ys) + 1) // row_step + 1 + length, n_rows)
+    rot = _warp_rows(crop, np.concatenate([R, oc[:, None]], axis=1), c1, min(k1 * row_step, side), row_step)
     kept = cv2.morphologyEx(rot[k0:, c0:], cv2.MORPH_OPEN, kernel)
     return kept, (k0, c0), R, o, (n_rows, side)
 
@@ -172,13 +174,18 @@ def _fit_groups(kept: np.ndarray, R: np.ndarray, o: np.ndarray, cfg: FittingConf
     (:func:`_border_rows`) hold only part of the paint width; :func:`_uncut_rows` corrects their weight
     in the least squares (they still count for the visible extent)."""
     kept = kept.view(np.uint8)
-    cols = np.flatnonzero(kept.max(axis=0))      # (max, not any: no cast of the image to bool)
+    cols = kept.max(axis=0).nonzero()[0]         # (max, not any: no cast of the image to bool)
     if len(cols) == 0:
         return []
     o = (float(o[0]) - c0, float(o[1]))          # columns of ``kept`` are u' - c0
-    splits = np.flatnonzero(np.diff(cols) > cfg.parking_group_gap_px) + 1
-    starts = cols[np.concatenate(([0], splits))].tolist()
-    ends = cols[np.concatenate((splits - 1, [len(cols) - 1]))].tolist()
+    # groups: runs of columns with gaps of at most parking_group_gap_px (Python ints: a few dozen columns)
+    cols = cols.tolist()
+    starts, ends = [cols[0]], []
+    for prev, col in zip(cols[:-1], cols[1:], strict=True):
+        if col - prev > cfg.parking_group_gap_px:
+            ends.append(prev)
+            starts.append(col)
+    ends.append(cols[-1])
     (r00, r01), (r10, r11) = R.tolist()
     o0, o1 = float(o[0]), float(o[1])
     lines = []
@@ -253,13 +260,12 @@ def _t_ends(rows: np.ndarray, k_first: int, g0: int, row_step: int, p_u: float, 
     """Position t along the line of the first and the last set pixel of each row of ``rows`` (rows
     ``k_first ..`` of the kept mask): t is linear in the column, so a row's extremes are at those two."""
     out = []
-    for r, row in enumerate(rows.tolist()):
-        cols = [i for i, v in enumerate(row) if v]
-        if not cols:
+    for r, row in enumerate(rows.tolist()):       # (0/1 values: the set columns are the 1s)
+        if 1 not in row:
             continue
         dv = ((k_first + r) * row_step - p_v) * d1
-        out.append(((cols[0] + g0) - p_u) * d0 + dv)
-        out.append(((cols[-1] + g0) - p_u) * d0 + dv)
+        out.append(((row.index(1) + g0) - p_u) * d0 + dv)
+        out.append(((len(row) - 1 - row[::-1].index(1) + g0) - p_u) * d0 + dv)
     return out
 
 
@@ -267,22 +273,21 @@ def fit_parking(mask: np.ndarray, cfg: FittingConfig, m_per_px: float,
                 heading_rad: float = 0.0) -> list[FittedLine]:
     """Longitudinal parking lines of the parking mask (H, W) bool; ``heading_rad`` is the ego-frame
     angle of the aisle (from the lane/median fit, else 0 = the ego heading)."""
-    if not mask.any():
+    bbox = _bbox(mask)
+    if bbox[0] == bbox[1]:              # no pixel
         return []
     min_run = int(round(cfg.parking_min_run_m / m_per_px))
     angle = _axis_angle_of_heading(heading_rad)
     lines: list[FittedLine] = []
     step = max(cfg.scan_interval_px // 2, 1)
-    bbox = _bbox(mask)
     for _ in range(2):
         kept, (k0, c0), R, o, _ = _longitudinal_runs(mask, bbox, angle, min_run, step)
         lines = _fit_groups(kept, R, o, cfg, step, k0, c0, width_px=mask.shape[1])
         if not lines:
             return []
-        w = np.array([ln.n_points for ln in lines], np.float64)
-        d = np.array([ln.direction_px for ln in lines])
-        z = np.sum(w * np.exp(2j * np.arctan2(d[:, 1], d[:, 0])))
-        refined = float(np.mod(np.angle(z) / 2, np.pi))
+        z = doubled_angle_sum([float(ln.n_points) for ln in lines],
+                              [math.atan2(dv, du) for du, dv in (ln.direction_px.tolist() for ln in lines)])
+        refined = (math.atan2(z.imag, z.real) / 2) % math.pi         # (= np.mod)
         diff = abs((refined - angle + np.pi / 2) % np.pi - np.pi / 2)
         if diff <= np.deg2rad(1.0) or diff > np.deg2rad(15.0):
             break

@@ -68,9 +68,10 @@ def scan_runs(mask: np.ndarray, interval_px: int, min_run_px: int = 1, class_id:
     if not sub.any():                   # (cheaper than counting the pixels of an absent class)
         e = np.zeros(0, np.float64)
         return ScanRuns(rows, np.zeros(0, np.intp), e, e)
-    flat = np.flatnonzero(sub)
+    flat = sub.ravel().nonzero()[0]
     r, u = np.divmod(flat, w)
-    brk = np.flatnonzero(np.diff(flat + r) != 1)        # flat + r = r * (w + 1) + u
+    key = flat + r                                      # = r * (w + 1) + u
+    brk = (key[1:] - key[:-1] != 1).nonzero()[0]         # (array methods: numpy's wrappers cost more here)
     first = np.concatenate(([0], brk + 1))
     last = np.concatenate((brk, [len(flat) - 1]))
     rs, us, ue = r[first], u[first], u[last]
@@ -82,14 +83,14 @@ def scan_runs(mask: np.ndarray, interval_px: int, min_run_px: int = 1, class_id:
 
 def most_frequent_count(counts: np.ndarray) -> int:
     """Step 2: the most frequent non-zero intersection count (ties -> the larger); 0 if none."""
-    freq = np.bincount(np.asarray(counts, np.int64))
+    freq = np.bincount(np.asarray(counts, np.int64)).tolist()     # (Python ints: a handful of counts)
     if len(freq) < 2:
         return 0
     freq[0] = 0                     # a scan line that meets nothing carries no information
-    best = freq.max()
+    best = max(freq)
     if best == 0:
         return 0
-    return int(len(freq) - 1 - np.argmax(freq[::-1] == best))    # the largest count with the top frequency
+    return len(freq) - 1 - freq[::-1].index(best)    # the largest count with the top frequency
 
 
 def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingConfig,
@@ -105,43 +106,44 @@ def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingC
     counts = runs.counts
     c_star = most_frequent_count(counts)
     is_kept = counts == c_star
-    kept = np.flatnonzero(is_kept) if c_star else np.zeros(0, np.int64)
+    kept = is_kept.nonzero()[0] if c_star else np.zeros(0, np.int64)
     if c_star == 0 or len(kept) < cfg.min_scan_rows:
         return ScanFit([], runs, c_star, runs.rows[kept])
     sel = is_kept[runs.run_scan]
     n_lines = c_star // 2
     starts = runs.start_u[sel].reshape(len(kept), n_lines)
     ends = runs.end_u[sel].reshape(len(kept), n_lines)
-    v_rows = runs.rows[kept].astype(np.float64)
+    kept_rows = runs.rows[kept]
+    v_rows = kept_rows.astype(np.float64)
     # step 5, per line k: least squares u = a v + c through {(start_ik, v_i), (end_ik, v_i)} over kept rows i
     v_mean = float(v_rows.sum()) / len(v_rows)          # = v_rows.mean()
-    u_mean = (starts.sum(axis=0) + ends.sum(axis=0)) / (2 * len(kept))
+    both = starts + ends
+    u_mean = both.sum(axis=0) / (2 * len(kept))          # (integer columns: every sum is exact, in any order)
     dv = v_rows - v_mean
     denom = 2.0 * float(dv @ dv)
-    a = (dv @ (starts + ends - 2.0 * u_mean)) / denom if denom > 0 else np.zeros(n_lines)
+    a = (dv @ (both - 2.0 * u_mean)) / denom if denom > 0 else np.zeros(n_lines)
     c = u_mean - a * v_mean
     # line k: point (a v_mean + c, v_mean), unit direction (-a, -1) / |.| (towards smaller v)
     pu = a * v_mean + c
     norm = np.hypot(a, 1.0)
     du, dvv = -a / norm, -1.0 / norm
-    # visible extent: the run centres of all scan lines within extent_tolerance_px of the line
+    # visible extent: the run centres of all scan lines within extent_tolerance_px of the line; (L, R) arrays,
+    # one row per line (numpy is slow on reductions over the short axis of (R, L) ones)
     cu = (runs.start_u + runs.end_u) / 2.0
-    cv = runs.rows[runs.run_scan].astype(np.float64)
-    ru = cu[:, None] - pu[None, :]
-    rv = (cv - v_mean)[:, None]
-    t = ru * du + rv * dvv
-    near = np.abs(ru * dvv - rv * du) <= cfg.extent_tolerance_px
-    any_near = near.any(axis=0)
-    t0 = np.where(near, t, np.inf).min(axis=0)
-    t1 = np.where(near, t, -np.inf).max(axis=0)
+    rv = runs.rows[runs.run_scan].astype(np.float64) - v_mean
+    ru = cu - pu[:, None]
+    du_, dv_ = du[:, None], dvv[:, None]
+    t = ru * du_ + rv * dv_
+    near = np.abs(ru * dv_ - rv * du_) <= cfg.extent_tolerance_px
+    any_near = near.any(axis=1)
+    t0 = np.where(near, t, np.inf).min(axis=1)
+    t1 = np.where(near, t, -np.inf).max(axis=1)
     lines: list[FittedLine] = []
     for k in range(n_lines):
         if not any_near[k]:
             continue
         lines.append(FittedLine(landmark, np.array([pu[k], v_mean]), np.array([du[k], dvv[k]]),
                                 float(t0[k]), float(t1[k]), n_points=len(kept)))
-    # the runs a fitted line explains: centre within extent_tolerance_px, inside its extent padded by one scan
-    # interval (a line without near runs has t0 = inf and explains nothing)
-    pad = cfg.scan_interval_px
-    explained = (near & (t >= t0 - pad) & (t <= t1 + pad)).any(axis=1)
-    return ScanFit(lines, runs, c_star, v_rows.astype(np.int64), explained)
+    # the runs a fitted line explains: those with their centre within extent_tolerance_px of it (all of them
+    # inside its extent, which is their span; a line without near runs explains nothing)
+    return ScanFit(lines, runs, c_star, kept_rows, near.any(axis=0))
