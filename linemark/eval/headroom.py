@@ -1,4 +1,4 @@
-"""How far could *any* causal filter cut the raw lines' errors? The headroom of the filtering backend.
+"""How far could an ideal causal average cut the raw lines' errors? The headroom of the filtering backend.
 
 The backend (``linemark/backend``) can only average a line's raw fits over the frames it has seen. If
 the raw errors of one landmark were independent from frame to frame, averaging n frames would cut them
@@ -17,9 +17,10 @@ so its error persists. This module measures that from the raw fits matched to gr
   noise), pooled over tracks; ``bias_share`` is the share of the mean square error that is the
   tracks' own mean (which no averaging removes).
 
-The rows are the matched ones only, so errors are bounded by the match rule (0.15 m mean distance); for
-the boundary line that bound is what its dC1 p95 is made of, so the figure is reported for the painted
-lines (and for all lines). ``docs/evaluation.md`` (session 20) gives the measured headroom.
+It is a guide, not a strict bound: a filter weighs its inputs otherwise (a Kalman gain, gating) and
+is scored on the pairs matched both ways. The rows are the matched ones only, so errors are bounded by
+the match rule (0.15 m mean distance); for the boundary line that bound is what its dC1 p95 is made of,
+so the figure is reported for the painted lines (and for all lines). ``docs/evaluation.md`` (session 20) gives the measured headroom.
 """
 
 from __future__ import annotations
