@@ -94,25 +94,24 @@ def _cut(labels: np.ndarray, cls: int, ln: FittedLine, tol: float, gap_px: float
     # The pixels are grouped by segment (a segment's first t is where it starts), not sorted along the line:
     # every per-segment number below is an exact integer sum, a count, a min or a max, independent of
     # the order within a segment (sorting the values alone and the small segment ids is the cheaper sort)
-    segment = ts[gaps + 1].searchsorted(t, side="right")
-    order = segment.argsort(kind="stable")
+    # (per-piece values are spread to its pixels with ``repeat(sizes)``: the pixels are grouped by piece in order)
+    order = ts[gaps + 1].searchsorted(t, side="right").argsort(kind="stable")
     u, v = u[order], v[order]
     starts = bounds[:-1]
-    piece_of = segment[order]
     # (the per-pixel arrays are contiguous rows, (6, N) and (4, N): numpy is slow on narrow (N, k) columns)
     moments = np.array([np.ones(len(u), u.dtype), u, v, u * u, v * v, u * v])      # (6, N) int64
     first = [_principal_line(m, like=(du, dv)) for m in np.add.reduceat(moments, starts, axis=1).T.tolist()]
     # once more on the pixels within half the band of each piece's line: (cu, cv, du, dv) per pixel
-    cu, cv, lu, lv = np.array([(*c, *d) for c, d in first]).T[:, piece_of]
+    cu, cv, lu, lv = np.array([(*c, *d) for c, d in first]).T.repeat(sizes, axis=1)
     ru, rv = u - cu, v - cv
     close = np.abs(rv * lu - ru * lv) <= tol / 2
     close_sums = np.add.reduceat(moments * close, starts, axis=1).T.tolist()
     final = [_principal_line(m2, like=(du, dv)) if m2[0] >= 2 else f for m2, f in zip(close_sums, first, strict=True)]
     again = np.array([m2[0] >= 2 for m2 in close_sums])
-    use = np.where(again[piece_of], close, True)
+    use = np.where(again.repeat(sizes), close, True)
     c = np.array([c for c, _ in final])
     d = np.array([d for _, d in final])
-    cu, cv, lu, lv = np.concatenate([c, d], axis=1).T[:, piece_of]
+    cu, cv, lu, lv = np.concatenate([c, d], axis=1).T.repeat(sizes, axis=1)
     t = (u - cu) * lu + (v - cv) * lv
     t0 = np.minimum.reduceat(np.where(use, t, np.inf), starts).tolist()
     t1 = np.maximum.reduceat(np.where(use, t, -np.inf), starts).tolist()
@@ -187,18 +186,22 @@ def _band_pixels(labels: np.ndarray, cls: int, ln: FittedLine, tol: float) -> tu
     (+- tol), from the bounding box of the band only, in row-major order: (N,) int columns u, (N,) int rows
     v and (N,) float their position t along the line from ``ln.point_px``."""
     h, w = labels.shape
-    ends = ln.endpoints_px()
-    lo = np.maximum(np.floor(ends.min(axis=0) - tol - 1), 0).astype(int)
-    hi = np.minimum(np.ceil(ends.max(axis=0) + tol + 2), [w, h]).astype(int)
-    crop = labels[lo[1]:hi[1], lo[0]:hi[0]] == cls
-    found = cv2.findNonZero(crop.view(np.uint8)) if crop.size else None    # (row-major, as np.nonzero; faster)
+    (pu, pv), (du, dv) = ln.point_px.tolist(), ln.direction_px.tolist()
+    # the ends of the extent (as endpoints_px() computes them) and the band's bounding box, in Python floats
+    t0, t1 = float(ln.t0), float(ln.t1)
+    u0, v0, u1, v1 = pu + t0 * du, pv + t0 * dv, pu + t1 * du, pv + t1 * dv
+    found = None
+    if math.isfinite(u0 + v0 + u1 + v1):    # (else no pixel is within the band: its t would be NaN)
+        lo_u, lo_v = max(math.floor(min(u0, u1) - tol - 1), 0), max(math.floor(min(v0, v1) - tol - 1), 0)
+        hi_u, hi_v = min(math.ceil(max(u0, u1) + tol + 2), w), min(math.ceil(max(v0, v1) + tol + 2), h)
+        crop = labels[lo_v:hi_v, lo_u:hi_u] == cls
+        found = cv2.findNonZero(crop.view(np.uint8)) if crop.size else None    # (row-major, as np.nonzero; faster)
     if found is None:
         e = np.zeros(0, np.int64)
         return e, e, np.zeros(0)
     u, v = found.reshape(-1, 2).T.astype(np.int64)     # (contiguous rows: numpy is slow on (N, 2) columns)
-    u += lo[0]
-    v += lo[1]
-    (pu, pv), (du, dv) = ln.point_px.tolist(), ln.direction_px.tolist()
+    u += lo_u
+    v += lo_v
     ru, rv = u - pu, v - pv
     t = ru * du + rv * dv
     sel = (np.abs(rv * du - ru * dv) <= tol) & (t >= ln.t0 - tol) & (t <= ln.t1 + tol)
