@@ -8,12 +8,15 @@
    (median, p95, max ms);
 2. the whole pipeline (decode, stitch, preprocess, inference, postprocess, fitting, backend, publish) per
    frame through ``Pipeline.process`` (median and p95 per stage).
-Run it on a quiet machine (other jobs inflate the numbers); it uses one process.
+Run it on a quiet machine (other jobs inflate the numbers); it uses one process. It also prints a digest of
+every raw and filtered line of part 1 (slope, intercept, extent, sigma to 7 decimals, type): a speed change
+that keeps it changes no output.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import platform
@@ -26,6 +29,17 @@ from linemark.backend import LineTracker
 from linemark.data.sequence import Sequence
 from linemark.pipeline import Pipeline, PipelineConfig, make_perception
 from linemark.results import STAGES
+
+
+def outputs_digest(outputs) -> str:
+    """16 hex digits of every raw and filtered line of ``outputs`` (``BackendOutput`` per frame)."""
+    h = hashlib.sha256()
+    for out in outputs:
+        for d in (out.raw, out.filtered):
+            for a in (d.slope_px_per_px, d.intercept_px, d.extent_m, d.sigma):
+                h.update(np.round(np.asarray(a, float), 7).tobytes())
+            h.update(np.asarray(d.type).tobytes())
+    return h.hexdigest()[:16]
 
 
 def stats(v) -> dict:
@@ -71,14 +85,14 @@ def main() -> None:
 
     def fit(masks, boxes):
         return staged.fit_stage(masks, boxes, None)          # (cars, their variances, raw lines)
-    fit_ms, be_ms, cpu_ms, best_ms = [], [], [], []
+    fit_ms, be_ms, cpu_ms, best_ms, outputs = [], [], [], [], []
     if inputs[0][0] is not None:
         fit(inputs[0][0], inputs[0][1])   # warm-up
         for masks, boxes, T, t in inputs:
             c0, t0 = time.thread_time(), time.perf_counter()
             cars, var, raw = fit(masks, boxes)
             t1 = time.perf_counter()
-            trackers[0].step(raw, T, t, cars_m=cars, boundary_rule=rule, cars_var_m2=var)
+            outputs.append(trackers[0].step(raw, T, t, cars_m=cars, boundary_rule=rule, cars_var_m2=var))
             t2, c2 = time.perf_counter(), time.thread_time()
             fit_ms.append((t1 - t0) * 1e3)
             be_ms.append((t2 - t1) * 1e3)
@@ -114,6 +128,7 @@ def main() -> None:
         "fitting_plus_backend_ms": stats(np.add(fit_ms, be_ms)) if fit_ms else None,
         "fitting_plus_backend_cpu_ms": stats(cpu_ms) if cpu_ms else None,
         "fitting_plus_backend_best_of_repeat_ms": stats(best_ms) if best_ms else None,
+        "outputs_digest": outputs_digest(outputs) if outputs else None,
         "load_average": list(os.getloadavg()), "cpus": os.cpu_count(), "machine_probe": probe,
         "pipeline_stage_ms": {k: stats(v) for k, v in stage.items()}, "pipeline_total_ms": stats(total),
     }
@@ -127,6 +142,7 @@ def main() -> None:
               f"{out['fitting_plus_backend_best_of_repeat_ms']['median']:.3f} ms, p95 "
               f"{out['fitting_plus_backend_best_of_repeat_ms']['p95']:.3f} ms; load average {out['load_average'][0]:.1f} "
               f"on {out['cpus']} CPUs")
+        print(f"outputs digest {out['outputs_digest']} (every raw and filtered line of these frames)")
     print(f"whole pipeline per frame ({m} frames, perception {a.perception}): median {out['pipeline_total_ms']['median']:.1f} ms")
     for k in STAGES:
         s = out["pipeline_stage_ms"][k]
