@@ -3,7 +3,8 @@
     python benchmarks/bench_pipeline.py SEQ [--frames 200] [--perception gt|gt-noisy|net] [--json FILE]
 
 1. fitting + backend: wall and CPU (thread) time; the frames' perception outputs (ground-truth masks/boxes, or the network's) are computed
-   first, then the pipeline's fitting stage (``Pipeline.fit_stage``: the parked cars and their variances, ``fit_frame``) + ``LineTracker.step``
+   first, then the pipeline's fitting stage (``Pipeline.fit_stage``: the parked cars and their variances, with the stitched
+   BEV where the perception has one (the cars' contact-shadow refinement), ``fit_frame``) + ``LineTracker.step``
    (with the cars and the boundary rule, as ``Pipeline.process`` calls it) are timed alone over all frames
    (median, p95, max ms);
 2. the whole pipeline (decode, stitch, preprocess, inference, postprocess, fitting, backend, publish) per
@@ -78,19 +79,19 @@ def main() -> None:
         else:       # the network's masks and boxes, computed first (not timed here)
             bev = stitcher.stitch(f.images_list())
         masks, boxes, _ = perc(f, bev, seq.bev_spec)
-        inputs.append((masks, boxes, f.T_world_ego, f.timestamp_s))
+        inputs.append((masks, boxes, f.T_world_ego, f.timestamp_s, bev))
     trackers = [LineTracker(seq.bev_spec, cfg.backend) for _ in range(max(a.repeat, 1))]
     staged = Pipeline(seq.rig, seq.bev_spec, cfg, perc)     # its fitting stage (the perception's key-point cameras)
     rule = staged.boundary_rule
 
-    def fit(masks, boxes):
-        return staged.fit_stage(masks, boxes, None)          # (cars, their variances, raw lines)
+    def fit(masks, boxes, bev):
+        return staged.fit_stage(masks, boxes, None, bev)     # (cars, their variances, raw lines)
     fit_ms, be_ms, cpu_ms, best_ms, outputs = [], [], [], [], []
     if inputs[0][0] is not None:
-        fit(inputs[0][0], inputs[0][1])   # warm-up
-        for masks, boxes, T, t in inputs:
+        fit(inputs[0][0], inputs[0][1], inputs[0][4])   # warm-up
+        for masks, boxes, T, t, bev in inputs:
             c0, t0 = time.thread_time(), time.perf_counter()
-            cars, var, raw = fit(masks, boxes)
+            cars, var, raw = fit(masks, boxes, bev)
             t1 = time.perf_counter()
             outputs.append(trackers[0].step(raw, T, t, cars_m=cars, boundary_rule=rule, cars_var_m2=var))
             t2, c2 = time.perf_counter(), time.thread_time()
@@ -100,7 +101,7 @@ def main() -> None:
             fits, steps = [(t1 - t0) * 1e3], [(t2 - t1) * 1e3]
             for tr in trackers[1:]:
                 s0 = time.perf_counter()
-                cars, var, raw = fit(masks, boxes)
+                cars, var, raw = fit(masks, boxes, bev)
                 s1 = time.perf_counter()
                 tr.step(raw, T, t, cars_m=cars, boundary_rule=rule, cars_var_m2=var)
                 s2 = time.perf_counter()

@@ -24,6 +24,7 @@ from linemark.backend import BackendConfig, LineTracker
 from linemark.errors import ConfigError, SequenceError
 from linemark.fitting import FittingConfig, fit_frame
 from linemark.fitting.boundary import boundary_detections, parked_cars
+from linemark.fitting.contact import refine_by_contact
 from linemark.fitting.fit import aisle_heading_of
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import Rig
@@ -258,14 +259,19 @@ class Pipeline:
             self._stitcher = Stitcher(self.rig, self.bev_spec)
         return self._stitcher
 
-    def fit_stage(self, masks: BevMasks, vehicles: VehicleBoxes, aisle_prior_rad: float | None
-                  ) -> tuple[np.ndarray | None, np.ndarray | None, LineDetections]:
+    def fit_stage(self, masks: BevMasks, vehicles: VehicleBoxes, aisle_prior_rad: float | None,
+                  bev: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray | None, LineDetections]:
         """The fitting stage: (the parked cars (K, 2) ego m and their variances (K,) m^2
         (:func:`~linemark.fitting.boundary.parked_cars`: None without ``keypoint_std_m``), both None without a rig;
-        the raw fitted lines).
+        the raw fitted lines). ``bev`` (H, W, 3) uint8, the stitched BEV of the frame: with ``contact_ratio`` and a
+        key-point noise model, the cars' lateral positions are refined by their contact shadows in it
+        (:func:`~linemark.fitting.contact.refine_by_contact`); None skips that.
         A pure function of its arguments and ``config.fitting`` (the pipeline's state enters only as
         ``aisle_prior_rad``): two pipelines that differ only in the backend may share its output."""
-        cars, var = parked_cars(vehicles, self.rig, self.config.fitting) if self.rig is not None else (None, None)
+        fc = self.config.fitting
+        cars, var = parked_cars(vehicles, self.rig, fc) if self.rig is not None else (None, None)
+        if bev is not None and cars is not None and len(cars) and fc.contact_ratio > 0 and fc.keypoint_std_m is not None:
+            cars, var, _ = refine_by_contact(cars, var, bev, masks.labels, self.bev_spec, self.rig.footprint.width_m / 2, fc)
         raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting, aisle_prior_rad, cars_m=cars,
                         cars_var_m2=var)
         return cars, var, raw
@@ -289,7 +295,7 @@ class Pipeline:
         if not pt:
             ms["inference"] = total
         t = time.perf_counter()
-        cars, cars_var, raw = self.fit_stage(masks, vehicles, self._aisle_prior(frame.T_world_ego))
+        cars, cars_var, raw = self.fit_stage(masks, vehicles, self._aisle_prior(frame.T_world_ego), bev)
         self._remember_aisle(raw, frame.T_world_ego)
         ms["fitting"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()

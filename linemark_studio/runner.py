@@ -190,6 +190,7 @@ class Prepared:
     vehicles: object
     timings_ms: dict
     fits: dict = field(default_factory=dict, compare=False, repr=False)
+    bev: object = field(default=None, compare=False, repr=False)   # the source's BEV it was made on (the fitting reads it)
 
 
 class _PreparedPerception:
@@ -222,14 +223,16 @@ def _shared_fit_pipeline(mod):
     gets that run's output (the same objects; nothing downstream writes into them)."""
 
     class _SharedFitPipeline(mod.Pipeline):
-        def fit_stage(self, masks, vehicles, aisle_prior_rad):
+        def fit_stage(self, masks, vehicles, aisle_prior_rad, bev=None):
             p = getattr(self.perception, "current", None)
             if p is None or p.masks is not masks:
-                return super().fit_stage(masks, vehicles, aisle_prior_rad)
-            key = (self.config.fitting, aisle_prior_rad)
+                return super().fit_stage(masks, vehicles, aisle_prior_rad, bev)
+            if bev is None:        # (the studio's pipeline does not stitch: the source's BEV, as the perception saw it)
+                bev = p.bev
+            key = (self.config.fitting, aisle_prior_rad)      # (the BEV is the prepared frame's own)
             out = p.fits.get(key)
             if out is None:
-                out = p.fits[key] = super().fit_stage(masks, vehicles, aisle_prior_rad)
+                out = p.fits[key] = super().fit_stage(masks, vehicles, aisle_prior_rad, bev)
             return out
 
     return _SharedFitPipeline
@@ -299,7 +302,7 @@ class PipelineRunner:
         t0 = time.perf_counter()
         masks, vehicles, pt = self._perception(self._frame(fd), fd.bev, self.source.bev_spec)
         pt = dict(pt) if pt else {"inference": (time.perf_counter() - t0) * 1e3}  # as Pipeline.process times it
-        return Prepared(fd.index, self.perception_key, masks, vehicles, pt)
+        return Prepared(fd.index, self.perception_key, masks, vehicles, pt, bev=fd.bev)
 
     def process(self, fd, prepared: Prepared | None = None) -> StudioResult:
         """The frame through ``Pipeline.process`` (frames in order); ``prepared``: its perception output

@@ -108,3 +108,40 @@ def test_gt_perception_without_gt_says_so(tmp_path):
 def test_make_perception_unknown():
     with pytest.raises(LineMarkError, match="perception"):
         make_perception("oracle")
+
+
+def test_fit_stage_refines_noisy_cars_by_the_bev_contact_shadow(toy):
+    from linemark.fitting import FittingConfig
+
+    frame = toy[0]
+    std = (0.56, 0.56, 0.30, 0.30)
+    masks, vehicles, _ = GtPerception()(frame, None, toy.bev_spec)
+    spec, m = toy.bev_spec, toy.bev_spec.m_per_px
+    plain = Pipeline(toy.rig, spec, PipelineConfig(fitting=FittingConfig(keypoint_std_m=std)), GtPerception())
+    cars, var, _ = plain.fit_stage(masks, vehicles, None)
+    half = toy.rig.footprint.width_m / 2
+    beside = np.abs(cars[:, 1]) > half
+    assert beside.any()
+    # a floor whose shadow starts 0.2 m beyond every car beside the ego (columns: u = ego_u - y / m)
+    lum = np.full(spec.shape, 120.0)
+    cols = np.arange(spec.width_px)
+    for y in cars[beside, 1]:
+        edge = y + 0.2 * np.sign(y)
+        lum[:, (cols < spec.ego_u - edge / m) if y > 0 else (cols > spec.ego_u - edge / m)] = 50.0
+    bev = np.repeat(lum[..., None], 3, axis=2).astype(np.uint8)
+    on = FittingConfig(keypoint_std_m=std, contact_ratio=0.8)
+    pipe = Pipeline(toy.rig, spec, PipelineConfig(fitting=on), GtPerception())
+    cars2, var2, raw2 = pipe.fit_stage(masks, vehicles, None, bev)
+    moved = np.abs(cars2[:, 1] - cars[:, 1])
+    refined = moved > 0
+    assert refined.any() and not refined[~beside].any()
+    assert moved[refined] == pytest.approx(0.2, abs=1.5 * m)          # where the shadow is, not the key point
+    assert np.all(var2[refined] <= on.contact_std_m ** 2 + 1e-12)
+    assert np.array_equal(cars2[:, 0], cars[:, 0])
+    # the raw boundary lines are drawn through the refined cars
+    vb = int(LandmarkType.VEHICLE_BOUNDARY)
+    assert raw2.lateral_m[raw2.type == vb] == pytest.approx(pipe.boundary_rule(cars2, var2).lateral_m)
+    # without a BEV, or with exact key points (no noise model: ground truth), nothing moves
+    assert np.array_equal(pipe.fit_stage(masks, vehicles, None)[0], cars)
+    exact = Pipeline(toy.rig, spec, PipelineConfig(fitting=FittingConfig(contact_ratio=0.8)), GtPerception())
+    assert np.array_equal(exact.fit_stage(masks, vehicles, None, bev)[0], exact.fit_stage(masks, vehicles, None)[0])

@@ -66,6 +66,18 @@ class FittingConfig:
     # the boundary line is placed this far farther from the ego than its cars' (weighted) mean, m: a knob for
     # calibrating a perception's offset; 0, because the shipped network's changes sign between sequences (docs/evaluation.md)
     boundary_outward_m: float = 0.0
+    # the cars' key points refined laterally by their contact shadow in the stitched BEV (linemark.fitting.contact),
+    # with a key-point noise model only: a car's footprint edge is where the floor's luminance falls below this
+    # ratio of its own (0: off); searched this far either side of the key point, on the BEV rows this far
+    # along x either side of it, with the floor's luminance from the innermost ``contact_ground_m``; a car needs
+    # an edge on this share of its rows; a refined car's variance is at most ``contact_std_m`` ** 2. 0.82: measured on
+    # the tuning layouts' true key points (docs/fitting.md); ground truth's exact key points are never refined
+    contact_ratio: float = 0.82
+    contact_search_m: float = 0.6
+    contact_rows_m: float = 0.4
+    contact_ground_m: float = 0.25
+    contact_min_rows: float = 0.5
+    contact_std_m: float = 0.12
 
     def __post_init__(self) -> None:
         if self.method not in FIT_METHODS:
@@ -88,7 +100,14 @@ class FittingConfig:
         if self.keypoint_cameras is not None and (not self.keypoint_cameras or not set(self.keypoint_cameras) <= set(CAMERA_ORDER)):
             raise ConfigError(f"fitting config: field 'keypoint_cameras' must name some of {CAMERA_ORDER}, "
                               f"got {self.keypoint_cameras}")
+        if not 0.0 <= self.contact_ratio < 1.0:
+            raise ConfigError(f"fitting config: field 'contact_ratio' must lie in [0, 1), got {self.contact_ratio}")
+        if not 0.0 < self.contact_min_rows <= 1.0:
+            raise ConfigError(f"fitting config: field 'contact_min_rows' must lie in (0, 1], got {self.contact_min_rows}")
+        if not self.contact_ground_m < self.contact_search_m:
+            raise ConfigError(f"fitting config: field 'contact_ground_m' must be < contact_search_m "
+                              f"({self.contact_search_m}), got {self.contact_ground_m}")
         for name in ("min_line_length_m", "min_solid_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m",
-                     "keypoint_noise_ref_m"):
+                     "keypoint_noise_ref_m", "contact_search_m", "contact_rows_m", "contact_ground_m", "contact_std_m"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"fitting config: field '{name}' must be > 0, got {getattr(self, name)}")

@@ -1,0 +1,160 @@
+"""How dark is a parked car's contact shadow at its footprint edge, and how well does the refinement find it?
+
+The pipeline moves each parked car's key point laterally to the edge of its contact shadow in the stitched BEV
+(``linemark/fitting/contact.py``): the first pixel outward whose luminance is below ``FittingConfig.contact_ratio``
+times the floor's. That ratio belongs to the floors, shadows and cameras, not to the network, so it is measured
+on labelled frames. This script does that on sequences with ground truth:
+
+1. **the profile**: for every parked car beside the ego in every ``--every``-th frame, it reads the BEV windows
+   the refinement reads, centred on the car's *true* key point (the middle of its footprint edge facing the
+   ego). The mean luminance ratio per lateral offset is printed, overall and by lateral distance. The ratio
+   at offset 0 is the suggested ``contact_ratio``;
+2. **the check**: it starts the refinement from the true key points moved ``--shift`` metres inward and
+   outward, and reports how often the refined point lands within 0.15 m of the truth (the boundary line's
+   match tolerance). The key points themselves start at ``--shift`` m off, so they are never within it.
+
+    python -m linemark.eval.contact runs/tune1280/default_970000 runs/tune1280/default_970003 \\
+        runs/tune1280/occluded_970100 --json runs/contact.json
+
+Ground-truth paint labels stand in for the network's (painted pixels are neither floor nor shadow).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from linemark.errors import LineMarkError
+from linemark.fileio import atomic_write_text
+from linemark.fitting.config import FittingConfig
+from linemark.fitting.contact import contact_windows, refine_by_contact
+
+BANDS_M = ((0.0, 2.5), (2.5, 4.0), (4.0, 12.0))     # lateral distance bands of the profile (|y| of the key point)
+TOL_M = 0.15                                          # the boundary line's lateral match tolerance (docs/metrics.md)
+
+
+def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: FittingConfig | None = None,
+            progress: bool = True) -> dict:
+    """The profile and the check (module docstring) over the sequences; a JSON-ready dict."""
+    from tqdm import tqdm
+
+    from linemark.data.labels import contact_point_m
+    from linemark.data.sequence import Sequence
+    from linemark.geometry.stitch import Stitcher
+
+    cfg = cfg or FittingConfig()
+    if cfg.contact_ratio <= 0:
+        cfg = dataclasses.replace(cfg, contact_ratio=FittingConfig().contact_ratio)
+    rows: dict[str, list[np.ndarray]] = {"all": [], **{f"{lo:g}-{hi:g} m": [] for lo, hi in BANDS_M}}
+    errors: list[float] = []
+    n_refined = n_cars = 0
+    offsets = None
+    for d in seq_dirs:
+        seq = Sequence.open(d)
+        if not seq.has_ground_truth:
+            raise LineMarkError(f"{d}/sequence.json: field 'has_ground_truth' is false: the contact profile needs ground truth")
+        spec, half = seq.bev_spec, seq.rig.footprint.width_m / 2
+        stitcher = Stitcher(seq.rig, spec)
+        for i in tqdm(range(0, len(seq), every), desc=seq.name, unit="frame", disable=not progress, leave=False):
+            gt = seq.ground_truth(i)
+            if gt.bev_mask is None:
+                raise LineMarkError(f"{d}: frame {i}'s ground truth has no BEV mask (field 'bev_mask'): the profile needs it")
+            truth = np.array([contact_point_m(v) for v in gt.vehicles_3d if v.parked]).reshape(-1, 2)
+            if len(truth) == 0:
+                continue
+            bev = stitcher.stitch(seq[i].images_list())
+            win = contact_windows(truth, bev, gt.bev_mask, spec, half, cfg)
+            offsets = win.offsets_m
+            for j in range(len(win.index)):
+                if not win.inside[j]:
+                    continue
+                prof = win.ratio[j]                                          # (R, C)
+                rows["all"].append(prof)
+                ay = abs(truth[win.index[j], 1])
+                for lo, hi in BANDS_M:
+                    if lo <= ay < hi:
+                        rows[f"{lo:g}-{hi:g} m"].append(prof)
+            beside = truth[win.index[win.inside]]
+            for sign in (-1.0, 1.0):            # inward, outward
+                start = beside.copy()
+                start[:, 1] += sign * shift_m * np.sign(beside[:, 1])
+                got, _, done = refine_by_contact(start, None, bev, gt.bev_mask, spec, half, cfg)
+                n_cars += len(start)
+                n_refined += int(done.sum())
+                errors.extend((np.abs(got[done, 1]) - np.abs(beside[done, 1])).tolist())
+    if offsets is None or not rows["all"]:
+        raise LineMarkError(f"{', '.join(seq_dirs)}: no parked car beside the ego in the frames read (--every {every})")
+    profile = {}
+    for name, parts in rows.items():
+        if not parts:
+            continue
+        with warnings.catch_warnings():            # (a column painted in every row: no mean, None)
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(np.concatenate(parts, axis=0), axis=0)        # (C,)
+        profile[name] = {"n_cars": len(parts), "ratio": [None if not np.isfinite(r) else round(float(r), 4) for r in mean]}
+    centre = len(offsets) // 2
+    err = np.asarray(errors)
+    suggested = profile["all"]["ratio"][centre]
+    return {
+        "sequences": [str(d) for d in seq_dirs], "every": every, "offsets_m": [round(float(o), 4) for o in offsets],
+        "profile": profile, "suggested_contact_ratio": suggested, "contact_ratio_used": cfg.contact_ratio,
+        "check": {"shift_m": shift_m, "cars": n_cars, "refined": n_refined,
+                  "refined_share": n_refined / n_cars if n_cars else None,
+                  "within_tol_share": float(np.mean(np.abs(err) <= TOL_M)) if len(err) else None,
+                  "median_error_m": float(np.median(err)) if len(err) else None,
+                  "p90_abs_error_m": float(np.percentile(np.abs(err), 90)) if len(err) else None},
+    }
+
+
+def report(r: dict) -> str:
+    offs = r["offsets_m"]
+    idx = list(range(0, len(offs), 3))
+    lines = ["Luminance over the floor's across the true footprint edge (offset m, + outward, into the car):",
+             "  offset      " + " ".join(f"{offs[k]:+5.2f}" for k in idx)]
+    for name, p in r["profile"].items():
+        vals = " ".join("   - " if p["ratio"][k] is None else f"{p['ratio'][k]:5.2f}" for k in idx)
+        lines.append(f"  {name:10s}  {vals}   ({p['n_cars']} cars)")
+    c = r["check"]
+    lines.append(f"Suggested contact_ratio (the ratio at offset 0): {r['suggested_contact_ratio']:.3f} "
+                 f"(in use: {r['contact_ratio_used']:.3f})")
+    if c["within_tol_share"] is not None:
+        lines.append(f"Check at {r['contact_ratio_used']:.2f}, from the true key points {c['shift_m']:.2f} m in or out: "
+                     f"{c['refined']} of {c['cars']} refined ({100 * c['refined_share']:.0f} %); of those "
+                     f"{100 * c['within_tol_share']:.1f} % within {TOL_M} m, median error {c['median_error_m']:+.3f} m "
+                     f"(+ outward), p90 |error| {c['p90_abs_error_m']:.3f} m")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m linemark.eval.contact", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("sequences", nargs="+", help="sequence folders with ground truth")
+    ap.add_argument("--every", type=int, default=10, help="read every N-th frame (default 10)")
+    ap.add_argument("--shift", type=float, default=0.3, help="the check's start, metres off the true key point (default 0.3)")
+    ap.add_argument("--ratio", type=float, default=None, help="the check's contact_ratio (default: FittingConfig's)")
+    ap.add_argument("--json", default=None, help="write the numbers here")
+    ap.add_argument("--no-progress", action="store_true")
+    a = ap.parse_args(argv)
+    try:
+        if a.every < 1:
+            raise LineMarkError(f"--every: must be >= 1, got {a.every}")
+        cfg = FittingConfig() if a.ratio is None else FittingConfig(contact_ratio=a.ratio)
+        r = measure(a.sequences, a.every, a.shift, cfg, progress=not a.no_progress)
+    except LineMarkError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(report(r))
+    if a.json:
+        atomic_write_text(Path(a.json), json.dumps(r, indent=1))
+        print(f"wrote {a.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""The contact-shadow profile and check (linemark/eval/contact.py) on a rendered sequence."""
+
+import json
+
+import pytest
+
+from linemark.eval.contact import main, measure, report
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    from linemark.data import synth
+
+    return synth.generate_sequence(tmp_path_factory.mktemp("contact") / "s", 3, 950000, image_size=(640, 480),
+                                   progress=False)
+
+
+def test_the_floor_darkens_across_the_true_edge_and_the_refinement_finds_it(rendered):
+    r = measure([str(rendered)], every=1, progress=False)
+    offs, prof = r["offsets_m"], r["profile"]["all"]["ratio"]
+    assert prof[0] == pytest.approx(1.0, abs=0.05)               # the floor, 0.6 m in front of the edge
+    assert prof[offs.index(0.3)] < 0.7                           # the shadow under the car
+    assert 0.6 < r["suggested_contact_ratio"] < 0.95
+    c = r["check"]
+    assert c["cars"] > 10 and c["refined"] > 0
+    assert c["within_tol_share"] > 0.6                           # from 0.3 m off: never within 0.15 m before
+    text = report(r)
+    assert "Suggested contact_ratio" in text and "within 0.15 m" in text
+
+
+def test_cli_writes_json_and_refuses_a_sequence_without_ground_truth(rendered, tmp_path, capsys):
+    out = tmp_path / "c.json"
+    assert main([str(rendered), "--every", "2", "--no-progress", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["every"] == 2
+    from _linemark_toy import write_toy_sequence
+
+    bare = write_toy_sequence(tmp_path / "bare", frames=2, has_gt=False)
+    assert main([str(bare), "--no-progress"]) == 2
+    assert "has_ground_truth" in capsys.readouterr().err
+    assert main([str(rendered), "--every", "0", "--no-progress"]) == 2

@@ -1,0 +1,146 @@
+"""The parked cars' key points refined by their contact shadow in the BEV (linemark/fitting/contact.py)."""
+
+import numpy as np
+import pytest
+
+from linemark.errors import ConfigError
+from linemark.fitting.config import FittingConfig
+from linemark.fitting.contact import refine_by_contact
+from linemark.geometry.bev import BevSpec
+from linemark.landmarks import MaskClass
+
+SPEC = BevSpec()                     # 600 x 480 px at 0.03 m/px, the ego in the middle
+M = SPEC.m_per_px
+HALF_WIDTH = 0.95
+CFG = FittingConfig(keypoint_std_m=(0.56, 0.56, 0.30, 0.30), contact_ratio=0.8)
+
+
+def u_of(y_m: float) -> float:
+    return SPEC.ego_u - y_m / M
+
+
+def floor_with_cars(edges_y_m, floor=120, shadow=0.5):
+    """A BEV (H, W, 3) uint8 of an even floor with, per car, everything beyond its footprint edge ``y`` (away
+    from the ego, over the whole image height) darkened to ``shadow`` times the floor; the class ids, all
+    background."""
+    lum = np.full(SPEC.shape, float(floor), np.float32)
+    cols = np.arange(SPEC.width_px)
+    for y in edges_y_m:
+        beyond = cols < u_of(y) if y > 0 else cols > u_of(y)     # left (y > 0) is towards smaller u
+        lum[:, beyond] = floor * shadow
+    bev = np.repeat(np.rint(lum)[..., None], 3, axis=2).astype(np.uint8)
+    return bev, np.zeros(SPEC.shape, np.uint8)
+
+
+@pytest.mark.parametrize("true_y, key_y", [(2.4, 2.15), (2.4, 2.7), (-3.1, -2.8), (-3.1, -3.45)])
+def test_a_car_moves_to_its_shadow_edge_from_either_side(true_y, key_y):
+    bev, labels = floor_with_cars([true_y])
+    cars = np.array([[1.0, key_y]])
+    out, var, done = refine_by_contact(cars, np.array([0.3 ** 2]), bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert done.tolist() == [True]
+    # the first dark pixel: within one pixel of the true edge (pixel centres are 0.03 m apart)
+    assert out[0, 1] == pytest.approx(true_y, abs=1.5 * M)
+    assert out[0, 0] == 1.0                                  # x is kept
+    assert var[0] == pytest.approx(CFG.contact_std_m ** 2)   # the smaller of the two
+    assert cars[0, 1] == key_y                               # the input is not modified
+
+
+def test_a_smaller_variance_is_kept_and_none_stays_none():
+    bev, labels = floor_with_cars([2.4])
+    cars = np.array([[0.0, 2.2]])
+    _, var, _ = refine_by_contact(cars, np.array([0.05 ** 2]), bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert var[0] == pytest.approx(0.05 ** 2)
+    out, var, done = refine_by_contact(cars, None, bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert var is None and done.all() and out[0, 1] == pytest.approx(2.4, abs=1.5 * M)
+
+
+def test_paint_in_front_of_the_car_is_neither_floor_nor_shadow():
+    # a dark painted stripe 0.2 m in front of the edge: labelled, so it is not the edge
+    bev, labels = floor_with_cars([2.4])
+    stripe = slice(int(round(u_of(2.25))), int(round(u_of(2.15))) + 1)
+    bev[:, stripe] = 30
+    labels[:, stripe] = int(MaskClass.PARKING)
+    out, _, done = refine_by_contact(np.array([[0.0, 2.1]]), None, bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert done.all() and out[0, 1] == pytest.approx(2.4, abs=1.5 * M)
+    # unlabelled, the same stripe is taken for the shadow (which is why the labels are read)
+    out, _, _ = refine_by_contact(np.array([[0.0, 2.1]]), None, bev, np.zeros_like(labels), SPEC, HALF_WIDTH, CFG)
+    assert out[0, 1] < 2.3
+
+
+def test_no_shadow_in_reach_keeps_the_key_point():
+    bev, labels = floor_with_cars([4.0])                     # the edge 1.5 m away: beyond the 0.6 m search
+    cars = np.array([[0.0, 2.5], [0.0, -2.5]])
+    var = np.array([0.09, 0.09])
+    out, var_out, done = refine_by_contact(cars, var, bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert not done.any() and np.array_equal(out, cars) and np.array_equal(var_out, var)
+
+
+def test_a_faint_shadow_is_not_an_edge():
+    bev, labels = floor_with_cars([2.4], shadow=0.9)        # darker by 10 %: above the 0.8 ratio
+    _, _, done = refine_by_contact(np.array([[0.0, 2.2]]), None, bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert not done.any()
+
+
+def test_an_edge_on_too_few_rows_is_not_taken():
+    bev, labels = floor_with_cars([2.4])
+    v_car = int(round(SPEC.ego_v - 1.0 / M))
+    rows = int(round(CFG.contact_rows_m / M))
+    flat = np.full(3, 120, np.uint8)
+    bev[v_car - rows: v_car + rows // 2] = flat              # the shadow on the last quarter of the car's rows only
+    _, _, done = refine_by_contact(np.array([[1.0, 2.2]]), None, bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert not done.any()
+    _, _, done = refine_by_contact(np.array([[1.0, 2.2]]), None, bev, labels, SPEC, HALF_WIDTH,
+                                   FittingConfig(keypoint_std_m=CFG.keypoint_std_m, contact_ratio=0.8, contact_min_rows=0.2))
+    assert done.all()
+
+
+def test_cars_ahead_outside_or_non_finite_are_left_alone():
+    bev, labels = floor_with_cars([2.4, -2.4])
+    cars = np.array([[3.0, 0.5],          # ahead of the ego, within its width
+                     [0.0, 7.0],          # its search window leaves the BEV (7.2 m half width)
+                     [9.2, 2.2],          # most of its rows are beyond the BEV (x <= 8.99 m)
+                     [np.nan, 2.2],
+                     [0.0, np.inf],
+                     [0.0, -2.2]])        # the only one refined
+    out, _, done = refine_by_contact(cars, None, bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert done.tolist() == [False, False, False, False, False, True]
+    assert np.array_equal(out[:5], cars[:5], equal_nan=True)
+    assert out[5, 1] == pytest.approx(-2.4, abs=1.5 * M)
+
+
+def test_off_or_empty_does_nothing_and_shapes_are_checked():
+    bev, labels = floor_with_cars([2.4])
+    cars = np.array([[0.0, 2.2]])
+    off = FittingConfig(keypoint_std_m=CFG.keypoint_std_m, contact_ratio=0.0)
+    out, _, done = refine_by_contact(cars, None, bev, labels, SPEC, HALF_WIDTH, off)
+    assert not done.any() and np.array_equal(out, cars)
+    out, var, done = refine_by_contact(np.zeros((0, 2)), np.zeros(0), bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert out.shape == (0, 2) and len(var) == 0 and len(done) == 0
+    with pytest.raises(ValueError, match="do not match the BEV spec"):
+        refine_by_contact(cars, None, bev[:100], labels, SPEC, HALF_WIDTH, CFG)
+
+
+@pytest.mark.parametrize("field, value", [("contact_ratio", 1.0), ("contact_ratio", -0.1), ("contact_min_rows", 0.0),
+                                          ("contact_ground_m", 0.6), ("contact_std_m", 0.0), ("contact_rows_m", -1.0)])
+def test_bad_config_names_the_field(field, value):
+    with pytest.raises(ConfigError, match=field):
+        FittingConfig(**{field: value})
+
+
+def test_a_slanted_edge_gives_its_position_at_the_cars_middle_row():
+    # an angled car: the footprint edge runs at 30 deg to x; the median over the rows is the edge at the key
+    # point's x (its facing edge's mid-point), whatever the slant
+    lum = np.full(SPEC.shape, 120.0, np.float32)
+    x_of_row = (SPEC.ego_v - np.arange(SPEC.height_px)) * M
+    x_key = 1.0
+    for v, x in enumerate(x_of_row):
+        y_edge = 2.5 + np.tan(np.radians(30)) * (x - x_key)
+        lum[v, np.arange(SPEC.width_px) < u_of(y_edge)] = 40.0
+    bev = np.repeat(lum[..., None], 3, axis=2).astype(np.uint8)
+    out, _, done = refine_by_contact(np.array([[x_key, 2.3]]), None, bev, np.zeros(SPEC.shape, np.uint8), SPEC,
+                                     HALF_WIDTH, CFG)
+    assert done.all() and out[0, 1] == pytest.approx(2.5, abs=1.5 * M)
+
+
+def test_on_by_default_at_the_measured_ratio():
+    assert FittingConfig().contact_ratio == pytest.approx(0.82)
