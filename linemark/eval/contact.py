@@ -71,10 +71,11 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
             bev = stitcher.stitch(seq[i].images_list())
             win = contact_windows(truth, bev, gt.bev_mask, spec, half, cfg)
             offsets = win.offsets_m
+            ratio = win.ratio()
             for j in range(len(win.index)):
                 if not win.inside[j]:
                     continue
-                prof = win.ratio[j]                                          # (R, C)
+                prof = ratio[j]                                              # (R, C)
                 rows["all"].append(prof)
                 ay = abs(truth[win.index[j], 1])
                 for lo, hi in BANDS_M:

@@ -32,34 +32,50 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from linemark.fitting.config import FittingConfig
 from linemark.geometry.bev import BevSpec
 from linemark.landmarks import MaskClass
 
-_LUMA = np.array([0.299, 0.587, 0.114], np.float32)     # Rec. 601 luma of RGB
-
 
 @dataclass(frozen=True)
 class ContactWindows:
     """The BEV around each car beside the ego, as :func:`refine_by_contact` reads it: ``index`` (K,) the cars'
     rows in the input; ``side`` (K,) +1 left / -1 right; ``offsets_m`` (C,) lateral offsets of the columns from
-    the key point, outward (away from the ego) positive; ``ratio`` (K, R, C) float32 each pixel's luminance over
-    its row's floor, NaN where the pixel is painted (the labels), outside the BEV or its row has no floor;
-    ``inside`` (K,) whether every column of the car's window lies inside the BEV."""
+    the key point, outward (away from the ego) positive; ``luma`` (K, R, C) uint8 the BEV's luminance (Rec. 601,
+    OpenCV's gray) on the car's R rows and C columns; ``usable`` (K, R, C) bool: inside the BEV and not painted (the
+    labels); ``floor`` (K, R) float64 each row's floor luminance, 0 where the row has none (fewer than two usable
+    pixels in its innermost ``contact_ground_m``); ``inside`` (K,) whether every column lies inside the BEV."""
 
     index: np.ndarray
     side: np.ndarray
     offsets_m: np.ndarray
-    ratio: np.ndarray
+    luma: np.ndarray
+    usable: np.ndarray
+    floor: np.ndarray
     inside: np.ndarray
+
+    def ratio(self) -> np.ndarray:
+        """(K, R, C) float32 each pixel's luminance over its row's floor; NaN where unusable or without a floor."""
+        ok = self.usable & (self.floor > 0)[:, :, None]
+        return np.where(ok, self.luma / np.where(self.floor > 0, self.floor, 1.0)[:, :, None], np.nan).astype(np.float32)
+
+    def darker_than(self, ratio: float) -> np.ndarray:
+        """(K, R, C) bool: usable pixels whose luminance is below ``ratio`` times their row's floor (none on a row
+        without a floor). The luminance is an integer, so ``luma < ratio * floor`` is ``luma < ceil(ratio * floor)``:
+        one comparison of uint8 arrays."""
+        thr = np.ceil(ratio * self.floor).astype(np.uint8)                # (ratio < 1: at most 254)
+        return (self.luma < thr[:, :, None]) & self.usable
 
 
 def contact_windows(cars_m: np.ndarray, bev_rgb: np.ndarray, labels: np.ndarray, spec: BevSpec, half_width_m: float,
                     cfg: FittingConfig) -> ContactWindows:
     """The :class:`ContactWindows` of the finite cars (K, 2) ego m with ``|y|`` > ``half_width_m``, in the stitched
-    BEV ``bev_rgb`` (H, W, 3) uint8 with its class ids ``labels`` (H, W) at ``spec`` (steps 1-2 above)."""
+    BEV ``bev_rgb`` (H, W, 3) uint8 with its class ids ``labels`` (H, W) at ``spec`` (steps 1-2 above).
+    The pixels are gathered with one nearest-neighbour ``cv2.remap`` of each image at integer coordinates
+    (exactly those pixels; outside the BEV: label 255, never usable) and the luminance is OpenCV's RGB -> gray."""
     cars = np.asarray(cars_m, np.float64).reshape(-1, 2)
     h, w = spec.shape
     if bev_rgb.shape[:2] != (h, w) or labels.shape != (h, w):
@@ -68,23 +84,56 @@ def contact_windows(cars_m: np.ndarray, bev_rgb: np.ndarray, labels: np.ndarray,
     x, y = cars[:, 0], cars[:, 1]
     k = (np.isfinite(x) & np.isfinite(y) & (np.abs(y) > half_width_m)).nonzero()[0]
     n_out = int(round(cfg.contact_search_m / m))
+    n_c = 2 * n_out + 1
     offs = np.arange(-n_out, n_out + 1) * m                           # (C,) m, outward from the key point
     n_rows = int(round(cfg.contact_rows_m / m))
-    along = np.arange(-n_rows, n_rows + 1) * m                        # (R,) m along x
+    n_r, n_k = 2 * n_rows + 1, len(k)
     side = np.sign(y[k])
-    u = np.rint(spec.ego_u - (y[k, None] + side[:, None] * offs) / m).astype(np.intp)     # (K, C)
-    v = np.rint(spec.ego_v - (x[k, None] + along) / m).astype(np.intp)                    # (K, R)
-    ok_u, ok_v = (u >= 0) & (u < w), (v >= 0) & (v < h)
-    flat = np.clip(v, 0, h - 1)[:, :, None] * w + np.clip(u, 0, w - 1)[:, None, :]     # (K, R, C)
-    luma = bev_rgb.reshape(-1, 3)[flat] @ _LUMA                                             # (K, R, C) float32
-    usable = (labels.reshape(-1)[flat] == int(MaskClass.BACKGROUND)) & ok_v[:, :, None] & ok_u[:, None, :]
+    # columns: u = ego_u - (y + side * offset) / m; rows: v = ego_v - (x + along) / m (pixel centres: rounded)
+    u = np.rint((spec.ego_u - y[k] / m)[:, None] - side[:, None] * np.arange(-n_out, n_out + 1)).astype(np.float32)
+    v = np.rint((spec.ego_v - x[k] / m)[:, None] - np.arange(-n_rows, n_rows + 1)).astype(np.float32)
+    if n_k == 0:
+        z = np.zeros((0, n_r, n_c), np.uint8)
+        return ContactWindows(k, side, offs, z, z.astype(bool), np.zeros((0, n_r)), np.zeros(0, bool))
+    map_u = np.repeat(u, n_r, axis=0)                                  # (K R, C): row r of car k is k * R + r
+    map_v = np.repeat(v.reshape(-1, 1), n_c, axis=1)
+    rgb = cv2.remap(bev_rgb, map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    luma = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    usable = cv2.remap(labels, map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                       borderValue=255) == int(MaskClass.BACKGROUND)
     n_ground = max(int(round(cfg.contact_ground_m / m)), 2)
-    g_use = usable[:, :, :n_ground]
-    g_n = g_use.sum(axis=2)
-    floor = (luma[:, :, :n_ground] * g_use).sum(axis=2) / np.maximum(g_n, 1)                 # (K, R)
-    row_ok = (g_n >= 2) & (floor > 1.0)
-    ratio = np.where(usable & row_ok[:, :, None], luma / np.where(row_ok, floor, 1.0)[:, :, None], np.nan)
-    return ContactWindows(k, side, offs, ratio.astype(np.float32), ok_u.all(axis=1))
+    g_use = usable[:, :n_ground]
+    g_n = g_use.sum(axis=1)
+    floor = (luma[:, :n_ground] * g_use).sum(axis=1, dtype=np.int32) / np.maximum(g_n, 1)   # (K R,)
+    floor = np.where((g_n >= 2) & (floor > 1.0), floor, 0.0)
+    inside = (u.min(axis=1) >= 0) & (u.max(axis=1) <= w - 1)
+    return ContactWindows(k, side, offs, luma.reshape(n_k, n_r, n_c), usable.reshape(n_k, n_r, n_c),
+                          floor.reshape(n_k, n_r), inside)
+
+
+def boundary_candidates(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig) -> list[int]:
+    """Indices of the cars (K, 2) ego m that the boundary rule (:func:`~linemark.fitting.boundary.boundary_segments`)
+    could put in a row in this frame once refined, the only ones worth the BEV's pixels: per side, beside the ego,
+    inside the rule's lateral limit and x range, and within ``boundary_lateral_tol_m + 2 boundary_recentre_m +
+    2 contact_search_m`` of the side's nearest car (a row reaches that far beyond its nearest car after the two
+    re-centring rounds, and refinement moves any car by at most ``contact_search_m``). The row behind
+    (back to back, about a car length further out) is left as it is. (Python floats: a frame has a few dozen.)"""
+    x_min, x_max, y_min, y_max = spec.extent_m
+    lat_max = min(cfg.boundary_max_lateral_m, max(-y_min, y_max)) + cfg.contact_search_m
+    pad = cfg.boundary_extent_pad_m
+    x_lo, x_hi = x_min - pad, x_max + pad
+    sides: dict[bool, list[tuple[int, float]]] = {True: [], False: []}
+    for i, (x, y) in enumerate(cars_m.tolist()):
+        ay = abs(y)
+        if half_width_m < ay <= lat_max and x_lo <= x <= x_hi:       # (False for NaN)
+            sides[y > 0].append((i, ay))
+    reach = cfg.boundary_lateral_tol_m + 2 * cfg.boundary_recentre_m + 2 * cfg.contact_search_m
+    out = []
+    for c in sides.values():
+        if c:
+            lim = min(ay for _, ay in c) + reach
+            out.extend(i for i, ay in c if ay <= lim)
+    return sorted(out)
 
 
 def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np.ndarray, labels: np.ndarray,
@@ -97,25 +146,26 @@ def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np
     done = np.zeros(len(cars), bool)
     if cfg.contact_ratio <= 0 or len(cars) == 0:
         return cars, var_m2, done
-    win = contact_windows(cars, bev_rgb, labels, spec, half_width_m, cfg)
-    if len(win.index) == 0:
+    cand = boundary_candidates(cars, spec, half_width_m, cfg)
+    if not cand:
         return cars, var_m2, done
+    cand = np.asarray(cand)
+    win = contact_windows(cars[cand], bev_rgb, labels, spec, half_width_m, cfg)     # (every candidate is beside)
     n_ground = max(int(round(cfg.contact_ground_m / spec.m_per_px)), 2)
-    with np.errstate(invalid="ignore"):             # (NaN: painted or unknown, never dark)
-        dark = win.ratio < cfg.contact_ratio
-    dark = dark[:, :, :-1] & dark[:, :, 1:]                                                  # two in a row
-    dark[:, :, :n_ground] = False
+    dark = win.darker_than(cfg.contact_ratio)
+    dark = dark[:, :, n_ground:-1] & dark[:, :, n_ground + 1:]             # two in a row, beyond the floor's columns
     found = dark.any(axis=2)                                                                 # (K, R)
     n_found = found.sum(axis=1)
     good = (n_found >= cfg.contact_min_rows * dark.shape[1]) & win.inside
     if not good.any():
         return cars, var_m2, done
     # the median column of each good car's rows with an edge (rows without one sorted last)
-    srt = np.sort(np.where(found[good], dark[good].argmax(axis=2), len(win.offsets_m)), axis=1).astype(np.float64)
+    srt = np.sort(np.where(found[good], dark[good].argmax(axis=2) + n_ground, len(win.offsets_m)), axis=1)
     n = n_found[good]
-    med = 0.5 * (np.take_along_axis(srt, ((n - 1) // 2)[:, None], 1)[:, 0] + np.take_along_axis(srt, (n // 2)[:, None], 1)[:, 0])
+    rows = np.arange(len(n))
+    med = 0.5 * (srt[rows, (n - 1) // 2] + srt[rows, n // 2])
     out = cars.copy()
-    kk = win.index[good]
+    kk = cand[win.index[good]]
     out[kk, 1] = cars[kk, 1] + win.side[good] * (med * spec.m_per_px + win.offsets_m[0])
     done[kk] = True
     if var_m2 is None:
