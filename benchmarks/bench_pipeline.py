@@ -17,6 +17,7 @@ that keeps it changes no output.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
 import os
@@ -28,6 +29,8 @@ import numpy as np
 
 from linemark.backend import LineTracker
 from linemark.data.sequence import Sequence
+from linemark.errors import LineMarkError
+from linemark.fitting import FittingConfig
 from linemark.pipeline import Pipeline, PipelineConfig, make_perception
 from linemark.results import STAGES
 
@@ -41,6 +44,22 @@ def outputs_digest(outputs) -> str:
                 h.update(np.round(np.asarray(a, float), 7).tobytes())
             h.update(np.asarray(d.type).tobytes())
     return h.hexdigest()[:16]
+
+
+def fitting_overrides(items: list[str]) -> FittingConfig:
+    """``FIELD=VALUE`` strings -> a FittingConfig with those fields (numbers as the field's type); SystemExit
+    with a one-line message naming the field for anything else."""
+    types = {f.name: f.type for f in dataclasses.fields(FittingConfig)}
+    kw = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in types:
+            raise SystemExit(f"error: --fitting {item!r}: expected FIELD=VALUE with a FittingConfig field")
+        try:
+            kw[name] = int(value) if types[name] == "int" else float(value)
+        except ValueError:
+            raise SystemExit(f"error: --fitting {item!r}: field '{name}' needs a number") from None
+    return FittingConfig(**kw)
 
 
 def stats(v) -> dict:
@@ -59,13 +78,20 @@ def main() -> None:
                     help="fitting is timed this many times per frame and the fastest kept (contention filter); "
                          "the stateful backend step runs once, its time is the fastest of --repeat copies of "
                          "the tracker fed the same frames")
+    ap.add_argument("--fitting", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a FittingConfig field, e.g. --fitting contact_ratio=0 (the contact-shadow "
+                         "refinement off); repeatable")
     ap.add_argument("--json", default=None)
     a = ap.parse_args()
+    fitting = fitting_overrides(a.fitting)
     probe = machine_probe.probe()
     print(machine_probe.describe(probe))
-    seq = Sequence.open(a.sequence)
+    try:
+        seq = Sequence.open(a.sequence)
+    except LineMarkError as e:
+        raise SystemExit(f"error: {e}") from None
     n = min(a.frames, len(seq))
-    cfg = PipelineConfig()
+    cfg = PipelineConfig(fitting=fitting)
     perc = make_perception(a.perception, model=a.model)
     # 1. fitting + backend alone
     inputs = []
@@ -124,7 +150,7 @@ def main() -> None:
             stage[k].append(res.stage_ms[k])
         total.append(res.total_ms)
     out = {
-        "sequence": seq.name, "perception": a.perception, "machine": platform.processor() or platform.machine(),
+        "sequence": seq.name, "perception": a.perception, "fitting_overrides": a.fitting, "machine": platform.processor() or platform.machine(),
         "fitting_ms": stats(fit_ms) if fit_ms else None, "backend_ms": stats(be_ms) if be_ms else None,
         "fitting_plus_backend_ms": stats(np.add(fit_ms, be_ms)) if fit_ms else None,
         "fitting_plus_backend_cpu_ms": stats(cpu_ms) if cpu_ms else None,

@@ -9,7 +9,8 @@ above the ground, is projected *beyond* its footprint, away from the camera, so 
 just inside the footprint edge are both visible). So, per car beside the ego (``|y|`` > half the ego's width):
 
 1. take the BEV rows within ``contact_rows_m`` of the car's key point along x, and on each row the pixels
-   from ``contact_search_m`` inward of the key point to as far outward (away from the ego);
+   from ``contact_search_m`` inward of the key point to as far outward (away from the ego); only for the cars
+   the boundary rule could put in a row in this frame (:func:`boundary_candidates`);
 2. the floor's luminance on each row is the mean of the innermost ``contact_ground_m`` of it, leaving out
    the pixels of painted classes (the network's labels: a slot-entrance line runs just in front of the
    cars);

@@ -144,3 +144,20 @@ def test_a_slanted_edge_gives_its_position_at_the_cars_middle_row():
 
 def test_on_by_default_at_the_measured_ratio():
     assert FittingConfig().contact_ratio == pytest.approx(0.82)
+
+
+def test_only_the_cars_the_boundary_rule_could_pick_are_read():
+    from linemark.fitting.contact import boundary_candidates
+
+    cars = np.array([[0.0, 2.0],      # the left side's nearest
+                     [3.0, 5.7],      # 3.7 m further out: within the 3.8 m a row can reach
+                     [-2.0, 6.5],     # the row behind (4.5 m further): never in this frame's row
+                     [1.0, -3.0],     # the right side's nearest
+                     [0.0, 0.5],      # ahead, within the ego's width
+                     [12.0, 2.5],     # beyond the BEV's x range and the line's padding
+                     [np.nan, 2.5]])
+    assert boundary_candidates(cars, SPEC, HALF_WIDTH, CFG) == [0, 1, 3]
+    # the far car keeps its key point even with a shadow edge in reach
+    bev, labels = floor_with_cars([2.2, 6.7])
+    out, _, done = refine_by_contact(cars[[0, 2]], None, bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert done.tolist() == [True, False] and out[1, 1] == 6.5
