@@ -1,7 +1,7 @@
 """The parked cars' key points refined laterally by their contact shadow in the stitched BEV.
 
 The boundary line's key points come from the vehicle boxes on the fisheye views (:mod:`linemark.fitting.boundary`):
-the bottom mid-point of a box, placed on the ground by the fisheye IPM. The network's key points err by
+each box's ground-contact key point (the network's ``contact`` head), placed on the ground by the fisheye IPM. The network's key points err by
 0.2-0.3 m laterally, and a third of that error is a bias per car and camera that filtering over frames does
 not remove (``docs/evaluation.md``, session 20). The BEV itself shows where each car meets the ground: the
 floor under a parked car is in its contact shadow, and the BEV is exact on the ground plane (the car's body,
