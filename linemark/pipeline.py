@@ -272,7 +272,7 @@ class Pipeline:
         cars, var = parked_cars(vehicles, self.rig, fc) if self.rig is not None else (None, None)
         if bev is not None and cars is not None and len(cars) and fc.contact_ratio > 0 and fc.keypoint_std_m is not None:
             cars, var, _ = refine_by_contact(cars, var, bev, masks.labels, self.bev_spec, self.rig.footprint.width_m / 2, fc)
-        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, self.config.fitting, aisle_prior_rad, cars_m=cars,
+        raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, fc, aisle_prior_rad, cars_m=cars,
                         cars_var_m2=var)
         return cars, var, raw
 

@@ -218,7 +218,8 @@ class _PreparedPerception:
 @functools.cache
 def _shared_fit_pipeline(mod):
     """``mod.Pipeline`` whose fitting stage is computed once per prepared perception output and fitting
-    input: ``Pipeline.fit_stage`` is a pure function of (masks, vehicles, fitting config, aisle prior),
+    input: ``Pipeline.fit_stage`` is a pure function of (masks, vehicles, fitting config, aisle prior, and the
+    frame's BEV, which a prepared output carries),
     so a run that meets a :class:`Prepared` another run has fitted with the same config and prior
     gets that run's output (the same objects; nothing downstream writes into them)."""
 
