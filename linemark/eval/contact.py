@@ -11,7 +11,11 @@ on labelled frames. This script does that on sequences with ground truth:
    at offset 0 is the suggested ``contact_ratio``;
 2. **the check**: it starts the refinement from the true key points moved ``--shift`` metres inward and
    outward, and reports how often the refined point lands within 0.15 m of the truth (the boundary line's
-   match tolerance). The key points themselves start at ``--shift`` m off, so they are never within it.
+   match tolerance). The key points themselves start at ``--shift`` m off, so they are never within it;
+3. with ``--perception net`` (or another perception), **the perception's own cars**: its parked cars
+   (``parked_cars``, with its key-point noise model) before and after the refinement, each matched to the
+   nearest true key point within 1 m, and the share of the refined ones within 0.15 m laterally, before and
+   after (what the pipeline gains on these frames).
 
     python -m linemark.eval.contact runs/tune1280/default_970000 runs/tune1280/default_970003 \\
         runs/tune1280/occluded_970100 --json runs/contact.json
@@ -40,8 +44,9 @@ TOL_M = 0.15                                          # the boundary line's late
 
 
 def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: FittingConfig | None = None,
-            progress: bool = True) -> dict:
-    """The profile and the check (module docstring) over the sequences; a JSON-ready dict."""
+            progress: bool = True, perception=None) -> dict:
+    """The profile and the check (module docstring) over the sequences, and with ``perception`` (a
+    ``linemark.pipeline`` perception stage) its cars before and after; a JSON-ready dict."""
     from tqdm import tqdm
 
     from linemark.data.labels import contact_point_m
@@ -52,6 +57,13 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
     if cfg.contact_ratio <= 0:
         cfg = dataclasses.replace(cfg, contact_ratio=FittingConfig().contact_ratio)
     rows: dict[str, list[np.ndarray]] = {"all": [], **{f"{lo:g}-{hi:g} m": [] for lo, hi in BANDS_M}}
+    p_cfg = None
+    if perception is not None:
+        std = getattr(perception, "keypoint_std_m", None)
+        p_cfg = dataclasses.replace(cfg, keypoint_std_m=tuple(std)) if std is not None and cfg.keypoint_std_m is None else cfg
+    before: list[float] = []        # the perception's refined cars: signed lateral error (+ outward) before / after
+    after: list[float] = []
+    n_p_cars = 0
     errors: list[float] = []
     n_refined = n_cars = 0
     offsets = None
@@ -89,6 +101,8 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
                 n_cars += len(start)
                 n_refined += int(done.sum())
                 errors.extend((np.abs(got[done, 1]) - np.abs(beside[done, 1])).tolist())
+            if p_cfg is not None:
+                n_p_cars += _perception_cars(perception, seq[i], bev, spec, seq.rig, half, p_cfg, truth, before, after)
     if offsets is None or not rows["all"]:
         raise LineMarkError(f"{', '.join(seq_dirs)}: no parked car beside the ego in the frames read (--every {every})")
     profile = {}
@@ -110,7 +124,40 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
                   "within_tol_share": float(np.mean(np.abs(err) <= TOL_M)) if len(err) else None,
                   "median_error_m": float(np.median(err)) if len(err) else None,
                   "p90_abs_error_m": float(np.percentile(np.abs(err), 90)) if len(err) else None},
+        "perception": None if p_cfg is None else _before_after(perception, n_p_cars, before, after),
     }
+
+
+def _perception_cars(perception, frame, bev, spec, rig, half: float, cfg: FittingConfig, truth: np.ndarray,
+                     before: list[float], after: list[float]) -> int:
+    """One frame of part 3: appends the refined cars' signed lateral errors (+ outward) before and after to
+    ``before`` / ``after``; returns the number of its cars beside the ego matched to a true key point."""
+    from linemark.fitting.boundary import parked_cars
+
+    masks, boxes, _ = perception(frame, bev, spec)
+    cars, var = parked_cars(boxes, rig, cfg)
+    if len(cars) == 0 or len(truth) == 0 or cfg.keypoint_std_m is None:
+        return 0
+    got, _, done = refine_by_contact(cars, var, bev, masks.labels, spec, half, cfg)
+    d = np.linalg.norm(cars[:, None, :] - truth[None, :, :], axis=2)           # (K, T)
+    j = d.argmin(axis=1)
+    matched = (d[np.arange(len(cars)), j] <= 1.0) & (np.abs(cars[:, 1]) > half)
+    side = np.sign(truth[j, 1])
+    sel = matched & done
+    before.extend((side[sel] * (cars[sel, 1] - truth[j[sel], 1])).tolist())
+    after.extend((side[sel] * (got[sel, 1] - truth[j[sel], 1])).tolist())
+    return int(matched.sum())
+
+
+def _before_after(perception, n_cars: int, before: list[float], after: list[float]) -> dict:
+    b, a = np.asarray(before), np.asarray(after)
+    out = {"name": getattr(perception, "name", type(perception).__name__), "cars": n_cars, "refined": len(b)}
+    if len(b):
+        out.update({"within_tol_share_before": float(np.mean(np.abs(b) <= TOL_M)),
+                    "within_tol_share_after": float(np.mean(np.abs(a) <= TOL_M)),
+                    "median_error_m_before": float(np.median(b)), "median_error_m_after": float(np.median(a)),
+                    "rms_m_before": float(np.sqrt(np.mean(b ** 2))), "rms_m_after": float(np.sqrt(np.mean(a ** 2)))})
+    return out
 
 
 def report(r: dict) -> str:
@@ -129,6 +176,16 @@ def report(r: dict) -> str:
                      f"{c['refined']} of {c['cars']} refined ({100 * c['refined_share']:.0f} %); of those "
                      f"{100 * c['within_tol_share']:.1f} % within {TOL_M} m, median error {c['median_error_m']:+.3f} m "
                      f"(+ outward), p90 |error| {c['p90_abs_error_m']:.3f} m")
+    p = r.get("perception")
+    if p is not None:
+        if p["refined"]:
+            lines.append(f"Perception '{p['name']}': {p['refined']} of its {p['cars']} cars beside the ego refined; of those, "
+                         f"within {TOL_M} m laterally {100 * p['within_tol_share_before']:.1f} % -> "
+                         f"{100 * p['within_tol_share_after']:.1f} %, median error {p['median_error_m_before']:+.3f} -> "
+                         f"{p['median_error_m_after']:+.3f} m, rms {p['rms_m_before']:.3f} -> {p['rms_m_after']:.3f} m")
+        else:
+            lines.append(f"Perception '{p['name']}': none of its {p['cars']} cars was refined (no key-point noise model, "
+                         "or no edge found)")
     return "\n".join(lines)
 
 
@@ -139,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=int, default=10, help="read every N-th frame (default 10)")
     ap.add_argument("--shift", type=float, default=0.3, help="the check's start, metres off the true key point (default 0.3)")
     ap.add_argument("--ratio", type=float, default=None, help="the check's contact_ratio (default: FittingConfig's)")
+    ap.add_argument("--perception", default=None, choices=("net", "gt-noisy"),
+                    help="also run this perception and compare its cars before and after the refinement")
     ap.add_argument("--json", default=None, help="write the numbers here")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
@@ -146,7 +205,12 @@ def main(argv: list[str] | None = None) -> int:
         if a.every < 1:
             raise LineMarkError(f"--every: must be >= 1, got {a.every}")
         cfg = FittingConfig() if a.ratio is None else FittingConfig(contact_ratio=a.ratio)
-        r = measure(a.sequences, a.every, a.shift, cfg, progress=not a.no_progress)
+        perception = None
+        if a.perception is not None:
+            from linemark.pipeline import make_perception
+
+            perception = make_perception(a.perception)
+        r = measure(a.sequences, a.every, a.shift, cfg, progress=not a.no_progress, perception=perception)
     except LineMarkError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -38,3 +38,22 @@ def test_cli_writes_json_and_refuses_a_sequence_without_ground_truth(rendered, t
     assert main([str(bare), "--no-progress"]) == 2
     assert "has_ground_truth" in capsys.readouterr().err
     assert main([str(rendered), "--every", "0", "--no-progress"]) == 2
+
+
+def test_a_perception_s_cars_before_and_after(rendered):
+    from linemark.pipeline import NoisyGtPerception
+
+    class Noisy(NoisyGtPerception):          # the noisy oracle with a key-point noise model, as the network has
+        keypoint_std_m = (0.56, 0.56, 0.30, 0.30)
+
+    r = measure([str(rendered)], every=1, progress=False, perception=Noisy(0))
+    p = r["perception"]
+    assert p["cars"] > 0 and p["refined"] > 0
+    assert 0.0 <= p["within_tol_share_before"] <= 1.0 and 0.0 <= p["within_tol_share_after"] <= 1.0
+    # (the noisy oracle's key points here: 40 % within 0.15 m, rms 0.31 m; refined: 53 %, 0.20 m)
+    assert p["within_tol_share_after"] > p["within_tol_share_before"]
+    assert p["rms_m_after"] < p["rms_m_before"]
+    assert "Perception" in report(r)
+    # without a noise model nothing is refined, and the report says so
+    r = measure([str(rendered)], every=1, progress=False, perception=NoisyGtPerception(0))
+    assert r["perception"]["refined"] == 0 and "none of its" in report(r)
