@@ -48,7 +48,8 @@ class ContactWindows:
     the key point, outward (away from the ego) positive; ``luma`` (K, R, C) uint8 the BEV's luminance (Rec. 601,
     OpenCV's gray) on the car's R rows and C columns; ``usable`` (K, R, C) bool: inside the BEV and not painted (the
     labels); ``floor`` (K, R) float64 each row's floor luminance, 0 where the row has none (fewer than two usable
-    pixels in its innermost ``contact_ground_m``); ``inside`` (K,) whether every column lies inside the BEV."""
+    pixels in its innermost ``contact_ground_m``); ``inside`` (K,) whether every column lies inside the BEV;
+    ``ground_cols`` the number of those innermost columns the floor is read from."""
 
     index: np.ndarray
     side: np.ndarray
@@ -57,6 +58,7 @@ class ContactWindows:
     usable: np.ndarray
     floor: np.ndarray
     inside: np.ndarray
+    ground_cols: int
 
     def ratio(self) -> np.ndarray:
         """(K, R, C) float32 each pixel's luminance over its row's floor; NaN where unusable or without a floor."""
@@ -95,21 +97,27 @@ def contact_windows(cars_m: np.ndarray, bev_rgb: np.ndarray, labels: np.ndarray,
     v = np.rint((spec.ego_v - x[k] / m)[:, None] - np.arange(-n_rows, n_rows + 1)).astype(np.float32)
     if n_k == 0:
         z = np.zeros((0, n_r, n_c), np.uint8)
-        return ContactWindows(k, side, offs, z, z.astype(bool), np.zeros((0, n_r)), np.zeros(0, bool))
+        return ContactWindows(k, side, offs, z, z.astype(bool), np.zeros((0, n_r)), np.zeros(0, bool),
+                              _ground_cols(cfg, m))
     map_u = np.repeat(u, n_r, axis=0)                                  # (K R, C): row r of car k is k * R + r
     map_v = np.repeat(v.reshape(-1, 1), n_c, axis=1)
     rgb = cv2.remap(bev_rgb, map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     luma = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
     usable = cv2.remap(labels, map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
                        borderValue=255) == int(MaskClass.BACKGROUND)
-    n_ground = max(int(round(cfg.contact_ground_m / m)), 2)
+    n_ground = _ground_cols(cfg, m)
     g_use = usable[:, :n_ground]
     g_n = g_use.sum(axis=1)
     floor = (luma[:, :n_ground] * g_use).sum(axis=1, dtype=np.int32) / np.maximum(g_n, 1)   # (K R,)
     floor = np.where((g_n >= 2) & (floor > 1.0), floor, 0.0)
     inside = (u.min(axis=1) >= 0) & (u.max(axis=1) <= w - 1)
     return ContactWindows(k, side, offs, luma.reshape(n_k, n_r, n_c), usable.reshape(n_k, n_r, n_c),
-                          floor.reshape(n_k, n_r), inside)
+                          floor.reshape(n_k, n_r), inside, n_ground)
+
+
+def _ground_cols(cfg: FittingConfig, m_per_px: float) -> int:
+    """Columns of the innermost ``contact_ground_m`` of a window (at least 2)."""
+    return max(int(round(cfg.contact_ground_m / m_per_px)), 2)
 
 
 def boundary_candidates(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig) -> list[int]:
@@ -152,7 +160,7 @@ def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np
         return cars, var_m2, done
     cand = np.asarray(cand)
     win = contact_windows(cars[cand], bev_rgb, labels, spec, half_width_m, cfg)     # (every candidate is beside)
-    n_ground = max(int(round(cfg.contact_ground_m / spec.m_per_px)), 2)
+    n_ground = win.ground_cols
     dark = win.darker_than(cfg.contact_ratio)
     dark = dark[:, :, n_ground:-1] & dark[:, :, n_ground + 1:]             # two in a row, beyond the floor's columns
     found = dark.any(axis=2)                                                                 # (K, R)
