@@ -11,11 +11,15 @@ on labelled frames. This script does that on sequences with ground truth:
    at offset 0 is the suggested ``contact_ratio``;
 2. **the check**: it starts the refinement from the true key points moved ``--shift`` metres inward and
    outward, and reports how often the refined point lands within 0.15 m of the truth (the boundary line's
-   match tolerance). The key points themselves start at ``--shift`` m off, so they are never within it;
+   match tolerance), without the angled-row correction of part 3. The key points themselves start at ``--shift`` m off, so they are never within it;
 3. with ``--perception net`` (or another perception), **the perception's own cars**: its parked cars
    (``parked_cars``, with its key-point noise model) before and after the refinement, each matched to the
    nearest true key point within 1 m, and the share of the refined ones within 0.15 m laterally, before and
-   after (what the pipeline gains on these frames).
+   after (what the pipeline gains on these frames); and those in angled rows (``row_lean_deg`` of the
+   perception's labels) before, after without the angled-row correction and after with it. Minus their median
+   error without it is the suggested ``contact_angled_outward_m``: a calibration of the perception's key points
+   on slanted edges (from the true key points the refinement lands only 0.06-0.09 m inward there; the
+   network's land 0.2 m inward, as it places them towards the nearer corner).
 
     python -m linemark.eval.contact runs/tune1280/default_970000 runs/tune1280/default_970003 \\
         runs/tune1280/occluded_970100 --json runs/contact.json
@@ -56,13 +60,15 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
     cfg = cfg or FittingConfig()
     if cfg.contact_ratio <= 0:
         cfg = dataclasses.replace(cfg, contact_ratio=FittingConfig().contact_ratio)
+    # the check starts from the true key points: the angled-row correction (a calibration of a perception's key
+    # points, part 3) is not applied there
+    check_cfg = dataclasses.replace(cfg, contact_angled_outward_m=0.0)
     rows: dict[str, list[np.ndarray]] = {"all": [], **{f"{lo:g}-{hi:g} m": [] for lo, hi in BANDS_M}}
     p_cfg = None
     if perception is not None:
         std = getattr(perception, "keypoint_std_m", None)
         p_cfg = dataclasses.replace(cfg, keypoint_std_m=tuple(std)) if std is not None and cfg.keypoint_std_m is None else cfg
-    before: list[float] = []        # the perception's refined cars: signed lateral error (+ outward) before / after
-    after: list[float] = []
+    p_rows: list[tuple[bool, float, float, float]] = []     # the perception's refined cars (_perception_cars)
     n_p_cars = 0
     errors: list[float] = []
     n_refined = n_cars = 0
@@ -97,12 +103,12 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
             for sign in (-1.0, 1.0):            # inward, outward
                 start = beside.copy()
                 start[:, 1] += sign * shift_m * np.sign(beside[:, 1])
-                got, _, done = refine_by_contact(start, None, bev, gt.bev_mask, spec, half, cfg)
+                got, _, done = refine_by_contact(start, None, bev, gt.bev_mask, spec, half, check_cfg)
                 n_cars += len(start)
                 n_refined += int(done.sum())
                 errors.extend((np.abs(got[done, 1]) - np.abs(beside[done, 1])).tolist())
             if p_cfg is not None:
-                n_p_cars += _perception_cars(perception, seq[i], bev, spec, seq.rig, half, p_cfg, truth, before, after)
+                n_p_cars += _perception_cars(perception, seq[i], bev, spec, seq.rig, half, p_cfg, truth, p_rows)
     if offsets is None or not rows["all"]:
         raise LineMarkError(f"{', '.join(seq_dirs)}: no parked car beside the ego in the frames read (--every {every})")
     profile = {}
@@ -124,39 +130,57 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
                   "within_tol_share": float(np.mean(np.abs(err) <= TOL_M)) if len(err) else None,
                   "median_error_m": float(np.median(err)) if len(err) else None,
                   "p90_abs_error_m": float(np.percentile(np.abs(err), 90)) if len(err) else None},
-        "perception": None if p_cfg is None else _before_after(perception, n_p_cars, before, after),
+        "perception": None if p_cfg is None else _before_after(perception, n_p_cars, p_rows),
     }
 
 
 def _perception_cars(perception, frame, bev, spec, rig, half: float, cfg: FittingConfig, truth: np.ndarray,
-                     before: list[float], after: list[float]) -> int:
-    """One frame of part 3: appends the refined cars' signed lateral errors (+ outward) before and after to
-    ``before`` / ``after``; returns the number of its cars beside the ego matched to a true key point."""
+                     rows: list[tuple[bool, float, float, float]]) -> int:
+    """One frame of part 3: appends, per refined car matched to a true key point, (in an angled row?, signed
+    lateral error (+ outward) before, after without the angled-row correction, after as the pipeline refines) to
+    ``rows``; returns the number of its cars beside the ego matched to a true key point."""
     from linemark.fitting.boundary import parked_cars
+    from linemark.fitting.contact import row_lean_deg
 
     masks, boxes, _ = perception(frame, bev, spec)
     cars, var = parked_cars(boxes, rig, cfg)
     if len(cars) == 0 or len(truth) == 0 or cfg.keypoint_std_m is None:
         return 0
     got, _, done = refine_by_contact(cars, var, bev, masks.labels, spec, half, cfg)
+    plain, _, _ = refine_by_contact(cars, var, bev, masks.labels, spec, half,
+                                    dataclasses.replace(cfg, contact_angled_outward_m=0.0))
+    lean = row_lean_deg(masks.labels, spec, half)
     d = np.linalg.norm(cars[:, None, :] - truth[None, :, :], axis=2)           # (K, T)
     j = d.argmin(axis=1)
     matched = (d[np.arange(len(cars)), j] <= 1.0) & (np.abs(cars[:, 1]) > half)
     side = np.sign(truth[j, 1])
-    sel = matched & done
-    before.extend((side[sel] * (cars[sel, 1] - truth[j[sel], 1])).tolist())
-    after.extend((side[sel] * (got[sel, 1] - truth[j[sel], 1])).tolist())
+    for k in np.flatnonzero(matched & done).tolist():
+        s, t = float(side[k]), truth[j[k], 1]
+        angled = bool(lean[1.0 if cars[k, 1] > 0 else -1.0] > cfg.contact_angled_lean_deg)
+        rows.append((angled, s * (cars[k, 1] - t), s * (plain[k, 1] - t), s * (got[k, 1] - t)))
     return int(matched.sum())
 
 
-def _before_after(perception, n_cars: int, before: list[float], after: list[float]) -> dict:
-    b, a = np.asarray(before), np.asarray(after)
-    out = {"name": getattr(perception, "name", type(perception).__name__), "cars": n_cars, "refined": len(b)}
-    if len(b):
-        out.update({"within_tol_share_before": float(np.mean(np.abs(b) <= TOL_M)),
-                    "within_tol_share_after": float(np.mean(np.abs(a) <= TOL_M)),
-                    "median_error_m_before": float(np.median(b)), "median_error_m_after": float(np.median(a)),
-                    "rms_m_before": float(np.sqrt(np.mean(b ** 2))), "rms_m_after": float(np.sqrt(np.mean(a ** 2)))})
+def _before_after(perception, n_cars: int, rows: list[tuple[bool, float, float, float]]) -> dict:
+    """Part 3's numbers: all refined cars (before / after as the pipeline refines), and those in angled rows
+    (also after without the correction; its suggested value is minus their median error without it)."""
+    out = {"name": getattr(perception, "name", type(perception).__name__), "cars": n_cars, "refined": len(rows)}
+    if not rows:
+        return out
+    a = np.asarray(rows, float)
+    ang, b, plain, after = a[:, 0] > 0, a[:, 1], a[:, 2], a[:, 3]
+    out.update({"within_tol_share_before": float(np.mean(np.abs(b) <= TOL_M)),
+                "within_tol_share_after": float(np.mean(np.abs(after) <= TOL_M)),
+                "median_error_m_before": float(np.median(b)), "median_error_m_after": float(np.median(after)),
+                "rms_m_before": float(np.sqrt(np.mean(b ** 2))), "rms_m_after": float(np.sqrt(np.mean(after ** 2))),
+                "angled": {"refined": int(ang.sum())}})
+    if ang.any():
+        out["angled"].update({
+            "within_tol_share_before": float(np.mean(np.abs(b[ang]) <= TOL_M)),
+            "within_tol_share_uncorrected": float(np.mean(np.abs(plain[ang]) <= TOL_M)),
+            "within_tol_share_after": float(np.mean(np.abs(after[ang]) <= TOL_M)),
+            "median_error_m_uncorrected": float(np.median(plain[ang])),
+            "suggested_contact_angled_outward_m": float(-np.median(plain[ang]))})
     return out
 
 
@@ -183,6 +207,13 @@ def report(r: dict) -> str:
                          f"within {TOL_M} m laterally {100 * p['within_tol_share_before']:.1f} % -> "
                          f"{100 * p['within_tol_share_after']:.1f} %, median error {p['median_error_m_before']:+.3f} -> "
                          f"{p['median_error_m_after']:+.3f} m, rms {p['rms_m_before']:.3f} -> {p['rms_m_after']:.3f} m")
+            g = p["angled"]
+            if g["refined"]:
+                lines.append(f"  in angled rows ({g['refined']} cars): within {TOL_M} m {100 * g['within_tol_share_before']:.1f} % -> "
+                             f"{100 * g['within_tol_share_uncorrected']:.1f} % uncorrected (median error "
+                             f"{g['median_error_m_uncorrected']:+.3f} m) -> {100 * g['within_tol_share_after']:.1f} % with "
+                             f"contact_angled_outward_m; suggested contact_angled_outward_m: "
+                             f"{g['suggested_contact_angled_outward_m']:.3f}")
         else:
             lines.append(f"Perception '{p['name']}': none of its {p['cars']} cars was refined (no key-point noise model, "
                          "or no edge found)")

@@ -78,6 +78,12 @@ class FittingConfig:
     contact_ground_m: float = 0.25
     contact_min_rows: float = 0.5
     contact_std_m: float = 0.12
+    # angled rows: on a side whose slot dividers lean more than ``contact_angled_lean_deg`` from the aisle's normal
+    # (linemark.fitting.contact.row_lean_deg) a refined car is put ``contact_angled_outward_m`` further out (its
+    # facing edge is slanted, and the shadow edge at the key point's x lies inward of the edge's middle). 0.2:
+    # measured on the tuning layouts' angled rows (docs/fitting.md); 0: no correction
+    contact_angled_lean_deg: float = 10.0
+    contact_angled_outward_m: float = 0.2
 
     def __post_init__(self) -> None:
         if self.method not in FIT_METHODS:
@@ -102,6 +108,11 @@ class FittingConfig:
                               f"got {self.keypoint_cameras}")
         if not 0.0 <= self.contact_ratio < 1.0:
             raise ConfigError(f"fitting config: field 'contact_ratio' must lie in [0, 1), got {self.contact_ratio}")
+        if not 0.0 < self.contact_angled_lean_deg < 90.0:
+            raise ConfigError(f"fitting config: field 'contact_angled_lean_deg' must lie in (0, 90), got {self.contact_angled_lean_deg}")
+        if not 0.0 <= self.contact_angled_outward_m <= self.contact_search_m:
+            raise ConfigError(f"fitting config: field 'contact_angled_outward_m' must lie in [0, contact_search_m "
+                              f"({self.contact_search_m})], got {self.contact_angled_outward_m}")
         if not 0.0 < self.contact_min_rows <= 1.0:
             raise ConfigError(f"fitting config: field 'contact_min_rows' must lie in (0, 1], got {self.contact_min_rows}")
         if not self.contact_ground_m < self.contact_search_m:

@@ -18,7 +18,14 @@ just inside the footprint edge are both visible). So, per car beside the ego (``
    ``contact_ratio`` times the floor's for two pixels in a row (painted pixels never count as dark);
 4. a car with such an edge on at least ``contact_min_rows`` of its rows gets the median edge position as
    its lateral coordinate, and the variance ``contact_std_m ** 2`` when that is smaller than its own; the
-   others keep their key point.
+   others keep their key point;
+5. in an angled row (the slot dividers on the car's side lean more than ``contact_angled_lean_deg`` from the
+   aisle's normal: :func:`row_lean_deg` of the labels) a refined car is put ``contact_angled_outward_m``
+   further out. There the car's facing edge is slanted, so the edge read at the key point's x is the edge's
+   middle only if that x is; the network places its key points towards the nearer corner, and the refined
+   points land 0.2 m inward of the middle (the point the boundary line runs through; from the true key points
+   only 0.06-0.09 m). The shift is that measured median, a calibration of the perception's key points like
+   their noise model (``python -m linemark.eval.contact ... --perception net`` prints it).
 
 The ratio is a property of how dark contact shadows are against the floor. The shipped value was measured on
 the tuning layouts, not derived from the renderer (see ``docs/fitting.md``). It is a calibration, like the
@@ -31,6 +38,7 @@ Coordinates: cars in ego metres (x forward, y left); the BEV at its :class:`~lin
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import cv2
@@ -145,6 +153,82 @@ def boundary_candidates(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, 
     return sorted(out)
 
 
+LEAN_SCALE = 4              # the parking mask is read at 1 / LEAN_SCALE of the BEV's resolution for the lean
+LEAN_MIN_EDGE_PX = 12      # a side needs this many of those pixels on dividers' edges for a lean
+LEAN_ROUNDS = 3           # rounds of the split of the edges into the aisle lines' and the dividers'
+LEAN_EDGE = 100.0          # an edge pixel: Sobel gradient magnitude above this (of a 0 / 255 mask, area-averaged)
+
+
+def row_lean_deg(labels: np.ndarray, spec: BevSpec, half_width_m: float,
+                 sides: set[float] = frozenset((1.0, -1.0))) -> dict[float, float]:
+    """How far the slot dividers beside the ego lean from the aisle's normal, degrees in [0, 90), per side
+    (+1 left, -1 right; NaN: fewer than ``LEAN_MIN_EDGE_PX`` edge pixels of dividers on it): perpendicular and
+    parallel rows about 0, the angled rows of the synthetic lots (slots leaning 30 deg) about 25.
+
+    From the class ids ``labels`` (H, W) at ``spec``: the parking class as a 0 / 255 mask, area-averaged to
+    1 / ``LEAN_SCALE`` of the resolution, and its Sobel gradients; on each side (the columns beyond ``half_width_m``
+    + 0.2 m of the ego's centre line) the edge pixels (magnitude > ``LEAN_EDGE``) are split into the aisle lines'
+    (the slot entrance and end lines) and the dividers': the aisle lines' mean orientation (doubled angles,
+    weighted by the squared magnitude) starts from the edges within 45 deg of the ego's lateral axis, and for
+    ``LEAN_ROUNDS`` rounds the edges within 45 deg of it are the aisle lines' (so an ego turned against its
+    aisle measures the same); the rest are the dividers', and the lean is their mean orientation against the
+    aisle lines' normal."""
+    h, w = spec.shape
+    out = {s: float("nan") for s in sides}
+    if not sides:
+        return out
+    # every second pixel (paint is >= 0.1 m wide: 3 px), then area-averaged to 1 / LEAN_SCALE
+    mask = cv2.compare(labels[::2, ::2], int(MaskClass.PARKING), cv2.CMP_EQ)
+    small = cv2.resize(mask, (w // LEAN_SCALE, h // LEAN_SCALE), interpolation=cv2.INTER_AREA)
+    gu = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
+    gv = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
+    k = np.flatnonzero(cv2.magnitude(gu, gv) > LEAN_EDGE)         # the edge pixels, flat indices
+    g = np.stack([gu.ravel()[k], gv.ravel()[k]]).astype(np.float64)   # (2, N)
+    dbl = np.stack([g[0] * g[0] - g[1] * g[1], 2.0 * g[0] * g[1]])   # doubled angles: (g_u + i g_v)^2, (2, N)
+    col = k % small.shape[1]
+    for s in sides:
+        cut = (spec.ego_u - s * (half_width_m + 0.2) / spec.m_per_px) / LEAN_SCALE
+        e = dbl[:, col < cut] if s > 0 else dbl[:, col >= cut]
+        # the aisle's lines first (a first guess from the edges within 45 deg of the ego's lateral axis), then the
+        # dividers: the edges more than 45 deg from the aisle lines' orientation
+        along = e[0] > 0
+        for _ in range(LEAN_ROUNDS):
+            za = e @ along                                      # (2,) the aisle lines' doubled orientation
+            along = za @ e > 0
+        n_across = len(along) - np.count_nonzero(along)
+        if n_across < LEAN_MIN_EDGE_PX:
+            continue
+        zd = e @ ~along
+        # a divider of a perpendicular row has its gradient along the aisle lines: doubled, opposite theirs
+        out[s] = abs(math.degrees(math.atan2(-(zd[1] * za[0] - zd[0] * za[1]), -(zd[0] * za[0] + zd[1] * za[1])) / 2))
+    return out
+    mask = cv2.compare(labels, int(MaskClass.PARKING), cv2.CMP_EQ)
+    small = cv2.resize(mask, (w // LEAN_SCALE, h // LEAN_SCALE), interpolation=cv2.INTER_AREA)
+    gu = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
+    gv = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
+    for s in sides:
+        cut = int(round((spec.ego_u - s * (half_width_m + 0.2) / spec.m_per_px) / LEAN_SCALE))
+        cols = np.s_[:, :max(cut, 0)] if s > 0 else np.s_[:, max(cut, 0):]
+        u, v = gu[cols], gv[cols]
+        d2, c2 = u * u - v * v, 2.0 * u * v          # doubled angles: (g_u + i g_v)^2 = g_u^2 - g_v^2 + 2 i g_u g_v
+        edge = u * u + v * v > LEAN_EDGE * LEAN_EDGE
+        # the aisle's lines first (a first guess from the edges within 45 deg of the ego's lateral axis), then the
+        # dividers: the edges more than 45 deg from the aisle lines' orientation
+        za, along = complex(1.0, 0.0), edge & (d2 > 0)
+        for _ in range(LEAN_ROUNDS):
+            if np.count_nonzero(along) >= LEAN_MIN_EDGE_PX:
+                za = complex(float(d2[along].sum()), float(c2[along].sum()))
+            along = edge & (d2 * za.real + c2 * za.imag > 0)
+        across = edge & ~along
+        if np.count_nonzero(across) < LEAN_MIN_EDGE_PX:
+            continue
+        zd = complex(float(d2[across].sum()), float(c2[across].sum()))
+        # a divider of a perpendicular row has its gradient along the aisle lines: doubled, opposite theirs
+        z = -zd * za.conjugate()
+        out[s] = abs(math.degrees(math.atan2(z.imag, z.real) / 2))
+    return out
+
+
 def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np.ndarray, labels: np.ndarray,
                       spec: BevSpec, half_width_m: float, cfg: FittingConfig
                       ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
@@ -175,7 +259,13 @@ def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np
     med = 0.5 * (srt[rows, (n - 1) // 2] + srt[rows, n // 2])
     out = cars.copy()
     kk = cand[win.index[good]]
-    out[kk, 1] = cars[kk, 1] + win.side[good] * (med * spec.m_per_px + win.offsets_m[0])
+    shift = med * spec.m_per_px + win.offsets_m[0]
+    if cfg.contact_angled_outward_m:
+        # cars in angled rows: their edge read outward by the calibration (step 5 of the module doc)
+        lean = row_lean_deg(labels, spec, half_width_m, sides=set(win.side[good].tolist()))
+        shift = shift + np.array([cfg.contact_angled_outward_m if lean[s] > cfg.contact_angled_lean_deg else 0.0
+                                  for s in win.side[good].tolist()])
+    out[kk, 1] = cars[kk, 1] + win.side[good] * shift
     done[kk] = True
     if var_m2 is None:
         return out, None, done

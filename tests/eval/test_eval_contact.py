@@ -54,6 +54,11 @@ def test_a_perception_s_cars_before_and_after(rendered):
     assert p["within_tol_share_after"] > p["within_tol_share_before"]
     assert p["rms_m_after"] < p["rms_m_before"]
     assert "Perception" in report(r)
+    # the cars in angled rows (this sequence has some): before, uncorrected and corrected, and the suggestion
+    g = p["angled"]
+    assert 0 < g["refined"] <= p["refined"]
+    assert g["suggested_contact_angled_outward_m"] == pytest.approx(-g["median_error_m_uncorrected"])
+    assert "in angled rows" in report(r) and "suggested contact_angled_outward_m" in report(r)
     # without a noise model nothing is refined, and the report says so
     r = measure([str(rendered)], every=1, progress=False, perception=NoisyGtPerception(0))
     assert r["perception"]["refined"] == 0 and "none of its" in report(r)

@@ -1,11 +1,12 @@
 """The parked cars' key points refined by their contact shadow in the BEV (linemark/fitting/contact.py)."""
 
+import cv2
 import numpy as np
 import pytest
 
 from linemark.errors import ConfigError
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.contact import refine_by_contact
+from linemark.fitting.contact import refine_by_contact, row_lean_deg
 from linemark.geometry.bev import BevSpec
 from linemark.landmarks import MaskClass
 
@@ -121,7 +122,9 @@ def test_off_or_empty_does_nothing_and_shapes_are_checked():
 
 
 @pytest.mark.parametrize("field, value", [("contact_ratio", 1.0), ("contact_ratio", -0.1), ("contact_min_rows", 0.0),
-                                          ("contact_ground_m", 0.6), ("contact_std_m", 0.0), ("contact_rows_m", -1.0)])
+                                          ("contact_ground_m", 0.6), ("contact_std_m", 0.0), ("contact_rows_m", -1.0),
+                                          ("contact_angled_lean_deg", 0.0), ("contact_angled_lean_deg", 90.0),
+                                          ("contact_angled_outward_m", -0.1), ("contact_angled_outward_m", 0.7)])
 def test_bad_config_names_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
         FittingConfig(**{field: value})
@@ -161,3 +164,57 @@ def test_only_the_cars_the_boundary_rule_could_pick_are_read():
     bev, labels = floor_with_cars([2.2, 6.7])
     out, _, done = refine_by_contact(cars[[0, 2]], None, bev, labels, SPEC, HALF_WIDTH, CFG)
     assert done.tolist() == [True, False] and out[1, 1] == 6.5
+
+
+def px_of(x_m: float, y_m: float) -> tuple[int, int]:
+    return int(round(u_of(y_m))), int(round(SPEC.ego_v - x_m / M))
+
+
+def slot_row(labels: np.ndarray, side: int, lean_deg: float, aisle_deg: float = 0.0, entrance_m: float = 2.0,
+             depth_m: float = 5.0, width_m: float = 2.6) -> np.ndarray:
+    """Paint (parking class, 0.15 m wide) a row of slots on ``side`` (+1 left): its entrance line at ``|y|`` =
+    ``entrance_m`` and dividers every ``width_m`` leaning ``lean_deg`` from the entrance line's normal; the row turned
+    by ``aisle_deg`` about the ego (an ego not aligned with its aisle)."""
+    a, lean = np.radians(aisle_deg), np.radians(lean_deg)
+    rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    thick = int(round(0.15 / M))
+
+    def seg(p, q):
+        (x0, y0), (x1, y1) = rot @ np.asarray(p, float), rot @ np.asarray(q, float)
+        cv2.line(labels, px_of(x0, y0), px_of(x1, y1), int(MaskClass.PARKING), thick)
+
+    y0, y1 = side * entrance_m, side * (entrance_m + depth_m)
+    seg((-12.0, y0), (12.0, y0))
+    for x in np.arange(-12.0, 12.0, width_m):
+        seg((x, y0), (x + depth_m * np.tan(lean), y1))
+    return labels
+
+
+@pytest.mark.parametrize("aisle_deg", [0.0, 12.0])
+def test_the_lean_tells_angled_rows_from_perpendicular_ones(aisle_deg):
+    labels = np.zeros(SPEC.shape, np.uint8)
+    slot_row(labels, +1, 0.0, aisle_deg)                 # left: perpendicular slots
+    slot_row(labels, -1, 30.0, aisle_deg)                # right: slots leaning 30 deg
+    lean = row_lean_deg(labels, SPEC, HALF_WIDTH)
+    assert lean[1.0] < 3.0
+    assert 20.0 < lean[-1.0] < 35.0
+    # a side without dividers has no lean; only the sides asked for are measured
+    labels[:, : int(SPEC.ego_u)] = 0
+    lean = row_lean_deg(labels, SPEC, HALF_WIDTH)
+    assert np.isnan(lean[1.0]) and lean[-1.0] > 20.0
+    assert list(row_lean_deg(labels, SPEC, HALF_WIDTH, sides={-1.0})) == [-1.0]
+
+
+def test_a_car_in_an_angled_row_is_put_further_out_by_the_calibration():
+    bev, _ = floor_with_cars([2.6, -2.6])
+    labels = np.zeros(SPEC.shape, np.uint8)
+    slot_row(labels, +1, 30.0, entrance_m=1.7)           # the left row is angled, the right one perpendicular
+    slot_row(labels, -1, 0.0, entrance_m=1.7)
+    cars = np.array([[-0.5, 2.45], [-0.5, -2.45]])      # (their floor clear of the entrance lines)
+    out, _, done = refine_by_contact(cars, None, bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert done.all()
+    assert out[0, 1] == pytest.approx(2.6 + CFG.contact_angled_outward_m, abs=1.5 * M)
+    assert out[1, 1] == pytest.approx(-2.6, abs=1.5 * M)
+    plain = FittingConfig(keypoint_std_m=CFG.keypoint_std_m, contact_ratio=0.8, contact_angled_outward_m=0.0)
+    out, _, _ = refine_by_contact(cars, None, bev, labels, SPEC, HALF_WIDTH, plain)
+    assert out[0, 1] == pytest.approx(2.6, abs=1.5 * M)
