@@ -22,7 +22,13 @@ the world is each car, so the backend filters the cars instead:
    applied to the *filtered* positions of the cars seen in this frame, so it changes rows exactly when
    the raw line does, without the key points' frame-to-frame noise. With ``boundary_weighted`` the
    row's lateral offset is the inverse-variance weighted mean of its cars (a car seen for the first
-   time counts for less than one averaged over many frames) instead of their plain mean.
+   time counts for less than one averaged over many frames) instead of their plain mean;
+4. averaging removes only the independent part of a key point's error. A share of it is a bias of the car
+   (and camera) that persists over the frames (about a third for the shipped network: ``docs/evaluation.md``,
+   session 20). So with ``car_bias_share`` the variance a filtered car reports for those weights
+   (:attr:`ParkedCarFilter.out_var`) is its filtered variance plus that share of its best measurement's
+   variance (:attr:`ParkedCarFilter.bias_var`): a car seen often through poor key points does not come to
+   outweigh one whose key points were precise (refined by its contact shadow, variance 0.12 m squared).
 
 Positions are ego metres (x forward, y left); variances m^2.
 """
@@ -47,6 +53,7 @@ class ParkedCarFilter:
         self.var = np.zeros(0)           # (N,) m^2
         self.misses = np.zeros(0, np.int64)
         self.hits = np.zeros(0, np.int64)
+        self.bias_var = np.zeros(0)      # (N,) m^2: the persistent share of its best measurement's variance
         self.out_var = np.zeros(0)       # (K,) m^2: variance of each position the last update returned
 
     def __len__(self) -> int:
@@ -71,9 +78,11 @@ class ParkedCarFilter:
               else np.asarray(var_m2, np.float64).reshape(len(z)))      # (read only)
         ti, zi = self._associate(z, c.car_gate_m)
         misses = self.misses + 1
+        b2 = c.car_bias_share * r2
         if ti:    # one update per matched car (a car and a key point are in at most one pair)
             t, k = np.array(ti), np.array(zi)
             self._update_cars(t, z[k], r2[k])
+            self.bias_var[t] = np.minimum(self.bias_var[t], b2[k])
             self.hits[t] += 1
             misses[t] = 0
         matched_z = set(zi)
@@ -87,6 +96,7 @@ class ParkedCarFilter:
                 if dd[j] <= c.car_merge_m:
                     t = int(tids[j])
                     self._update_cars(tids[j: j + 1], z[k: k + 1], r2[k: k + 1])
+                    self.bias_var[t] = min(self.bias_var[t], b2[k])
                     ti.append(t)
                     zi.append(k)
                     matched_z.add(k)
@@ -95,7 +105,7 @@ class ParkedCarFilter:
         if ti:                        # every measurement of a car reports its final position of this frame
             t, k = np.array(ti), np.array(zi)
             out[k] = self.xy[t]
-            out_var[k] = self.var[t]
+            out_var[k] = self.var[t] + self.bias_var[t]
         self.out_var = out_var
         new = np.ones(len(z), bool)
         new[zi] = False
@@ -103,6 +113,7 @@ class ParkedCarFilter:
         keep = misses <= c.car_max_misses
         self.xy = np.concatenate([self.xy[keep], z[new]])
         self.var = np.concatenate([self.var[keep], r2[new]])
+        self.bias_var = np.concatenate([self.bias_var[keep], b2[new]])
         self.misses = np.concatenate([misses[keep], np.zeros(n_new, np.int64)])
         self.hits = np.concatenate([self.hits[keep], np.ones(n_new, np.int64)])
         return out

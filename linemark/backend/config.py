@@ -57,6 +57,11 @@ class BackendConfig:
     boundary_weighted: bool = True      # the row's lateral offset: inverse-variance weighted mean of its filtered cars,
     car_weight_floor_m: float = 0.10    # ... each variance floored by this std squared (odometry drift: an old car is
                                         # not exact however often it was seen)
+    # the share of a key point's variance that is a bias of its car (it persists over the frames, so averaging
+    # does not remove it): a filtered car's variance for the row's weights keeps this share of its best
+    # measurement's (0: none; see linemark/backend/cars.py). 0.33: the third measured for the shipped network
+    # (docs/evaluation.md, session 20), and the best of 0 / 0.33 / 0.6 on the tuning layouts (session 22)
+    car_bias_share: float = 0.33
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):
@@ -74,6 +79,8 @@ class BackendConfig:
                                   f"({getattr(self, name)})")
         if self.confirm_hits < 1 or self.max_misses < 0 or self.publish_coast_frames < 0:
             raise ConfigError("backend config: fields 'confirm_hits' >= 1, 'max_misses' >= 0, 'publish_coast_frames' >= 0")
+        if not 0.0 <= self.car_bias_share <= 1.0:
+            raise ConfigError(f"backend config: field 'car_bias_share' must lie in [0, 1], got {self.car_bias_share}")
         if self.car_max_misses < 0:
             raise ConfigError(f"backend config: field 'car_max_misses' must be >= 0, got {self.car_max_misses}")
         if self.boundary_confirm_hits < 1 or self.boundary_publish_coast_frames < 0:

@@ -63,7 +63,9 @@ def test_given_variances_are_the_measurement_noise():
     out = f.update(np.array([[3.0, 5.0], [3.0, -3.0]]), var_m2=np.array([0.36, 0.04]))
     assert out[0, 1] == pytest.approx(4.0 + 0.04 / 0.40)
     assert out[1, 1] == pytest.approx(-4.0 + 0.36 / 0.40)
-    assert f.out_var.tolist() == pytest.approx([0.04 * 0.36 / 0.40] * 2)
+    # the reported variances: the filtered one, plus the bias share of each car's best measurement (0.04 for both)
+    assert f.var.tolist() == pytest.approx([0.04 * 0.36 / 0.40] * 2)
+    assert f.out_var.tolist() == pytest.approx([0.04 * 0.36 / 0.40 + f.config.car_bias_share * 0.04] * 2)
     # without variances: car_meas_std_m, growing beyond car_noise_ref_m (4 m): a car at 8 m has twice the std
     g = ParkedCarFilter(BackendConfig(car_meas_std_m=0.3, car_noise_ref_m=4.0))
     g.update(np.array([[0.0, 3.0], [0.0, 8.0]]))
@@ -116,7 +118,7 @@ def test_a_car_seen_for_the_first_time_moves_the_line_less_than_one_seen_often()
     both = np.array([[-1.0, 3.0], [1.0, 3.6]])               # a second car of the row enters the view (< 4 m away)
     lat = {}
     for weighted in (True, False):
-        tr = LineTracker(SPEC, BackendConfig(boundary_weighted=weighted))
+        tr = LineTracker(SPEC, BackendConfig(boundary_weighted=weighted, car_bias_share=0.0))
         for k in range(20):
             tr.step(rule(old), pose(0.0), 0.1 * k, cars_m=old, boundary_rule=rule)
         o = tr.step(rule(both), pose(0.0), 2.0, cars_m=both, boundary_rule=rule)
@@ -126,6 +128,13 @@ def test_a_car_seen_for_the_first_time_moves_the_line_less_than_one_seen_often()
     assert lat[False] == pytest.approx(3.3)
     # weights 1 / (var + floor^2): the old car's variance is floored at 0.1 m (odometry drift)
     assert 3.0 < lat[True] < 3.1
+    # (with the shipped bias share both cars' key points are of one quality, so the old one counts for less
+    # than without it, and still for more than the new one)
+    tr = LineTracker(SPEC, BackendConfig())
+    for k in range(20):
+        tr.step(rule(old), pose(0.0), 0.1 * k, cars_m=old, boundary_rule=rule)
+    o = tr.step(rule(both), pose(0.0), 2.0, cars_m=both, boundary_rule=rule)
+    assert lat[True] < float(o.filtered.lateral_m[0]) < 3.3
 
 
 def test_without_cars_the_boundary_is_a_line_track_as_before():
@@ -136,9 +145,30 @@ def test_without_cars_the_boundary_is_a_line_track_as_before():
     assert len(tr.tracks) == 1 and len(o.filtered) == 1
 
 
+def test_a_car_s_bias_is_not_averaged_away():
+    # two cars of one row, each seen 30 times: one with precise key points (variance 0.12^2, the contact shadow),
+    # one with poor ones (0.3^2); without a bias share both end near the 0.1 m floor and weigh the same
+    cars = np.array([[-1.5, 3.0], [1.5, 3.3]])
+    var = np.array([0.12 ** 2, 0.3 ** 2])
+    lat = {}
+    for share in (0.0, 0.5):
+        tr = LineTracker(SPEC, BackendConfig(car_bias_share=share))
+        for k in range(30):
+            o = tr.step(rule(cars), pose(0.0), 0.1 * k, cars_m=cars, boundary_rule=rule, cars_var_m2=var)
+        lat[share] = float(o.filtered.lateral_m[0])
+        # the filtered variances keep the share of each car's best measurement's
+        assert tr.cars.out_var.tolist() == pytest.approx((tr.cars.var + share * var).tolist())
+        w = 1 / (tr.cars.out_var + 0.1 ** 2)
+        assert lat[share] == pytest.approx((w @ cars[:, 1]) / w.sum(), abs=1e-3)
+    assert 3.1 < lat[0.0] < 3.15                  # nearly the plain mean (3.15): both averaged to the floor
+    assert lat[0.5] < 3.08                        # the precise car counts three times as much
+
+
 def test_car_fields_are_validated():
     with pytest.raises(Exception, match="car_gate_m"):
         BackendConfig(car_gate_m=0.0)
+    with pytest.raises(Exception, match="car_bias_share"):
+        BackendConfig(car_bias_share=1.5)
     with pytest.raises(Exception, match="car_max_misses"):
         BackendConfig(car_max_misses=-1)
 
