@@ -57,7 +57,8 @@ def main() -> None:
             for k in order:
                 p = pipes[k]
                 t0 = time.thread_time()
-                cars, var, raw = p.fit_stage(masks, boxes, None, bev)
+                fs = p.fit_stage(masks, boxes, None, bev)
+                cars, var, raw = fs.cars_m, fs.cars_var_m2, fs.raw
                 trackers[k].step(raw, T, t, cars_m=cars, boundary_rule=p.boundary_rule, cars_var_m2=var)
                 best[k][i] = min(best[k][i], time.thread_time() - t0)
     for k, v in best.items():

@@ -111,7 +111,8 @@ def main() -> None:
     rule = staged.boundary_rule
 
     def fit(masks, boxes, bev):
-        return staged.fit_stage(masks, boxes, None, bev)     # (cars, their variances, raw lines)
+        fs = staged.fit_stage(masks, boxes, None, bev)
+        return fs.cars_m, fs.cars_var_m2, fs.raw
     fit_ms, be_ms, cpu_ms, best_ms, outputs = [], [], [], [], []
     if inputs[0][0] is not None:
         fit(inputs[0][0], inputs[0][1], inputs[0][4])   # warm-up

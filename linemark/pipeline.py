@@ -31,7 +31,7 @@ from linemark.geometry.rig import Rig
 from linemark.results import FrameResult
 from linemark.structures import BevMasks, LineDetections, VehicleBoxes
 
-__all__ = ["FrameResult", "GtPerception", "NetPerception", "NoisyGtPerception", "Perception", "Pipeline",
+__all__ = ["FitStage", "FrameResult", "GtPerception", "NetPerception", "NoisyGtPerception", "Perception", "Pipeline",
            "PipelineConfig", "make_perception", "run_sequence"]
 
 PERCEPTIONS = ("net", "gt", "gt-noisy")
@@ -215,6 +215,20 @@ class BoundaryRule:
         return boundary_detections(cars_m, self.spec, self.half_width_m, self.fitting, var_m2)
 
 
+@dataclass(frozen=True)
+class FitStage:
+    """The fitting stage's output (:meth:`Pipeline.fit_stage`): ``cars_m`` (K, 2) ego m, the parked cars the
+    boundary line is drawn through (after the contact-shadow refinement where it ran); ``cars_var_m2`` (K,) m^2
+    their variances (None without ``keypoint_std_m``); ``keypoints_m`` (K, 2) ego m, the same cars' key points
+    before the refinement (equal to ``cars_m`` where it moved none); all three None without a rig; ``raw``: the
+    raw fitted lines."""
+
+    cars_m: np.ndarray | None
+    cars_var_m2: np.ndarray | None
+    keypoints_m: np.ndarray | None
+    raw: LineDetections
+
+
 class Pipeline:
     """Stateful per-sequence pipeline (the backend remembers tracks across :meth:`process` calls)."""
 
@@ -260,21 +274,21 @@ class Pipeline:
         return self._stitcher
 
     def fit_stage(self, masks: BevMasks, vehicles: VehicleBoxes, aisle_prior_rad: float | None,
-                  bev: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray | None, LineDetections]:
-        """The fitting stage: (the parked cars (K, 2) ego m and their variances (K,) m^2
-        (:func:`~linemark.fitting.boundary.parked_cars`: None without ``keypoint_std_m``), both None without a rig;
-        the raw fitted lines). ``bev`` (H, W, 3) uint8, the stitched BEV of the frame: with ``contact_ratio`` and a
-        key-point noise model, the cars' lateral positions are refined by their contact shadows in it
-        (:func:`~linemark.fitting.contact.refine_by_contact`); None skips that.
+                  bev: np.ndarray | None = None) -> FitStage:
+        """The fitting stage -> :class:`FitStage`: the parked cars (:func:`~linemark.fitting.boundary.parked_cars`),
+        their variances and key points, and the raw fitted lines. ``bev`` (H, W, 3) uint8, the stitched BEV of the
+        frame: with ``contact_ratio`` and a key-point noise model, the cars' lateral positions are refined by their
+        contact shadows in it (:func:`~linemark.fitting.contact.refine_by_contact`); None skips that.
         A pure function of its arguments and ``config.fitting`` (the pipeline's state enters only as
         ``aisle_prior_rad``): two pipelines that differ only in the backend may share its output."""
         fc = self.config.fitting
         cars, var = parked_cars(vehicles, self.rig, fc) if self.rig is not None else (None, None)
+        keys = cars
         if bev is not None and cars is not None and len(cars) and fc.contact_ratio > 0 and fc.keypoint_std_m is not None:
             cars, var, _ = refine_by_contact(cars, var, bev, masks.labels, self.bev_spec, self.rig.footprint.width_m / 2, fc)
         raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, fc, aisle_prior_rad, cars_m=cars,
                         cars_var_m2=var)
-        return cars, var, raw
+        return FitStage(cars, var, keys, raw)
 
     def process(self, frame, decode_ms: float = 0.0) -> FrameResult:
         """One frame (``linemark.data.sequence.Frame``) -> :class:`FrameResult` with per-stage times."""
@@ -295,7 +309,8 @@ class Pipeline:
         if not pt:
             ms["inference"] = total
         t = time.perf_counter()
-        cars, cars_var, raw = self.fit_stage(masks, vehicles, self._aisle_prior(frame.T_world_ego), bev)
+        fs = self.fit_stage(masks, vehicles, self._aisle_prior(frame.T_world_ego), bev)
+        cars, cars_var, raw = fs.cars_m, fs.cars_var_m2, fs.raw
         self._remember_aisle(raw, frame.T_world_ego)
         ms["fitting"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
@@ -310,7 +325,7 @@ class Pipeline:
         t = time.perf_counter()
         res = FrameResult(frame.index, frame.timestamp_s, bev, masks, vehicles, raw, filtered, ms,
                           frame.T_world_ego, events, self.config.filtering, frame.gt, cars_m=cars,
-                          cars_var_m2=cars_var)
+                          cars_var_m2=cars_var, keypoints_m=fs.keypoints_m)
         ms["publish"] = (time.perf_counter() - t) * 1e3
         return res
 

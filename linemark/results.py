@@ -35,7 +35,9 @@ class FrameResult:
     ``gt`` = the frame's ground truth when known (for sinks that plot errors; not in the JSON);
     ``cars_m`` (K, 2) ego metres = the parked cars the boundary line is drawn through (None without a rig;
     in the JSON as ``parked_cars_m``), ``cars_var_m2`` (K,) m^2 their variances (the key-point noise of the
-    cameras that saw them; not in the JSON)."""
+    cameras that saw them; not in the JSON), ``keypoints_m`` (K, 2) ego metres the same cars' key points before
+    the contact-shadow refinement moved them (equal to ``cars_m`` where it moved none; in the JSON as
+    ``parked_car_keypoints_m``)."""
 
     index: int
     timestamp_s: float
@@ -51,6 +53,7 @@ class FrameResult:
     gt: Any = field(default=None, repr=False, compare=False)
     cars_m: np.ndarray | None = field(default=None, repr=False, compare=False)
     cars_var_m2: np.ndarray | None = field(default=None, repr=False, compare=False)
+    keypoints_m: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     @property
     def total_ms(self) -> float:
@@ -70,6 +73,7 @@ class FrameResult:
                           "score": round(float(vb.scores[i]), 4),
                           "contact_uv": [_num(v, 2) for v in vb.contact_uv[i]]} for i in range(len(vb))],
             "parked_cars_m": [] if self.cars_m is None else np.asarray(self.cars_m).round(4).tolist(),
+            "parked_car_keypoints_m": [] if self.keypoints_m is None else np.asarray(self.keypoints_m).round(4).tolist(),
             "events": list(self.events),
         }
 

@@ -208,7 +208,8 @@ class BoardDrawer:
                          raw=res.raw_lines if res is not None else None,
                          filtered=res.filtered_lines if res is not None else None,
                          label_mask=app.store.mask(frame) if ov.labels else None, boundary=boundary, error=err,
-                         cars_m=res.cars_m if res is not None else None)
+                         cars_m=res.cars_m if res is not None else None,
+                         keypoints_m=res.keypoints_m if res is not None else None)
         state = st if on_frame else _NoSelection()
         draw_label_lines(bev, labels, app.schema, state, preview_pts=preview if drag and drag.get("line") else None)
         if drag and drag.get("stroke") is not None:

@@ -84,7 +84,8 @@ class StudioResult:
     (H, W) uint8 mask class ids or None; ``vehicles``: boxes on the fisheye views; ``raw_lines`` /
     ``filtered_lines``: :class:`LineDetections` (filtered carry ``sigma``, ``track_id``, ``accepted``);
     ``stage_ms``: measured stage times; ``perception``: which perception produced it; ``cars_m``:
-    (K, 2) ego metres, the parked cars the boundary line is drawn through (None when not known).
+    (K, 2) ego metres, the parked cars the boundary line is drawn through (None when not known); ``keypoints_m``:
+    (K, 2) the same cars' key points before the contact-shadow refinement moved them (None when not known).
     """
 
     index: int
@@ -97,6 +98,7 @@ class StudioResult:
     error: str | None = None
     perception: str = ""
     cars_m: np.ndarray | None = None
+    keypoints_m: np.ndarray | None = None
 
     @classmethod
     def failed(cls, index: int, error: str) -> StudioResult:
@@ -329,7 +331,7 @@ class PipelineRunner:
                 raw_lines=r.raw_lines if r.raw_lines is not None else LineDetections.empty(),
                 filtered_lines=filtered if filtered is not None else LineDetections.empty(),
                 stage_ms=self._stages(r.stage_ms, fd), perception=self.perception,
-                cars_m=getattr(r, "cars_m", None))
+                cars_m=getattr(r, "cars_m", None), keypoints_m=getattr(r, "keypoints_m", None))
         return self._fallback(fd)
 
     @staticmethod

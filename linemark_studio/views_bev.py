@@ -21,6 +21,7 @@ from linemark.structures import BevMasks, LineDetections
 
 GT_COLOR = (255, 255, 255)
 REJECTED_COLOR = (255, 40, 40)
+KEYPOINT_COLOR = (255, 255, 255)   # a parked car's key point before the contact-shadow refinement
 
 
 @dataclass(frozen=True)
@@ -103,9 +104,22 @@ def draw_gt_lines(img: np.ndarray, gt_lines, spec: BevSpec, thickness: int = 1) 
         _poly(img, spec.ego_to_bev_px(np.asarray(ln.points_m)), GT_COLOR, thickness, dashed=bool(ln.dashed))
 
 
-def draw_cars(img: np.ndarray, cars_m: np.ndarray, spec: BevSpec, color) -> None:
-    """The parked cars' key points (K, 2) ego m, the points the boundary line runs through: small diamonds."""
-    for u, v in spec.ego_to_bev_px(np.asarray(cars_m, float).reshape(-1, 2)).tolist():
+def draw_cars(img: np.ndarray, cars_m: np.ndarray, spec: BevSpec, color,
+              keypoints_m: np.ndarray | None = None) -> None:
+    """The parked cars (K, 2) ego m, the points the boundary line runs through: small diamonds. With
+    ``keypoints_m`` (K, 2), the same cars' key points before the contact-shadow refinement: where a car was moved,
+    a white ring at its key point and a thin line to the diamond (how far, and which way, the refinement moved it)."""
+    cars = np.asarray(cars_m, float).reshape(-1, 2)
+    px = spec.ego_to_bev_px(cars).tolist()
+    if keypoints_m is not None and len(keypoints_m) == len(cars):
+        keys = np.asarray(keypoints_m, float).reshape(-1, 2)
+        moved = np.any(keys != cars, axis=1).tolist()
+        for (u0, v0), (u, v), m in zip(spec.ego_to_bev_px(keys).tolist(), px, moved, strict=True):
+            if m and np.isfinite([u0, v0, u, v]).all():
+                a, b = (int(round(u0)), int(round(v0))), (int(round(u)), int(round(v)))
+                cv2.line(img, a, b, KEYPOINT_COLOR, 1, cv2.LINE_AA)
+                cv2.circle(img, a, 4, KEYPOINT_COLOR, 1, cv2.LINE_AA)
+    for u, v in px:
         if np.isfinite(u) and np.isfinite(v):
             cv2.drawMarker(img, (int(round(u)), int(round(v))), color, cv2.MARKER_DIAMOND, 9, 2, cv2.LINE_AA)
 
@@ -114,9 +128,10 @@ def render_bev(bev: np.ndarray, spec: BevSpec, schema: LabelSchema, ov: Overlays
                masks: BevMasks | None = None, gt=None, raw: LineDetections | None = None,
                filtered: LineDetections | None = None, label_mask: np.ndarray | None = None,
                boundary: LineDetections | None = None, error: str | None = None,
-               cars_m: np.ndarray | None = None) -> np.ndarray:
+               cars_m: np.ndarray | None = None, keypoints_m: np.ndarray | None = None) -> np.ndarray:
     """(H, W, 3) uint8 RGB: ``bev`` with the enabled overlays (inputs may be None when absent); the
-    parked cars ``cars_m`` are drawn with the filtered lines, in the boundary line's colour."""
+    parked cars ``cars_m`` are drawn with the filtered lines, in the boundary line's colour, and where the
+    contact-shadow refinement moved one, its key point ``keypoints_m`` (:func:`draw_cars`)."""
     img = np.ascontiguousarray(bev).copy()
     if ov.mask and masks is not None:
         blend_mask(img, masks.labels, schema.mask_colors, 0.55)
@@ -127,7 +142,7 @@ def render_bev(bev: np.ndarray, spec: BevSpec, schema: LabelSchema, ov: Overlays
     if ov.raw and raw is not None:
         draw_lines(img, raw, spec, schema, thickness=1, color_override=(200, 200, 200), dashed_rejected=False)
     if ov.filtered and cars_m is not None and len(cars_m):
-        draw_cars(img, cars_m, spec, schema.by_id(int(LandmarkType.VEHICLE_BOUNDARY)).color)
+        draw_cars(img, cars_m, spec, schema.by_id(int(LandmarkType.VEHICLE_BOUNDARY)).color, keypoints_m)
     if ov.filtered and filtered is not None:
         draw_lines(img, filtered, spec, schema, thickness=2, sigma=ov.sigma)
     if ov.boundary and boundary is not None:

@@ -75,6 +75,7 @@ def test_json_roundtrip(toy, tmp_path):
     assert d["filtered_lines"].track_id.tolist() == res.filtered_lines.track_id.tolist()
     json.dumps(res.to_json(), allow_nan=False)                      # strict JSON: no NaN tokens
     assert np.allclose(np.asarray(res.to_json()["parked_cars_m"]).reshape(-1, 2), res.cars_m, atol=1e-4)
+    assert np.allclose(np.asarray(res.to_json()["parked_car_keypoints_m"]).reshape(-1, 2), res.keypoints_m, atol=1e-4)
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "x"}')
     with pytest.raises(LineMarkError, match="bad.json"):
@@ -118,7 +119,9 @@ def test_fit_stage_refines_noisy_cars_by_the_bev_contact_shadow(toy):
     masks, vehicles, _ = GtPerception()(frame, None, toy.bev_spec)
     spec, m = toy.bev_spec, toy.bev_spec.m_per_px
     plain = Pipeline(toy.rig, spec, PipelineConfig(fitting=FittingConfig(keypoint_std_m=std)), GtPerception())
-    cars, var, _ = plain.fit_stage(masks, vehicles, None)
+    fs = plain.fit_stage(masks, vehicles, None)
+    cars, var = fs.cars_m, fs.cars_var_m2
+    assert np.array_equal(fs.keypoints_m, cars)                     # nothing refined without a BEV
     half = toy.rig.footprint.width_m / 2
     beside = np.abs(cars[:, 1]) > half
     assert beside.any()
@@ -131,7 +134,9 @@ def test_fit_stage_refines_noisy_cars_by_the_bev_contact_shadow(toy):
     bev = np.repeat(lum[..., None], 3, axis=2).astype(np.uint8)
     on = FittingConfig(keypoint_std_m=std, contact_ratio=0.8)
     pipe = Pipeline(toy.rig, spec, PipelineConfig(fitting=on), GtPerception())
-    cars2, var2, raw2 = pipe.fit_stage(masks, vehicles, None, bev)
+    fs2 = pipe.fit_stage(masks, vehicles, None, bev)
+    cars2, var2, raw2 = fs2.cars_m, fs2.cars_var_m2, fs2.raw
+    assert np.array_equal(fs2.keypoints_m, cars)                    # the key points they came from
     moved = np.abs(cars2[:, 1] - cars[:, 1])
     refined = moved > 0
     assert refined.any() and not refined[~beside].any()
@@ -142,6 +147,6 @@ def test_fit_stage_refines_noisy_cars_by_the_bev_contact_shadow(toy):
     vb = int(LandmarkType.VEHICLE_BOUNDARY)
     assert raw2.lateral_m[raw2.type == vb] == pytest.approx(pipe.boundary_rule(cars2, var2).lateral_m)
     # without a BEV, or with exact key points (no noise model: ground truth), nothing moves
-    assert np.array_equal(pipe.fit_stage(masks, vehicles, None)[0], cars)
+    assert np.array_equal(pipe.fit_stage(masks, vehicles, None).cars_m, cars)
     exact = Pipeline(toy.rig, spec, PipelineConfig(fitting=FittingConfig(contact_ratio=0.8)), GtPerception())
-    assert np.array_equal(exact.fit_stage(masks, vehicles, None, bev)[0], exact.fit_stage(masks, vehicles, None)[0])
+    assert np.array_equal(exact.fit_stage(masks, vehicles, None, bev).cars_m, exact.fit_stage(masks, vehicles, None).cars_m)

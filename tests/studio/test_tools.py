@@ -265,6 +265,17 @@ def test_bev_view_draws_the_parked_cars_with_the_filtered_lines():
     for u, v in spec.ego_to_bev_px(cars).round().astype(int).tolist():
         assert tuple(img[v, u + 3]) == tuple(col) or tuple(img[v - 3, u]) == tuple(col)   # on the diamond
     assert not render_bev(bev, spec, schema, Overlays(filtered=False), cars_m=cars).any()
+    # the key points the contact-shadow refinement moved a car from: a white ring there and a line to the car
+    cars = np.array([[3.015, 4.005], [-2.0, -3.5]])      # (the first at a pixel centre: u 106, v 199)
+    keys = cars.copy()
+    keys[0, 1] -= 0.42                                   # the first car was moved 0.42 m out; the second not
+    img = render_bev(bev, spec, schema, Overlays(), cars_m=cars, keypoints_m=keys)
+    (u0, v0), (u1, v1) = spec.ego_to_bev_px(keys).round().astype(int).tolist()
+    grey = (img.min(axis=2) > 150) & (img.max(axis=2) - img.min(axis=2) < 10)   # white, anti-aliased
+    (uc, _), = spec.ego_to_bev_px(cars[:1]).round().astype(int).tolist()
+    assert grey[v0, u0 + 4] and grey[v0, u0 - 4]                           # on the ring
+    assert grey[v0, (u0 + uc) // 2]                                        # on the line between
+    assert not grey[v1 - 6: v1 + 7, u1 - 6: u1 + 7].any()                 # an unmoved car: no ring
 
 
 def test_project_polylines_pieces_match_a_per_polyline_split(tiny_sequence):
