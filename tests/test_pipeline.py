@@ -120,7 +120,7 @@ def test_fit_stage_refines_noisy_cars_by_the_bev_contact_shadow(toy):
     spec, m = toy.bev_spec, toy.bev_spec.m_per_px
     plain = Pipeline(toy.rig, spec, PipelineConfig(fitting=FittingConfig(keypoint_std_m=std)), GtPerception())
     fs = plain.fit_stage(masks, vehicles, None)
-    cars, var = fs.cars_m, fs.cars_var_m2
+    cars = fs.cars_m
     assert np.array_equal(fs.keypoints_m, cars)                     # nothing refined without a BEV
     half = toy.rig.footprint.width_m / 2
     beside = np.abs(cars[:, 1]) > half
