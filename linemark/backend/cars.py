@@ -29,6 +29,8 @@ the world is each car, so the backend filters the cars instead:
    (:attr:`ParkedCarFilter.out_var`) is its filtered variance plus that share of its best measurement's
    variance (:attr:`ParkedCarFilter.bias_var`): a car seen often through poor key points does not come to
    outweigh one whose key points were precise (refined by its contact shadow, variance 0.12 m squared).
+   Only with the measurement variances of a key-point noise model (``var_m2``); the filter's own model
+   (``car_meas_std_m``, for exact or independently noisy key points) has no bias.
 
 Positions are ego metres (x forward, y left); variances m^2.
 """
@@ -78,7 +80,9 @@ class ParkedCarFilter:
               else np.asarray(var_m2, np.float64).reshape(len(z)))      # (read only)
         ti, zi = self._associate(z, c.car_gate_m)
         misses = self.misses + 1
-        b2 = c.car_bias_share * r2
+        # (a bias share belongs to a measured key-point noise model; the filter's own model has none: exact or
+        # independently noisy key points, ground truth and its noisy oracle)
+        b2 = c.car_bias_share * r2 if var_m2 is not None else np.zeros(len(z))
         if ti:    # one update per matched car (a car and a key point are in at most one pair)
             t, k = np.array(ti), np.array(zi)
             self._update_cars(t, z[k], r2[k])

@@ -128,13 +128,12 @@ def test_a_car_seen_for_the_first_time_moves_the_line_less_than_one_seen_often()
     assert lat[False] == pytest.approx(3.3)
     # weights 1 / (var + floor^2): the old car's variance is floored at 0.1 m (odometry drift)
     assert 3.0 < lat[True] < 3.1
-    # (with the shipped bias share both cars' key points are of one quality, so the old one counts for less
-    # than without it, and still for more than the new one)
+    # (the shipped bias share needs a key-point noise model's variances: without them it changes nothing)
     tr = LineTracker(SPEC, BackendConfig())
     for k in range(20):
         tr.step(rule(old), pose(0.0), 0.1 * k, cars_m=old, boundary_rule=rule)
     o = tr.step(rule(both), pose(0.0), 2.0, cars_m=both, boundary_rule=rule)
-    assert lat[True] < float(o.filtered.lateral_m[0]) < 3.3
+    assert float(o.filtered.lateral_m[0]) == pytest.approx(lat[True])
 
 
 def test_without_cars_the_boundary_is_a_line_track_as_before():
@@ -162,6 +161,11 @@ def test_a_car_s_bias_is_not_averaged_away():
         assert lat[share] == pytest.approx((w @ cars[:, 1]) / w.sum(), abs=1e-3)
     assert 3.1 < lat[0.0] < 3.15                  # nearly the plain mean (3.15): both averaged to the floor
     assert lat[0.5] < 3.08                        # the precise car counts three times as much
+    # without the variances of a key-point noise model (ground truth, the noisy oracle) there is no bias
+    f = ParkedCarFilter(BackendConfig(car_bias_share=0.5))
+    for _ in range(3):
+        f.update(cars)
+    assert f.bias_var.tolist() == [0.0, 0.0] and f.out_var.tolist() == pytest.approx(f.var.tolist())
 
 
 def test_car_fields_are_validated():
