@@ -183,7 +183,7 @@ def row_lean_deg(labels: np.ndarray, spec: BevSpec, half_width_m: float,
     gu = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
     gv = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
     k = np.flatnonzero(cv2.magnitude(gu, gv) > LEAN_EDGE)         # the edge pixels, flat indices
-    g = np.stack([gu.ravel()[k], gv.ravel()[k]]).astype(np.float64)   # (2, N)
+    g = np.stack([gu, gv]).reshape(2, -1)[:, k]                      # (2, N) their gradients
     dbl = np.stack([g[0] * g[0] - g[1] * g[1], 2.0 * g[0] * g[1]])   # doubled angles: (g_u + i g_v)^2, (2, N)
     col = k % small.shape[1]
     for s in sides:
@@ -191,14 +191,13 @@ def row_lean_deg(labels: np.ndarray, spec: BevSpec, half_width_m: float,
         e = dbl[:, col < cut] if s > 0 else dbl[:, col >= cut]
         # the aisle's lines first (a first guess from the edges within 45 deg of the ego's lateral axis), then the
         # dividers: the edges more than 45 deg from the aisle lines' orientation
-        along = e[0] > 0
-        for _ in range(LEAN_ROUNDS):
-            za = e @ along                                      # (2,) the aisle lines' doubled orientation
-            along = za @ e > 0
-        n_across = len(along) - np.count_nonzero(along)
-        if n_across < LEAN_MIN_EDGE_PX:
+        za = e @ (e[0] > 0)
+        for _ in range(LEAN_ROUNDS - 1):
+            za = e @ (za @ e > 0)                               # (2,) the aisle lines' doubled orientation
+        across = za @ e <= 0
+        if np.count_nonzero(across) < LEAN_MIN_EDGE_PX:
             continue
-        zd = e @ ~along
+        zd = e @ across
         # a divider of a perpendicular row has its gradient along the aisle lines: doubled, opposite theirs
         out[s] = abs(math.degrees(math.atan2(-(zd[1] * za[0] - zd[0] * za[1]), -(zd[0] * za[0] + zd[1] * za[1])) / 2))
     return out
