@@ -11,7 +11,8 @@ on labelled frames. This script does that on sequences with ground truth:
    at offset 0 is the suggested ``contact_ratio``;
 2. **the check**: it starts the refinement from the true key points moved ``--shift`` metres inward and
    outward, and reports how often the refined point lands within 0.15 m of the truth (the boundary line's
-   match tolerance), without the angled-row correction of part 3. The key points themselves start at ``--shift`` m off, so they are never within it;
+   match tolerance), without the angled-row correction of part 3. The key points themselves start at
+   ``--shift`` m off, so they are never within it;
 3. with ``--perception net`` (or another perception), **the perception's own cars**: its parked cars
    (``parked_cars``, with its key-point noise model) before and after the refinement, each matched to the
    nearest true key point within 1 m, and the share of the refined ones within 0.15 m laterally, before and

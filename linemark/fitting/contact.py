@@ -201,31 +201,6 @@ def row_lean_deg(labels: np.ndarray, spec: BevSpec, half_width_m: float,
         # a divider of a perpendicular row has its gradient along the aisle lines: doubled, opposite theirs
         out[s] = abs(math.degrees(math.atan2(-(zd[1] * za[0] - zd[0] * za[1]), -(zd[0] * za[0] + zd[1] * za[1])) / 2))
     return out
-    mask = cv2.compare(labels, int(MaskClass.PARKING), cv2.CMP_EQ)
-    small = cv2.resize(mask, (w // LEAN_SCALE, h // LEAN_SCALE), interpolation=cv2.INTER_AREA)
-    gu = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
-    gv = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
-    for s in sides:
-        cut = int(round((spec.ego_u - s * (half_width_m + 0.2) / spec.m_per_px) / LEAN_SCALE))
-        cols = np.s_[:, :max(cut, 0)] if s > 0 else np.s_[:, max(cut, 0):]
-        u, v = gu[cols], gv[cols]
-        d2, c2 = u * u - v * v, 2.0 * u * v          # doubled angles: (g_u + i g_v)^2 = g_u^2 - g_v^2 + 2 i g_u g_v
-        edge = u * u + v * v > LEAN_EDGE * LEAN_EDGE
-        # the aisle's lines first (a first guess from the edges within 45 deg of the ego's lateral axis), then the
-        # dividers: the edges more than 45 deg from the aisle lines' orientation
-        za, along = complex(1.0, 0.0), edge & (d2 > 0)
-        for _ in range(LEAN_ROUNDS):
-            if np.count_nonzero(along) >= LEAN_MIN_EDGE_PX:
-                za = complex(float(d2[along].sum()), float(c2[along].sum()))
-            along = edge & (d2 * za.real + c2 * za.imag > 0)
-        across = edge & ~along
-        if np.count_nonzero(across) < LEAN_MIN_EDGE_PX:
-            continue
-        zd = complex(float(d2[across].sum()), float(c2[across].sum()))
-        # a divider of a perpendicular row has its gradient along the aisle lines: doubled, opposite theirs
-        z = -zd * za.conjugate()
-        out[s] = abs(math.degrees(math.atan2(z.imag, z.real) / 2))
-    return out
 
 
 def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np.ndarray, labels: np.ndarray,
