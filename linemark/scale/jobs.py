@@ -63,6 +63,7 @@ class FrameRecord:
     gt_coverage: np.ndarray | None = None  # eval only: their mask coverage (linemark.eval.diagnosis)
     cars_m: np.ndarray | None = None  # the parked cars (K, 2) ego m of the boundary line (for the filter)
     cars_var_m2: np.ndarray | None = None  # ... and their variances (K,) m^2
+    keypoints_m: np.ndarray | None = None  # ... and their key points before the contact refinement (K, 2) ego m
 
 
 @dataclass
@@ -152,7 +153,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
             continue
         res = pipe.process(frame, decode_ms=(time.perf_counter() - t) * 1e3)
         rec = FrameRecord(res.index, res.timestamp_s, res.T_world_ego, res.vehicles, res.raw_lines, dict(res.stage_ms),
-                          cars_m=res.cars_m, cars_var_m2=res.cars_var_m2)
+                          cars_m=res.cars_m, cars_var_m2=res.cars_var_m2, keypoints_m=res.keypoints_m)
         if job.score and frame.gt is not None:
             gt = frame.gt
             rec.gt_segments = frame_segments(gt, seq.bev_spec, job.rule, visibility)
@@ -212,5 +213,5 @@ class OrderedFilter:
         # masks / bev / gt stay in the worker; the JSON writer and scorers do not need them.
         res = FrameResult(rec.index, rec.timestamp_s, None, None, rec.vehicles, raw, filtered, ms,  # type: ignore[arg-type]
                           rec.T_world_ego, tuple(events), self.config.filtering, cars_m=rec.cars_m,
-                          cars_var_m2=rec.cars_var_m2)
+                          cars_var_m2=rec.cars_var_m2, keypoints_m=rec.keypoints_m)
         self.on_frame(res, rec)
