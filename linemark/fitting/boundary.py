@@ -264,7 +264,8 @@ def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, c
     in BEV px at ``spec``; ``half_width_m``: half the ego's width (cars within it are not beside it).
     ``var_m2`` (K,) m^2, when given (the backend's filtered cars): the line's lateral offset is the
     inverse-variance weighted mean of the row's cars instead of their plain mean.
-    Lines shorter than ``cfg.min_line_length_m`` inside the BEV are dropped, as every fitted line."""
+    Lines shorter than ``cfg.min_line_length_m`` inside the BEV are dropped, as every fitted line; with a key-point
+    noise model (``keypoint_std_m``), those shorter than ``boundary_min_length_m`` too (a row of one car)."""
     return [FittedLine(LandmarkType.VEHICLE_BOUNDARY, np.array(p), np.array(BOUNDARY_DIRECTION_PX), -half, half, n)
             for p, half, n in boundary_segments(cars_m, spec, half_width_m, cfg, var_m2)]
 
@@ -288,6 +289,7 @@ def boundary_segments(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cf
     x_min, x_max, y_min, y_max = spec.extent_m
     lat_max = min(cfg.boundary_max_lateral_m, max(-y_min, y_max))
     pad = cfg.boundary_extent_pad_m
+    min_length = cfg.min_line_length_m if cfg.keypoint_std_m is None else max(cfg.min_line_length_m, cfg.boundary_min_length_m)
     pts = np.asarray(cars_m, np.float64).reshape(-1, 2).tolist()
     w = [1.0] * len(pts) if var_m2 is None else (1.0 / np.maximum(np.asarray(var_m2, np.float64).reshape(-1), 1e-6)).tolist()
     # per side (left: y > 0, first) the cars outside the ego's width and inside the BEV, as (x, |y|, weight)
@@ -311,7 +313,7 @@ def boundary_segments(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cf
         y += side * cfg.boundary_outward_m                                     # away from the ego
         x0 = max(min(x for x, _, _ in sel) - pad, x_min)
         x1 = min(max(x for x, _, _ in sel) + pad, x_max)
-        if x1 - x0 < cfg.min_line_length_m:
+        if x1 - x0 < min_length:
             continue
         p = (spec.ego_u - y / spec.m_per_px, spec.ego_v - (x0 + x1) / 2 / spec.m_per_px)   # ego_to_bev_px
         lines.append((p, (x1 - x0) / 2 / spec.m_per_px, len(sel)))

@@ -45,6 +45,11 @@ class FittingConfig:
     boundary_lateral_tol_m: float = BOUNDARY_ROW_TOL_M    # cars this much farther out than the nearest still count
     boundary_max_lateral_m: float = BOUNDARY_MAX_LATERAL_M   # key points farther out to the side (or outside the BEV) are ignored
     boundary_extent_pad_m: float = BOUNDARY_PAD_M     # the line extends this far beyond the first and last key point
+    # with a key-point noise model (the network's), boundary lines with a shorter extent in the BEV are dropped: 2.0
+    # is the evaluation's shortest landmark (docs/metrics.md), so a row of one car (2 pads = 1.8 m) goes, which is
+    # where most false boundary lines came from (a false parked car, or a car across the ego's path;
+    # docs/evaluation.md, session 22); exact key points (ground truth) keep min_line_length_m, as the shared rule
+    boundary_min_length_m: float = 2.0
     # with a key-point noise model (``keypoint_std_m``), each side's row is re-selected as the cars within this
     # lateral distance of its median offset (twice: the window centred on the row, not anchored at its nearest
     # car, which under key-point noise is the most inward error); 0, or exact key points (no noise model: ground
@@ -118,7 +123,7 @@ class FittingConfig:
         if not self.contact_ground_m < self.contact_search_m:
             raise ConfigError(f"fitting config: field 'contact_ground_m' must be < contact_search_m "
                               f"({self.contact_search_m}), got {self.contact_ground_m}")
-        for name in ("min_line_length_m", "min_solid_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m",
+        for name in ("min_line_length_m", "boundary_min_length_m", "min_solid_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m",
                      "keypoint_noise_ref_m", "contact_search_m", "contact_rows_m", "contact_ground_m", "contact_std_m"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"fitting config: field '{name}' must be > 0, got {getattr(self, name)}")

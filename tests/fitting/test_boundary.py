@@ -140,6 +140,20 @@ def test_boundary_lines_shorter_than_the_minimum_length_are_dropped():
     assert len(fit_frame(masks, near_end, RIG, SPEC, FittingConfig())) == 0      # dropped: < min_line_length_m
     inside = boxes_at({"front": [[x_max - 1.0, 3.0]]})
     assert len(fit_frame(masks, inside, RIG, SPEC, FittingConfig())) == 1
+    # with noisy key points (a noise model: the network's) the boundary line's own minimum, 2 m: one car's line is
+    # 2 pads = 1.8 m long, dropped; exact key points (ground truth) keep min_line_length_m
+    from linemark.fitting.boundary import boundary_detections
+
+    one, two = np.array([[0.0, 3.0]]), np.array([[-1.2, 3.0], [1.3, 3.1]])
+    noisy = FittingConfig(keypoint_std_m=(0.5, 0.5, 0.3, 0.3))
+    assert len(boundary_detections(one, SPEC, 0.95, FittingConfig())) == 1
+    assert len(boundary_detections(one, SPEC, 0.95, noisy)) == 0
+    assert len(boundary_detections(two, SPEC, 0.95, noisy)) == 1              # 2.5 + 1.8 = 4.3 m
+    assert len(boundary_detections(one, SPEC, 0.95, FittingConfig(keypoint_std_m=noisy.keypoint_std_m,
+                                                                  boundary_min_length_m=1.0))) == 1
+    assert len(boundary_detections(one, SPEC, 0.95, FittingConfig(min_line_length_m=2.0))) == 0
+    with pytest.raises(Exception, match="boundary_min_length_m"):
+        FittingConfig(boundary_min_length_m=0.0)
 
 
 def test_boundary_outward_calibration_moves_both_lines_away_from_the_ego():
