@@ -106,8 +106,9 @@ def main() -> None:
             bev = stitcher.stitch(f.images_list())
         masks, boxes, _ = perc(f, bev, seq.bev_spec)
         inputs.append((masks, boxes, f.T_world_ego, f.timestamp_s, bev))
-    trackers = [LineTracker(seq.bev_spec, cfg.backend) for _ in range(max(a.repeat, 1))]
     staged = Pipeline(seq.rig, seq.bev_spec, cfg, perc)     # its fitting stage (the perception's key-point cameras)
+    # (the backend config as the pipeline resolved it with the perception's calibrations)
+    trackers = [LineTracker(seq.bev_spec, staged.config.backend) for _ in range(max(a.repeat, 1))]
     rule = staged.boundary_rule
 
     def fit(masks, boxes, bev):

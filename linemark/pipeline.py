@@ -63,6 +63,10 @@ class Perception(Protocol):
     # the ground noise (m) of its vehicle key points per camera (front, rear, left, right), None when they are
     # exact or unmeasured; the Pipeline takes it where ``FittingConfig.keypoint_std_m`` is None
     keypoint_std_m: tuple[float, float, float, float] | None
+    # optional (None when absent): the share of that noise that is a bias of the car, and how far its cars in
+    # angled rows land inward after the contact refinement (m); see :func:`resolve_config`
+    # keypoint_bias_share: float | None
+    # contact_angled_outward_m: float | None
 
     def __call__(self, frame, bev: np.ndarray | None, spec: BevSpec) -> tuple[BevMasks, VehicleBoxes, dict[str, float]]: ...
 
@@ -175,6 +179,8 @@ class NetPerception:
             runtime = LineMarkRuntime.load(None)
         self.runtime = runtime
         self.keypoint_std_m = getattr(runtime, "keypoint_std_m", None)    # measured per model (its sidecar)
+        self.keypoint_bias_share = getattr(runtime, "keypoint_bias_share", None)
+        self.contact_angled_outward_m = getattr(runtime, "contact_angled_outward_m", None)
         self.score_threshold = score_threshold
         self.calibrated_masks = calibrated_masks
 
@@ -229,6 +235,28 @@ class FitStage:
     raw: LineDetections
 
 
+def resolve_config(config: PipelineConfig, perception) -> PipelineConfig:
+    """``config`` with the perception's calibrations of its vehicle key points where it leaves them None: its
+    ground noise per camera (``FittingConfig.keypoint_std_m``), the share of that noise that is a bias of the
+    car (``BackendConfig.car_bias_share``) and the angled-row shift of the contact refinement
+    (``FittingConfig.contact_angled_outward_m``). A network has them in its sidecar (``linemark.net.sidecar``);
+    ground truth has none. A value the perception lacks stays None, which the stages read as 0 (no bias share,
+    no shift) and, for the noise, as exact key points. A value set in ``config`` always wins."""
+    fit: dict = {}
+    std = getattr(perception, "keypoint_std_m", None)
+    if config.fitting.keypoint_std_m is None and std is not None:
+        fit["keypoint_std_m"] = tuple(std)
+    shift = getattr(perception, "contact_angled_outward_m", None)
+    if config.fitting.contact_angled_outward_m is None and shift is not None:
+        fit["contact_angled_outward_m"] = float(shift)
+    share = getattr(perception, "keypoint_bias_share", None)
+    if fit:
+        config = dataclasses.replace(config, fitting=dataclasses.replace(config.fitting, **fit))
+    if config.backend.car_bias_share is None and share is not None:
+        config = dataclasses.replace(config, backend=dataclasses.replace(config.backend, car_bias_share=float(share)))
+    return config
+
+
 class Pipeline:
     """Stateful per-sequence pipeline (the backend remembers tracks across :meth:`process` calls)."""
 
@@ -237,9 +265,7 @@ class Pipeline:
         self.rig = rig
         self.bev_spec = bev_spec
         self.perception = perception if perception is not None else NetPerception(score_threshold=config.score_threshold)
-        std = getattr(self.perception, "keypoint_std_m", None)
-        if config.fitting.keypoint_std_m is None and std is not None:       # the perception's measured key-point noise
-            config = dataclasses.replace(config, fitting=dataclasses.replace(config.fitting, keypoint_std_m=tuple(std)))
+        config = resolve_config(config, self.perception)
         self.config = config
         self.tracker = LineTracker(bev_spec, config.backend)
         self.boundary_rule = BoundaryRule(bev_spec, rig.footprint.width_m / 2, config.fitting) if rig is not None else None

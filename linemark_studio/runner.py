@@ -205,7 +205,10 @@ class _PreparedPerception:
     def __init__(self, inner):
         self.inner = inner
         self.name = inner.name
-        self.keypoint_std_m = getattr(inner, "keypoint_std_m", None)   # its key-point noise (the Pipeline's boundary rows)
+        # its key-point calibrations (linemark.pipeline.resolve_config)
+        self.keypoint_std_m = getattr(inner, "keypoint_std_m", None)
+        self.keypoint_bias_share = getattr(inner, "keypoint_bias_share", None)
+        self.contact_angled_outward_m = getattr(inner, "contact_angled_outward_m", None)
         self.next: Prepared | None = None
         self.current: Prepared | None = None  # the one being processed (its fitting memo)
 
@@ -277,7 +280,7 @@ class PipelineRunner:
                 # (never acting on it) so that Compare can plot sigma for both runs.
                 from linemark.backend import LineTracker
 
-                self._shadow = LineTracker(source.bev_spec, cfg.backend)
+                self._shadow = LineTracker(source.bev_spec, self._pipe.config.backend)   # (resolved)
         else:
             from linemark.fitting import FittingConfig
 

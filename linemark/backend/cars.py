@@ -82,7 +82,7 @@ class ParkedCarFilter:
         misses = self.misses + 1
         # (a bias share belongs to a measured key-point noise model; the filter's own model has none: exact or
         # independently noisy key points, ground truth and its noisy oracle)
-        b2 = c.car_bias_share * r2 if var_m2 is not None else np.zeros(len(z))
+        b2 = (c.car_bias_share or 0.0) * r2 if var_m2 is not None else np.zeros(len(z))
         if ti:    # one update per matched car (a car and a key point are in at most one pair)
             t, k = np.array(ti), np.array(zi)
             self._update_cars(t, z[k], r2[k])

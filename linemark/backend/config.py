@@ -59,9 +59,10 @@ class BackendConfig:
                                         # not exact however often it was seen)
     # the share of a key point's variance that is a bias of its car (it persists over the frames, so averaging
     # does not remove it): a filtered car's variance for the row's weights keeps this share of its best
-    # measurement's (0: none; see linemark/backend/cars.py). 0.33: the third measured for the shipped network
-    # (docs/evaluation.md, session 20), and the best of 0 / 0.33 / 0.6 on the tuning layouts (session 22)
-    car_bias_share: float = 0.33
+    # measurement's (0: none; see linemark/backend/cars.py). A property of the perception's key points: None takes
+    # the perception's measured share (the model's sidecar, python -m linemark.eval.keypoints --write-sidecar;
+    # docs/backend.md), 0 without one
+    car_bias_share: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):
@@ -79,7 +80,7 @@ class BackendConfig:
                                   f"({getattr(self, name)})")
         if self.confirm_hits < 1 or self.max_misses < 0 or self.publish_coast_frames < 0:
             raise ConfigError("backend config: fields 'confirm_hits' >= 1, 'max_misses' >= 0, 'publish_coast_frames' >= 0")
-        if not 0.0 <= self.car_bias_share <= 1.0:
+        if self.car_bias_share is not None and not 0.0 <= self.car_bias_share <= 1.0:
             raise ConfigError(f"backend config: field 'car_bias_share' must lie in [0, 1], got {self.car_bias_share}")
         if self.car_max_misses < 0:
             raise ConfigError(f"backend config: field 'car_max_misses' must be >= 0, got {self.car_max_misses}")

@@ -20,10 +20,14 @@ on labelled frames. This script does that on sequences with ground truth:
    perception's labels) before, after without the angled-row correction and after with it. Minus their median
    error without it is the suggested ``contact_angled_outward_m``: a calibration of the perception's key points
    on slanted edges (from the true key points the refinement lands only 0.06-0.09 m inward there; the
-   network's land 0.2 m inward, as it places them towards the nearer corner).
+   network's land 0.2 m inward, as it places them towards the nearer corner). With ``--write-sidecar`` it is
+   stored in the model's sidecar (field ``contact``), where the pipeline takes it
+   (``linemark.pipeline.resolve_config``). The shipped model's, on the nine tuning layouts (0.197 m, 1 160 cars):
 
     python -m linemark.eval.contact runs/tune1280/default_970000 runs/tune1280/default_970003 \\
-        runs/tune1280/occluded_970100 --json runs/contact.json
+        runs/tune1280/default_970004 runs/tune1280/default_970005 runs/tune1280/night_970200 \\
+        runs/tune1280/night_970201 runs/tune1280/occluded_970100 runs/tune1280/occluded_970101 \\
+        runs/tune1280/occluded_970102 --every 4 --perception net --write-sidecar
 
 Ground-truth paint labels stand in for the network's (painted pixels are neither floor nor shadow).
 """
@@ -46,6 +50,7 @@ from linemark.fitting.contact import contact_windows, refine_by_contact
 
 BANDS_M = ((0.0, 2.5), (2.5, 4.0), (4.0, 12.0))     # lateral distance bands of the profile (|y| of the key point)
 TOL_M = 0.15                                          # the boundary line's lateral match tolerance (docs/metrics.md)
+MIN_ANGLED_CARS = 50                                  # --write-sidecar needs this many refined cars in angled rows
 
 
 def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: FittingConfig | None = None,
@@ -67,8 +72,9 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
     rows: dict[str, list[np.ndarray]] = {"all": [], **{f"{lo:g}-{hi:g} m": [] for lo, hi in BANDS_M}}
     p_cfg = None
     if perception is not None:
-        std = getattr(perception, "keypoint_std_m", None)
-        p_cfg = dataclasses.replace(cfg, keypoint_std_m=tuple(std)) if std is not None and cfg.keypoint_std_m is None else cfg
+        from linemark.pipeline import PipelineConfig, resolve_config
+
+        p_cfg = resolve_config(PipelineConfig(fitting=cfg), perception).fitting     # its key-point calibrations
     p_rows: list[tuple[bool, float, float, float]] = []     # the perception's refined cars (_perception_cars)
     n_p_cars = 0
     errors: list[float] = []
@@ -131,7 +137,8 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
                   "within_tol_share": float(np.mean(np.abs(err) <= TOL_M)) if len(err) else None,
                   "median_error_m": float(np.median(err)) if len(err) else None,
                   "p90_abs_error_m": float(np.percentile(np.abs(err), 90)) if len(err) else None},
-        "perception": None if p_cfg is None else _before_after(perception, n_p_cars, p_rows),
+        "perception": None if p_cfg is None else _before_after(perception, n_p_cars, p_rows,
+                                                               p_cfg.contact_angled_outward_m or 0.0),
     }
 
 
@@ -162,9 +169,10 @@ def _perception_cars(perception, frame, bev, spec, rig, half: float, cfg: Fittin
     return int(matched.sum())
 
 
-def _before_after(perception, n_cars: int, rows: list[tuple[bool, float, float, float]]) -> dict:
-    """Part 3's numbers: all refined cars (before / after as the pipeline refines), and those in angled rows
-    (also after without the correction; its suggested value is minus their median error without it)."""
+def _before_after(perception, n_cars: int, rows: list[tuple[bool, float, float, float]], shift_in_use: float = 0.0) -> dict:
+    """Part 3's numbers: all refined cars (before / after as the pipeline refines, with the angled-row shift
+    ``shift_in_use`` m), and those in angled rows (also after without the correction; its suggested value is
+    minus their median error without it)."""
     out = {"name": getattr(perception, "name", type(perception).__name__), "cars": n_cars, "refined": len(rows)}
     if not rows:
         return out
@@ -181,7 +189,7 @@ def _before_after(perception, n_cars: int, rows: list[tuple[bool, float, float, 
             "within_tol_share_uncorrected": float(np.mean(np.abs(plain[ang]) <= TOL_M)),
             "within_tol_share_after": float(np.mean(np.abs(after[ang]) <= TOL_M)),
             "median_error_m_uncorrected": float(np.median(plain[ang])),
-            "suggested_contact_angled_outward_m": float(-np.median(plain[ang]))})
+            "suggested_contact_angled_outward_m": float(-np.median(plain[ang])), "shift_in_use_m": shift_in_use})
     return out
 
 
@@ -213,7 +221,7 @@ def report(r: dict) -> str:
                 lines.append(f"  in angled rows ({g['refined']} cars): within {TOL_M} m {100 * g['within_tol_share_before']:.1f} % -> "
                              f"{100 * g['within_tol_share_uncorrected']:.1f} % uncorrected (median error "
                              f"{g['median_error_m_uncorrected']:+.3f} m) -> {100 * g['within_tol_share_after']:.1f} % with "
-                             f"contact_angled_outward_m; suggested contact_angled_outward_m: "
+                             f"the shift in use ({g['shift_in_use_m']:.3f} m); suggested contact_angled_outward_m: "
                              f"{g['suggested_contact_angled_outward_m']:.3f}")
         else:
             lines.append(f"Perception '{p['name']}': none of its {p['cars']} cars was refined (no key-point noise model, "
@@ -231,11 +239,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--perception", default=None, choices=("net", "gt-noisy"),
                     help="also run this perception and compare its cars before and after the refinement")
     ap.add_argument("--json", default=None, help="write the numbers here")
+    ap.add_argument("--write-sidecar", action="store_true",
+                    help="store the suggested contact_angled_outward_m in the model's sidecar (field 'contact'; needs "
+                         "--perception net and at least %d refined cars in angled rows), where the pipeline takes it"
+                         % MIN_ANGLED_CARS)
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
         if a.every < 1:
             raise LineMarkError(f"--every: must be >= 1, got {a.every}")
+        if a.write_sidecar and a.perception != "net":
+            raise LineMarkError(f"--write-sidecar: field 'perception' is {a.perception!r}; the angled-row shift calibrates "
+                                "a network's key points, so the flag needs --perception net")
         cfg = FittingConfig() if a.ratio is None else FittingConfig(contact_ratio=a.ratio)
         perception = None
         if a.perception is not None:
@@ -250,7 +265,36 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         atomic_write_text(Path(a.json), json.dumps(r, indent=1))
         print(f"wrote {a.json}")
+    if a.write_sidecar:
+        try:
+            p = write_angled_shift(perception.runtime.path, r, a.every)
+        except LineMarkError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(f"contact_angled_outward_m written to {p}")
     return 0
+
+
+def write_angled_shift(onnx_path, r: dict, every: int) -> Path:
+    """Store the measured angled-row shift of :func:`measure`'s result ``r`` (its perception part) in the
+    sidecar of ``onnx_path`` (field ``contact``); :class:`LineMarkError` and the sidecar unchanged when fewer
+    than :data:`MIN_ANGLED_CARS` refined cars in angled rows were measured."""
+    from linemark.net.sidecar import file_sha256, write_contact_calibration
+
+    g = ((r.get("perception") or {}).get("angled") or {})
+    n = int(g.get("refined", 0))
+    if n < MIN_ANGLED_CARS or g.get("suggested_contact_angled_outward_m") is None:
+        raise LineMarkError(f"--write-sidecar: {n} refined cars in angled rows, fewer than {MIN_ANGLED_CARS}; the "
+                            "sidecar is unchanged")
+    shift = float(g["suggested_contact_angled_outward_m"])
+    if not 0.0 <= shift < 1.0:
+        raise LineMarkError(f"--write-sidecar: the suggested contact_angled_outward_m is {shift:.3f} m, outside [0, 1); "
+                            "the sidecar is unchanged")
+    return write_contact_calibration(onnx_path, {
+        "angled_outward_m": round(shift, 4), "onnx_sha256": file_sha256(onnx_path), "measured_on": r["sequences"],
+        "angled_cars": n, "median_error_m_uncorrected": round(float(g["median_error_m_uncorrected"]), 4),
+        "command": "python -m linemark.eval.contact " + " ".join(r["sequences"])
+                   + f" --every {every} --perception net --write-sidecar"})
 
 
 if __name__ == "__main__":

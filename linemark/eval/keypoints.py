@@ -23,6 +23,7 @@ filter's operating point for them and take the measured front / side ratio for t
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from dataclasses import dataclass
@@ -43,18 +44,26 @@ PAIRS = (("front", "rear"), ("left", "right"))    # cameras pooled for the sugge
 class KeypointErrors:
     """Paired key points on the ground, all fields of length N: ``camera`` (N,) index into CAMERA_ORDER;
     ``gt_m`` (N, 2) the true key point (ego x, y m); ``lateral_m`` (N,) error across the ego heading,
-    + away from the ego; ``longitudinal_m`` (N,) error along it (+ forward)."""
+    + away from the ego; ``longitudinal_m`` (N,) error along it (+ forward); ``car_id`` (N,) int64 the true
+    car's identity (its ground-truth track id, unique over the collection; -1 unknown)."""
 
     camera: np.ndarray
     gt_m: np.ndarray
     lateral_m: np.ndarray
     longitudinal_m: np.ndarray
+    car_id: np.ndarray = None  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        n = len(self.lateral_m)
+        cid = np.full(n, -1, np.int64) if self.car_id is None else np.asarray(self.car_id, np.int64).reshape(n)
+        object.__setattr__(self, "car_id", cid)
 
     @classmethod
     def concat(cls, parts: list[KeypointErrors]) -> KeypointErrors:
         if not parts:
             return cls(np.zeros(0, np.int8), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
-        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("camera", "gt_m", "lateral_m", "longitudinal_m")))
+        return cls(*(np.concatenate([getattr(p, f) for p in parts])
+                     for f in ("camera", "gt_m", "lateral_m", "longitudinal_m", "car_id")))
 
 
 def pair_keypoints(det: VehicleBoxes, gt: VehicleBoxes, rig: Rig, min_score: float = 0.5,
@@ -78,13 +87,39 @@ def pair_keypoints(det: VehicleBoxes, gt: VehicleBoxes, rig: Rig, min_score: flo
     ok = np.all(np.isfinite(pd), axis=1) & np.all(np.isfinite(pg), axis=1)
     pd, pg = pd[ok], pg[ok]
     side = np.where(pg[:, 1] >= 0, 1.0, -1.0)
-    return KeypointErrors(cams[ok].astype(np.int8), pg, side * (pd[:, 1] - pg[:, 1]), pd[:, 0] - pg[:, 0])
+    return KeypointErrors(cams[ok].astype(np.int8), pg, side * (pd[:, 1] - pg[:, 1]), pd[:, 0] - pg[:, 0],
+                          gt.track_id[ib][ok].astype(np.int64))
+
+
+MIN_GROUP = 10       # a (car, camera) pair needs this many key points for the bias share
+MIN_GROUPS = 5       # ... and the share this many such pairs
+
+
+def bias_share(err: KeypointErrors, sel: np.ndarray) -> tuple[float | None, int]:
+    """(The share of the mean square lateral error that is a bias of the (car, camera) pair, the number of pairs)
+    over the key points ``sel`` (N,) bool: the pairs with at least :data:`MIN_GROUP` key points of a known car,
+    ``sum_g n_g mean_g^2 / sum e^2`` (as ``linemark.eval.headroom``'s ``bias_share`` of tracks). It is what no
+    averaging over the frames removes: ``BackendConfig.car_bias_share``. The pair means also hold a little of the
+    frame-to-frame noise (correlated over about 5 frames), so it is an upper estimate. None with fewer than
+    :data:`MIN_GROUPS` pairs."""
+    ok = sel & (err.car_id >= 0)
+    key = err.car_id[ok] * len(CAMERA_ORDER) + err.camera[ok].astype(np.int64)
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    big = cnt[inv] >= MIN_GROUP
+    n_groups = int(np.count_nonzero(cnt >= MIN_GROUP))
+    e = err.lateral_m[ok][big]
+    if n_groups < MIN_GROUPS or not np.any(e != 0):
+        return None, n_groups
+    g = inv[big]
+    mean = np.bincount(g, weights=e, minlength=len(cnt)) / np.maximum(np.bincount(g, minlength=len(cnt)), 1)
+    return float(np.sum(mean[g] ** 2) / np.sum(e * e)), n_groups
 
 
 def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float) -> dict:
     """Per camera and per pooled pair (:data:`PAIRS`): n, median, robust std (1.4826 MAD) and rms of the
-    lateral error, median longitudinal error, over key points with ``min_lateral_m < |y| <= max_lateral_m``;
-    ``keypoint_std_m``: the pooled rms in CAMERA_ORDER (None where a pair has fewer than 20 key points)."""
+    lateral error, median longitudinal error and :func:`bias_share`, over key points with
+    ``min_lateral_m < |y| <= max_lateral_m``; ``keypoint_std_m``: the pooled rms in CAMERA_ORDER (None where a
+    pair has fewer than 20 key points); ``bias_share``: over all four cameras (None: too few cars followed)."""
     near = (np.abs(err.gt_m[:, 1]) > min_lateral_m) & (np.abs(err.gt_m[:, 1]) <= max_lateral_m)
 
     def stats(sel: np.ndarray) -> dict:
@@ -92,10 +127,12 @@ def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float) -
         if len(lat) == 0:
             return {"n": 0}
         med = float(np.median(lat))
+        share, groups = bias_share(err, sel)
         return {"n": int(len(lat)), "lateral_median_m": round(med, 4),
                 "lateral_robust_std_m": round(float(1.4826 * np.median(np.abs(lat - med))), 4),
                 "lateral_rms_m": round(float(np.sqrt(np.mean(lat * lat))), 4),
-                "longitudinal_median_m": round(float(np.median(lon)), 4)}
+                "longitudinal_median_m": round(float(np.median(lon)), 4),
+                "bias_share": None if share is None else round(share, 4), "bias_groups": groups}
 
     out = {"cameras": {name: stats(near & (err.camera == k)) for k, name in enumerate(CAMERA_ORDER)}, "pooled": {}}
     std: dict[str, float | None] = {}
@@ -105,20 +142,31 @@ def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float) -
         for c in pair:
             std[c] = s["lateral_rms_m"] if s["n"] >= 20 else None
     out["keypoint_std_m"] = [std[c] for c in CAMERA_ORDER]
+    share, groups = bias_share(err, near)
+    out["bias_share"] = None if share is None else round(share, 4)
+    out["bias_groups"] = groups
     return out
 
 
 def format_summary(s: dict) -> str:
-    lines = ["lateral error of the ground key points (+ away from the ego), m:",
-             f"  {'camera':12s} {'n':>6s} {'median':>8s} {'rob.std':>8s} {'rms':>8s}   longitudinal median"]
+    def pct(v) -> str:
+        return "     -" if v is None else f"{100 * v:5.1f}%"
+
+    lines = ["lateral error of the ground key points (+ away from the ego), m; bias: the share of its mean square "
+             "that is a bias of the (car, camera) pair",
+             f"  {'camera':12s} {'n':>6s} {'median':>8s} {'rob.std':>8s} {'rms':>8s} {'bias':>7s}   longitudinal median"]
     for name, d in list(s["cameras"].items()) + list(s["pooled"].items()):
         if d["n"] == 0:
             lines.append(f"  {name:12s} {0:6d}")
             continue
         lines.append(f"  {name:12s} {d['n']:6d} {d['lateral_median_m']:+8.3f} {d['lateral_robust_std_m']:8.3f} "
-                     f"{d['lateral_rms_m']:8.3f}   {d['longitudinal_median_m']:+.3f}")
+                     f"{d['lateral_rms_m']:8.3f} {pct(d.get('bias_share')):>7s}   {d['longitudinal_median_m']:+.3f}")
     lines.append("suggested FittingConfig.keypoint_std_m (front, rear, left, right): "
                  + ", ".join("-" if v is None else f"{v:.2f}" for v in s["keypoint_std_m"]))
+    b = s.get("bias_share")
+    lines.append("suggested BackendConfig.car_bias_share (all cameras): "
+                 + (f"{b:.3f} ({s['bias_groups']} (car, camera) pairs of >= {MIN_GROUP} key points)" if b is not None
+                    else f"- (fewer than {MIN_GROUPS} (car, camera) pairs of >= {MIN_GROUP} key points)"))
     return "\n".join(lines)
 
 
@@ -202,12 +250,15 @@ def main(argv: list[str] | None = None) -> int:
         if a.write_sidecar:
             if None in s["keypoint_std_m"]:
                 raise LineMarkError("--write-sidecar: fewer than 20 key points of a camera pair; the sidecar is unchanged")
+            if s["bias_share"] is None:
+                raise LineMarkError(f"--write-sidecar: fewer than {MIN_GROUPS} cars followed by a camera over "
+                                    f"{MIN_GROUP} frames (field 'bias_share'); the sidecar is unchanged")
             from linemark.net.sidecar import file_sha256, write_keypoint_noise
             p = write_keypoint_noise(runtime.path, {
-                "keypoint_std_m": s["keypoint_std_m"], "onnx_sha256": file_sha256(runtime.path),
-                "measured_on": s["sequences"], "pooled": s["pooled"],
+                "keypoint_std_m": s["keypoint_std_m"], "bias_share": s["bias_share"],
+                "onnx_sha256": file_sha256(runtime.path), "measured_on": s["sequences"], "pooled": s["pooled"],
                 "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"]) + " --write-sidecar"})
-            print(f"keypoint_std_m written to {p}")
+            print(f"keypoint_std_m and bias_share written to {p}")
     except LineMarkError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -225,7 +276,7 @@ def collect(sequences: list[Path], perception: str = "net", runtime=None, min_sc
 
     perc = NetPerception(runtime) if perception == "net" and runtime is not None else make_perception(perception)
     parts = []
-    for path in sequences:
+    for k, path in enumerate(sequences):
         seq = Sequence.open(path)
         if not seq.has_ground_truth:
             raise LineMarkError(f"{seq.root}: no ground truth (sequence.json field 'has_ground_truth' is false)")
@@ -234,7 +285,9 @@ def collect(sequences: list[Path], perception: str = "net", runtime=None, min_sc
             f = seq[i]
             bev = stitcher.stitch(f.images_list()) if stitcher is not None else None
             _, boxes, _ = perc(f, bev, seq.bev_spec)
-            parts.append(pair_keypoints(boxes, f.gt.vehicles_2d, seq.rig, min_score, min_iou))
+            e = pair_keypoints(boxes, f.gt.vehicles_2d, seq.rig, min_score, min_iou)
+            # (track ids are a sequence's own: the sequence's index makes them unique over the collection)
+            parts.append(dataclasses.replace(e, car_id=np.where(e.car_id >= 0, e.car_id + (k << 32), -1)))
     return KeypointErrors.concat(parts)
 
 

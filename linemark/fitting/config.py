@@ -85,10 +85,11 @@ class FittingConfig:
     contact_std_m: float = 0.12
     # angled rows: on a side whose slot dividers lean more than ``contact_angled_lean_deg`` from the aisle's normal
     # (linemark.fitting.contact.row_lean_deg) a refined car is put ``contact_angled_outward_m`` further out (its
-    # facing edge is slanted, and the shadow edge at the key point's x lies inward of the edge's middle). 0.2:
-    # measured on the tuning layouts' angled rows (docs/fitting.md); 0: no correction
+    # facing edge is slanted, and the shadow edge at the key point's x lies inward of the edge's middle). A
+    # calibration of the perception's key points: None takes the perception's (the model's sidecar, measured by
+    # python -m linemark.eval.contact --write-sidecar; docs/fitting.md), 0 without one; 0: no correction
     contact_angled_lean_deg: float = 10.0
-    contact_angled_outward_m: float = 0.2
+    contact_angled_outward_m: float | None = None
 
     def __post_init__(self) -> None:
         if self.method not in FIT_METHODS:
@@ -115,7 +116,7 @@ class FittingConfig:
             raise ConfigError(f"fitting config: field 'contact_ratio' must lie in [0, 1), got {self.contact_ratio}")
         if not 0.0 < self.contact_angled_lean_deg < 90.0:
             raise ConfigError(f"fitting config: field 'contact_angled_lean_deg' must lie in (0, 90), got {self.contact_angled_lean_deg}")
-        if not 0.0 <= self.contact_angled_outward_m <= self.contact_search_m:
+        if self.contact_angled_outward_m is not None and not 0.0 <= self.contact_angled_outward_m <= self.contact_search_m:
             raise ConfigError(f"fitting config: field 'contact_angled_outward_m' must lie in [0, contact_search_m "
                               f"({self.contact_search_m})], got {self.contact_angled_outward_m}")
         if not 0.0 < self.contact_min_rows <= 1.0:

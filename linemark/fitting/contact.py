@@ -180,11 +180,10 @@ def row_lean_deg(labels: np.ndarray, spec: BevSpec, half_width_m: float,
     # every second pixel (paint is >= 0.1 m wide: 3 px), then area-averaged to 1 / LEAN_SCALE
     mask = cv2.compare(labels[::2, ::2], int(MaskClass.PARKING), cv2.CMP_EQ)
     small = cv2.resize(mask, (w // LEAN_SCALE, h // LEAN_SCALE), interpolation=cv2.INTER_AREA)
-    gu = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
-    gv = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
-    k = np.flatnonzero(cv2.magnitude(gu, gv) > LEAN_EDGE)         # the edge pixels, flat indices
-    g = np.stack([gu, gv]).reshape(2, -1)[:, k]                      # (2, N) their gradients
-    dbl = np.stack([g[0] * g[0] - g[1] * g[1], 2.0 * g[0] * g[1]])   # doubled angles: (g_u + i g_v)^2, (2, N)
+    gu, gv = cv2.spatialGradient(small)                              # int16: the exact 3x3 Sobel of uint8
+    k = np.flatnonzero(cv2.magnitude(gu.astype(np.float32), gv.astype(np.float32)) > LEAN_EDGE)   # edge pixels
+    a, b = gu.ravel()[k].astype(np.float64), gv.ravel()[k].astype(np.float64)   # (N,) their gradients
+    dbl = np.stack([a * a - b * b, 2.0 * a * b])                     # doubled angles: (g_u + i g_v)^2, (2, N)
     col = k % small.shape[1]
     for s in sides:
         cut = (spec.ego_u - s * (half_width_m + 0.2) / spec.m_per_px) / LEAN_SCALE

@@ -28,7 +28,7 @@ from linemark.net.data_plan import RENDER_SIZE
 from linemark.net.postprocess import bev_masks, decode_centernet
 from linemark.net.preprocess import resize_for_network, to_network
 from linemark.net.registry import REGISTRY, NetConfig
-from linemark.net.sidecar import keypoint_std, read_sidecar, sidecar_path
+from linemark.net.sidecar import contact_angled_outward, keypoint_bias_share, keypoint_std, read_sidecar, sidecar_path
 from linemark.structures import BevMasks, VehicleBoxes
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -85,6 +85,10 @@ class LineMarkRuntime:
         # the vehicle key points' ground noise per camera (front, rear, left, right; m), None if not measured:
         # the pipeline's boundary line weights and re-centres its rows with it (FittingConfig.keypoint_std_m)
         self.keypoint_std_m = keypoint_std(sidecar.get("keypoints"), str(sidecar_path(path)))
+        # ... the share of that noise that is a bias of the car (BackendConfig.car_bias_share), and how far its
+        # refined cars in angled rows land inward (FittingConfig.contact_angled_outward_m); None if not measured
+        self.keypoint_bias_share = keypoint_bias_share(sidecar.get("keypoints"), str(sidecar_path(path)))
+        self.contact_angled_outward_m = contact_angled_outward(sidecar.get("contact"), str(sidecar_path(path)))
 
     @property
     def class_weights(self) -> tuple[float, ...] | None:

@@ -6,7 +6,15 @@
      "inputs": {"fisheye": [4, 3, Hs, Ws], "bev": [1, 3, Hb, Wb]}, "outputs": {"seg_probs": [...], ...},
      "normalization": {"mean": [...], "std": [...], "scale": "x/255"}, "onnx_sha256": "...",
      "training": {"command": "...", "options": {...}, "metrics": {...}}, "provenance": {...},
-     "calibration": {"class_weights": [1, ...], "onnx_sha256": "...", ...}}     # optional, linemark calibrate
+     "calibration": {"class_weights": [1, ...], "onnx_sha256": "...", ...},     # optional, linemark calibrate
+     "keypoints": {"keypoint_std_m": [F, R, L, R], "bias_share": b, "onnx_sha256": "...", ...},
+                                                            # optional, python -m linemark.eval.keypoints
+     "contact": {"angled_outward_m": d, "onnx_sha256": "...", ...}}   # optional, python -m linemark.eval.contact
+
+The last two calibrate the network's vehicle key points for the pipeline (``linemark.pipeline.resolve_config``):
+their ground noise per camera and the share of it that is a bias of the car (``BackendConfig.car_bias_share``),
+and how far the contact refinement lands inward of the true key point in angled rows
+(``FittingConfig.contact_angled_outward_m``). Each is measured on this ONNX file (its ``onnx_sha256``).
 """
 
 from __future__ import annotations
@@ -72,6 +80,7 @@ def write_keypoint_noise(onnx_path: str | os.PathLike, keypoints: dict[str, Any]
     if keypoints.get("onnx_sha256") != d.get("onnx_sha256"):
         raise ModelError(f"{p}: the key-point noise was measured on another model file (field 'onnx_sha256')")
     keypoint_std(keypoints, str(p))
+    keypoint_bias_share(keypoints, str(p))
     d["keypoints"] = keypoints
     atomic_write_text(p, json.dumps(d, indent=1))
     return p
@@ -86,6 +95,44 @@ def keypoint_std(keypoints: dict[str, Any] | None, where: str) -> tuple[float, f
     if not (isinstance(v, list) and len(v) == 4 and all(isinstance(x, int | float) and x > 0 for x in v)):
         raise ModelError(f"{where}: field 'keypoints.keypoint_std_m' must be four stds > 0 (front, rear, left, right), got {v!r}")
     return tuple(float(x) for x in v)
+
+
+def keypoint_bias_share(keypoints: dict[str, Any] | None, where: str) -> float | None:
+    """The ``bias_share`` of a sidecar's ``"keypoints"`` field (the share of the key points' mean square
+    lateral error that is a bias of the (car, camera) pair), None without one; :class:`ModelError` naming the
+    file and field when it is not a number in [0, 1]."""
+    v = keypoints.get("bias_share") if isinstance(keypoints, dict) else None
+    if v is None:
+        return None
+    if not (isinstance(v, int | float) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
+        raise ModelError(f"{where}: field 'keypoints.bias_share' must be a number in [0, 1], got {v!r}")
+    return float(v)
+
+
+def contact_angled_outward(contact: dict[str, Any] | None, where: str) -> float | None:
+    """The ``angled_outward_m`` of a sidecar's ``"contact"`` field (m the refined cars of angled rows are moved
+    outward), None without one; :class:`ModelError` naming the file and field when it is not a number in
+    [0, 1)."""
+    if contact is None:
+        return None
+    v = contact.get("angled_outward_m") if isinstance(contact, dict) else None
+    if not (isinstance(v, int | float) and not isinstance(v, bool) and 0.0 <= v < 1.0):
+        raise ModelError(f"{where}: field 'contact.angled_outward_m' must be a number in [0, 1) m, got {v!r}")
+    return float(v)
+
+
+def write_contact_calibration(onnx_path: str | os.PathLike, contact: dict[str, Any]) -> Path:
+    """Set the sidecar's ``"contact"`` field (``python -m linemark.eval.contact --perception net
+    --write-sidecar``), atomically; the rest is kept as it is. It must have been measured on this ONNX file
+    (its ``onnx_sha256``) and hold ``angled_outward_m``."""
+    d = read_sidecar(onnx_path)
+    p = sidecar_path(onnx_path)
+    if contact.get("onnx_sha256") != d.get("onnx_sha256"):
+        raise ModelError(f"{p}: the contact calibration was measured on another model file (field 'onnx_sha256')")
+    contact_angled_outward(contact, str(p))
+    d["contact"] = contact
+    atomic_write_text(p, json.dumps(d, indent=1))
+    return p
 
 
 def read_sidecar(onnx_path: str | os.PathLike) -> dict[str, Any]:

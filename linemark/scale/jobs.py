@@ -78,6 +78,8 @@ class PerceiveOutput:
     boxes: object = None
     seg: object = None
     boundary_rule: object = None      # linemark.pipeline.BoundaryRule of the sequence (for the filter)
+    backend: object = None            # the worker pipeline's BackendConfig, resolved with its perception's
+                                      # calibrations (linemark.pipeline.resolve_config; for the filter)
 
 
 _CACHE: dict[tuple, tuple] = {}
@@ -133,7 +135,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
     from linemark.data.sequence import Frame
 
     seq, pipe = _open(seq_path, job)
-    out = PerceiveOutput(start, stop, boundary_rule=pipe.boundary_rule)
+    out = PerceiveOutput(start, stop, boundary_rule=pipe.boundary_rule, backend=pipe.config.backend)
     visibility = None
     if job.score:
         from linemark.data.visibility import PaintVisibility
@@ -174,10 +176,9 @@ class OrderedFilter:
     """
 
     def __init__(self, bev_spec, config, num_shards: int, on_frame: Callable) -> None:
-        from linemark.backend import LineTracker
-
         self.config = config
-        self.tracker = LineTracker(bev_spec, config.backend)
+        self.bev_spec = bev_spec
+        self.tracker = None           # from the first shard output: its backend config is the perception's resolved one
         self._pending: dict[int, PerceiveOutput | None] = {}
         self._next = 0
         self.num_shards = num_shards
@@ -193,8 +194,11 @@ class OrderedFilter:
         while self._next in self._pending:
             out = self._pending.pop(self._next)
             self._next += 1
-            if out is not None and self.boundary_rule is None:
+            if out is not None and self.tracker is None:
+                from linemark.backend import LineTracker
+
                 self.boundary_rule = out.boundary_rule
+                self.tracker = LineTracker(self.bev_spec, out.backend if out.backend is not None else self.config.backend)
             if out is not None:
                 for rec in out.records:
                     self._filter(rec)

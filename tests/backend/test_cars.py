@@ -56,7 +56,7 @@ def test_new_cars_start_tracks_and_unseen_cars_die():
 
 
 def test_given_variances_are_the_measurement_noise():
-    f = ParkedCarFilter(BackendConfig(car_meas_std_m=0.3))
+    f = ParkedCarFilter(BackendConfig(car_meas_std_m=0.3, car_bias_share=0.33))
     f.update(np.array([[3.0, 4.0], [3.0, -4.0]]), var_m2=np.array([0.04, 0.36]))
     assert f.var.tolist() == pytest.approx([0.04, 0.36])
     # a second look: the car with the precise first measurement moves less towards a poor second one
@@ -150,16 +150,17 @@ def test_a_car_s_bias_is_not_averaged_away():
     cars = np.array([[-1.5, 3.0], [1.5, 3.3]])
     var = np.array([0.12 ** 2, 0.3 ** 2])
     lat = {}
-    for share in (0.0, 0.5):
+    for share in (None, 0.0, 0.5):        # (None: the perception's share, and a perception without one has none)
         tr = LineTracker(SPEC, BackendConfig(car_bias_share=share))
         for k in range(30):
             o = tr.step(rule(cars), pose(0.0), 0.1 * k, cars_m=cars, boundary_rule=rule, cars_var_m2=var)
         lat[share] = float(o.filtered.lateral_m[0])
         # the filtered variances keep the share of each car's best measurement's
-        assert tr.cars.out_var.tolist() == pytest.approx((tr.cars.var + share * var).tolist())
+        assert tr.cars.out_var.tolist() == pytest.approx((tr.cars.var + (share or 0.0) * var).tolist())
         w = 1 / (tr.cars.out_var + 0.1 ** 2)
         assert lat[share] == pytest.approx((w @ cars[:, 1]) / w.sum(), abs=1e-3)
     assert 3.1 < lat[0.0] < 3.15                  # nearly the plain mean (3.15): both averaged to the floor
+    assert lat[None] == lat[0.0]
     assert lat[0.5] < 3.08                        # the precise car counts three times as much
     # without the variances of a key-point noise model (ground truth, the noisy oracle) there is no bias
     f = ParkedCarFilter(BackendConfig(car_bias_share=0.5))

@@ -62,3 +62,41 @@ def test_a_perception_s_cars_before_and_after(rendered):
     # without a noise model nothing is refined, and the report says so
     r = measure([str(rendered)], every=1, progress=False, perception=NoisyGtPerception(0))
     assert r["perception"]["refined"] == 0 and "none of its" in report(r)
+
+
+def test_the_angled_shift_is_written_to_a_sidecar_only_when_measured_enough(rendered, tmp_path, capsys):
+    import copy
+    import shutil
+
+    from linemark.errors import LineMarkError
+    from linemark.eval.contact import MIN_ANGLED_CARS, write_angled_shift
+    from linemark.net.runtime import MODELS_DIR, LineMarkRuntime
+    from linemark.pipeline import NoisyGtPerception
+
+    for ext in (".onnx", ".json"):
+        shutil.copy(MODELS_DIR / f"small{ext}", tmp_path / f"small{ext}")
+    onnx, side = tmp_path / "small.onnx", tmp_path / "small.json"
+
+    class Noisy(NoisyGtPerception):
+        keypoint_std_m = (0.56, 0.56, 0.30, 0.30)
+
+    r = measure([str(rendered)], every=1, progress=False, perception=Noisy(0))
+    assert 0 < r["perception"]["angled"]["refined"] < MIN_ANGLED_CARS     # three frames: too few to calibrate with
+    before = side.read_text()
+    with pytest.raises(LineMarkError, match="fewer than"):
+        write_angled_shift(onnx, r, 1)
+    assert side.read_text() == before
+    many = copy.deepcopy(r)
+    many["perception"]["angled"].update(refined=MIN_ANGLED_CARS, suggested_contact_angled_outward_m=-0.05)
+    with pytest.raises(LineMarkError, match="outside"):          # (the noisy oracle's land outward, not inward)
+        write_angled_shift(onnx, many, 1)
+    assert side.read_text() == before
+    many["perception"]["angled"]["suggested_contact_angled_outward_m"] = 0.17123
+    write_angled_shift(onnx, many, 1)
+    d = json.loads(side.read_text())
+    assert d["contact"]["angled_outward_m"] == 0.1712
+    assert d["contact"]["measured_on"] == [str(rendered)] and "--write-sidecar" in d["contact"]["command"]
+    assert LineMarkRuntime.load(onnx).contact_angled_outward_m == d["contact"]["angled_outward_m"]
+    # the CLI refuses the flag without the network
+    assert main([str(rendered), "--no-progress", "--write-sidecar"]) == 2
+    assert "needs --perception net" in capsys.readouterr().err

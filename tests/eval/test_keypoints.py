@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from linemark.eval.keypoints import KeypointErrors, main, pair_keypoints, summarize
+from linemark.eval.keypoints import KeypointErrors, bias_share, format_summary, main, pair_keypoints, summarize
 from linemark.geometry.ipm import ground_to_pixel
 from linemark.geometry.rig import CAMERA_ORDER, CameraName
 from linemark.geometry.synthetic_rig import synthetic_rig
@@ -30,6 +30,7 @@ def test_paired_keypoints_give_the_ground_error_signed_away_from_the_ego():
     assert e.lateral_m[order] == pytest.approx([0.2, -0.1], abs=0.01)
     assert e.longitudinal_m[order] == pytest.approx([0.0, 0.1], abs=0.01)
     assert e.camera.tolist() == [2, 2]
+    assert e.car_id.tolist() == [-1, -1]          # (these boxes carry no track ids)
     # on the right side "away from the ego" is -y
     r = pair_keypoints(boxes("right", [[1.0, -3.3]]), boxes("right", [[1.0, -3.0]]), RIG)
     assert r.lateral_m == pytest.approx([0.3], abs=0.01)
@@ -57,6 +58,30 @@ def test_summary_pools_the_camera_pairs_and_suggests_their_rms():
     # key points beyond the lateral range are not summarised
     far = summarize(KeypointErrors(cam, gt * [1, 2], lat, np.zeros(n)), max_lateral_m=6.0, min_lateral_m=1.0)
     assert far["pooled"]["front+rear"]["n"] == 0 and far["keypoint_std_m"] == [None] * 4
+
+
+def test_bias_share_is_the_part_of_the_error_each_car_and_camera_keeps():
+    rng = np.random.default_rng(1)
+    cars, frames = 40, 30
+    car = np.repeat(np.arange(cars), 2 * frames)                      # each car seen by two cameras, 30 frames each
+    cam = np.tile(np.repeat([2, 0], frames), cars).astype(np.int8)
+    bias = rng.normal(0, 0.2, (cars, 4))[car, cam]                    # a fixed error per (car, camera) ...
+    lat = bias + rng.normal(0, 0.2, len(car))                         # ... and as much noise per frame
+    gt = np.stack([np.zeros(len(car)), np.full(len(car), 3.0)], axis=1)
+    err = KeypointErrors(cam, gt, lat, np.zeros(len(car)), car)
+    share, groups = bias_share(err, np.ones(len(car), bool))
+    assert groups == 2 * cars
+    assert 0.4 < share < 0.65                   # half the mean square, plus the noise left in 30-frame means (1/30)
+    noise = KeypointErrors(cam, gt, lat - bias, np.zeros(len(car)), car)
+    assert bias_share(noise, np.ones(len(car), bool))[0] < 0.1
+    # cars seen fewer than 10 times, or not followed at all, give no share
+    assert bias_share(KeypointErrors(cam, gt, lat, np.zeros(len(car))), np.ones(len(car), bool)) == (None, 0)
+    few = np.arange(len(car)) % frames < 5
+    assert bias_share(err, few)[0] is None
+    s = summarize(err, max_lateral_m=6.0, min_lateral_m=1.0)
+    assert s["bias_share"] == pytest.approx(share, abs=1e-4) and s["bias_groups"] == 2 * cars
+    assert s["cameras"]["left"]["bias_share"] is not None and s["cameras"]["rear"]["n"] == 0
+    assert "suggested BackendConfig.car_bias_share (all cameras): 0." in format_summary(s)
 
 
 def test_cli_on_ground_truth_finds_no_error(tmp_path, capsys):

@@ -13,7 +13,7 @@ from linemark.landmarks import MaskClass
 SPEC = BevSpec()                     # 600 x 480 px at 0.03 m/px, the ego in the middle
 M = SPEC.m_per_px
 HALF_WIDTH = 0.95
-CFG = FittingConfig(keypoint_std_m=(0.56, 0.56, 0.30, 0.30), contact_ratio=0.8)
+CFG = FittingConfig(keypoint_std_m=(0.56, 0.56, 0.30, 0.30), contact_ratio=0.8, contact_angled_outward_m=0.2)
 
 
 def u_of(y_m: float) -> float:

@@ -252,3 +252,50 @@ def test_keypoint_noise_in_the_sidecar_reaches_the_pipeline(shipped_copy):
     shipped_copy.with_suffix(".json").write_text(json.dumps(side))
     with pytest.raises(ModelError, match=r"field 'keypoints.keypoint_std_m'"):
         LineMarkRuntime.load(shipped_copy)
+
+
+def test_bias_share_and_angled_shift_in_the_sidecar_reach_the_pipeline(shipped_copy):
+    from linemark.backend import BackendConfig
+    from linemark.fitting import FittingConfig
+    from linemark.geometry.bev import BevSpec
+    from linemark.geometry.synthetic_rig import synthetic_rig
+    from linemark.net.runtime import LineMarkRuntime
+    from linemark.net.sidecar import file_sha256, write_contact_calibration, write_keypoint_noise
+    from linemark.pipeline import GtPerception, NetPerception, Pipeline, PipelineConfig
+
+    side_path = shipped_copy.with_suffix(".json")
+    side = json.loads(side_path.read_text())
+    side.pop("keypoints", None)
+    side.pop("contact", None)
+    side_path.write_text(json.dumps(side))
+    rig, spec = synthetic_rig((640, 480)), BevSpec()
+    # a model without them: the stages read None as 0 (no bias share, no shift)
+    bare = Pipeline(rig, spec, PipelineConfig(), NetPerception(LineMarkRuntime.load(shipped_copy))).config
+    assert bare.backend.car_bias_share is None and bare.fitting.contact_angled_outward_m is None
+    sha = file_sha256(shipped_copy)
+    write_keypoint_noise(shipped_copy, {"keypoint_std_m": [0.5, 0.5, 0.3, 0.3], "bias_share": 0.3, "onnx_sha256": sha})
+    write_contact_calibration(shipped_copy, {"angled_outward_m": 0.18, "onnx_sha256": sha})
+    net = NetPerception(LineMarkRuntime.load(shipped_copy))
+    assert (net.keypoint_bias_share, net.contact_angled_outward_m) == (0.3, 0.18)
+    cfg = Pipeline(rig, spec, PipelineConfig(), net).config
+    assert cfg.backend.car_bias_share == 0.3 and cfg.fitting.contact_angled_outward_m == 0.18
+    # a config's own values win; ground truth has none
+    mine = PipelineConfig(fitting=FittingConfig(contact_angled_outward_m=0.0), backend=BackendConfig(car_bias_share=0.5))
+    cfg = Pipeline(rig, spec, mine, net).config
+    assert cfg.backend.car_bias_share == 0.5 and cfg.fitting.contact_angled_outward_m == 0.0
+    gt = Pipeline(rig, spec, PipelineConfig(), GtPerception()).config
+    assert gt.backend.car_bias_share is None and gt.fitting.contact_angled_outward_m is None
+    # bad fields are refused before anything is written, naming the file and the field
+    before = side_path.read_text()
+    with pytest.raises(ModelError, match=r"small.json: field 'keypoints.bias_share'"):
+        write_keypoint_noise(shipped_copy, {"keypoint_std_m": [0.5, 0.5, 0.3, 0.3], "bias_share": 1.5, "onnx_sha256": sha})
+    with pytest.raises(ModelError, match=r"small.json: field 'contact.angled_outward_m'"):
+        write_contact_calibration(shipped_copy, {"angled_outward_m": -0.1, "onnx_sha256": sha})
+    with pytest.raises(ModelError, match="another model file"):
+        write_contact_calibration(shipped_copy, {"angled_outward_m": 0.1, "onnx_sha256": "0" * 64})
+    assert side_path.read_text() == before
+    side = json.loads(before)
+    side["contact"]["angled_outward_m"] = "far"
+    side_path.write_text(json.dumps(side))
+    with pytest.raises(ModelError, match=r"field 'contact.angled_outward_m'"):
+        LineMarkRuntime.load(shipped_copy)

@@ -73,3 +73,19 @@ def test_finish_before_all_shards_is_a_bug(shard_outputs):
 
 def test_skipped_ranges():
     assert skipped_ranges([(9, "x"), (3, "a"), (4, "b")]) == "3-4, 9"
+
+
+def test_the_filter_runs_with_the_worker_pipeline_s_resolved_backend_config(shard_outputs):
+    # the workers' pipelines resolve the perception's calibrations (linemark.pipeline.resolve_config: a network's
+    # car bias share); the driver's own config leaves them None, so its filter must take the shards' config
+    from linemark.backend import BackendConfig
+
+    path, outs = shard_outputs
+    assert outs[0].backend == CONFIG.backend                  # (the noisy oracle has no calibrations to resolve)
+    mine = BackendConfig(car_bias_share=0.4)
+    asm = _assembler(path, len(outs))
+    assert asm.filter.tracker is None                         # built from the first shard in frame order
+    asm.add(1, dataclasses.replace(outs[1], backend=BackendConfig(car_bias_share=0.9)))
+    assert asm.filter.tracker is None
+    asm.add(0, dataclasses.replace(outs[0], backend=mine))
+    assert asm.filter.tracker.config is mine
