@@ -241,8 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="write the numbers here")
     ap.add_argument("--write-sidecar", action="store_true",
                     help="store the suggested contact_angled_outward_m in the model's sidecar (field 'contact'; needs "
-                         "--perception net and at least %d refined cars in angled rows), where the pipeline takes it"
-                         % MIN_ANGLED_CARS)
+                         f"--perception net and at least {MIN_ANGLED_CARS} refined cars in angled rows), where the "
+                         "pipeline takes it")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:

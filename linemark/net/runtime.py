@@ -28,7 +28,13 @@ from linemark.net.data_plan import RENDER_SIZE
 from linemark.net.postprocess import bev_masks, decode_centernet
 from linemark.net.preprocess import resize_for_network, to_network
 from linemark.net.registry import REGISTRY, NetConfig
-from linemark.net.sidecar import contact_angled_outward, keypoint_bias_share, keypoint_std, read_sidecar, sidecar_path
+from linemark.net.sidecar import (
+    contact_angled_outward,
+    keypoint_bias_share,
+    keypoint_std,
+    read_sidecar,
+    sidecar_path,
+)
 from linemark.structures import BevMasks, VehicleBoxes
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"

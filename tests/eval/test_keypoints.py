@@ -5,7 +5,14 @@ import json
 import numpy as np
 import pytest
 
-from linemark.eval.keypoints import KeypointErrors, bias_share, format_summary, main, pair_keypoints, summarize
+from linemark.eval.keypoints import (
+    KeypointErrors,
+    bias_share,
+    format_summary,
+    main,
+    pair_keypoints,
+    summarize,
+)
 from linemark.geometry.ipm import ground_to_pixel
 from linemark.geometry.rig import CAMERA_ORDER, CameraName
 from linemark.geometry.synthetic_rig import synthetic_rig
