@@ -139,7 +139,7 @@ def run(args) -> int:
     summary = {
         "format": "linemark.run_summary", "version": 1, "sequence": seq.name, "frames": done,
         "skipped": skipped, "perception": args.perception, "filtering": config.filtering,
-        "config": dataclasses.asdict(config),
+        "config": dataclasses.asdict(pipe.config),     # (resolved with the perception's calibrations)
         "stage_ms_mean": {k: float(np.mean(v)) if v else 0.0 for k, v in stage.items()},
     }
     atomic_write_text(Path(args.out) / "summary.json", json.dumps(summary, indent=1))

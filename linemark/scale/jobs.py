@@ -78,8 +78,8 @@ class PerceiveOutput:
     boxes: object = None
     seg: object = None
     boundary_rule: object = None      # linemark.pipeline.BoundaryRule of the sequence (for the filter)
-    backend: object = None            # the worker pipeline's BackendConfig, resolved with its perception's
-                                      # calibrations (linemark.pipeline.resolve_config; for the filter)
+    config: object = None             # the worker pipeline's PipelineConfig, resolved with its perception's
+                                      # calibrations (linemark.pipeline.resolve_config; filtering off there)
 
 
 _CACHE: dict[tuple, tuple] = {}
@@ -135,7 +135,7 @@ def _perceive(seq_path: str, start: int, stop: int, job: JobSpec) -> PerceiveOut
     from linemark.data.sequence import Frame
 
     seq, pipe = _open(seq_path, job)
-    out = PerceiveOutput(start, stop, boundary_rule=pipe.boundary_rule, backend=pipe.config.backend)
+    out = PerceiveOutput(start, stop, boundary_rule=pipe.boundary_rule, config=pipe.config)
     visibility = None
     if job.score:
         from linemark.data.visibility import PaintVisibility
@@ -178,7 +178,10 @@ class OrderedFilter:
     def __init__(self, bev_spec, config, num_shards: int, on_frame: Callable) -> None:
         self.config = config
         self.bev_spec = bev_spec
-        self.tracker = None           # from the first shard output: its backend config is the perception's resolved one
+        # from the first shard output in frame order: the config as the workers' pipelines resolved it with their
+        # perception's calibrations (the filter's backend config among them), and the tracker made with it
+        self.resolved = None
+        self.tracker = None
         self._pending: dict[int, PerceiveOutput | None] = {}
         self._next = 0
         self.num_shards = num_shards
@@ -198,7 +201,9 @@ class OrderedFilter:
                 from linemark.backend import LineTracker
 
                 self.boundary_rule = out.boundary_rule
-                self.tracker = LineTracker(self.bev_spec, out.backend if out.backend is not None else self.config.backend)
+                self.resolved = (self.config if out.config is None
+                                 else dataclasses.replace(out.config, filtering=self.config.filtering))
+                self.tracker = LineTracker(self.bev_spec, self.resolved.backend)
             if out is not None:
                 for rec in out.records:
                     self._filter(rec)

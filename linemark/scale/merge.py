@@ -99,7 +99,8 @@ class RunAssembler:
             "format": "linemark.run_summary", "version": 1, "sequence": self.name, "frames": self.done,
             "skipped": [f"frame {i}: {msg}" for i, msg in sorted(self.skipped)],
             "perception": self.perception, "filtering": self.config.filtering,
-            "config": dataclasses.asdict(self.config),
+            # (the config as the pipelines resolved it with the perception's calibrations, as a serial run writes it)
+            "config": dataclasses.asdict(self.filter.resolved if self.filter.resolved is not None else self.config),
             "stage_ms_mean": {k: float(np.mean(v)) if v else 0.0 for k, v in self.stage.items()},
         }
         if failed:

@@ -81,11 +81,25 @@ def test_the_filter_runs_with_the_worker_pipeline_s_resolved_backend_config(shar
     from linemark.backend import BackendConfig
 
     path, outs = shard_outputs
-    assert outs[0].backend == CONFIG.backend                  # (the noisy oracle has no calibrations to resolve)
+    assert outs[0].config == dataclasses.replace(JOB.config, filtering=False)   # (the noisy oracle has no calibrations)
     mine = BackendConfig(car_bias_share=0.4)
     asm = _assembler(path, len(outs))
     assert asm.filter.tracker is None                         # built from the first shard in frame order
-    asm.add(1, dataclasses.replace(outs[1], backend=BackendConfig(car_bias_share=0.9)))
+    asm.add(1, dataclasses.replace(outs[1], config=dataclasses.replace(outs[1].config, backend=BackendConfig(car_bias_share=0.9))))
     assert asm.filter.tracker is None
-    asm.add(0, dataclasses.replace(outs[0], backend=mine))
+    asm.add(0, dataclasses.replace(outs[0], config=dataclasses.replace(outs[0].config, backend=mine)))
     assert asm.filter.tracker.config is mine
+    assert asm.filter.resolved.filtering == JOB.config.filtering     # (the workers' pipelines do not filter)
+
+
+def test_the_run_summary_holds_the_resolved_config(shard_outputs, tmp_path):
+    from linemark.backend import BackendConfig
+
+    path, outs = shard_outputs
+    seq = Sequence.open(path)
+    asm = RunAssembler(seq.name, seq.bev_spec, CONFIG, "gt-noisy", tmp_path, len(outs))
+    assert asm.summary()["config"]["backend"]["car_bias_share"] is None        # nothing perceived yet: the command's
+    resolved = dataclasses.replace(outs[0].config, backend=BackendConfig(car_bias_share=0.4))
+    asm.add(0, dataclasses.replace(outs[0], config=resolved))
+    d = asm.summary()["config"]
+    assert d["backend"]["car_bias_share"] == 0.4 and d["filtering"] == CONFIG.filtering
