@@ -25,7 +25,7 @@ from linemark.errors import ConfigError, SequenceError
 from linemark.fitting import FittingConfig, fit_frame
 from linemark.fitting.boundary import boundary_detections, parked_cars
 from linemark.fitting.contact import refine_by_contact
-from linemark.fitting.fit import aisle_heading_of
+from linemark.fitting.fit import aisle_heading_of, fit_painted, painted_aisle_heading
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import Rig
 from linemark.results import FrameResult
@@ -310,10 +310,15 @@ class Pipeline:
         fc = self.config.fitting
         cars, var = parked_cars(vehicles, self.rig, fc) if self.rig is not None else (None, None)
         keys = cars
+        painted = None
         if bev is not None and cars is not None and len(cars) and fc.contact_ratio > 0 and fc.keypoint_std_m is not None:
-            cars, var, _ = refine_by_contact(cars, var, bev, masks.labels, self.bev_spec, self.rig.footprint.width_m / 2, fc)
+            # the painted lines first: their aisle angle is the one the rows' lean is read against
+            if masks.labels.shape == self.bev_spec.shape:
+                painted = fit_painted(masks.labels, fc, self.bev_spec.m_per_px, aisle_prior_rad)
+            cars, var, _ = refine_by_contact(cars, var, bev, masks.labels, self.bev_spec, self.rig.footprint.width_m / 2, fc,
+                                             None if painted is None else painted_aisle_heading(painted, aisle_prior_rad))
         raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, fc, aisle_prior_rad, cars_m=cars,
-                        cars_var_m2=var)
+                        cars_var_m2=var, painted=painted)
         return FitStage(cars, var, keys, raw)
 
     def process(self, frame, decode_ms: float = 0.0) -> FrameResult:

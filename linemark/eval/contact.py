@@ -149,15 +149,18 @@ def _perception_cars(perception, frame, bev, spec, rig, half: float, cfg: Fittin
     ``rows``; returns the number of its cars beside the ego matched to a true key point."""
     from linemark.fitting.boundary import parked_cars
     from linemark.fitting.contact import row_lean_deg
+    from linemark.fitting.fit import fit_painted, painted_aisle_heading
 
     masks, boxes, _ = perception(frame, bev, spec)
     cars, var = parked_cars(boxes, rig, cfg)
     if len(cars) == 0 or len(truth) == 0 or cfg.keypoint_std_m is None:
         return 0
-    got, _, done = refine_by_contact(cars, var, bev, masks.labels, spec, half, cfg)
+    # (as the pipeline: the rows' lean against the aisle angle of the frame's painted lines; no prior here)
+    aisle = painted_aisle_heading(fit_painted(masks.labels, cfg, spec.m_per_px))
+    got, _, done = refine_by_contact(cars, var, bev, masks.labels, spec, half, cfg, aisle)
     plain, _, _ = refine_by_contact(cars, var, bev, masks.labels, spec, half,
-                                    dataclasses.replace(cfg, contact_angled_outward_m=0.0))
-    lean = row_lean_deg(masks.labels, spec, half)
+                                    dataclasses.replace(cfg, contact_angled_outward_m=0.0), aisle)
+    lean = row_lean_deg(masks.labels, spec, half, aisle_heading_rad=aisle)
     d = np.linalg.norm(cars[:, None, :] - truth[None, :, :], axis=2)           # (K, T)
     j = d.argmin(axis=1)
     matched = (d[np.arange(len(cars)), j] <= 1.0) & (np.abs(cars[:, 1]) > half)

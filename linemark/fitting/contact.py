@@ -20,12 +20,13 @@ just inside the footprint edge are both visible). So, per car beside the ego (``
    its lateral coordinate, and the variance ``contact_std_m ** 2`` when that is smaller than its own; the
    others keep their key point;
 5. in an angled row (the slot dividers on the car's side lean more than ``contact_angled_lean_deg`` from the
-   aisle's normal: :func:`row_lean_deg` of the labels) a refined car is put ``contact_angled_outward_m``
-   further out. There the car's facing edge is slanted, so the edge read at the key point's x is the edge's
-   middle only if that x is; the network places its key points towards the nearer corner, and the refined
-   points land 0.2 m inward of the middle (the point the boundary line runs through; from the true key points
-   only 0.06-0.09 m). The shift is that measured median, a calibration of the perception's key points like
-   their noise model (``python -m linemark.eval.contact ... --perception net`` prints it).
+   aisle's normal: :func:`row_lean_deg` of the labels, against the frame's fitted aisle angle) a refined car is
+   put ``contact_angled_outward_m`` further out. There the car's facing edge is slanted, so the edge read at
+   the key point's x is the edge's middle only if that x is; the network places its key points towards the
+   nearer corner, and the refined points land 0.2 m inward of the middle (the point the boundary line runs
+   through; from the true key points only 0.06-0.09 m). The shift is that measured median, a calibration of
+   the perception's key points like their noise model, kept in the network's sidecar
+   (``python -m linemark.eval.contact ... --perception net --write-sidecar`` measures it).
 
 The ratio is a property of how dark contact shadows are against the floor. The shipped value was measured on
 the tuning layouts, not derived from the renderer (see ``docs/fitting.md``). It is a calibration, like the
@@ -160,19 +161,20 @@ LEAN_EDGE = 100.0          # an edge pixel: Sobel gradient magnitude above this 
 
 
 def row_lean_deg(labels: np.ndarray, spec: BevSpec, half_width_m: float,
-                 sides: set[float] = frozenset((1.0, -1.0))) -> dict[float, float]:
+                 sides: set[float] = frozenset((1.0, -1.0)), aisle_heading_rad: float | None = None) -> dict[float, float]:
     """How far the slot dividers beside the ego lean from the aisle's normal, degrees in [0, 90), per side
     (+1 left, -1 right; NaN: fewer than ``LEAN_MIN_EDGE_PX`` edge pixels of dividers on it): perpendicular and
     parallel rows about 0, the angled rows of the synthetic lots (slots leaning 30 deg) about 25.
 
     From the class ids ``labels`` (H, W) at ``spec``: the parking class as a 0 / 255 mask, area-averaged to
-    1 / ``LEAN_SCALE`` of the resolution, and its Sobel gradients; on each side (the columns beyond ``half_width_m``
-    + 0.2 m of the ego's centre line) the edge pixels (magnitude > ``LEAN_EDGE``) are split into the aisle lines'
-    (the slot entrance and end lines) and the dividers': the aisle lines' mean orientation (doubled angles,
-    weighted by the squared magnitude) starts from the edges within 45 deg of the ego's lateral axis, and for
-    ``LEAN_ROUNDS`` rounds the edges within 45 deg of it are the aisle lines' (so an ego turned against its
-    aisle measures the same); the rest are the dividers', and the lean is their mean orientation against the
-    aisle lines' normal."""
+    1 / ``LEAN_SCALE`` of the resolution, and its Sobel gradients. ``aisle_heading_rad``: the aisle's direction
+    in the ego frame (rad from the ego's x axis: the fitted lane / median lines'), None for the ego heading.
+    Each side is the band beyond ``half_width_m`` + 0.2 m of the ego's centre, measured across the aisle (so an ego
+    turned against its aisle reads each row on its own side). On it the edge pixels (magnitude > ``LEAN_EDGE``)
+    are split into the aisle lines' (the slot entrance and end lines) and the dividers': the aisle lines' mean
+    orientation (doubled angles, weighted by the squared magnitude) starts from the aisle's normal, and for
+    ``LEAN_ROUNDS`` rounds the edges within 45 deg of it are the aisle lines'; the rest are the dividers', and
+    the lean is their mean orientation against the aisle lines' normal."""
     h, w = spec.shape
     out = {s: float("nan") for s in sides}
     if not sides:
@@ -184,30 +186,38 @@ def row_lean_deg(labels: np.ndarray, spec: BevSpec, half_width_m: float,
     k = np.flatnonzero(cv2.magnitude(gu.astype(np.float32), gv.astype(np.float32)) > LEAN_EDGE)   # edge pixels
     a, b = gu.ravel()[k].astype(np.float64), gv.ravel()[k].astype(np.float64)   # (N,) their gradients
     dbl = np.stack([a * a - b * b, 2.0 * a * b])                     # doubled angles: (g_u + i g_v)^2, (2, N)
-    col = k % small.shape[1]
+    hd = 0.0 if aisle_heading_rad is None or not math.isfinite(aisle_heading_rad) else float(aisle_heading_rad)
+    # the aisle lines' normal in the BEV is the gradient direction -hd (u right, v down): doubled, (cos, -sin) of 2 hd
+    start = np.array([math.cos(2 * hd), -math.sin(2 * hd)])
+    # each edge pixel's offset across the aisle from the ego's centre, + to the left: -x sin hd + y cos hd (pixel
+    # (c, r) of the small mask holds the full-resolution samples 4c, 4c + 2 and rows alike: centre 4c + 1)
+    cols, rows = k % small.shape[1], k // small.shape[1]
+    x = (spec.ego_v - (LEAN_SCALE * rows + 1.0)) * spec.m_per_px
+    y = (spec.ego_u - (LEAN_SCALE * cols + 1.0)) * spec.m_per_px
+    across = y * math.cos(hd) - x * math.sin(hd)
+    reach = half_width_m + 0.2
     for s in sides:
-        cut = (spec.ego_u - s * (half_width_m + 0.2) / spec.m_per_px) / LEAN_SCALE
-        e = dbl[:, col < cut] if s > 0 else dbl[:, col >= cut]
-        # the aisle's lines first (a first guess from the edges within 45 deg of the ego's lateral axis), then the
-        # dividers: the edges more than 45 deg from the aisle lines' orientation
-        za = e @ (e[0] > 0)
-        for _ in range(LEAN_ROUNDS - 1):
+        e = dbl[:, s * across > reach]
+        za = start
+        for _ in range(LEAN_ROUNDS):
             za = e @ (za @ e > 0)                               # (2,) the aisle lines' doubled orientation
-        across = za @ e <= 0
-        if np.count_nonzero(across) < LEAN_MIN_EDGE_PX:
+        div = za @ e <= 0
+        if np.count_nonzero(div) < LEAN_MIN_EDGE_PX:
             continue
-        zd = e @ across
+        zd = e @ div
         # a divider of a perpendicular row has its gradient along the aisle lines: doubled, opposite theirs
         out[s] = abs(math.degrees(math.atan2(-(zd[1] * za[0] - zd[0] * za[1]), -(zd[0] * za[0] + zd[1] * za[1])) / 2))
     return out
 
 
 def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np.ndarray, labels: np.ndarray,
-                      spec: BevSpec, half_width_m: float, cfg: FittingConfig
+                      spec: BevSpec, half_width_m: float, cfg: FittingConfig, aisle_heading_rad: float | None = None
                       ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Cars (K, 2) ego m with variances (K,) m^2 (or None), the stitched BEV ``bev_rgb`` (H, W, 3) uint8 and the
     class ids ``labels`` (H, W) at ``spec`` -> (the cars with refined y (K, 2), their variances (K,) or None,
-    (K,) bool which cars were refined). The inputs are not modified; with ``cfg.contact_ratio`` 0 nothing is."""
+    (K,) bool which cars were refined). ``aisle_heading_rad``: the frame's aisle angle in the ego frame (the
+    fitted lane / median lines', :func:`~linemark.fitting.fit.painted_aisle_heading`) for the rows' lean (step
+    5), None for the ego heading. The inputs are not modified; with ``cfg.contact_ratio`` 0 nothing is."""
     cars = np.asarray(cars_m, np.float64).reshape(-1, 2)
     done = np.zeros(len(cars), bool)
     if cfg.contact_ratio <= 0 or len(cars) == 0:
@@ -235,7 +245,8 @@ def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np
     shift = med * spec.m_per_px + win.offsets_m[0]
     if cfg.contact_angled_outward_m:
         # cars in angled rows: their edge read outward by the calibration (step 5 of the module doc)
-        lean = row_lean_deg(labels, spec, half_width_m, sides=set(win.side[good].tolist()))
+        lean = row_lean_deg(labels, spec, half_width_m, sides=set(win.side[good].tolist()),
+                            aisle_heading_rad=aisle_heading_rad)
         shift = shift + np.array([cfg.contact_angled_outward_m if lean[s] > cfg.contact_angled_lean_deg else 0.0
                                   for s in win.side[good].tolist()])
     out[kk, 1] = cars[kk, 1] + win.side[good] * shift

@@ -99,20 +99,32 @@ def aisle_heading(lines: list[FittedLine]) -> float:
     return math.atan2(z.imag, z.real) / 2 if abs(z) > 0 else 0.0
 
 
+def painted_aisle_heading(lines: list[FittedLine], aisle_heading_rad: float | None = None) -> float:
+    """The aisle angle (ego heading, rad, mod pi) that :func:`fit_painted` traversed the parking lines along, from
+    its output ``lines``: the lane and median lines' (:func:`aisle_heading`), without any the prior
+    ``aisle_heading_rad``, else 0 (the ego heading)."""
+    lm = [ln for ln in lines if ln.type in (LandmarkType.LANE, LandmarkType.MEDIAN)]
+    if lm:
+        return aisle_heading(lm)
+    return aisle_heading_rad if aisle_heading_rad is not None else 0.0
+
+
 def fit_frame(masks: BevMasks, vehicles: VehicleBoxes, rig: Rig | None, spec: BevSpec,
               cfg: FittingConfig | None = None, aisle_heading_rad: float | None = None,
-              cars_m: np.ndarray | None = None, cars_var_m2: np.ndarray | None = None) -> LineDetections:
+              cars_m: np.ndarray | None = None, cars_var_m2: np.ndarray | None = None,
+              painted: list[FittedLine] | None = None) -> LineDetections:
     """All line landmarks of one frame. ``masks`` at ``spec``; ``vehicles`` in the rig's fisheye pixels
     (``rig`` None skips the vehicle boundary line); ``aisle_heading_rad``: prior aisle angle in this ego
     frame for the parking lines when no lane/median line is visible (see :func:`fit_painted`);
     ``cars_m``: the frame's parked cars (:func:`~linemark.fitting.boundary.vehicle_cars` of ``vehicles``)
     when the caller has them already, with ``cars_var_m2`` their variances (:func:`~linemark.fitting.boundary.parked_cars`:
-    the boundary line's offset is then their inverse-variance weighted mean)."""
+    the boundary line's offset is then their inverse-variance weighted mean). ``painted``: the frame's
+    :func:`fit_painted` lines when the caller has them already (the same masks, config and prior)."""
     cfg = cfg or FittingConfig()
     labels = masks.labels
     if labels.shape != spec.shape:
         raise ValueError(f"masks {labels.shape} do not match the BEV spec {spec.shape}")
-    lines = fit_painted(labels, cfg, spec.m_per_px, aisle_heading_rad)
+    lines = list(painted) if painted is not None else fit_painted(labels, cfg, spec.m_per_px, aisle_heading_rad)
     if rig is None:
         segments = []
     elif cars_m is not None:      # (the boundary lines as plain floats: no FittedLine objects)

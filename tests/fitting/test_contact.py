@@ -205,6 +205,23 @@ def test_the_lean_tells_angled_rows_from_perpendicular_ones(aisle_deg):
     assert list(row_lean_deg(labels, SPEC, HALF_WIDTH, sides={-1.0})) == [-1.0]
 
 
+@pytest.mark.parametrize("aisle_deg", [25.0, -25.0, 40.0])
+def test_the_lean_is_read_across_the_aisle_the_fitted_lines_give(aisle_deg):
+    # an ego turned against its aisle: each side is the band along the aisle, and the split starts from its normal
+    for lean_left, lean_right in ((0.0, 30.0), (30.0, 0.0)):
+        labels = np.zeros(SPEC.shape, np.uint8)
+        slot_row(labels, +1, lean_left, aisle_deg)
+        slot_row(labels, -1, lean_right, aisle_deg)
+        lean = row_lean_deg(labels, SPEC, HALF_WIDTH, aisle_heading_rad=np.radians(aisle_deg))
+        perpendicular, angled = (1.0, -1.0) if lean_left == 0.0 else (-1.0, 1.0)
+        assert lean[perpendicular] < 1.0
+        assert 25.0 < lean[angled] < 36.0
+    # read against the ego heading instead, the far ends of the rows cross into the other side's band
+    # (40 deg: the perpendicular row reads 5-7 deg)
+    if aisle_deg == 40.0:
+        assert row_lean_deg(labels, SPEC, HALF_WIDTH)[-1.0] > 3.0
+
+
 def test_a_car_in_an_angled_row_is_put_further_out_by_the_calibration():
     bev, _ = floor_with_cars([2.6, -2.6])
     labels = np.zeros(SPEC.shape, np.uint8)

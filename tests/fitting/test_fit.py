@@ -66,3 +66,22 @@ def test_aisle_heading_of():
     det = fit_frame(BevMasks.from_labels(lab), VehicleBoxes.empty(), None, SPEC)
     assert aisle_heading_of(det) == pytest.approx(det.heading_rad[0])
     assert aisle_heading_of(det[det.type == 1]) is None
+
+
+def test_the_painted_lines_can_be_fitted_first_and_their_aisle_angle_read():
+    # (the pipeline fits them before the contact refinement, which reads the rows' lean against that angle)
+    from linemark.fitting.fit import fit_painted, painted_aisle_heading
+
+    lab = labels_from(SPEC.shape, c3=[((200, 0), (260, 599))],
+                      c1=[((40, 0), (40, 599))] + [((0, v), (40, v)) for v in range(10, 600, 83)])
+    m = BevMasks.from_labels(lab)
+    painted = fit_painted(lab, FittingConfig(), SPEC.m_per_px)
+    once = fit_frame(m, VehicleBoxes.empty(), None, SPEC, painted=painted)
+    again = fit_frame(m, VehicleBoxes.empty(), None, SPEC)
+    assert np.array_equal(once.extent_m, again.extent_m) and np.array_equal(once.type, again.type)
+    median = once.of_type(LandmarkType.MEDIAN)
+    assert painted_aisle_heading(painted) == pytest.approx(float(median.heading_rad[0]) % np.pi - np.pi * (
+        float(median.heading_rad[0]) % np.pi > np.pi / 2), abs=1e-6)
+    # without lane or median lines: the prior, else the ego heading
+    only_parking = [ln for ln in painted if ln.type == LandmarkType.PARKING]
+    assert painted_aisle_heading(only_parking, 0.3) == 0.3 and painted_aisle_heading(only_parking) == 0.0
