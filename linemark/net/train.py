@@ -68,6 +68,8 @@ class TrainOptions:
     seg_loss: str = "dice"  # the segmentation's region term beside the CE (losses.SEG_LOSSES)
     class_weights: tuple[float, ...] = DEFAULT_CLASS_WEIGHTS  # CE weights of background, parking, lane, median
     box_iou_weight: float = 0.0  # weight of the boxes' GIoU term (losses.box_giou_loss); 0: L1s only
+    init: str | None = None  # a checkpoint whose model weights the run starts from (a fine-tune); the optimiser,
+                             # step and schedule start afresh. A run that resumes from its own last.pt ignores it
 
 
 def schedule_frac(step: int, steps: int, elapsed_s: float, budget_s: float) -> float:
@@ -165,6 +167,25 @@ def train(opts: TrainOptions, progress: bool = True) -> dict:
     return fit(opts, cfg, train_ds, val_ds, progress)
 
 
+def _init_weights(path: str, cfg: NetConfig) -> dict:
+    """The model weights of checkpoint ``path`` for a run of ``cfg``; :class:`ConfigError` naming the file and
+    field when it is missing, unreadable or of another graph."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: field 'init': no such checkpoint")
+    try:
+        ck = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as exc:      # (a truncated or foreign file: torch raises many kinds)
+        raise ConfigError(f"{p}: field 'init': not a readable checkpoint ({type(exc).__name__})") from None
+    if not isinstance(ck, dict) or not isinstance(ck.get("model"), dict):
+        raise ConfigError(f"{p}: field 'model' is missing: not a linemark training checkpoint")
+    theirs = ck.get("config")
+    if isinstance(theirs, dict) and NetConfig.from_dict(theirs, str(p)) != cfg:
+        raise ConfigError(f"{p}: field 'config': the checkpoint's graph ({theirs.get('name')!r}) is not this run's "
+                          f"({cfg.name!r} with its options)")
+    return ck["model"]
+
+
 def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: LineMarkDataset,
         progress: bool = True) -> dict:
     """The optimisation itself on given datasets (resumes from ``<out>/ckpt/last.pt`` if present)."""
@@ -177,6 +198,8 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
     optim = torch.optim.AdamW(model.parameters(), lr=opts.lr, weight_decay=opts.weight_decay)
     state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": -1.0}
     last = out / "ckpt" / "last.pt"
+    if opts.init and not last.is_file():
+        model.load_state_dict(_init_weights(opts.init, cfg))
     if last.is_file():
         ck = torch.load(last, map_location="cpu", weights_only=False)
         model.load_state_dict(ck["model"])

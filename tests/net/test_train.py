@@ -271,3 +271,40 @@ def test_box_iou_weight_adds_the_giou_part_only_when_asked():
     t2, p2 = linemark_loss(out, batch, box_iou_weight=2.0)
     assert "giou" not in p0 and p2["giou"] == pytest.approx(0.5, abs=1e-5)
     assert float(t2 - t0) == pytest.approx(1.0, abs=1e-4)
+
+
+def test_a_run_can_start_from_another_run_s_weights(fake_cache, tmp_path):
+    from linemark.errors import ConfigError
+    from linemark.net.train import _init_weights
+
+    cfg = get_config("nano")
+    tr, va = LineMarkDataset([fake_cache], cfg, augment=False), LineMarkDataset([fake_cache], cfg)
+    fit(TrainOptions(config="nano", out=str(tmp_path / "a"), minutes=5, steps=3, log_every=1), cfg, tr, va,
+        progress=False)
+    src = tmp_path / "a" / "ckpt" / "final.pt"
+    weights = torch.load(src, weights_only=False)["model"]
+    assert all(torch.equal(weights[k], v) for k, v in _init_weights(str(src), cfg).items())
+    # a fine-tune: the weights of the source, a fresh optimiser and step count; zero steps leave them as they were
+    opts = TrainOptions(config="nano", out=str(tmp_path / "b"), minutes=5, steps=2, log_every=1, init=str(src), lr=0.0)
+    fit(opts, cfg, tr, va, progress=False)
+    ck = torch.load(tmp_path / "b" / "ckpt" / "final.pt", weights_only=False)
+    assert ck["state"]["step"] == 2 and ck["options"]["init"] == str(src)
+    moved = max(float((ck["model"][k].float() - weights[k].float()).abs().max()) for k in weights if weights[k].is_floating_point()
+                and "running" not in k)
+    assert moved < 1e-6          # (lr 0: only the norms' running statistics may move)
+    # bad sources name the file and the field
+    with pytest.raises(ConfigError, match=r"missing.pt: field 'init'"):
+        _init_weights(str(tmp_path / "missing.pt"), cfg)
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ConfigError, match=r"junk.pt: field 'init': not a readable checkpoint"):
+        _init_weights(str(tmp_path / "junk.pt"), cfg)
+    with pytest.raises(ConfigError, match=r"final.pt: field 'config'"):
+        _init_weights(str(src), get_config("small"))
+
+
+def test_the_train_command_names_its_init(tmp_path):
+    from linemark.commands.train import command_for
+
+    cmd = command_for({"config": "small", "out": "runs/x", "minutes": 60.0, "data_seed": 1000, "init": "runs/a/ckpt/best.pt"})
+    assert "--init runs/a/ckpt/best.pt" in cmd
+    assert "--init" not in command_for({"config": "small", "out": "runs/x", "minutes": 60.0, "data_seed": 1000, "init": None})
