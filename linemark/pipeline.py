@@ -63,10 +63,9 @@ class Perception(Protocol):
     # the ground noise (m) of its vehicle key points per camera (front, rear, left, right), None when they are
     # exact or unmeasured; the Pipeline takes it where ``FittingConfig.keypoint_std_m`` is None
     keypoint_std_m: tuple[float, float, float, float] | None
-    # optional (None when absent): the share of that noise that is a bias of the car, and how far its cars in
-    # angled rows land inward after the contact refinement (m); see :func:`resolve_config`
-    # keypoint_bias_share: float | None
-    # contact_angled_outward_m: float | None
+    # Optional attributes, read with getattr (absent = None): ``keypoint_bias_share`` the share of that noise that
+    # is a bias of the car, and ``contact_angled_outward_m`` how far its cars in angled rows land inward after
+    # the contact refinement (m); see :func:`resolve_config`
 
     def __call__(self, frame, bev: np.ndarray | None, spec: BevSpec) -> tuple[BevMasks, VehicleBoxes, dict[str, float]]: ...
 
