@@ -241,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ratio", type=float, default=None, help="the check's contact_ratio (default: FittingConfig's)")
     ap.add_argument("--perception", default=None, choices=("net", "gt-noisy"),
                     help="also run this perception and compare its cars before and after the refinement")
+    ap.add_argument("--model", default=None, help="the network for --perception net (default: the shipped one; "
+                                                  "--write-sidecar writes its sidecar)")
     ap.add_argument("--json", default=None, help="write the numbers here")
     ap.add_argument("--write-sidecar", action="store_true",
                     help="store the suggested contact_angled_outward_m in the model's sidecar (field 'contact'; needs "
@@ -255,11 +257,14 @@ def main(argv: list[str] | None = None) -> int:
             raise LineMarkError(f"--write-sidecar: field 'perception' is {a.perception!r}; the angled-row shift calibrates "
                                 "a network's key points, so the flag needs --perception net")
         cfg = FittingConfig() if a.ratio is None else FittingConfig(contact_ratio=a.ratio)
+        if a.model is not None and a.perception != "net":
+            raise LineMarkError(f"--model: field 'perception' is {a.perception!r}; a model is the network's, so the flag "
+                                "needs --perception net")
         perception = None
         if a.perception is not None:
             from linemark.pipeline import make_perception
 
-            perception = make_perception(a.perception)
+            perception = make_perception(a.perception, model=a.model)
         r = measure(a.sequences, a.every, a.shift, cfg, progress=not a.no_progress, perception=perception)
     except LineMarkError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -270,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {a.json}")
     if a.write_sidecar:
         try:
-            p = write_angled_shift(perception.runtime.path, r, a.every)
+            p = write_angled_shift(perception.runtime.path, r, a.every, a.model)
         except LineMarkError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -278,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def write_angled_shift(onnx_path, r: dict, every: int) -> Path:
+def write_angled_shift(onnx_path, r: dict, every: int, model: str | None = None) -> Path:
     """Store the measured angled-row shift of :func:`measure`'s result ``r`` (its perception part) in the
     sidecar of ``onnx_path`` (field ``contact``); :class:`LineMarkError` and the sidecar unchanged when fewer
     than :data:`MIN_ANGLED_CARS` refined cars in angled rows were measured."""
@@ -297,7 +302,7 @@ def write_angled_shift(onnx_path, r: dict, every: int) -> Path:
         "angled_outward_m": round(shift, 4), "onnx_sha256": file_sha256(onnx_path), "measured_on": r["sequences"],
         "angled_cars": n, "median_error_m_uncorrected": round(float(g["median_error_m_uncorrected"]), 4),
         "command": "python -m linemark.eval.contact " + " ".join(r["sequences"])
-                   + f" --every {every} --perception net --write-sidecar"})
+                   + f" --every {every} --perception net" + (f" --model {model}" if model else "") + " --write-sidecar"})
 
 
 if __name__ == "__main__":

@@ -257,7 +257,8 @@ def main(argv: list[str] | None = None) -> int:
             p = write_keypoint_noise(runtime.path, {
                 "keypoint_std_m": s["keypoint_std_m"], "bias_share": s["bias_share"],
                 "onnx_sha256": file_sha256(runtime.path), "measured_on": s["sequences"], "pooled": s["pooled"],
-                "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"]) + " --write-sidecar"})
+                "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"])
+                           + (f" --model {a.model}" if a.model else "") + " --write-sidecar"})
             print(f"keypoint_std_m and bias_share written to {p}")
     except LineMarkError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -97,6 +97,8 @@ def test_the_angled_shift_is_written_to_a_sidecar_only_when_measured_enough(rend
     assert d["contact"]["angled_outward_m"] == 0.1712
     assert d["contact"]["measured_on"] == [str(rendered)] and "--write-sidecar" in d["contact"]["command"]
     assert LineMarkRuntime.load(onnx).contact_angled_outward_m == d["contact"]["angled_outward_m"]
-    # the CLI refuses the flag without the network
+    # the CLI refuses the flag, and a model, without the network
     assert main([str(rendered), "--no-progress", "--write-sidecar"]) == 2
+    assert "needs --perception net" in capsys.readouterr().err
+    assert main([str(rendered), "--no-progress", "--model", str(onnx)]) == 2
     assert "needs --perception net" in capsys.readouterr().err
