@@ -163,6 +163,8 @@ def train(opts: TrainOptions, progress: bool = True) -> dict:
                       contact_detach=bool(opts.contact_detach))
     if opts.batch < 1 or opts.minutes <= 0:
         raise ConfigError(f"train: fields 'batch' ({opts.batch}) and 'minutes' ({opts.minutes}) must be positive")
+    if opts.init and not (Path(opts.out) / "ckpt" / "last.pt").is_file():
+        _init_weights(opts.init, cfg)         # a bad --init fails now, not after the data are generated
     train_ds, val_ds = prepare_datasets(opts, cfg, progress)
     return fit(opts, cfg, train_ds, val_ds, progress)
 

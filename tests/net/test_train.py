@@ -308,3 +308,12 @@ def test_the_train_command_names_its_init(tmp_path):
     cmd = command_for({"config": "small", "out": "runs/x", "minutes": 60.0, "data_seed": 1000, "init": "runs/a/ckpt/best.pt"})
     assert "--init runs/a/ckpt/best.pt" in cmd
     assert "--init" not in command_for({"config": "small", "out": "runs/x", "minutes": 60.0, "data_seed": 1000, "init": None})
+
+
+def test_a_bad_init_fails_before_any_data_are_made(tmp_path, capsys):
+    from linemark.cli import main
+
+    rc = main(["train", "--config", "nano", "--out", str(tmp_path / "run"), "--init", str(tmp_path / "none.pt"),
+               "--no-progress"])
+    assert rc == 2 and "none.pt: field 'init'" in capsys.readouterr().err
+    assert not (tmp_path / "run" / "data").exists()
