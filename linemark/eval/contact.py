@@ -256,10 +256,10 @@ def main(argv: list[str] | None = None) -> int:
         if a.write_sidecar and a.perception != "net":
             raise LineMarkError(f"--write-sidecar: field 'perception' is {a.perception!r}; the angled-row shift calibrates "
                                 "a network's key points, so the flag needs --perception net")
-        cfg = FittingConfig() if a.ratio is None else FittingConfig(contact_ratio=a.ratio)
         if a.model is not None and a.perception != "net":
             raise LineMarkError(f"--model: field 'perception' is {a.perception!r}; a model is the network's, so the flag "
                                 "needs --perception net")
+        cfg = FittingConfig() if a.ratio is None else FittingConfig(contact_ratio=a.ratio)
         perception = None
         if a.perception is not None:
             from linemark.pipeline import make_perception
