@@ -20,6 +20,7 @@ from linemark.eval.diagnosis import FailureTally, format_tally, segment_coverage
 from linemark.eval.headroom import ALL_TYPES, PAINTED, headroom
 from linemark.eval.matching import MatchRule, frame_segments, match_frame
 from linemark.eval.metrics import BoxScorer, LineScorer, SegScorer, camera_heights
+from linemark.eval.motion import TURN_RATE_DEG_S, TURN_WINDOW_S, turning_frames, yaw_of
 from linemark.landmarks import LandmarkType
 from linemark.results import STAGES
 
@@ -45,6 +46,20 @@ class SequenceEval:
     seg: SegScorer = field(default_factory=SegScorer)
     stage_ms: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in STAGES})
     failures: FailureTally = field(default_factory=FailureTally)   # of the primary lines (diagnosis.py)
+    turning: dict[int, bool] = field(default_factory=dict)   # frame index -> the ego is turning (motion.py)
+
+    def set_motion(self, motion: list[tuple[int, float, float]]) -> None:
+        """``turning`` from the scored frames' (index, timestamp s, yaw rad; NaN: no pose) in frame order
+        (:func:`~linemark.eval.motion.turning_frames`). Timestamps that do not increase leave it empty: the
+        report then has no split by motion (a report, not a reason to fail the evaluation)."""
+        if not motion:
+            self.turning = {}
+            return
+        idx, ts, yaw = zip(*motion, strict=True)
+        try:
+            self.turning = dict(zip(idx, turning_frames(ts, yaw).tolist(), strict=True))
+        except ValueError:
+            self.turning = {}
 
     def score_lines(self, index: int, raw, filtered, segs, coverage, rule: MatchRule) -> None:
         """Score one frame's raw and (if filtering) filtered lines against its ground-truth segments, and
@@ -85,6 +100,7 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
     ev = SequenceEval([seq.name], perception, config.filtering)
     ev.raw = LineScorer(seq.bev_spec, rule)
     ev.filtered = LineScorer(seq.bev_spec, rule) if config.filtering else None
+    motion = []       # (frame index, timestamp s, yaw rad) of the scored frames: which are turning
     for res in run_sequence(pipe, seq, frames, progress=progress, desc=f"eval {seq.name}"):
         gt = res.gt
         if gt is None:
@@ -97,6 +113,8 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
         for k in STAGES:
             ev.stage_ms[k].append(res.stage_ms.get(k, 0.0))
         ev.frames += 1
+        motion.append((res.index, res.timestamp_s, yaw_of(res.T_world_ego)))
+    ev.set_motion(motion)
     return ev
 
 
@@ -119,10 +137,11 @@ def merge(evals: list[SequenceEval]) -> SequenceEval:
         out.boxes.merge(e.boxes)
         out.failures.merge(e.failures)
         out.seg.confusion += e.seg.confusion
+        out.turning.update({fr + offset: v for fr, v in e.turning.items()})
         for k in STAGES:
             out.stage_ms[k] += e.stage_ms[k]
         out.frames += e.frames
-        offset += max(e.frames, int(max((r[0] for r in e.raw.errors), default=-1)) + 1)
+        offset += max(e.frames, int(max((r[0] for r in e.raw.errors), default=-1)) + 1, max(e.turning, default=-1) + 1)
     return out
 
 
@@ -135,10 +154,11 @@ def _errors_json(scorer: LineScorer) -> dict:
     return out
 
 
-def _common_pairs(raw: LineScorer, filt: LineScorer) -> dict:
+def _common_pairs(raw: LineScorer, filt: LineScorer, turning: dict[int, bool] | None = None) -> dict:
     """dC0/dC1 stats on the (frame, ground-truth line) pairs matched both without and with filtering:
     the same lines in the same frames (filtering also keeps lines the raw fits miss, which would
-    otherwise enter only one side of the comparison)."""
+    otherwise enter only one side of the comparison). ``turning`` (frame -> bool, :mod:`linemark.eval.motion`):
+    the same stats of the straight and the turning frames' pairs (``by_motion``), all lines and painted."""
     def best(errors):
         d: dict[tuple[int, int, int], tuple[float, float]] = {}
         for fr, t, gid, d0, d1 in errors:
@@ -160,6 +180,12 @@ def _common_pairs(raw: LineScorer, filt: LineScorer) -> dict:
     out["per_type"] = {t.slug: stats([k for k in keys if k[2] == int(t)]) for t in LandmarkType}
     painted = [k for k in keys if k[2] in PAINTED]
     out["painted"] = stats(painted)
+    if turning:
+        out["by_motion"] = {"turn_rate_deg_s": TURN_RATE_DEG_S, "turn_window_s": TURN_WINDOW_S,
+                            "turning_frames": int(sum(turning.values())), "frames": len(turning)}
+        for name, flag in (("straight", False), ("turning", True)):
+            sel = [k for k in keys if turning.get(k[0], False) == flag]
+            out["by_motion"][name] = {"all": stats(sel), "painted": stats([k for k in sel if k[2] in PAINTED])}
     return out
 
 
@@ -190,7 +216,7 @@ def report_json(ev: SequenceEval) -> dict:
         d["lines_filtered"] = {t.slug: ev.filtered.counts[t].to_json() for t in LandmarkType}
         d["errors_filtered"] = _errors_json(ev.filtered)
         d["p95_reduction_pct"] = _reduction(d["errors_raw"], d["errors_filtered"])
-        d["errors_common"] = _common_pairs(ev.raw, ev.filtered)
+        d["errors_common"] = _common_pairs(ev.raw, ev.filtered, ev.turning)
     return d
 
 
@@ -234,6 +260,17 @@ def format_report(d: dict) -> str:
             if cc["raw"]["dC0"]["n"]:
                 r2 = cc["p95_reduction_pct"]
                 lines.append(f"    {name:17s} n={cc['raw']['dC0']['n']:5d}  p95 reduction dC0 {r2['dC0']}%  dC1 {r2['dC1']}%")
+        bm = c.get("by_motion")
+        if bm:
+            lines.append(f"  by the ego's motion ({bm['turning_frames']} of {bm['frames']} frames turning: yaw rate above "
+                         f"{bm['turn_rate_deg_s']:g} deg/s within the last {bm['turn_window_s']:g} s; docs/evaluation.md):")
+            for name in ("straight", "turning"):
+                parts = []
+                for group in ("all", "painted"):
+                    cc = bm[name][group]
+                    r2 = cc["p95_reduction_pct"]
+                    parts.append(f"{group} n={cc['raw']['dC0']['n']} dC0 {r2['dC0']}% dC1 {r2['dC1']}%")
+                lines.append(f"    {name:9s} p95 reduction: " + "; ".join(parts))
     for group, h in d.get("filter_headroom", {}).items():
         if h["n"] >= 2:
             red = h["p95_reduction_pct"]

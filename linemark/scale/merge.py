@@ -38,6 +38,7 @@ class EvalAssembler:
         self._seg = SegScorer()
         self.skipped: list[tuple[int, str]] = []
         self.filter = OrderedFilter(bev_spec, config, num_shards, self._on_frame)
+        self._motion: list[tuple[int, float, float]] = []   # as evaluate_sequence: which frames are turning
 
     def add(self, shard_index: int, out: PerceiveOutput | None) -> None:
         if out is not None:
@@ -47,6 +48,7 @@ class EvalAssembler:
         self.filter.add(shard_index, out)
 
     def _on_frame(self, res, rec: FrameRecord) -> None:
+        from linemark.eval.motion import yaw_of
         from linemark.results import STAGES
 
         if rec.gt_segments is None:
@@ -56,6 +58,7 @@ class EvalAssembler:
         for k in STAGES:
             ev.stage_ms[k].append(res.stage_ms.get(k, 0.0))
         ev.frames += 1
+        self._motion.append((res.index, res.timestamp_s, yaw_of(res.T_world_ego)))
 
     def finish(self):
         """The sequence's ``SequenceEval`` (call once every shard was added)."""
@@ -65,6 +68,7 @@ class EvalAssembler:
             b = self._boxes[k]
             self.ev.boxes.merge(b)
         self.ev.seg = self._seg
+        self.ev.set_motion(self._motion)
         return self.ev
 
 

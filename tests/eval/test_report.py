@@ -24,6 +24,11 @@ def test_gt_perception_scores_perfectly_on_painted_lines(seqs):
     assert d["vehicles"]["ap_iou0.7"] == pytest.approx(1.0) and d["vehicles"]["ar_iou0.7"] == pytest.approx(1.0)
     assert d["segmentation_iou"]["lane"] == pytest.approx(1.0)
     assert d["errors_filtered"]["all"]["dC0"]["n"] > 0 and "p95_reduction_pct" in d
+    # the common pairs split by the ego's motion: every frame is scored for it, and the split adds up
+    bm = d["errors_common"]["by_motion"]
+    assert bm["frames"] == d["frames"] and 0 <= bm["turning_frames"] <= bm["frames"]
+    assert (bm["straight"]["all"]["raw"]["dC0"]["n"] + bm["turning"]["all"]["raw"]["dC0"]["n"]
+            == d["errors_common"]["raw"]["dC0"]["n"])
 
 
 def test_cli_json_plot_and_unscorable(seqs, tmp_path, capsys):
