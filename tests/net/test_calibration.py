@@ -205,7 +205,13 @@ def test_the_pipeline_fits_on_the_plain_argmax_unless_asked(shipped_copy):
     frame = SimpleNamespace(index=0, images_list=lambda: views)
     bev = np.full((240, 192, 3), 90, np.uint8)
     bev[:, 90:93] = 235
-    w = (1.0, 0.2, 5.0, 5.0)
+    # weights that move at least one pixel whatever the model: parking weighted just past the pixel where
+    # it comes nearest to background among the pixels background wins (a fixed set of weights need not
+    # move any pixel of this made-up input with every model)
+    probs = NetPerception(LineMarkRuntime.load(shipped_copy))(frame, bev, None)[0].probs
+    bg = argmax_classes(probs) == 0
+    assert bg.any()
+    w = (1.0, float(2.0 * (probs[0][bg] / probs[1][bg]).min()), 1.0, 1.0)
     write_calibration(shipped_copy, ClassCalibration(w, file_sha256(shipped_copy)).to_dict())
     rt = LineMarkRuntime.load(shipped_copy)
     plain, _, _ = NetPerception(rt)(frame, bev, None)
