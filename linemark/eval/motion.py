@@ -16,10 +16,11 @@ them.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import numpy as np
+
+from linemark.geometry.transforms import T_to_se2
 
 TURN_RATE_DEG_S = 5.0     # deg/s: 0.5 deg per frame at 10 frames/s (the synthetic sequences' rate)
 TURN_WINDOW_S = 1.5       # s: a frame counts as turning this long after the yaw rate last exceeded it
@@ -32,7 +33,7 @@ def yaw_of(T_world_ego: np.ndarray | None) -> float:
     T = np.asarray(T_world_ego, np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         return float("nan")
-    return math.atan2(float(T[1, 0]), float(T[0, 0]))
+    return T_to_se2(T)[2]
 
 
 def turning_frames(timestamps_s: Sequence[float], yaw_rad: Sequence[float], rate_deg_s: float = TURN_RATE_DEG_S,
