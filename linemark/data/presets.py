@@ -11,6 +11,9 @@ from dataclasses import asdict, dataclass, replace
 
 from linemark.errors import ConfigError
 
+ROUTES = ("aisles", "perpendicular", "turns")
+"""The ego routes of :mod:`linemark.data.trajectory` (``SynthConfig.route``)."""
+
 
 @dataclass(frozen=True)
 class SynthConfig:
@@ -19,8 +22,9 @@ class SynthConfig:
     Layout: ``slot_weights`` (perpendicular, angled, parallel) chooses each row's slot kind;
     ``occupancy`` is the fraction of slots holding a parked car; ``num_moving`` cars drive along
     the aisles. Paint: ``wear`` fades paint (0 new .. 1 nearly gone), ``gap_rate_per_m`` breaks it.
-    Route: ``route`` is 'aisles' (along the lanes, turning into the next aisle) or 'perpendicular'
-    (across the aisles, so the lines pass under the car at right angles, the paper's Fig. 12a).
+    Route: ``route`` is 'aisles' (along the lanes, turning into the next aisle), 'turns' (the same drive,
+    starting at speed a few metres before an aisle's end: short clips turn) or 'perpendicular' (across the
+    aisles, so the lines pass under the car at right angles, the paper's Fig. 12a).
     Look: ``lighting`` is 'day' (bright fluorescent), 'dim' or 'night' (few lights on, spot pools,
     headlights); ``noise_sigma`` (8-bit units at 1280x960), ``blur_px`` (Gaussian sigma at 1280x960),
     ``exposure_jitter`` (log2 stops) and ``wb_jitter`` (per-channel gain spread).
@@ -46,6 +50,10 @@ class SynthConfig:
     lines_through_cross_aisle: bool = False
     num_aisles: int = 3
 
+    def __post_init__(self) -> None:
+        if self.route not in ROUTES:
+            raise ConfigError(f"preset {self.name!r}: field 'route' is {self.route!r}, expected one of {', '.join(ROUTES)}")
+
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -68,6 +76,10 @@ PRESETS: dict[str, SynthConfig] = {
         name="yellow", description="yellow slot lines in most lots and more angled rows (the lots the default "
         "test set finds hardest; a training mix, session 18)",
         yellow_parking=0.85, slot_weights=(0.4, 0.45, 0.15)),
+    "turns": SynthConfig(
+        name="turns", description="the default lots, each clip starting at speed a few metres before the end of "
+        "an aisle: short clips turn into the next (the lines cross the BEV at every angle; a training mix, "
+        "session 25)", route="turns", stop_probability=0.0),
 }
 
 

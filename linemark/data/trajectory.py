@@ -3,6 +3,10 @@
 The route is a polyline of lane centres (right-hand traffic) joined through the turning aisles, with
 every corner replaced by a circular arc; a speed profile (cruise, curvature limit, stops, bounded
 acceleration) is integrated in time and sampled at the frame rate, giving ``T_world_ego`` per frame.
+Routes (``SynthConfig.route``, :data:`~linemark.data.presets.ROUTES`): ``aisles`` starts from rest somewhere in the first half of an
+aisle, so a short clip (the training data's 50 frames) drives straight; ``turns`` is the same drive cut
+:data:`TURN_LEAD_M` before the aisle's end and entered at speed, so a short clip turns into the turning
+aisle (the lines sweep through every angle in the BEV); ``perpendicular`` drives along the cross aisle.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from linemark.data.world import World
 from linemark.geometry.transforms import se2_to_T
 
 TURN_RADIUS_M = 3.2
+TURN_LEAD_M = (3.0, 9.0)  # route 'turns': the start's distance before the aisle's end (the corner), uniform
 A_LAT = 0.9       # m/s^2 lateral comfort limit
 ACCEL, DECEL = 0.8, 1.1
 
@@ -53,7 +58,8 @@ def _route_points(world: World, cfg: SynthConfig, rng: np.random.Generator, min_
         return np.array(pts)
     a = int(rng.integers(len(aisles)))
     direction = 1
-    x = rng.uniform(xl + 2, sx / 2)
+    # 'turns': the clip starts TURN_LEAD_M before the aisle's end, where the route turns into the next aisle
+    x = xr - rng.uniform(*TURN_LEAD_M) if cfg.route == "turns" else rng.uniform(xl + 2, sx / 2)
     pts = [(x, _lane_y(aisles[a], direction))]
     while _length(pts) < min_length:
         end = xr if direction > 0 else xl
@@ -129,7 +135,9 @@ def plan_trajectory(world: World, cfg: SynthConfig, frames: int, rng: np.random.
     for s0 in np.arange(15.0, s_end - 10, 35.0):
         if rng.random() < cfg.stop_probability:
             stops.append((s0 + rng.uniform(-5, 5), rng.uniform(1.5, 4.0)))
-    t, s, v = 0.0, 0.0, 0.0
+    # 'turns' starts at speed (a clip out of a longer drive), the others from rest
+    t, s = 0.0, 0.0
+    v = float(v_lim[0]) if cfg.route == "turns" else 0.0
     sub = 4
     ts, poses, speeds = [], [], []
     stop_k, hold = 0, 0.0

@@ -88,6 +88,29 @@ def test_perpendicular_route_crosses_lines_at_right_angles():
     assert ((angles > 80) & (angles < 100)).sum() >= 5  # lane/median lines seen across the ego heading
 
 
+def _yaw_span_deg(preset: str, seed: int, frames: int = 50) -> float:
+    sc = SyntheticScene(get_preset(preset), seed, frames, (160, 120), BevSpec())
+    yaw = np.unwrap(sc.trajectory.poses_se2[:, 2])
+    return float(np.degrees(yaw.max() - yaw.min()))
+
+
+def test_turns_route_makes_short_clips_turn():
+    # the training data's 50-frame clips: 'aisles' starts from rest mid-aisle and drives straight; 'turns' is
+    # the same drive entered at speed before the aisle's end, so its clips turn into the next aisle
+    turns = get_preset("turns")
+    assert turns.route == "turns" and turns.stop_probability == 0.0
+    for seed in range(3):
+        assert _yaw_span_deg("default", seed) < 10.0
+        assert _yaw_span_deg("turns", seed) > 40.0
+    sc = SyntheticScene(turns, 0, 5, (160, 120), BevSpec())
+    assert sc.trajectory.speed_mps[0] > 1.0          # entered at speed, not from rest
+
+
+def test_unknown_route_is_named():
+    with pytest.raises(ConfigError, match="field 'route' is 'spiral'"):
+        get_preset("default", route="spiral")
+
+
 def test_bad_input_is_refused_and_nothing_is_overwritten(tmp_path):
     with pytest.raises(ConfigError, match="field 'preset' is 'foggy'"):
         generate_sequence(tmp_path / "x", 3, 0, "foggy", (160, 120), progress=False)
