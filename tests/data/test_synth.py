@@ -99,6 +99,8 @@ def test_turns_route_makes_short_clips_turn():
     # the same drive entered at speed before the aisle's end, so its clips turn into the next aisle
     turns = get_preset("turns")
     assert turns.route == "turns" and turns.stop_probability == 0.0
+    yt = get_preset("yellow_turns")
+    assert yt.route == "turns" and yt.yellow_parking == get_preset("yellow").yellow_parking
     for seed in range(3):
         assert _yaw_span_deg("default", seed) < 10.0
         assert _yaw_span_deg("turns", seed) > 40.0

@@ -38,9 +38,10 @@ def test_an_added_preset_changes_no_seed_of_the_five():
     # a subset of the mix keeps each preset's seeds, as the test sets do
     assert DataPlan(presets=("worn",)).train() == [s for s in five.train() if s.preset == "worn"]
     assert data_plan.test_plan(("yellow",), seqs=1)[0].seed == TEST_SEED_BASE + 500
-    seven = DataPlan(presets=(*PRESET_NAMES, "yellow", "turns"))
-    assert seven.train()[: len(six.train())] == six.train()
-    assert [s.seed for s in seven.train() if s.preset == "turns"] == [1600 + k for k in range(8)]
+    eight = DataPlan(presets=(*PRESET_NAMES, "yellow", "turns", "yellow_turns"))
+    assert eight.train()[: len(six.train())] == six.train()
+    assert [s.seed for s in eight.train() if s.preset == "turns"] == [1600 + k for k in range(8)]
+    assert [s.seed for s in eight.train() if s.preset == "yellow_turns"] == [1700 + k for k in range(8)]
 
 
 def test_unknown_training_preset_is_named():
