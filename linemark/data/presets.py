@@ -80,11 +80,11 @@ PRESETS: dict[str, SynthConfig] = {
         name="turns", description="the default lots, each clip starting at speed a few metres before the end of "
         "an aisle: short clips turn into the next (the lines cross the BEV at every angle; a training mix, "
         "session 25)", route="turns", stop_probability=0.0),
-    "yellow_turns": SynthConfig(
-        name="yellow_turns", description="the yellow lots on the turns route: yellow slot lines seen at every "
-        "angle next to the yellow median (a training mix, session 25)",
-        yellow_parking=0.85, slot_weights=(0.4, 0.45, 0.15), route="turns", stop_probability=0.0),
 }
+# the yellow lots on the turns route: yellow slot lines seen at every angle next to the yellow median
+PRESETS["yellow_turns"] = replace(
+    PRESETS["yellow"], name="yellow_turns", description="the yellow lots on the turns route: yellow slot lines seen "
+    "at every angle next to the yellow median (a training mix, session 25)", route="turns", stop_probability=0.0)
 
 
 def get_preset(name: str, **overrides) -> SynthConfig:
