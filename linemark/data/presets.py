@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass, replace
 
 from linemark.errors import ConfigError
 
-ROUTES = ("aisles", "perpendicular", "turns")
+ROUTES = ("aisles", "perpendicular", "turns", "end_aisle")
 """The ego routes of :mod:`linemark.data.trajectory` (``SynthConfig.route``)."""
 
 
@@ -23,7 +23,8 @@ class SynthConfig:
     ``occupancy`` is the fraction of slots holding a parked car; ``num_moving`` cars drive along
     the aisles. Paint: ``wear`` fades paint (0 new .. 1 nearly gone), ``gap_rate_per_m`` breaks it.
     Route: ``route`` is 'aisles' (along the lanes, turning into the next aisle), 'turns' (the same drive,
-    starting at speed a few metres before an aisle's end: short clips turn) or 'perpendicular' (across the
+    starting at speed a few metres before an aisle's end: short clips turn), 'end_aisle' (that drive joined at
+    the end of its turn: short clips drive along the turning aisle past the rows' ends) or 'perpendicular' (across the
     aisles, so the lines pass under the car at right angles, the paper's Fig. 12a).
     Look: ``lighting`` is 'day' (bright fluorescent), 'dim' or 'night' (few lights on, spot pools,
     headlights); ``noise_sigma`` (8-bit units at 1280x960), ``blur_px`` (Gaussian sigma at 1280x960),
@@ -85,6 +86,14 @@ PRESETS: dict[str, SynthConfig] = {
 PRESETS["yellow_turns"] = replace(
     PRESETS["yellow"], name="yellow_turns", description="the yellow lots on the turns route: yellow slot lines seen "
     "at every angle next to the yellow median (a training mix, session 25)", route="turns", stop_probability=0.0)
+# the end of that turn: along the turning aisle past the rows' ends, in the default and the yellow lots
+PRESETS["end_aisle"] = replace(
+    PRESETS["turns"], name="end_aisle", description="the default lots, each clip joining the turns drive at the end "
+    "of its turn: along the turning aisle, past the rows' ends, whose entrance lines cross the ego's path in short "
+    "pieces (a training mix, session 26)", route="end_aisle")
+PRESETS["yellow_end_aisle"] = replace(
+    PRESETS["yellow_turns"], name="yellow_end_aisle", description="the yellow lots on the end_aisle route: yellow "
+    "and angled rows seen end-on (a training mix, session 26)", route="end_aisle")
 
 
 def get_preset(name: str, **overrides) -> SynthConfig:

@@ -6,7 +6,9 @@ acceleration) is integrated in time and sampled at the frame rate, giving ``T_wo
 Routes (``SynthConfig.route``, :data:`~linemark.data.presets.ROUTES`): ``aisles`` starts from rest somewhere in the first half of an
 aisle, so a short clip (the training data's 50 frames) drives straight; ``turns`` is the same drive cut
 :data:`TURN_LEAD_M` before the aisle's end and entered at speed, so a short clip turns into the turning
-aisle (the lines sweep through every angle in the BEV); ``perpendicular`` drives along the cross aisle.
+aisle (the lines sweep through every angle in the BEV); ``end_aisle`` is the ``turns`` drive joined
+:data:`END_AISLE_SKIP_M` further on, at the end of that turn, so a short clip drives along the turning aisle past
+the rows' ends (their entrance lines cross its path in short pieces); ``perpendicular`` drives along the cross aisle.
 """
 
 from __future__ import annotations
@@ -22,6 +24,10 @@ from linemark.geometry.transforms import se2_to_T
 
 TURN_RADIUS_M = 3.2
 TURN_LEAD_M = (3.0, 9.0)  # route 'turns': the start's distance before the aisle's end (the corner), uniform
+# route 'end_aisle': the drive of 'turns' started TURN_LEAD_M[1] before the corner, joined this far along it
+# (uniform, metres): from just before the turn (whose arc begins TURN_RADIUS_M before the corner) to a few metres
+# into the turning aisle
+END_AISLE_SKIP_M = (5.0, 15.0)
 A_LAT = 0.9       # m/s^2 lateral comfort limit
 ACCEL, DECEL = 0.8, 1.1
 
@@ -59,7 +65,12 @@ def _route_points(world: World, cfg: SynthConfig, rng: np.random.Generator, min_
     a = int(rng.integers(len(aisles)))
     direction = 1
     # 'turns': the clip starts TURN_LEAD_M before the aisle's end, where the route turns into the next aisle
-    x = xr - rng.uniform(*TURN_LEAD_M) if cfg.route == "turns" else rng.uniform(xl + 2, sx / 2)
+    if cfg.route == "turns":
+        x = xr - rng.uniform(*TURN_LEAD_M)
+    elif cfg.route == "end_aisle":
+        x = xr - TURN_LEAD_M[1]
+    else:
+        x = rng.uniform(xl + 2, sx / 2)
     pts = [(x, _lane_y(aisles[a], direction))]
     while _length(pts) < min_length:
         end = xr if direction > 0 else xl
@@ -112,7 +123,8 @@ def plan_trajectory(world: World, cfg: SynthConfig, frames: int, rng: np.random.
     """``frames`` poses at ``cfg.fps`` along a random route (seeded by ``rng``)."""
     dt = 1.0 / cfg.fps
     cruise = cfg.speed_mps * rng.uniform(0.85, 1.15)
-    need = cruise * frames * dt * 1.3 + 30.0
+    skip = rng.uniform(*END_AISLE_SKIP_M) if cfg.route == "end_aisle" else 0.0
+    need = cruise * frames * dt * 1.3 + 30.0 + skip
     path = _fillet(_route_points(world, cfg, rng, need), TURN_RADIUS_M)
     step = 0.05
     # lateral weave of a human driver: +-0.15 m over ~25 m, faded out in curves
@@ -135,9 +147,9 @@ def plan_trajectory(world: World, cfg: SynthConfig, frames: int, rng: np.random.
     for s0 in np.arange(15.0, s_end - 10, 35.0):
         if rng.random() < cfg.stop_probability:
             stops.append((s0 + rng.uniform(-5, 5), rng.uniform(1.5, 4.0)))
-    # 'turns' starts at speed (a clip out of a longer drive), the others from rest
-    t, s = 0.0, 0.0
-    v = float(v_lim[0]) if cfg.route == "turns" else 0.0
+    # 'turns' and 'end_aisle' start at speed (a clip out of a longer drive), the others from rest
+    t, s = 0.0, skip
+    v = float(v_lim[min(int(skip / step), len(path) - 1)]) if cfg.route in ("turns", "end_aisle") else 0.0
     sub = 4
     ts, poses, speeds = [], [], []
     stop_k, hold = 0, 0.0

@@ -18,7 +18,7 @@ from linemark.geometry.bev import BevSpec
 
 PRESET_NAMES = ("default", "night", "occluded", "perpendicular", "worn")
 """The evaluated presets: a training run's default mix and the model card's test sets."""
-EXTRA_PRESETS = ("yellow", "turns", "yellow_turns")
+EXTRA_PRESETS = ("yellow", "turns", "yellow_turns", "end_aisle", "yellow_end_aisle")
 """Presets a run may add to its mix (``linemark train --presets``) and that can be tested like the others.
 They come after :data:`PRESET_NAMES`, so adding one changes no seed of the five."""
 ALL_PRESETS = PRESET_NAMES + EXTRA_PRESETS

@@ -108,6 +108,24 @@ def test_turns_route_makes_short_clips_turn():
     assert sc.trajectory.speed_mps[0] > 1.0          # entered at speed, not from rest
 
 
+def test_end_aisle_route_drives_along_the_turning_aisle():
+    # 'end_aisle' joins the turns drive at the end of its turn: a 50-frame clip runs along the turning aisle
+    # (x near the lot's end), across the direction of the aisles, and starts at speed
+    from linemark.data.layout import END_AISLE_M
+    for name in ("end_aisle", "yellow_end_aisle"):
+        cfg = get_preset(name)
+        assert cfg.route == "end_aisle" and cfg.stop_probability == 0.0
+    assert get_preset("yellow_end_aisle").yellow_parking == get_preset("yellow").yellow_parking
+    for seed in range(3):
+        sc = SyntheticScene(get_preset("end_aisle"), seed, 50, (160, 120), BevSpec())
+        x, yaw = sc.trajectory.poses_se2[:, 0], sc.trajectory.poses_se2[:, 2]
+        x_end = sc.world.size_m[0] - END_AISLE_M / 2
+        assert np.mean(np.abs(x - x_end) < 1.5) > 0.8
+        across = np.abs(np.cos(yaw)) < np.cos(np.deg2rad(60.0))     # heading within 30 deg of +-y
+        assert across.mean() > 0.6
+        assert sc.trajectory.speed_mps[0] > 0.2
+
+
 def test_unknown_route_is_named():
     with pytest.raises(ConfigError, match="field 'route' is 'spiral'"):
         get_preset("default", route="spiral")

@@ -42,6 +42,10 @@ def test_an_added_preset_changes_no_seed_of_the_five():
     assert eight.train()[: len(six.train())] == six.train()
     assert [s.seed for s in eight.train() if s.preset == "turns"] == [1600 + k for k in range(8)]
     assert [s.seed for s in eight.train() if s.preset == "yellow_turns"] == [1700 + k for k in range(8)]
+    ten = DataPlan(presets=(*PRESET_NAMES, "yellow", "turns", "yellow_turns", "end_aisle", "yellow_end_aisle"))
+    assert ten.train()[: len(eight.train())] == eight.train()
+    assert [s.seed for s in ten.train() if s.preset == "end_aisle"] == [1800 + k for k in range(8)]
+    assert [s.seed for s in ten.train() if s.preset == "yellow_end_aisle"] == [1900 + k for k in range(8)]
 
 
 def test_unknown_training_preset_is_named():
