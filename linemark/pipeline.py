@@ -12,6 +12,7 @@ The pipeline never imports a UI or the Rerun SDK; sinks consume :class:`~linemar
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -269,27 +270,39 @@ class Pipeline:
         self.tracker = LineTracker(bev_spec, config.backend)
         self.boundary_rule = BoundaryRule(bev_spec, rig.footprint.width_m / 2, config.fitting) if rig is not None else None
         self._stitcher = None
-        self._aisle_world: float | None = None      # aisle angle (world yaw, mod pi) seen last
+        # the aisle angle seen so far: a running mean of the frames' aisle angles (world yaw) as a doubled-angle
+        # vector (FittingConfig.aisle_prior_memory), and the last one in its own ego frame (no odometry)
+        self._aisle_world_z: complex | None = None
         self._aisle_ego: float | None = None
 
     def reset(self) -> None:
         """Forget the backend's tracks and the aisle prior (start of a new sequence)."""
         self.tracker.reset()
-        self._aisle_world = self._aisle_ego = None
+        self._aisle_world_z = self._aisle_ego = None
 
     def _aisle_prior(self, T_world_ego) -> float | None:
-        """The last seen aisle angle carried into this ego frame by odometry (the parking-line prior)."""
-        if self._aisle_world is not None and T_world_ego is not None and np.all(np.isfinite(T_world_ego)):
-            return float(self._aisle_world - np.arctan2(T_world_ego[1, 0], T_world_ego[0, 0]))
+        """The aisle angle seen so far carried into this ego frame by odometry (rad, mod pi): the parking lines'
+        traversal prior, and the pick among lane / median lines that disagree (``fit.aisle_angle``)."""
+        z = self._aisle_world_z
+        if z is not None and abs(z) > 0 and T_world_ego is not None and np.all(np.isfinite(T_world_ego)):
+            return float(math.atan2(z.imag, z.real) / 2 - math.atan2(T_world_ego[1, 0], T_world_ego[0, 0]))
         return self._aisle_ego
 
-    def _remember_aisle(self, raw, T_world_ego) -> None:
-        h = aisle_heading_of(raw)
+    def _remember_aisle(self, raw, T_world_ego, prior_rad: float | None = None) -> None:
+        """Fold this frame's aisle angle (its lane / median lines', chosen with ``prior_rad``) into the prior. The
+        lot's aisles keep their world angle while the ego turns, so the prior is kept in the world frame, as a
+        running mean that one frame moves by a share ``1 - aisle_prior_memory``: a false line along an angled
+        row's divider, alone in a frame, does not carry the next frames' pick with it."""
+        fc = self.config.fitting
+        h = aisle_heading_of(raw, prior_rad, fc.aisle_cluster_deg)
         if h is None:
             return
         self._aisle_ego = h
         if T_world_ego is not None and np.all(np.isfinite(T_world_ego)):
-            self._aisle_world = float(h + np.arctan2(T_world_ego[1, 0], T_world_ego[0, 0]))
+            a = 2.0 * (h + math.atan2(T_world_ego[1, 0], T_world_ego[0, 0]))
+            new = complex(math.cos(a), math.sin(a))
+            z = self._aisle_world_z
+            self._aisle_world_z = new if z is None else fc.aisle_prior_memory * z + (1.0 - fc.aisle_prior_memory) * new
 
     @property
     def stitcher(self):
@@ -315,7 +328,8 @@ class Pipeline:
             if masks.labels.shape == self.bev_spec.shape:
                 painted = fit_painted(masks.labels, fc, self.bev_spec.m_per_px, aisle_prior_rad)
             cars, var, _ = refine_by_contact(cars, var, bev, masks.labels, self.bev_spec, self.rig.footprint.width_m / 2, fc,
-                                             None if painted is None else painted_aisle_heading(painted, aisle_prior_rad))
+                                             None if painted is None else
+                                             painted_aisle_heading(painted, aisle_prior_rad, fc.aisle_cluster_deg))
         raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, fc, aisle_prior_rad, cars_m=cars,
                         cars_var_m2=var, painted=painted)
         return FitStage(cars, var, keys, raw)
@@ -339,9 +353,10 @@ class Pipeline:
         if not pt:
             ms["inference"] = total
         t = time.perf_counter()
-        fs = self.fit_stage(masks, vehicles, self._aisle_prior(frame.T_world_ego), bev)
+        prior = self._aisle_prior(frame.T_world_ego)
+        fs = self.fit_stage(masks, vehicles, prior, bev)
         cars, cars_var, raw = fs.cars_m, fs.cars_var_m2, fs.raw
-        self._remember_aisle(raw, frame.T_world_ego)
+        self._remember_aisle(raw, frame.T_world_ego, prior)
         ms["fitting"] = (time.perf_counter() - t) * 1e3
         t = time.perf_counter()
         events: tuple[str, ...] = ()

@@ -8,6 +8,7 @@ from _linemark_toy import write_toy_sequence
 
 from linemark.data.sequence import Sequence
 from linemark.errors import LineMarkError, SequenceError
+from linemark.fitting import FittingConfig
 from linemark.landmarks import LandmarkType
 from linemark.pipeline import (
     FrameResult,
@@ -150,3 +151,38 @@ def test_fit_stage_refines_noisy_cars_by_the_bev_contact_shadow(toy):
     assert np.array_equal(pipe.fit_stage(masks, vehicles, None).cars_m, cars)
     exact = Pipeline(toy.rig, spec, PipelineConfig(fitting=FittingConfig(contact_ratio=0.8)), GtPerception())
     assert np.array_equal(exact.fit_stage(masks, vehicles, None, bev).cars_m, exact.fit_stage(masks, vehicles, None).cars_m)
+
+
+def _median_lines(headings_deg, lengths_m):
+    from linemark.structures import LineDetections
+    h = np.deg2rad(np.asarray(headings_deg, float))
+    half = np.asarray(lengths_m, float)[:, None] / 2 * np.stack([np.cos(h), np.sin(h)], 1)
+    n = len(h)
+    return LineDetections.from_arrays(np.full(n, int(LandmarkType.MEDIAN), np.int8), np.zeros(n), np.zeros(n),
+                                      np.zeros(n), h, np.zeros((n, 2)), np.stack([-half, half], 1))
+
+
+def test_the_aisle_prior_is_a_world_frame_running_mean(toy):
+    from linemark.geometry.transforms import se2_to_T
+    pipe = Pipeline(toy.rig, toy.bev_spec, PipelineConfig(stitch=False), GtPerception())
+    T0 = se2_to_T(0.0, 0.0, 0.0)
+    assert pipe._aisle_prior(T0) is None
+    pipe._remember_aisle(_median_lines([0.0], [5.0]), T0)
+    assert pipe._aisle_prior(T0) == pytest.approx(0.0)
+    # the ego turns by 90 deg: the aisle lies across it now, carried by odometry
+    assert pipe._aisle_prior(se2_to_T(1.0, 2.0, np.pi / 2)) == pytest.approx(-np.pi / 2)
+    # one frame whose only line is a false one 60 deg off moves the prior by a few degrees, not onto it
+    pipe._remember_aisle(_median_lines([60.0], [5.0]), T0, pipe._aisle_prior(T0))
+    assert 0.0 < pipe._aisle_prior(T0) < np.deg2rad(10.0)
+    # with both in view, the cluster nearest the prior is the frame's aisle angle
+    prior = pipe._aisle_prior(T0)
+    pipe._remember_aisle(_median_lines([2.0, 60.0, 61.0], [2.0, 5.0, 4.0]), T0, prior)
+    assert abs(pipe._aisle_prior(T0)) < np.deg2rad(10.0)
+    # memory 0: the last frame's angle alone
+    last = Pipeline(toy.rig, toy.bev_spec, PipelineConfig(fitting=FittingConfig(aisle_prior_memory=0.0), stitch=False),
+                    GtPerception())
+    last._remember_aisle(_median_lines([0.0], [5.0]), T0)
+    last._remember_aisle(_median_lines([60.0], [5.0]), T0, 0.0)
+    assert last._aisle_prior(T0) == pytest.approx(np.deg2rad(60.0))
+    pipe.reset()
+    assert pipe._aisle_prior(T0) is None

@@ -41,6 +41,18 @@ class FittingConfig:
     steep_run_px: int = 16             # "oriented": no run longer than this -> all lines steep, no rotation
     parking_min_run_m: float = 1.2     # longitudinal traversal: runs shorter than this (dividers) go
     parking_group_gap_px: int = 3      # columns of kept runs closer than this belong to one line
+    # "oriented": a parking line too short to keep has its extent grown over its class's pixels within
+    # extent_tolerance_px of it, up to this far beyond either end, across gaps of at most parking_extend_gap_m
+    # (gaps.extend_to_paint: a ragged line's traversal keeps runs over only part of it); 0: never
+    parking_extend_m: float = 2.0
+    parking_extend_gap_m: float = 0.3
+    # the aisle angle the parking lines are traversed along (and the rows' lean is read against): lane / median lines
+    # more than this apart in angle form separate clusters, and with several the one nearest the prior (the last
+    # frames' aisle angle carried by odometry) gives it, else the heaviest (fit.aisle_angle); 0: the mean of all
+    aisle_cluster_deg: float = 20.0
+    # the pipeline's aisle prior is a running mean of the frames' aisle angles in the world frame (carried into each
+    # ego frame by odometry); each frame moves it by the share 1 - this (0: the last frame's angle alone)
+    aisle_prior_memory: float = 0.8
     boundary_assoc_m: float = 0.25     # multi-view association of vehicle key points (paper §3.3.1)
     boundary_lateral_tol_m: float = BOUNDARY_ROW_TOL_M    # cars this much farther out than the nearest still count
     boundary_max_lateral_m: float = BOUNDARY_MAX_LATERAL_M   # key points farther out to the side (or outside the BEV) are ignored
@@ -112,6 +124,13 @@ class FittingConfig:
         if self.keypoint_cameras is not None and (not self.keypoint_cameras or not set(self.keypoint_cameras) <= set(CAMERA_ORDER)):
             raise ConfigError(f"fitting config: field 'keypoint_cameras' must name some of {CAMERA_ORDER}, "
                               f"got {self.keypoint_cameras}")
+        if not 0.0 <= self.aisle_cluster_deg < 90.0:
+            raise ConfigError(f"fitting config: field 'aisle_cluster_deg' must lie in [0, 90), got {self.aisle_cluster_deg}")
+        if self.parking_extend_m < 0 or not self.parking_extend_gap_m > 0:
+            raise ConfigError(f"fitting config: fields 'parking_extend_m' ({self.parking_extend_m}) must be >= 0 and "
+                              f"'parking_extend_gap_m' ({self.parking_extend_gap_m}) > 0")
+        if not 0.0 <= self.aisle_prior_memory < 1.0:
+            raise ConfigError(f"fitting config: field 'aisle_prior_memory' must lie in [0, 1), got {self.aisle_prior_memory}")
         if not 0.0 <= self.contact_ratio < 1.0:
             raise ConfigError(f"fitting config: field 'contact_ratio' must lie in [0, 1), got {self.contact_ratio}")
         if not 0.0 < self.contact_angled_lean_deg < 90.0:

@@ -15,7 +15,7 @@ import numpy as np
 
 from linemark.fitting.boundary import BOUNDARY_DIRECTION_PX, boundary_segments, fit_boundary
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.gaps import SOLID_TYPES, split_at_gaps
+from linemark.fitting.gaps import SOLID_TYPES, extend_to_paint, split_at_gaps
 from linemark.fitting.lines import FittedLine, detections_from_lines, doubled_angle_sum
 from linemark.fitting.oriented import fit_oriented
 from linemark.fitting.parking import fit_parking
@@ -26,14 +26,54 @@ from linemark.landmarks import LandmarkType, MaskClass
 from linemark.structures import BevMasks, LineDetections, VehicleBoxes
 
 
-def aisle_heading_of(det: LineDetections) -> float | None:
-    """Extent-weighted mean heading (rad, mod pi) of the lane and median lines of ``det``; None if none."""
+def aisle_heading_of(det: LineDetections, prior_rad: float | None = None,
+                     cluster_deg: float = FittingConfig.aisle_cluster_deg) -> float | None:
+    """The aisle angle (ego heading, rad, mod pi) of the lane and median lines of ``det``, weighted by their
+    extent (:func:`aisle_angle`, with the prior ``prior_rad``); None if there are none."""
     sel = (det.type == int(LandmarkType.LANE)) | (det.type == int(LandmarkType.MEDIAN))
     if not np.any(sel):
         return None
     w = np.linalg.norm(det.extent_m[sel, 1] - det.extent_m[sel, 0], axis=1)
-    z = np.sum(w * np.exp(2j * det.heading_rad[sel]))
-    return float(np.angle(z) / 2) if abs(z) > 0 else None
+    return aisle_angle(w.tolist(), det.heading_rad[sel].tolist(), prior_rad, cluster_deg)
+
+
+def aisle_angle(weights: list[float], headings_rad: list[float], prior_rad: float | None = None,
+                cluster_deg: float = FittingConfig.aisle_cluster_deg) -> float | None:
+    """The aisle angle (rad, mod pi) of lines with these (N,) weights (lengths) and headings (rad): their
+    weighted mean angle, where they agree. Lines whose angles lie more than ``cluster_deg`` from every
+    cluster's mean start a cluster of their own (greedy, longest line first); with more than one cluster the
+    angle is the mean of the cluster nearest ``prior_rad`` (the last frames' aisle angle, carried by odometry)
+    or, without a prior, of the heaviest one. So at a lot's end, where the crossing aisles' lines meet a false
+    line along an angled row's divider, the parking lines are still traversed along the aisle they were
+    seen along. ``cluster_deg`` 0: the mean of all. None when the weights sum to no direction."""
+    if cluster_deg > 0 and len(weights) > 1:
+        tol = math.radians(cluster_deg)
+        sums: list[complex] = []
+        members: list[list[int]] = []
+        for i in sorted(range(len(weights)), key=lambda k: -weights[k]):
+            a = headings_rad[i]
+            near = [(_angle_gap(a, math.atan2(z.imag, z.real) / 2), c) for c, z in enumerate(sums) if abs(z) > 0]
+            gap, c = min(near) if near else (math.inf, -1)
+            if gap <= tol:
+                sums[c] += weights[i] * complex(math.cos(2 * a), math.sin(2 * a))
+                members[c].append(i)
+            else:
+                sums.append(weights[i] * complex(math.cos(2 * a), math.sin(2 * a)))
+                members.append([i])
+        if len(members) > 1:
+            if prior_rad is not None and math.isfinite(prior_rad):
+                best = min(range(len(sums)), key=lambda c: _angle_gap(prior_rad, math.atan2(sums[c].imag, sums[c].real) / 2))
+            else:
+                best = max(range(len(sums)), key=lambda c: sum(weights[i] for i in members[c]))
+            weights = [weights[i] for i in members[best]]
+            headings_rad = [headings_rad[i] for i in members[best]]
+    z = doubled_angle_sum(weights, headings_rad)
+    return math.atan2(z.imag, z.real) / 2 if abs(z) > 0 else None
+
+
+def _angle_gap(a: float, b: float) -> float:
+    """|a - b| between two line angles (rad), mod pi: in [0, pi / 2]."""
+    return abs((a - b + math.pi / 2) % math.pi - math.pi / 2)
 
 
 def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
@@ -62,8 +102,13 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
         return ln.length_px * m_per_px >= _min_length(ln, cfg, shape)
 
     out = split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough, cut=not paper)
-    heading = aisle_heading(out) if out else (aisle_heading_rad if aisle_heading_rad is not None else 0.0)
+    heading = painted_aisle_heading(out, aisle_heading_rad, cfg.aisle_cluster_deg)
     park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
+    if not paper and cfg.parking_extend_m > 0:
+        # a parking line too short to keep, whose paint goes on beside it: its extent is where the paint is
+        reach, gap = cfg.parking_extend_m / m_per_px, cfg.parking_extend_gap_m / m_per_px
+        park = [ln if long_enough(ln) else extend_to_paint(ln, labels, cfg.extent_tolerance_px, reach, gap)
+                for ln in park]
     out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, cut=not paper))
     return out
 
@@ -89,23 +134,26 @@ def _min_length(line: FittedLine, cfg: FittingConfig, shape: tuple[int, int]) ->
     return cfg.min_line_length_m
 
 
-def aisle_heading(lines: list[FittedLine]) -> float:
-    """Length-weighted mean ego heading (rad, mod pi) of the given lines; 0 (the ego heading) if none."""
+def aisle_heading(lines: list[FittedLine], prior_rad: float | None = None,
+                  cluster_deg: float = FittingConfig.aisle_cluster_deg) -> float:
+    """The aisle angle (ego heading, rad, mod pi) of the given lines, weighted by their length
+    (:func:`aisle_angle`); 0 (the ego heading) if none."""
     if not lines:
         return 0.0
     # ego heading of BEV direction (du, dv): atan2(-du, -dv)
-    z = doubled_angle_sum([ln.length_px for ln in lines],
-                          [math.atan2(-du, -dv) for du, dv in (ln.direction_px.tolist() for ln in lines)])
-    return math.atan2(z.imag, z.real) / 2 if abs(z) > 0 else 0.0
+    h = aisle_angle([ln.length_px for ln in lines],
+                    [math.atan2(-du, -dv) for du, dv in (ln.direction_px.tolist() for ln in lines)], prior_rad, cluster_deg)
+    return 0.0 if h is None else h
 
 
-def painted_aisle_heading(lines: list[FittedLine], aisle_heading_rad: float | None = None) -> float:
+def painted_aisle_heading(lines: list[FittedLine], aisle_heading_rad: float | None = None,
+                          cluster_deg: float = FittingConfig.aisle_cluster_deg) -> float:
     """The aisle angle (ego heading, rad, mod pi) that :func:`fit_painted` traversed the parking lines along, from
-    its output ``lines``: the lane and median lines' (:func:`aisle_heading`), without any the prior
-    ``aisle_heading_rad``, else 0 (the ego heading)."""
+    its output ``lines``: the lane and median lines' (:func:`aisle_heading`, with the prior ``aisle_heading_rad``),
+    without any the prior, else 0 (the ego heading)."""
     lm = [ln for ln in lines if ln.type in (LandmarkType.LANE, LandmarkType.MEDIAN)]
     if lm:
-        return aisle_heading(lm)
+        return aisle_heading(lm, aisle_heading_rad, cluster_deg)
     return aisle_heading_rad if aisle_heading_rad is not None else 0.0
 
 

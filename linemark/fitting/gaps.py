@@ -68,6 +68,37 @@ def split_at_gaps(lines: list[FittedLine], labels: np.ndarray, cfg: FittingConfi
     return _drop_duplicates([out[k] for k in kept], {n for n, k in enumerate(kept) if k in piece_set}, tol)
 
 
+def extend_to_paint(ln: FittedLine, labels: np.ndarray, tol: float, reach_px: float, max_gap_px: float) -> FittedLine:
+    """``ln`` with its visible extent grown, at either end, over the pixels of its class in its band (``tol`` px
+    across) up to ``reach_px`` (+ ``tol``) beyond that end, for as long as consecutive ones are at most ``max_gap_px`` apart
+    along it; the line itself (point, direction, pixel count) is unchanged.
+
+    For the longitudinal parking lines: their extent is where the traversal kept runs of ``parking_min_run_m``,
+    and a line painted with a wavy or ragged edge (a network's, seen far off in the BEV) keeps such runs over
+    only part of its length, so a 3 m entrance line could come out shorter than ``min_solid_length_m`` and be
+    dropped. The paint beside the fitted line is its visible extent, as the oriented fit reads it for the other
+    types (``extent_tolerance_px``)."""
+    wide = FittedLine(ln.type, ln.point_px, ln.direction_px, ln.t0 - reach_px, ln.t1 + reach_px, ln.n_points, ln.score)
+    _, _, t = _band_pixels(labels, int(ln.type.mask_class), wide, tol)
+    if len(t) == 0:
+        return ln
+    cur = float(ln.t0)                   # from each end of the fitted extent outwards, while the gaps stay small
+    for x in np.sort(t[t < ln.t0])[::-1].tolist():
+        if cur - x > max_gap_px:
+            break
+        cur = x
+    t0 = cur
+    cur = float(ln.t1)
+    for x in np.sort(t[t > ln.t1]).tolist():
+        if x - cur > max_gap_px:
+            break
+        cur = x
+    t1 = cur
+    if t0 == ln.t0 and t1 == ln.t1:
+        return ln
+    return FittedLine(ln.type, ln.point_px, ln.direction_px, t0, t1, ln.n_points, ln.score)
+
+
 def _cut(labels: np.ndarray, cls: int, ln: FittedLine, tol: float, gap_px: float) -> list[FittedLine] | None:
     """The pieces of ``ln`` (a line with a gap, :func:`_have_gaps`): the pixels of class ``cls`` of
     ``labels`` (H, W) in its band sorted

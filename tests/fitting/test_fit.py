@@ -47,6 +47,12 @@ def test_config_validation():
         FittingConfig(method="hough")
     with pytest.raises(ConfigError, match="scan_interval_px"):
         FittingConfig(scan_interval_px=0)
+    with pytest.raises(ConfigError, match="field 'aisle_cluster_deg' must lie in"):
+        FittingConfig(aisle_cluster_deg=-1.0)
+    with pytest.raises(ConfigError, match="field 'aisle_prior_memory' must lie in"):
+        FittingConfig(aisle_prior_memory=1.0)
+    with pytest.raises(ConfigError, match="'parking_extend_gap_m'"):
+        FittingConfig(parking_extend_gap_m=0.0)
 
 
 def test_parking_follows_aisle_prior_without_lane_lines():
@@ -85,3 +91,31 @@ def test_the_painted_lines_can_be_fitted_first_and_their_aisle_angle_read():
     # without lane or median lines: the prior, else the ego heading
     only_parking = [ln for ln in painted if ln.type == LandmarkType.PARKING]
     assert painted_aisle_heading(only_parking, 0.3) == 0.3 and painted_aisle_heading(only_parking) == 0.0
+
+
+def test_aisle_angle_clusters_and_the_prior_picks_one():
+    from linemark.fitting.fit import aisle_angle
+    # two lines across the heading and a longer one 62 deg off them: the mean of all is neither
+    w, h = [2.4, 1.0, 5.2], [np.deg2rad(-88.0), np.deg2rad(-90.0), np.deg2rad(-26.0)]
+    assert aisle_angle(w, h, np.deg2rad(90.0)) == pytest.approx(np.deg2rad(-88.6), abs=np.deg2rad(0.1))
+    assert aisle_angle(w, h) == pytest.approx(np.deg2rad(-26.0))           # no prior: the heaviest cluster
+    assert aisle_angle(w, h, 0.3) == pytest.approx(np.deg2rad(-26.0))      # the cluster nearest the prior
+    mixed = aisle_angle(w, h, np.deg2rad(90.0), cluster_deg=0.0)
+    assert np.deg2rad(-60.0) < mixed < np.deg2rad(-35.0)
+    # lines that agree: their weighted mean whatever the prior
+    assert aisle_angle([1.0, 1.0], [0.1, -0.1], 1.4) == pytest.approx(0.0, abs=1e-12)
+    assert aisle_angle([], []) is None
+
+
+def test_parking_at_a_lots_end_follows_the_aisle_seen_before():
+    # the ego drives along the lot's end aisle: a row's end (its entrance line across the heading, with the two
+    # dividers of its first slot along it), a median across, and a false median along an angled divider, longer
+    segs = [((0, 300), (100, 300)), ((4, 300), (4, 140)), ((96, 300), (96, 140)), ((0, 140), (100, 140))]
+    lab = labels_from(SPEC.shape, c1=segs, c3=[((0, 450), (90, 450)), ((130, 200), (260, 460))])
+    m = BevMasks.from_labels(lab)
+    across = np.pi / 2
+    found = fit_frame(m, VehicleBoxes.empty(), None, SPEC, aisle_heading_rad=across)
+    park = found.of_type(LandmarkType.PARKING)
+    assert len(park) == 2 and np.all(np.abs(np.abs(park.heading_rad) - np.pi / 2) < np.deg2rad(1))
+    lost = fit_frame(m, VehicleBoxes.empty(), None, SPEC, FittingConfig(aisle_cluster_deg=0.0), aisle_heading_rad=across)
+    assert len(lost.of_type(LandmarkType.PARKING)) == 0

@@ -87,3 +87,34 @@ def test_paper_method_is_algorithm_1_without_cuts():
     row = [((200, 0), (200, 150)), ((200, 380), (200, 599))]
     assert len(_fit(FittingConfig(method="paper"), c3=row)) == 1
     assert len(_fit(FittingConfig(method="paper"), c3=[((300, 200), (300, 250))])) == 1   # 1.5 m: kept (1 m minimum)
+
+
+def test_a_ragged_parking_line_keeps_the_extent_of_its_paint():
+    # an entrance line across the heading, 3 m, whose paint is broken by 3 px gaps except in a 1.4 m middle
+    # (a network's ragged paint far off in the BEV): the traversal keeps runs of 1.2 m only there, shorter than
+    # min_solid_length_m, so without growing its extent over the paint beside it the line is dropped
+    segs = [((100, 300), (108, 300)), ((118, 300), (126, 300)), ((136, 300), (176, 300)), ((186, 300), (194, 300))]
+    m = BevMasks.from_labels(labels_from(SPEC.shape, c1=segs))
+    grown = fit_frame(m, VehicleBoxes.empty(), None, SPEC, aisle_heading_rad=np.pi / 2)
+    assert len(grown) == 1
+    ends = np.sort(SPEC.ego_to_bev_px(grown.extent_m[0])[:, 0])
+    assert ends[0] == pytest.approx(97, abs=1) and ends[1] == pytest.approx(197, abs=1)
+    assert abs(abs(grown.heading_rad[0]) - np.pi / 2) < np.deg2rad(1)
+    off = FittingConfig(parking_extend_m=0.0)
+    assert len(fit_frame(m, VehicleBoxes.empty(), None, SPEC, off, aisle_heading_rad=np.pi / 2)) == 0
+    # paint beyond a gap wider than parking_extend_gap_m (0.3 m) does not count: the middle alone is a fragment
+    apart = labels_from(SPEC.shape, c1=[((100, 300), (108, 300)), ((136, 300), (176, 300))])
+    assert len(fit_frame(BevMasks.from_labels(apart), VehicleBoxes.empty(), None, SPEC, aisle_heading_rad=np.pi / 2)) == 0
+
+
+def test_extend_to_paint_grows_only_the_extent():
+    from linemark.fitting.gaps import extend_to_paint
+    from linemark.fitting.lines import FittedLine
+    lab = labels_from(SPEC.shape, c1=[((100, 300), (200, 300))])
+    ln = FittedLine(LandmarkType.PARKING, np.array([150.0, 300.0]), np.array([1.0, 0.0]), -20.0, 20.0, 99)
+    out = extend_to_paint(ln, lab, 4.0, 80.0, 10.0)
+    assert out.t0 == pytest.approx(-50 - 2, abs=1) and out.t1 == pytest.approx(50 + 2, abs=1)
+    assert np.array_equal(out.point_px, ln.point_px) and out.n_points == 99
+    # no paint beside it: unchanged; a reach shorter than the paint stops at the reach
+    assert extend_to_paint(ln, np.zeros_like(lab), 4.0, 80.0, 10.0) is ln
+    assert extend_to_paint(ln, lab, 4.0, 10.0, 10.0).t1 == pytest.approx(20.0 + 10.0 + 4.0, abs=0.5)   # (+ the band)
