@@ -53,6 +53,9 @@ class FittingConfig:
     # the pipeline's aisle prior is a running mean of the frames' aisle angles in the world frame (carried into each
     # ego frame by odometry); each frame moves it by the share 1 - this (0: the last frame's angle alone)
     aisle_prior_memory: float = 0.8
+    # with an aisle prior, lane / median lines more than this off both the prior and the angle across it are
+    # dropped (fit.on_grid: a garage's aisles are a grid); 0: never
+    grid_tolerance_deg: float = 0.0
     boundary_assoc_m: float = 0.25     # multi-view association of vehicle key points (paper §3.3.1)
     boundary_lateral_tol_m: float = BOUNDARY_ROW_TOL_M    # cars this much farther out than the nearest still count
     boundary_max_lateral_m: float = BOUNDARY_MAX_LATERAL_M   # key points farther out to the side (or outside the BEV) are ignored
@@ -129,6 +132,8 @@ class FittingConfig:
         if self.parking_extend_m < 0 or not self.parking_extend_gap_m > 0:
             raise ConfigError(f"fitting config: fields 'parking_extend_m' ({self.parking_extend_m}) must be >= 0 and "
                               f"'parking_extend_gap_m' ({self.parking_extend_gap_m}) > 0")
+        if not 0.0 <= self.grid_tolerance_deg <= 45.0:
+            raise ConfigError(f"fitting config: field 'grid_tolerance_deg' must lie in [0, 45], got {self.grid_tolerance_deg}")
         if not 0.0 <= self.aisle_prior_memory < 1.0:
             raise ConfigError(f"fitting config: field 'aisle_prior_memory' must lie in [0, 1), got {self.aisle_prior_memory}")
         if not 0.0 <= self.contact_ratio < 1.0:

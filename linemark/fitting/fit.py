@@ -15,7 +15,7 @@ import numpy as np
 
 from linemark.fitting.boundary import BOUNDARY_DIRECTION_PX, boundary_segments, fit_boundary
 from linemark.fitting.config import FittingConfig
-from linemark.fitting.gaps import SOLID_TYPES, extend_to_paint, split_at_gaps
+from linemark.fitting.gaps import SOLID_TYPES, extend_to_paint, runs_along, split_at_gaps
 from linemark.fitting.lines import FittedLine, detections_from_lines, doubled_angle_sum
 from linemark.fitting.oriented import fit_oriented
 from linemark.fitting.parking import fit_parking
@@ -79,8 +79,10 @@ def _angle_gap(a: float, b: float) -> float:
 def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
                 aisle_heading_rad: float | None = None) -> list[FittedLine]:
     """Lane, median and longitudinal parking lines of a (H, W) class-id mask. The parking lines are
-    traversed along the lane/median lines' angle; without any, along ``aisle_heading_rad`` (a prior, e.g.
-    the last frames' aisle angle carried by odometry), else along the ego heading."""
+    traversed along the lane/median lines' angle (:func:`aisle_angle`: where they disagree, the cluster nearest
+    ``aisle_heading_rad``); without any, along ``aisle_heading_rad`` (a prior, e.g. the last frames' aisle angle
+    carried by odometry), else along the ego heading. With a prior and ``grid_tolerance_deg``, lane and median
+    lines more than that off both the prior and the prior + 90 deg are dropped (:func:`on_grid`)."""
     out: list[FittedLine] = []
     for t in (LandmarkType.LANE, LandmarkType.MEDIAN):
         cls = int(t.mask_class)
@@ -102,15 +104,28 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
         return ln.length_px * m_per_px >= _min_length(ln, cfg, shape)
 
     out = split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough, cut=not paper)
+    if cfg.grid_tolerance_deg > 0 and aisle_heading_rad is not None and math.isfinite(aisle_heading_rad):
+        out = [ln for ln in out if on_grid(ln, aisle_heading_rad, cfg.grid_tolerance_deg)]
     heading = painted_aisle_heading(out, aisle_heading_rad, cfg.aisle_cluster_deg)
     park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
     if not paper and cfg.parking_extend_m > 0:
-        # a parking line too short to keep, whose paint goes on beside it: its extent is where the paint is
-        reach, gap = cfg.parking_extend_m / m_per_px, cfg.parking_extend_gap_m / m_per_px
-        park = [ln if long_enough(ln) else extend_to_paint(ln, labels, cfg.extent_tolerance_px, reach, gap)
-                for ln in park]
+        # a parking line too short to keep, whose paint goes on beside it: its extent is where the paint is;
+        # not one on a lane or median line (the network's two classes on one stroke: one of them is false)
+        reach, gap, tol = cfg.parking_extend_m / m_per_px, cfg.parking_extend_gap_m / m_per_px, cfg.extent_tolerance_px
+        park = [ln if long_enough(ln) or any(runs_along(ln, other, tol) for other in out)
+                else extend_to_paint(ln, labels, tol, reach, gap) for ln in park]
     out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, cut=not paper))
     return out
+
+
+def on_grid(line: FittedLine, aisle_heading_rad: float, tolerance_deg: float) -> bool:
+    """Whether ``line`` runs within ``tolerance_deg`` of the aisle angle or of the angle across it (ego heading,
+    rad): a garage's lane and median lines run along its aisles, and those of the cross aisles across them. A
+    line at neither is no lane or median line (an angled row's slot divider painted as one, seen end-on at the
+    lot's end), whatever the network painted."""
+    du, dv = line.direction_px.tolist()
+    gap = _angle_gap(math.atan2(-du, -dv), aisle_heading_rad)       # (ego heading of BEV direction (du, dv))
+    return min(gap, math.pi / 2 - gap) <= math.radians(tolerance_deg)
 
 
 BORDER_PX = 10.0   # a line end this close to the BEV's edge is cut by the view

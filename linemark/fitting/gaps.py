@@ -248,21 +248,27 @@ def _drop_duplicates(lines: list[FittedLine], pieces: set[int], tol: float) -> l
     order = sorted(range(len(lines)), key=lambda k: lines[k].n_points)
     for i in order:
         a = lines[i]
-        ends = a.endpoints_px()
         for j, b in enumerate(lines):
             if j == i or not keep[j] or b.type != a.type or (i not in pieces and j not in pieces):
                 continue
             if b.n_points < a.n_points:
                 continue
-            normal = np.array([-b.direction_px[1], b.direction_px[0]])
-            t = (ends - b.point_px) @ b.direction_px
-            lo, hi = max(min(t), b.t0), min(max(t), b.t1)
-            if hi - lo < 0.5 * min(a.length_px, b.length_px) or t[1] == t[0]:
-                continue
-            # a's distance from b at the two ends of their common stretch
-            frac = (np.array([lo, hi]) - t[0]) / (t[1] - t[0])
-            pts = ends[0] + frac[:, None] * (ends[1] - ends[0])
-            if np.all(np.abs((pts - b.point_px) @ normal) <= tol):
+            if runs_along(a, b, tol):
                 keep[i] = False
                 break
     return [ln for ln, k in zip(lines, keep, strict=True) if k]
+
+
+def runs_along(a: FittedLine, b: FittedLine, tol: float) -> bool:
+    """Whether ``a`` lies within ``tol`` px across ``b`` at both ends of their common stretch, and that stretch
+    (along ``b``, within its extent) is at least half the shorter one's length."""
+    ends = a.endpoints_px()
+    normal = np.array([-b.direction_px[1], b.direction_px[0]])
+    t = (ends - b.point_px) @ b.direction_px
+    lo, hi = max(min(t), b.t0), min(max(t), b.t1)
+    if hi - lo < 0.5 * min(a.length_px, b.length_px) or t[1] == t[0]:
+        return False
+    # a's distance from b at the two ends of their common stretch
+    frac = (np.array([lo, hi]) - t[0]) / (t[1] - t[0])
+    pts = ends[0] + frac[:, None] * (ends[1] - ends[0])
+    return bool(np.all(np.abs((pts - b.point_px) @ normal) <= tol))

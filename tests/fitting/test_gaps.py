@@ -118,3 +118,16 @@ def test_extend_to_paint_grows_only_the_extent():
     # no paint beside it: unchanged; a reach shorter than the paint stops at the reach
     assert extend_to_paint(ln, np.zeros_like(lab), 4.0, 80.0, 10.0) is ln
     assert extend_to_paint(ln, lab, 4.0, 10.0, 10.0).t1 == pytest.approx(20.0 + 10.0 + 4.0, abs=0.5)   # (+ the band)
+
+
+def test_a_short_parking_line_on_a_median_line_is_not_grown():
+    # the network painted a stretch of a median line as parking: one of the two classes is false there, and the
+    # parking fragment stays too short to keep (as without growing), while the same paint alone is grown
+    park = [((240, 300), (240, 308)), ((240, 318), (240, 326)), ((240, 336), (240, 376)), ((240, 386), (240, 394))]
+    on_median = labels_from(SPEC.shape, c3=[((240, 0), (240, 599))])
+    on_median[labels_from(SPEC.shape, c1=park) == 1] = 1
+    det = fit_frame(BevMasks.from_labels(on_median), VehicleBoxes.empty(), None, SPEC, aisle_heading_rad=0.0)
+    assert int(LandmarkType.PARKING) not in det.type.tolist() and int(LandmarkType.MEDIAN) in det.type.tolist()
+    alone = fit_frame(BevMasks.from_labels(labels_from(SPEC.shape, c1=park)), VehicleBoxes.empty(), None, SPEC,
+                      aisle_heading_rad=0.0)
+    assert alone.type.tolist() == [int(LandmarkType.PARKING)]
