@@ -54,8 +54,9 @@ class FittingConfig:
     # ego frame by odometry); each frame moves it by the share 1 - this (0: the last frame's angle alone)
     aisle_prior_memory: float = 0.8
     # with an aisle prior, lane / median lines more than this off both the prior and the angle across it are
-    # dropped (fit.on_grid: a garage's aisles are a grid); 0: never
-    grid_tolerance_deg: float = 0.0
+    # dropped (fit.on_grid: a garage's aisles are a grid; an angled row's slot divider painted as a median is
+    # neither, docs/fitting.md); 0: never
+    grid_tolerance_deg: float = 15.0
     boundary_assoc_m: float = 0.25     # multi-view association of vehicle key points (paper §3.3.1)
     boundary_lateral_tol_m: float = BOUNDARY_ROW_TOL_M    # cars this much farther out than the nearest still count
     boundary_max_lateral_m: float = BOUNDARY_MAX_LATERAL_M   # key points farther out to the side (or outside the BEV) are ignored

@@ -117,15 +117,21 @@ def test_parking_at_a_lots_end_follows_the_aisle_seen_before():
     found = fit_frame(m, VehicleBoxes.empty(), None, SPEC, aisle_heading_rad=across)
     park = found.of_type(LandmarkType.PARKING)
     assert len(park) == 2 and np.all(np.abs(np.abs(park.heading_rad) - np.pi / 2) < np.deg2rad(1))
-    lost = fit_frame(m, VehicleBoxes.empty(), None, SPEC, FittingConfig(aisle_cluster_deg=0.0), aisle_heading_rad=across)
+    # the mean of all lines (and the false median kept): the traversal runs at neither angle and finds none
+    plain = FittingConfig(aisle_cluster_deg=0.0, grid_tolerance_deg=0.0)
+    lost = fit_frame(m, VehicleBoxes.empty(), None, SPEC, plain, aisle_heading_rad=across)
     assert len(lost.of_type(LandmarkType.PARKING)) == 0
+    # each of the two alone finds them: the cluster nearest the prior, or the false median dropped off the grid
+    for cfg in (FittingConfig(grid_tolerance_deg=0.0), FittingConfig(aisle_cluster_deg=0.0)):
+        assert len(fit_frame(m, VehicleBoxes.empty(), None, SPEC, cfg, aisle_heading_rad=across).of_type(LandmarkType.PARKING)) == 2
 
 
 def test_lane_and_median_lines_off_the_aisle_grid_are_dropped_with_a_prior():
     # a median along the ego's aisle (heading 0), one across it (a cross aisle's) and a false one 35 deg off both
     lab = labels_from(SPEC.shape, c3=[((240, 0), (240, 250)), ((0, 500), (150, 500)), ((300, 300), (440, 100))])
     m = BevMasks.from_labels(lab)
-    grid = FittingConfig(grid_tolerance_deg=15.0)
+    grid = FittingConfig()                                          # (grid_tolerance_deg 15)
+    assert grid.grid_tolerance_deg == 15.0
 
     def median_headings(cfg, prior):
         det = fit_frame(m, VehicleBoxes.empty(), None, SPEC, cfg, aisle_heading_rad=prior)
@@ -134,6 +140,6 @@ def test_lane_and_median_lines_off_the_aisle_grid_are_dropped_with_a_prior():
     assert len(median_headings(grid, 0.0)) == 2 and 0 in median_headings(grid, 0.0)
     assert 90 in median_headings(grid, 0.0)
     assert len(median_headings(grid, None)) == 3                  # no prior: nothing to hold them against
-    assert len(median_headings(FittingConfig(), 0.0)) == 3        # grid_tolerance_deg 0: off
+    assert len(median_headings(FittingConfig(grid_tolerance_deg=0.0), 0.0)) == 3        # 0: off
     with pytest.raises(Exception, match="grid_tolerance_deg"):
         FittingConfig(grid_tolerance_deg=50.0)
