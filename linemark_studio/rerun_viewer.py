@@ -19,8 +19,10 @@ listen on every interface.) The studio connects a recording stream to the proxy 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import logging
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -127,8 +129,10 @@ class RerunViewer:
                "--web-viewer-port", str(self.web_port), "--hide-welcome-screen"]
         out = open(log_path, "ab") if log_path else subprocess.DEVNULL  # noqa: SIM115 (closed below)
         try:
+            # (its own process group: ``python -m rerun_cli`` runs the viewer binary as a child of its own, which
+            # a signal to the wrapper alone would leave running and listening)
             self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                         env={**os.environ, "TELEMETRY_ENABLED": "false"})
+                                         env={**os.environ, "TELEMETRY_ENABLED": "false"}, start_new_session=True)
         finally:
             if log_path:
                 out.close()  # the child holds its own copy of the descriptor
@@ -151,12 +155,32 @@ class RerunViewer:
         return self.proc.poll() is None
 
     def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
+        """Stop the viewer: its whole process group (the wrapper and the binary it runs), SIGTERM then, after
+        5 s, SIGKILL."""
+        pgid = self.proc.pid
+        self.proc.poll()
+        if not _group_alive(pgid):
+            return
+        os.killpg(pgid, signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            self.proc.poll()                 # (reaps the wrapper: a zombie would still count as the group's)
+            if not _group_alive(pgid):
+                return
+            time.sleep(0.05)
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(pgid, signal.SIGKILL)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.proc.wait(timeout=5)
+
+
+def _group_alive(pgid: int) -> bool:
+    """Whether any process of the group ``pgid`` is left."""
+    try:
+        os.killpg(pgid, 0)
+    except (ProcessLookupError, PermissionError):
+        return False
+    return True
 
 
 def open_rerun(app, wait_s: float = 300.0) -> str:

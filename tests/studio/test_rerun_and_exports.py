@@ -224,3 +224,6 @@ def test_rerun_viewer_listens_on_localhost_only(tmp_path):
     finally:
         v.close()
     assert not v.alive()
+    # the viewer binary that ``python -m rerun_cli`` runs as its own child is gone too: nothing listens any more
+    for port in (v.grpc_port, v.web_port):
+        assert _listening_ips(port) == set(), port
