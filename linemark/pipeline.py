@@ -294,7 +294,7 @@ class Pipeline:
         running mean that one frame moves by a share ``1 - aisle_prior_memory``: a false line along an angled
         row's divider, alone in a frame, does not carry the next frames' pick with it."""
         fc = self.config.fitting
-        h = aisle_heading_of(raw, prior_rad, 0.0 if fc.method == "paper" else fc.aisle_cluster_deg)
+        h = aisle_heading_of(raw, prior_rad, fc.aisle_clusters_deg)
         if h is None:
             return
         self._aisle_ego = h
@@ -329,8 +329,7 @@ class Pipeline:
                 painted = fit_painted(masks.labels, fc, self.bev_spec.m_per_px, aisle_prior_rad)
             cars, var, _ = refine_by_contact(cars, var, bev, masks.labels, self.bev_spec, self.rig.footprint.width_m / 2, fc,
                                              None if painted is None else
-                                             painted_aisle_heading(painted, aisle_prior_rad,
-                                                                   0.0 if fc.method == "paper" else fc.aisle_cluster_deg))
+                                             painted_aisle_heading(painted, aisle_prior_rad, fc.aisle_clusters_deg))
         raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, fc, aisle_prior_rad, cars_m=cars,
                         cars_var_m2=var, painted=painted)
         return FitStage(cars, var, keys, raw)

@@ -107,6 +107,11 @@ class FittingConfig:
     contact_angled_lean_deg: float = 10.0
     contact_angled_outward_m: float | None = None
 
+    @property
+    def aisle_clusters_deg(self) -> float:
+        """The ``aisle_cluster_deg`` the fit applies: 0 (the mean angle of all lines) for ``method`` 'paper'."""
+        return 0.0 if self.method == "paper" else self.aisle_cluster_deg
+
     def __post_init__(self) -> None:
         if self.method not in FIT_METHODS:
             raise ConfigError(f"fitting config: field 'method' is {self.method!r}, expected one of {FIT_METHODS}")

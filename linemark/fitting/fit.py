@@ -107,7 +107,7 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
     out = split_at_gaps(out, labels, cfg, m_per_px, keep=long_enough, cut=not paper)
     if not paper and cfg.grid_tolerance_deg > 0 and aisle_heading_rad is not None and math.isfinite(aisle_heading_rad):
         out = [ln for ln in out if on_grid(ln, aisle_heading_rad, cfg.grid_tolerance_deg)]
-    heading = painted_aisle_heading(out, aisle_heading_rad, 0.0 if paper else cfg.aisle_cluster_deg)
+    heading = painted_aisle_heading(out, aisle_heading_rad, cfg.aisle_clusters_deg)
     park = fit_parking(labels == int(MaskClass.PARKING), cfg, m_per_px, heading)
     if not paper and cfg.parking_extend_m > 0:
         # a parking line too short to keep, whose paint goes on beside it: its extent is where the paint is;

@@ -49,6 +49,8 @@ def test_config_validation():
         FittingConfig(scan_interval_px=0)
     with pytest.raises(ConfigError, match="field 'aisle_cluster_deg' must lie in"):
         FittingConfig(aisle_cluster_deg=-1.0)
+    # method 'paper' is Algorithm 1's mean angle of all lines
+    assert FittingConfig(method="paper").aisle_clusters_deg == 0.0 and FittingConfig().aisle_clusters_deg == 20.0
     with pytest.raises(ConfigError, match="field 'aisle_prior_memory' must lie in"):
         FittingConfig(aisle_prior_memory=1.0)
     with pytest.raises(ConfigError, match="'parking_extend_gap_m'"):
