@@ -161,7 +161,8 @@ class RerunViewer:
         self.proc.poll()
         if not _group_alive(pgid):
             return
-        os.killpg(pgid, signal.SIGTERM)
+        with contextlib.suppress(ProcessLookupError, PermissionError):    # (it may have ended just now)
+            os.killpg(pgid, signal.SIGTERM)
         deadline = time.monotonic() + 5.0
         while time.monotonic() < deadline:
             self.proc.poll()                 # (reaps the wrapper: a zombie would still count as the group's)
