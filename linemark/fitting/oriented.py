@@ -40,20 +40,32 @@ def component_axes(mask: np.ndarray, min_px: int) -> tuple[np.ndarray, np.ndarra
 
 
 def _components(mask: np.ndarray, min_px: int):
-    """:func:`component_axes` plus the centroids (K, 2) (u, v) px."""
-    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
-    ids = np.nonzero(stats[:, cv2.CC_STAT_AREA] >= max(min_px, 1))[0]
+    """:func:`component_axes` plus the centroids (K, 2) (u, v) px and the set pixels: (flat indices (N,),
+    their labels (N,), the number of labels including the background's 0).
+
+    The labels come from ``cv2.connectedComponents`` and the moments from ``np.bincount`` over the set
+    pixels (centred on each component's centroid): OpenCV's ``connectedComponentsWithStats`` takes about
+    five times as long on a BEV mask, whatever it holds, and one ``cv2.moments`` per component is a Python
+    loop. The same central moments (to rounding) as ``cv2.moments`` of each component."""
+    n, labels = cv2.connectedComponents(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+    idx = np.flatnonzero(mask)                               # (N,) the set pixels (a bool mask: fast)
+    lab = labels.ravel()[idx]
+    u, v = np.divmod(idx, mask.shape[1])[::-1]
+    u, v = u.astype(np.float64), v.astype(np.float64)
+    m00 = np.bincount(lab, minlength=n).astype(np.float64)   # (n,) areas (label 0 has no set pixel)
+    ids = np.flatnonzero(m00 >= max(min_px, 1))
     ids = ids[ids > 0]
-    angle, elong = np.zeros(len(ids)), np.zeros(len(ids))
-    for k, i in enumerate(ids):
-        x, y, w, h = stats[i, :4]
-        mo = cv2.moments((labels[y:y + h, x:x + w] == i).view(np.uint8), binaryImage=True)
-        cuu, cvv, cuv = mo["mu20"], mo["mu02"], mo["mu11"]
-        angle[k] = np.mod(0.5 * np.arctan2(2 * cuv, cuu - cvv), np.pi)
-        tr, det = cuu + cvv, cuu * cvv - cuv * cuv
-        disc = np.sqrt(max(tr * tr / 4 - det, 0.0))
-        elong[k] = (tr / 2 + disc) / max(tr / 2 - disc, 0.25 * mo["m00"])
-    return labels, ids, angle, elong, stats[ids, cv2.CC_STAT_AREA].astype(np.float64), cents[ids]
+    cu = np.bincount(lab, u, n) / np.maximum(m00, 1.0)
+    cv = np.bincount(lab, v, n) / np.maximum(m00, 1.0)
+    du, dv = u - cu[lab], v - cv[lab]
+    cuu = np.bincount(lab, du * du, n)[ids]
+    cvv = np.bincount(lab, dv * dv, n)[ids]
+    cuv = np.bincount(lab, du * dv, n)[ids]
+    angle = np.mod(0.5 * np.arctan2(2 * cuv, cuu - cvv), np.pi)
+    tr, det = cuu + cvv, cuu * cvv - cuv * cuv
+    disc = np.sqrt(np.maximum(tr * tr / 4 - det, 0.0))
+    elong = (tr / 2 + disc) / np.maximum(tr / 2 - disc, 0.25 * m00[ids])
+    return labels, ids, angle, elong, m00[ids], np.stack([cu[ids], cv[ids]], axis=1), (idx, lab, n)
 
 
 def split_collinear(members: np.ndarray, centroids: np.ndarray, axis_angle: float, gap_px: float) -> list[np.ndarray]:
@@ -167,30 +179,52 @@ def fit_oriented(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingCo
         mask = make_mask()
     if mask is None:
         raise ValueError("fit_oriented: the mask is needed when some lines are not steep")
-    labels, ids, angle, elong, area, cents = _components(mask, cfg.min_component_px)
-    n_components = int(labels.max())
+    _, ids, angle, elong, area, cents, (idx, lab, n_labels) = _components(mask, cfg.min_component_px)
     if len(ids) == 0:
         return []
+    pu, pv = np.divmod(idx, mask.shape[1])[::-1]                   # (N,) the set pixels' columns and rows
     out: list[FittedLine] = []
     groups = [(m, a) for members, a in group_by_angle(angle, elong, area, np.deg2rad(cfg.orientation_cluster_deg))
               for m in split_collinear(members, cents, a, cfg.collinear_gap_px)]
     for members, group_angle in groups:
-        if len(members) == len(ids) == n_components:
-            sub = mask
-        else:
-            lut = np.zeros(n_components + 1, bool)
-            lut[ids[members]] = True
-            sub = lut[labels]
+        lut = np.zeros(n_labels, bool)
+        lut[ids[members]] = True
+        sel = lut[lab]
+        gu, gv = pu[sel], pv[sel]                                  # the group's pixels
         delta = np.pi / 2 - group_angle
         delta = (delta + np.pi / 2) % np.pi - np.pi / 2
         if abs(delta) < np.deg2rad(cfg.rotate_above_deg):
-            out.extend(_peel(sub, landmark, cfg))
+            out.extend(_peel_crop(gu, gv, landmark, cfg))
             continue
         R, o, size = rotation_to_vertical(group_angle, mask.shape)
-        M = np.hstack([R, o[:, None]])
-        rot = cv2.warpAffine(sub.astype(np.uint8), M, size, flags=cv2.INTER_NEAREST) > 0
+        # the group's pixels rotated into the canvas, with a margin (a canvas pixel takes its nearest source
+        # pixel, within 0.71 px): only that window of the canvas is warped, from the group's bounding box
+        ru, rv = R @ np.array([[gu.min(), gu.max(), gu.min(), gu.max()], [gv.min(), gv.min(), gv.max(), gv.max()]],
+                              np.float64) + o[:, None]
+        cx0, cy0 = max(int(math.floor(ru.min())) - 2, 0), max(int(math.floor(rv.min())) - 2, 0)
+        cy0 -= cy0 % cfg.scan_interval_px                         # (the canvas's scan lines: see _peel_crop)
+        cx1, cy1 = min(int(math.ceil(ru.max())) + 3, size[1]), min(int(math.ceil(rv.max())) + 3, size[0])
+        sx0, sy0 = int(gu.min()), int(gv.min())
+        src = np.zeros((int(gv.max()) - sy0 + 1, int(gu.max()) - sx0 + 1), np.uint8)
+        src[gv - sy0, gu - sx0] = 1
+        shift = np.array([cx0, cy0], np.float64)
+        M = np.hstack([R, (R @ np.array([sx0, sy0], np.float64) + o - shift)[:, None]])
+        rot = cv2.warpAffine(src, M, (cx1 - cx0, cy1 - cy0), flags=cv2.INTER_NEAREST) > 0
         for ln in _peel(rot, landmark, cfg):
-            p = R.T @ (ln.point_px - o)
+            p = R.T @ (ln.point_px + shift - o)
             d = R.T @ ln.direction_px
             out.append(FittedLine(landmark, p, d, ln.t0, ln.t1, ln.n_points, ln.score))
     return out
+
+
+def _peel_crop(u: np.ndarray, v: np.ndarray, landmark: LandmarkType, cfg: FittingConfig) -> list[FittedLine]:
+    """:func:`_peel` of the mask of the pixels ``u, v`` (N,) int, on their bounding box only: the box starts on a
+    multiple of ``scan_interval_px`` rows, so its scan lines are the whole mask's; the lines are moved back."""
+    x0 = int(u.min())
+    y0 = int(v.min())
+    y0 -= y0 % cfg.scan_interval_px
+    sub = np.zeros((int(v.max()) - y0 + 1, int(u.max()) - x0 + 1), bool)
+    sub[v - y0, u - x0] = True
+    off = np.array([x0, y0], np.float64)
+    return [FittedLine(ln.type, ln.point_px + off, ln.direction_px, ln.t0, ln.t1, ln.n_points, ln.score)
+            for ln in _peel(sub, landmark, cfg)]
