@@ -300,8 +300,16 @@ class Pipeline:
         self._aisle_ego = h
         if T_world_ego is not None and np.all(np.isfinite(T_world_ego)):
             a = 2.0 * (h + math.atan2(T_world_ego[1, 0], T_world_ego[0, 0]))
-            new = complex(math.cos(a), math.sin(a))
             z = self._aisle_world_z
+            if z is not None and abs(z) > 0 and fc.aisle_prior_memory > 0:
+                # lines across the prior (more than 45 deg off it: a cross aisle's, or the turning aisle's the ego
+                # drives along at the lot's end) confirm the grid, not a new aisle angle: taken as the angle 90 deg
+                # from theirs. Doubled, they are opposite the prior, and the running mean of the two would cancel
+                # (to a short vector at an angle of neither, which then drops every true line as off the grid)
+                gap = (a - math.atan2(z.imag, z.real) + math.pi) % (2.0 * math.pi) - math.pi
+                if abs(gap) > math.pi / 2:
+                    a -= math.copysign(math.pi, gap)
+            new = complex(math.cos(a), math.sin(a))
             self._aisle_world_z = new if z is None else fc.aisle_prior_memory * z + (1.0 - fc.aisle_prior_memory) * new
 
     @property

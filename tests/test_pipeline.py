@@ -9,6 +9,8 @@ from _linemark_toy import write_toy_sequence
 from linemark.data.sequence import Sequence
 from linemark.errors import LineMarkError, SequenceError
 from linemark.fitting import FittingConfig
+from linemark.fitting.fit import on_grid
+from linemark.fitting.lines import FittedLine
 from linemark.landmarks import LandmarkType
 from linemark.pipeline import (
     FrameResult,
@@ -171,9 +173,10 @@ def test_the_aisle_prior_is_a_world_frame_running_mean(toy):
     assert pipe._aisle_prior(T0) == pytest.approx(0.0)
     # the ego turns by 90 deg: the aisle lies across it now, carried by odometry
     assert pipe._aisle_prior(se2_to_T(1.0, 2.0, np.pi / 2)) == pytest.approx(-np.pi / 2)
-    # one frame whose only line is a false one 60 deg off moves the prior by a few degrees, not onto it
+    # one frame whose only line is a false one 60 deg off moves the prior by a few degrees, not onto it (nearer the
+    # angle across the prior than the prior, it counts as 90 deg from its own angle: -30 deg)
     pipe._remember_aisle(_median_lines([60.0], [5.0]), T0, pipe._aisle_prior(T0))
-    assert 0.0 < pipe._aisle_prior(T0) < np.deg2rad(10.0)
+    assert -np.deg2rad(10.0) < pipe._aisle_prior(T0) < 0.0
     # with both in view, the cluster nearest the prior is the frame's aisle angle
     prior = pipe._aisle_prior(T0)
     pipe._remember_aisle(_median_lines([2.0, 60.0, 61.0], [2.0, 5.0, 4.0]), T0, prior)
@@ -186,3 +189,26 @@ def test_the_aisle_prior_is_a_world_frame_running_mean(toy):
     assert last._aisle_prior(T0) == pytest.approx(np.deg2rad(60.0))
     pipe.reset()
     assert pipe._aisle_prior(T0) is None
+
+
+def test_lines_across_the_aisle_prior_confirm_it(toy):
+    """Frames whose only lane / median lines run across the aisle (a cross aisle's; the turning aisle's at the
+    lot's end) leave the prior on the aisle: averaged as doubled angles, they would cancel it to an angle of
+    neither, off which the grid check then drops every true line, and no frame could correct it again."""
+    from linemark.geometry.transforms import se2_to_T
+    pipe = Pipeline(toy.rig, toy.bev_spec, PipelineConfig(stitch=False), GtPerception())
+    T0 = se2_to_T(0.0, 0.0, 0.0)
+    pipe._remember_aisle(_median_lines([2.0], [5.0]), T0)
+    for _ in range(5):
+        pipe._remember_aisle(_median_lines([-88.0], [5.0]), T0, pipe._aisle_prior(T0))
+    assert pipe._aisle_prior(T0) == pytest.approx(np.deg2rad(2.0))      # (-88 deg counts as +2)
+    assert abs(pipe._aisle_world_z) > 0.99
+    # the grid check keeps a line across the prior, and drops one 40 deg off it
+    assert on_grid(_fitted_at(-88.0), pipe._aisle_prior(T0), 15.0)
+    assert not on_grid(_fitted_at(40.0), pipe._aisle_prior(T0), 15.0)
+
+
+def _fitted_at(heading_deg: float) -> FittedLine:
+    """A fitted lane line of ego heading ``heading_deg`` (BEV direction (-sin h, -cos h))."""
+    h = np.deg2rad(heading_deg)
+    return FittedLine(LandmarkType.LANE, np.array([50.0, 50.0]), np.array([-np.sin(h), -np.cos(h)]), -20.0, 20.0)
