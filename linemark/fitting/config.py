@@ -46,6 +46,10 @@ class FittingConfig:
     # (gaps.extend_to_paint: a ragged line's traversal keeps runs over only part of it); 0: never
     parking_extend_m: float = 2.0
     parking_extend_gap_m: float = 0.3
+    # one painted stroke carries one class: where a parking line and a lane / median line run along each other
+    # (fit.one_class_per_stroke: within this many px across, over half the shorter one), the shorter is dropped
+    # (a network paints a slot's entrance line partly as median); 0: both are kept
+    stroke_tolerance_px: float = 4.0
     # the aisle angle the parking lines are traversed along (and the rows' lean is read against): lane / median lines
     # more than this apart in angle form separate clusters, and with several the one nearest the prior (the last
     # frames' aisle angle carried by odometry) gives it, else the heaviest (fit.aisle_angle); 0: the mean of all
@@ -135,6 +139,8 @@ class FittingConfig:
                               f"got {self.keypoint_cameras}")
         if not 0.0 <= self.aisle_cluster_deg < 90.0:
             raise ConfigError(f"fitting config: field 'aisle_cluster_deg' must lie in [0, 90), got {self.aisle_cluster_deg}")
+        if not self.stroke_tolerance_px >= 0:
+            raise ConfigError(f"fitting config: field 'stroke_tolerance_px' must be >= 0, got {self.stroke_tolerance_px}")
         if self.parking_extend_m < 0 or not self.parking_extend_gap_m > 0:
             raise ConfigError(f"fitting config: fields 'parking_extend_m' ({self.parking_extend_m}) must be >= 0 and "
                               f"'parking_extend_gap_m' ({self.parking_extend_gap_m}) > 0")

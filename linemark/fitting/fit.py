@@ -115,8 +115,31 @@ def fit_painted(labels: np.ndarray, cfg: FittingConfig, m_per_px: float,
         reach, gap, tol = cfg.parking_extend_m / m_per_px, cfg.parking_extend_gap_m / m_per_px, cfg.extent_tolerance_px
         park = [ln if long_enough(ln) or any(runs_along(ln, other, tol) for other in out)
                 else extend_to_paint(ln, labels, tol, reach, gap) for ln in park]
-    out.extend(split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, cut=not paper))
+    park = split_at_gaps(park, labels, cfg, m_per_px, keep=long_enough, cut=not paper)
+    if not paper and cfg.stroke_tolerance_px > 0 and park and out:
+        out, park = one_class_per_stroke(out, park, cfg.stroke_tolerance_px)
+    out.extend(park)
     return out
+
+
+def one_class_per_stroke(aisle: list[FittedLine], park: list[FittedLine], tol: float
+                         ) -> tuple[list[FittedLine], list[FittedLine]]:
+    """Lane / median lines ``aisle`` and parking lines ``park`` of one frame -> both without the lines that lie on
+    a longer line of the other kind (:func:`~linemark.fitting.gaps.runs_along` within ``tol`` px across, over at
+    least half the shorter one). A painted stroke has one class, so where the network painted one stroke in two,
+    e.g. a slot's entrance line partly as median, the class it painted over the longer stretch is kept: the other
+    line is a false one of its type (the parking line would also be missed there as its own type if it were
+    the shorter piece)."""
+    drop_a: set[int] = set()
+    drop_p: set[int] = set()
+    for i, a in enumerate(aisle):
+        for j, p in enumerate(park):
+            short, long_ = (a, p) if a.length_px <= p.length_px else (p, a)
+            if runs_along(short, long_, tol):
+                (drop_a if short is a else drop_p).add(i if short is a else j)
+    if not drop_a and not drop_p:
+        return aisle, park
+    return ([ln for i, ln in enumerate(aisle) if i not in drop_a], [ln for j, ln in enumerate(park) if j not in drop_p])
 
 
 def on_grid(line: FittedLine, aisle_heading_rad: float, tolerance_deg: float) -> bool:

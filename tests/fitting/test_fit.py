@@ -145,3 +145,43 @@ def test_lane_and_median_lines_off_the_aisle_grid_are_dropped_with_a_prior():
     assert len(median_headings(FittingConfig(grid_tolerance_deg=0.0), 0.0)) == 3        # 0: off
     with pytest.raises(Exception, match="grid_tolerance_deg"):
         FittingConfig(grid_tolerance_deg=50.0)
+
+
+def test_one_painted_stroke_keeps_one_class():
+    # a slot-entrance line along the aisle (parking, 18 m) with a 2.7 m stretch of it painted median, and a real
+    # median 2.4 m beside it (80 px away): the stretch is dropped, the real median is not
+    lab = labels_from(SPEC.shape, c1=[((100, 0), (100, 599))], c3=[((100, 250), (100, 340)), ((180, 250), (180, 330))])
+    m = BevMasks.from_labels(lab)
+
+    def fitted(cfg):
+        det = fit_frame(m, VehicleBoxes.empty(), None, SPEC, cfg, aisle_heading_rad=0.0)
+        return {LandmarkType(int(t)).slug: sorted(round(float(u)) for u in det.intercept_px[det.type == t])
+                for t in np.unique(det.type)}
+
+    got = fitted(FittingConfig())
+    assert got["parking"] == [100] and got["median"] == [180]
+    both = fitted(FittingConfig(stroke_tolerance_px=0.0))
+    assert both["parking"] == [100] and both["median"] == [100, 180]
+
+
+def test_one_class_per_stroke_keeps_the_longer_line():
+    from linemark.fitting.fit import one_class_per_stroke
+    from linemark.fitting.lines import FittedLine
+
+    def line(kind, u, v0, v1):
+        return FittedLine(kind, np.array([float(u), float(v1)]), np.array([0.0, -1.0]), 0.0, float(v1 - v0))
+
+    park, med = LandmarkType.PARKING, LandmarkType.MEDIAN
+    # a median along a longer parking line is dropped; a parking line along a longer median is dropped
+    a, p = one_class_per_stroke([line(med, 100, 250, 340)], [line(park, 101, 0, 599)], 4.0)
+    assert a == [] and len(p) == 1
+    a, p = one_class_per_stroke([line(med, 100, 0, 599)], [line(park, 99, 250, 340)], 4.0)
+    assert len(a) == 1 and p == []
+    # parallel lines 10 px apart, and collinear lines end to end, are two strokes: both kept
+    for med_line, park_line in ((line(med, 110, 0, 599), line(park, 100, 250, 340)),
+                                (line(med, 100, 0, 240), line(park, 100, 260, 599))):
+        a, p = one_class_per_stroke([med_line], [park_line], 4.0)
+        assert len(a) == 1 and len(p) == 1
+    from linemark.errors import ConfigError
+    with pytest.raises(ConfigError, match="'stroke_tolerance_px'"):
+        FittingConfig(stroke_tolerance_px=-1.0)
