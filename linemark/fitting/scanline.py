@@ -145,5 +145,10 @@ def fit_scanlines(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingC
         lines.append(FittedLine(landmark, np.array([pu[k], v_mean]), np.array([du[k], dvv[k]]),
                                 float(t0[k]), float(t1[k]), n_points=len(kept)))
     # the runs a fitted line explains: those with their centre within extent_tolerance_px of it (all of them
-    # inside its extent, which is their span; a line without near runs explains nothing)
-    return ScanFit(lines, runs, c_star, kept_rows, near.any(axis=0))
+    # inside its extent, which is their span; a line without near runs explains nothing), and those it crosses
+    # within its extent: a run where two lines' paint merges on a scan line (a double median line whose strokes
+    # touch) holds both lines, and left unexplained its centre, between them, would give a third line
+    u_at = pu[:, None] + a[:, None] * rv                          # (L, R) each line's column on each run's row
+    inside = (t >= t0[:, None]) & (t <= t1[:, None])
+    crossed = (u_at >= runs.start_u) & (u_at <= runs.end_u) & inside & any_near[:, None]
+    return ScanFit(lines, runs, c_star, kept_rows, (near | crossed).any(axis=0))

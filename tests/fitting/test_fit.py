@@ -185,3 +185,13 @@ def test_one_class_per_stroke_keeps_the_longer_line():
     from linemark.errors import ConfigError
     with pytest.raises(ConfigError, match="'stroke_tolerance_px'"):
         FittingConfig(stroke_tolerance_px=-1.0)
+
+
+def test_a_double_line_whose_strokes_touch_gives_two_lines():
+    # a double median (strokes 9 px apart) whose paint merges over 9 m of it: the scan lines there meet one wide
+    # run, which both fitted lines cross; unexplained, its centre gave a third line between them
+    lab = labels_from(SPEC.shape, c3=[((100, 0), (100, 599)), ((109, 0), (109, 599))])
+    lab[150:450, 98:112] = 3
+    det = fit_frame(BevMasks.from_labels(lab), VehicleBoxes.empty(), None, SPEC)
+    med = det.of_type(LandmarkType.MEDIAN)
+    assert sorted(np.round(med.intercept_px, 1).tolist()) == [100.0, 109.0]
