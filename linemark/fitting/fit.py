@@ -134,9 +134,11 @@ def one_class_per_stroke(aisle: list[FittedLine], park: list[FittedLine], tol: f
     drop_p: set[int] = set()
     for i, a in enumerate(aisle):
         for j, p in enumerate(park):
-            short, long_ = (a, p) if a.length_px <= p.length_px else (p, a)
-            if runs_along(short, long_, tol):
-                (drop_a if short is a else drop_p).add(i if short is a else j)
+            if a.length_px <= p.length_px:
+                if runs_along(a, p, tol):
+                    drop_a.add(i)
+            elif runs_along(p, a, tol):
+                drop_p.add(j)
     if not drop_a and not drop_p:
         return aisle, park
     return ([ln for i, ln in enumerate(aisle) if i not in drop_a], [ln for j, ln in enumerate(park) if j not in drop_p])

@@ -40,8 +40,8 @@ def component_axes(mask: np.ndarray, min_px: int) -> tuple[np.ndarray, np.ndarra
 
 
 def _components(mask: np.ndarray, min_px: int):
-    """:func:`component_axes` plus the centroids (K, 2) (u, v) px and the set pixels: (flat indices (N,),
-    their labels (N,), the number of labels including the background's 0).
+    """:func:`component_axes` plus the centroids (K, 2) (u, v) px and the set pixels: (their columns (N,) and
+    rows (N,) int, their labels (N,), the number of labels including the background's 0).
 
     The labels come from ``cv2.connectedComponents`` and the moments from ``np.bincount`` over the set
     pixels (centred on each component's centroid): OpenCV's ``connectedComponentsWithStats`` takes about
@@ -50,8 +50,8 @@ def _components(mask: np.ndarray, min_px: int):
     n, labels = cv2.connectedComponents(mask.view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
     idx = np.flatnonzero(mask)                               # (N,) the set pixels (a bool mask: fast)
     lab = labels.ravel()[idx]
-    u, v = np.divmod(idx, mask.shape[1])[::-1]
-    u, v = u.astype(np.float64), v.astype(np.float64)
+    pv, pu = np.divmod(idx, mask.shape[1])
+    u, v = pu.astype(np.float64), pv.astype(np.float64)
     m00 = np.bincount(lab, minlength=n).astype(np.float64)   # (n,) areas (label 0 has no set pixel)
     ids = np.flatnonzero(m00 >= max(min_px, 1))
     ids = ids[ids > 0]
@@ -65,7 +65,7 @@ def _components(mask: np.ndarray, min_px: int):
     tr, det = cuu + cvv, cuu * cvv - cuv * cuv
     disc = np.sqrt(np.maximum(tr * tr / 4 - det, 0.0))
     elong = (tr / 2 + disc) / np.maximum(tr / 2 - disc, 0.25 * m00[ids])
-    return labels, ids, angle, elong, m00[ids], np.stack([cu[ids], cv[ids]], axis=1), (idx, lab, n)
+    return labels, ids, angle, elong, m00[ids], np.stack([cu[ids], cv[ids]], axis=1), (pu, pv, lab, n)
 
 
 def split_collinear(members: np.ndarray, centroids: np.ndarray, axis_angle: float, gap_px: float) -> list[np.ndarray]:
@@ -179,10 +179,9 @@ def fit_oriented(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingCo
         mask = make_mask()
     if mask is None:
         raise ValueError("fit_oriented: the mask is needed when some lines are not steep")
-    _, ids, angle, elong, area, cents, (idx, lab, n_labels) = _components(mask, cfg.min_component_px)
+    _, ids, angle, elong, area, cents, (pu, pv, lab, n_labels) = _components(mask, cfg.min_component_px)
     if len(ids) == 0:
         return []
-    pu, pv = np.divmod(idx, mask.shape[1])[::-1]                   # (N,) the set pixels' columns and rows
     out: list[FittedLine] = []
     groups = [(m, a) for members, a in group_by_angle(angle, elong, area, np.deg2rad(cfg.orientation_cluster_deg))
               for m in split_collinear(members, cents, a, cfg.collinear_gap_px)]
