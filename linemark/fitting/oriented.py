@@ -203,9 +203,7 @@ def fit_oriented(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingCo
         cx0, cy0 = max(int(math.floor(ru.min())) - 2, 0), max(int(math.floor(rv.min())) - 2, 0)
         cy0 -= cy0 % cfg.scan_interval_px                         # (the canvas's scan lines: see _peel_crop)
         cx1, cy1 = min(int(math.ceil(ru.max())) + 3, size[1]), min(int(math.ceil(rv.max())) + 3, size[0])
-        sx0, sy0 = int(gu.min()), int(gv.min())
-        src = np.zeros((int(gv.max()) - sy0 + 1, int(gu.max()) - sx0 + 1), np.uint8)
-        src[gv - sy0, gu - sx0] = 1
+        src, sx0, sy0 = _box_mask(gu, gv, np.uint8)
         shift = np.array([cx0, cy0], np.float64)
         M = np.hstack([R, (R @ np.array([sx0, sy0], np.float64) + o - shift)[:, None]])
         rot = cv2.warpAffine(src, M, (cx1 - cx0, cy1 - cy0), flags=cv2.INTER_NEAREST) > 0
@@ -219,11 +217,17 @@ def fit_oriented(mask: np.ndarray | None, landmark: LandmarkType, cfg: FittingCo
 def _peel_crop(u: np.ndarray, v: np.ndarray, landmark: LandmarkType, cfg: FittingConfig) -> list[FittedLine]:
     """:func:`_peel` of the mask of the pixels ``u, v`` (N,) int, on their bounding box only: the box starts on a
     multiple of ``scan_interval_px`` rows, so its scan lines are the whole mask's; the lines are moved back."""
-    x0 = int(u.min())
-    y0 = int(v.min())
-    y0 -= y0 % cfg.scan_interval_px
-    sub = np.zeros((int(v.max()) - y0 + 1, int(u.max()) - x0 + 1), bool)
-    sub[v - y0, u - x0] = True
+    sub, x0, y0 = _box_mask(u, v, bool, cfg.scan_interval_px)
     off = np.array([x0, y0], np.float64)
     return [FittedLine(ln.type, ln.point_px + off, ln.direction_px, ln.t0, ln.t1, ln.n_points, ln.score)
             for ln in _peel(sub, landmark, cfg)]
+
+
+def _box_mask(u: np.ndarray, v: np.ndarray, dtype, row_align: int = 1) -> tuple[np.ndarray, int, int]:
+    """The mask (1 / True at the pixels ``u, v`` (N,) int) of their bounding box, its top row rounded down to a
+    multiple of ``row_align`` -> (mask, x0, y0): mask pixel (r, c) is pixel (y0 + r, x0 + c)."""
+    x0, y0 = int(u.min()), int(v.min())
+    y0 -= y0 % row_align
+    box = np.zeros((int(v.max()) - y0 + 1, int(u.max()) - x0 + 1), dtype)
+    box[v - y0, u - x0] = 1
+    return box, x0, y0
