@@ -26,6 +26,10 @@ class BackendConfig:
     meas_std_center_px: float = 4.0     # measurement noise (std) of the centre (across the line)
     meas_std_intercept_px: float = 2.0
     meas_std_slope: float = 0.02
+    # a detection shorter than this (m of visible extent) is a noisier measurement: its measurement variances are
+    # multiplied by (meas_ref_length_m / length) ** meas_length_power (0: every detection has the variances above)
+    meas_ref_length_m: float = 32.0
+    meas_length_power: float = 2.0
     proc_std_center_px: float = 0.7     # process noise (std) per reference frame interval
     proc_std_intercept_px: float = 0.35
     proc_std_slope: float = 0.004
@@ -82,6 +86,9 @@ class BackendConfig:
             raise ConfigError("backend config: fields 'confirm_hits' >= 1, 'max_misses' >= 0, 'publish_coast_frames' >= 0")
         if self.car_bias_share is not None and not 0.0 <= self.car_bias_share <= 1.0:
             raise ConfigError(f"backend config: field 'car_bias_share' must lie in [0, 1], got {self.car_bias_share}")
+        if self.meas_ref_length_m < 0 or self.meas_length_power < 0:
+            raise ConfigError("backend config: fields 'meas_ref_length_m' and 'meas_length_power' must be >= 0, got "
+                              f"{self.meas_ref_length_m} and {self.meas_length_power}")
         if self.car_max_misses < 0:
             raise ConfigError(f"backend config: field 'car_max_misses' must be >= 0, got {self.car_max_misses}")
         if self.boundary_confirm_hits < 1 or self.boundary_publish_coast_frames < 0:

@@ -327,10 +327,30 @@ class LineTracker:
         filters = [tr.kf for tr, _ in updates]
         for kf, x in zip(filters, np.array(xs).reshape(-1, 4, 1), strict=True):
             kf.x = x
+        if self.config.meas_ref_length_m > 0:       # each detection's own measurement noise (its length)
+            e = det.extent_m[[d for _, d in updates]]                      # (M, 2, 2)
+            for kf, R in zip(filters, self._R * self._length_factor(np.hypot(*(e[:, 1] - e[:, 0]).T))[:, None, None],
+                             strict=True):
+                kf.R = R
         P = kf_update_batch(filters, np.array(zs))
         P = 0.5 * (P + P.transpose(0, 2, 1))
         for kf, Pk in zip(filters, P, strict=True):
             kf.P = Pk
+
+    def _length_factor(self, length_m: np.ndarray) -> np.ndarray:
+        """(M,) the factor of the measurement covariance of detections with visible lengths ``length_m`` (M,) m:
+        ``(meas_ref_length_m / L) ** meas_length_power`` below the reference, 1 at or above it (and for L = 0)."""
+        ref = self.config.meas_ref_length_m
+        L = np.asarray(length_m, np.float64)
+        short = (L > 0) & (L < ref)
+        return np.where(short, (ref / np.where(short, L, ref)) ** self.config.meas_length_power, 1.0)
+
+    def _meas_R(self, det: LineDetections, i: int) -> np.ndarray:
+        """(4, 4) the measurement covariance of detection ``i`` (:meth:`_length_factor` of its visible length)."""
+        if self.config.meas_ref_length_m <= 0:
+            return self._R.copy()
+        (x0, y0), (x1, y1) = det.extent_m[i].tolist()
+        return self._R * float(self._length_factor(np.array([math.hypot(x1 - x0, y1 - y0)]))[0])
 
     def _birth(self, det: LineDetections, i: int, challenger: bool = False) -> Track:
         axis = choose_axis(float(det.heading_rad[i]))
@@ -338,8 +358,8 @@ class LineTracker:
         kf.x = np.array(self._z(det, i, axis)).reshape(4, 1)
         kf.F = np.eye(4)
         kf.H = np.eye(4)
-        kf.R = self._R.copy()
-        kf.P = self._R.copy()
+        kf.R = self._meas_R(det, i)       # (a track born from a short piece of paint starts as uncertain as it is)
+        kf.P = kf.R.copy()
         kf.Q = self._Q.copy()
         tr = Track(self._next_id, LandmarkType(int(det.type[i])), axis, kf, det.extent_m[i].copy(),
                    score=float(det.score[i]))

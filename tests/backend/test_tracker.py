@@ -7,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from linemark.backend import BackendConfig, LineTracker
+from linemark.errors import ConfigError
 from linemark.structures import LineDetections
 
 # world: two lane lines (type 2) at y = +-1.8 and a median (3) at y = -5, along x
@@ -264,3 +265,41 @@ def test_boundary_noise_within_its_threshold_is_smoothed():
         err_f.append(abs(o.filtered.lateral_m[0] - 5.0))
     assert len(ids) == 1
     assert np.mean(err_f[10:]) < 0.7 * np.mean(err_raw[10:])
+
+
+def _lateral_after_step(cfg, length_m, shift_m=0.1, frames=6):
+    """The filtered lateral offset of one lane line at y = 1.8 m (ego still) after ``frames`` detections of it 16 m
+    long and then one ``length_m`` long at ``1.8 + shift_m`` (sigma 6.7 px: accepted)."""
+    tr = LineTracker(SPEC, cfg)
+    T = pose(0.0)
+    for k in range(frames):
+        tr.step(dets_from_ego([(2, (-8.0, 1.8), (8.0, 1.8))]), T, k * 0.1)
+    h = length_m / 2
+    out = tr.step(dets_from_ego([(2, (-h, 1.8 + shift_m), (h, 1.8 + shift_m))]), T, frames * 0.1)
+    return float(out.filtered.lateral_m[0])
+
+
+def test_a_short_detection_moves_the_filtered_line_less():
+    on = BackendConfig(meas_ref_length_m=8.0, meas_length_power=2.0)
+    off = BackendConfig(meas_ref_length_m=0.0)
+    moved = {(name, L): abs(_lateral_after_step(cfg, L)) - 1.8 for name, cfg in (("on", on), ("off", off)) for L in (2.0, 16.0)}
+    # without the length model both measurements weigh the same; with it the 2 m one weighs (8 / 2)^2 = 16 times less
+    assert moved[("off", 2.0)] == pytest.approx(moved[("off", 16.0)], abs=1e-9)
+    assert moved[("on", 16.0)] == pytest.approx(moved[("off", 16.0)], abs=1e-9)     # at or above the reference: as before
+    assert 0.0 < moved[("on", 2.0)] < 0.25 * moved[("on", 16.0)]
+
+
+def test_a_track_born_from_a_short_detection_starts_uncertain():
+    cfg = BackendConfig(meas_ref_length_m=8.0, meas_length_power=2.0)
+    tr = LineTracker(SPEC, cfg)
+    tr.step(dets_from_ego([(2, (-1.0, 1.8), (1.0, 1.8)), (2, (-8.0, -1.8), (8.0, -1.8))]), pose(0.0), 0.0)
+    short, long_ = sorted(tr.tracks, key=lambda t: float(np.hypot(*(t.extent_m[1] - t.extent_m[0]))))
+    np.testing.assert_allclose(short.kf.P, 16.0 * long_.kf.P)
+    np.testing.assert_allclose(short.kf.R, 16.0 * long_.kf.R)
+
+
+def test_length_model_fields_are_validated():
+    with pytest.raises(ConfigError, match="meas_ref_length_m"):
+        BackendConfig(meas_ref_length_m=-1.0)
+    with pytest.raises(ConfigError, match="meas_length_power"):
+        BackendConfig(meas_length_power=-0.5)
