@@ -8,6 +8,7 @@ Units: the line state lives in BEV pixels of the pipeline's :class:`~linemark.ge
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from linemark.errors import ConfigError
@@ -86,9 +87,10 @@ class BackendConfig:
             raise ConfigError("backend config: fields 'confirm_hits' >= 1, 'max_misses' >= 0, 'publish_coast_frames' >= 0")
         if self.car_bias_share is not None and not 0.0 <= self.car_bias_share <= 1.0:
             raise ConfigError(f"backend config: field 'car_bias_share' must lie in [0, 1], got {self.car_bias_share}")
-        if self.meas_ref_length_m < 0 or self.meas_length_power < 0:
-            raise ConfigError("backend config: fields 'meas_ref_length_m' and 'meas_length_power' must be >= 0, got "
-                              f"{self.meas_ref_length_m} and {self.meas_length_power}")
+        for name in ("meas_ref_length_m", "meas_length_power"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"backend config: field '{name}' must be a finite number >= 0, got {v}")
         if self.car_max_misses < 0:
             raise ConfigError(f"backend config: field 'car_max_misses' must be >= 0, got {self.car_max_misses}")
         if self.boundary_confirm_hits < 1 or self.boundary_publish_coast_frames < 0:

@@ -303,3 +303,6 @@ def test_length_model_fields_are_validated():
         BackendConfig(meas_ref_length_m=-1.0)
     with pytest.raises(ConfigError, match="meas_length_power"):
         BackendConfig(meas_length_power=-0.5)
+    for bad in (float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="meas_ref_length_m"):
+            BackendConfig(meas_ref_length_m=bad)
