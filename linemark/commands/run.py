@@ -46,6 +46,10 @@ def add_common(p: argparse.ArgumentParser) -> None:
                         "i.e. the network's sidecar; none for ground truth: plain means)")
     p.add_argument("--keypoint-cameras", default=None, metavar="CAMS",
                    help="comma-separated cameras whose vehicle key points the boundary line uses (default: all)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="override one field of the fitting or backend config, e.g. --set backend.meas_ref_length_m=0 "
+                        "or --set fitting.stroke_tolerance_px=8 (numbers, true/false, none; repeatable; applied after "
+                        "the flags above; the fields and their defaults: docs/fitting.md, docs/backend.md)")
     p.add_argument("--model", default=None, metavar="NAME|PATH",
                    help="with --perception net: the model (a registry name or an .onnx with its sidecar; default: "
                         "the shipped model); runs in this process (--executor serial)")
@@ -77,7 +81,52 @@ def config_from_args(args):
     fit = FittingConfig(method=args.fitting, **extra)
     be = BackendConfig() if args.sigma_threshold is None else \
         BackendConfig(sigma_threshold=args.sigma_threshold, gate_sigma=max(30.0, 3 * args.sigma_threshold))
-    return PipelineConfig(fitting=fit, backend=be, filtering=not args.no_filter)
+    sections = {"fitting": fit, "backend": be}
+    for section, kw in parse_overrides(getattr(args, "overrides", None) or [], sections).items():
+        # (the config's own checks run again on the new values: a bad one is a ConfigError naming its field)
+        sections[section] = dataclasses.replace(sections[section], **kw)
+    return PipelineConfig(fitting=sections["fitting"], backend=sections["backend"], filtering=not args.no_filter)
+
+
+_SCALARS = {"float": float, "int": int, "bool": bool, "str": str}
+
+
+def parse_overrides(items: list[str], sections: dict[str, object]) -> dict[str, dict[str, object]]:
+    """``--set SECTION.FIELD=VALUE`` strings -> {section: {field: typed value}} for the dataclass configs in
+    ``sections`` (by name). A field's type is read from its annotation: float, int, bool (true/false/1/0),
+    str, each optionally ``| None`` (``none``). ConfigError, naming the option and the field, for anything else."""
+    out: dict[str, dict[str, object]] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot or section not in sections:
+            raise ConfigError(f"--set {item!r}: expected SECTION.FIELD=VALUE with SECTION one of {', '.join(sections)}")
+        fields = {f.name: f for f in dataclasses.fields(sections[section])}
+        if name not in fields:
+            raise ConfigError(f"--set {item!r}: {section} config has no field '{name}'")
+        kinds = [t.strip() for t in str(fields[name].type).split("|")]
+        optional = "None" in kinds
+        kinds = [t for t in kinds if t != "None"]
+        if len(kinds) != 1 or kinds[0] not in _SCALARS:
+            raise ConfigError(f"--set {item!r}: field '{section}.{name}' ({fields[name].type}) cannot be set from the "
+                              "command line")
+        value = raw.strip()
+        if optional and value.lower() == "none":
+            out.setdefault(section, {})[name] = None
+            continue
+        kind = kinds[0]
+        try:
+            if kind == "bool":
+                if value.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(value)
+                typed: object = value.lower() in ("true", "1")
+            else:
+                typed = _SCALARS[kind](value)
+        except ValueError:
+            raise ConfigError(f"--set {item!r}: field '{section}.{name}' needs {'an' if kind == 'int' else 'a'} {kind}"
+                              f"{' or none' if optional else ''}, got {value!r}") from None
+        out.setdefault(section, {})[name] = typed
+    return out
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

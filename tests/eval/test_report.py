@@ -87,3 +87,34 @@ def test_cli_boundary_and_keypoint_flags_reach_the_fitting_config(seqs, tmp_path
     assert main(["eval", str(seqs[0]), "--keypoint-cameras", "top", "--no-progress", "--executor", "serial"]) == 2
     err = capsys.readouterr().err
     assert "keypoint_std_m" in err and "keypoint_cameras" in err
+
+
+def test_set_overrides_reach_the_configs_typed_and_bad_ones_name_the_field(seqs, tmp_path, capsys):
+    import argparse
+
+    from linemark.commands.run import add_common, config_from_args
+    p = argparse.ArgumentParser()
+    add_common(p)
+    cfg = config_from_args(p.parse_args(["--sigma-threshold", "6", "--set", "backend.meas_ref_length_m=0",
+                                         "--set", "backend.confirm_hits=3", "--set", "fitting.stroke_tolerance_px=8",
+                                         "--set", "backend.boundary_weighted=false", "--set", "backend.car_bias_share=none"]))
+    assert (cfg.backend.meas_ref_length_m, cfg.backend.confirm_hits, cfg.fitting.stroke_tolerance_px) == (0.0, 3, 8.0)
+    assert cfg.backend.boundary_weighted is False and cfg.backend.car_bias_share is None
+    assert cfg.backend.sigma_threshold == 6.0            # the flags still apply; --set comes after them
+    assert isinstance(cfg.backend.confirm_hits, int)
+    # the run's summary records the overridden config (the sharded path gets the same config object)
+    out = tmp_path / "run"
+    assert main(["run", str(seqs[0]), "--out", str(out), "--perception", "gt", "--set", "backend.meas_ref_length_m=12.5",
+                 "--no-progress", "--executor", "serial"]) == 0
+    assert json.loads((out / "summary.json").read_text())["config"]["backend"]["meas_ref_length_m"] == 12.5
+    # bad input: a one-line error naming the field, exit 2, nothing written
+    bad = [("backend.nope=1", "no field 'nope'"), ("backend.confirm_hits=2.5", "'backend.confirm_hits' needs an int"),
+           ("backend.meas_ref_length_m=-1", "meas_ref_length_m"), ("fitting.keypoint_std_m=1", "cannot be set"),
+           ("tracker.x=1", "SECTION.FIELD=VALUE"), ("backend.boundary_weighted=maybe", "needs a bool")]
+    for item, msg in bad:
+        j = tmp_path / "bad.json"
+        assert main(["eval", str(seqs[0]), "--perception", "gt", "--set", item, "--json", str(j), "--no-progress",
+                     "--executor", "serial"]) == 2
+        assert not j.exists()
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and msg in err[0], (item, err)
