@@ -358,7 +358,7 @@ class LineTracker:
         kf.x = np.array(self._z(det, i, axis)).reshape(4, 1)
         kf.F = np.eye(4)
         kf.H = np.eye(4)
-        kf.R = self._meas_R(det, i)       # (a track born from a short piece of paint starts as uncertain as it is)
+        kf.R = self._meas_R(det, i)       # a track born from a short piece of paint is as uncertain as that piece
         kf.P = kf.R.copy()
         kf.Q = self._Q.copy()
         tr = Track(self._next_id, LandmarkType(int(det.type[i])), axis, kf, det.extent_m[i].copy(),

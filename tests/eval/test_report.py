@@ -102,7 +102,7 @@ def test_set_overrides_reach_the_configs_typed_and_bad_ones_name_the_field(seqs,
     assert cfg.backend.boundary_weighted is False and cfg.backend.car_bias_share is None
     assert cfg.backend.sigma_threshold == 6.0            # the flags still apply; --set comes after them
     assert isinstance(cfg.backend.confirm_hits, int)
-    # the run's summary records the overridden config (the sharded path gets the same config object)
+    # the run's summary records the overridden config
     out = tmp_path / "run"
     assert main(["run", str(seqs[0]), "--out", str(out), "--perception", "gt", "--set", "backend.meas_ref_length_m=12.5",
                  "--no-progress", "--executor", "serial"]) == 0
