@@ -31,6 +31,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--calibrated-masks", action="store_true",
                    help="with --perception net: fit the lines on the model's calibrated labels (linemark calibrate) "
                         "instead of its plain argmax (the default; docs/evaluation.md); runs serially")
+    p.add_argument("--perception-cache", type=Path, default=None, metavar="DIR",
+                   help="with --perception net: keep the network's outputs per frame in DIR and read them back on the "
+                        "next eval of the same sequence and model, e.g. to compare --set values without running the "
+                        "network again (linemark/net/frame_cache.py); runs serially")
     add_common(p)
     return p
 
@@ -50,7 +54,10 @@ def run(args) -> int:
     if args.calibrated_masks and args.perception != "net":
         raise ConfigError(f"--calibrated-masks: field 'perception' is {args.perception!r}; the calibrated labels are "
                           "the network's, so the flag needs --perception net")
-    if getattr(args, "model", None) is not None or args.calibrated_masks:
+    if args.perception_cache is not None and args.perception != "net":
+        raise ConfigError(f"--perception-cache: field 'perception' is {args.perception!r}; only the network's outputs "
+                          "are cached (ground truth is read from the sequence)")
+    if getattr(args, "model", None) is not None or args.calibrated_masks or args.perception_cache is not None:
         args.executor = "serial"
     if wants_sharded(args):  # --executor local|ray: sharded, same numbers (linemark/scale, docs/scale.md)
         return eval_command(args)
@@ -66,7 +73,8 @@ def run(args) -> int:
             frames = None if args.frames is None else list(range(min(args.frames, len(seq))))
             evals.append(evaluate_sequence(seq, config, args.perception, args.seed, frames,
                                            progress=not args.no_progress, rule=rule_from_args(args), runtime=runtime,
-                                           calibrated_masks=args.calibrated_masks))
+                                           calibrated_masks=args.calibrated_masks,
+                                           perception_cache=args.perception_cache))
         except NoGroundTruthError as exc:
             unscored.append(str(exc))
             print(f"cannot score: {exc}", file=sys.stderr)

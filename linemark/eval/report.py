@@ -9,12 +9,13 @@ JSON layout: ``docs/metrics.md``.
 from __future__ import annotations
 
 import dataclasses
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from linemark.errors import LineMarkError
+from linemark.errors import ConfigError, LineMarkError
 from linemark.eval.curves import error_stats
 from linemark.eval.diagnosis import FailureTally, format_tally, segment_coverage, tally_frame
 from linemark.eval.headroom import ALL_TYPES, PAINTED, headroom
@@ -76,9 +77,11 @@ class SequenceEval:
 
 def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, frames: list[int] | None = None,
                       progress: bool = True, rule: MatchRule | None = None, runtime=None,
-                      calibrated_masks: bool = False) -> SequenceEval:
+                      calibrated_masks: bool = False, perception_cache: str | Path | None = None) -> SequenceEval:
     """Run the pipeline over an opened ``Sequence`` (or a path) and score every frame. ``calibrated_masks``:
-    with ``runtime``, fit on its calibrated labels instead of the plain argmax (:class:`NetPerception`)."""
+    with ``runtime``, fit on its calibrated labels instead of the plain argmax (:class:`NetPerception`).
+    ``perception_cache`` (a folder; perception ``net`` only): the network's outputs per frame are read from it where
+    an earlier run left them, and written to it otherwise (:mod:`linemark.net.frame_cache`)."""
     rule = rule or MatchRule()
     from linemark.data.sequence import Sequence
     from linemark.data.visibility import PaintVisibility
@@ -94,6 +97,12 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
         config = dataclasses.replace(config, stitch=False)
     perc = NetPerception(runtime, config.score_threshold, calibrated_masks) if (perception == "net" and runtime is not None) \
         else make_perception(perception, seed=seed, score_threshold=config.score_threshold)
+    if perception_cache is not None:
+        if perception != "net":
+            raise ConfigError(f"--perception-cache: field 'perception' is {perception!r}; only the network's outputs "
+                              "are cached (ground truth is read from the sequence)")
+        from linemark.net.frame_cache import CachedNetPerception
+        perc = CachedNetPerception(perc, perception_cache, seq)
     pipe = Pipeline(seq.rig, seq.bev_spec, config, perc)
     # the pipeline's own stitcher (built once, shared with its stitch stage) gives the dominant camera per pixel
     visibility = None if rule.count_hidden_paint else PaintVisibility(seq.rig, seq.bev_spec, pipe.stitcher)
@@ -115,6 +124,8 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
         ev.frames += 1
         motion.append((res.index, res.timestamp_s, yaw_of(res.T_world_ego)))
     ev.set_motion(motion)
+    if perception_cache is not None:
+        print(f"perception cache {perc.folder}: {perc.hits} frames read, {perc.misses} inferred", file=sys.stderr)
     return ev
 
 
