@@ -91,7 +91,7 @@ def config_from_args(args):
 _SCALARS = {"float": float, "int": int, "bool": bool, "str": str}
 
 
-def parse_overrides(items: list[str], sections: dict[str, object]) -> dict[str, dict[str, object]]:
+def parse_overrides(items: list[str], sections: dict[str, object], option: str = "--set") -> dict[str, dict[str, object]]:
     """``--set SECTION.FIELD=VALUE`` strings -> {section: {field: typed value}} for the dataclass configs in
     ``sections`` (by name). A field's type is read from its annotation: float, int, bool (true/false/1/0),
     str, each optionally ``| None`` (``none``). ConfigError, naming the option and the field, for anything else."""
@@ -100,15 +100,15 @@ def parse_overrides(items: list[str], sections: dict[str, object]) -> dict[str, 
         key, sep, raw = item.partition("=")
         section, dot, name = key.strip().partition(".")
         if not sep or not dot or section not in sections:
-            raise ConfigError(f"--set {item!r}: expected SECTION.FIELD=VALUE with SECTION one of {', '.join(sections)}")
+            raise ConfigError(f"{option} {item!r}: expected SECTION.FIELD=VALUE with SECTION one of {', '.join(sections)}")
         fields = {f.name: f for f in dataclasses.fields(sections[section])}
         if name not in fields:
-            raise ConfigError(f"--set {item!r}: {section} config has no field '{name}'")
+            raise ConfigError(f"{option} {item!r}: {section} config has no field '{name}'")
         kinds = [t.strip() for t in str(fields[name].type).split("|")]
         optional = "None" in kinds
         kinds = [t for t in kinds if t != "None"]
         if len(kinds) != 1 or kinds[0] not in _SCALARS:
-            raise ConfigError(f"--set {item!r}: field '{section}.{name}' ({fields[name].type}) cannot be set from the "
+            raise ConfigError(f"{option} {item!r}: field '{section}.{name}' ({fields[name].type}) cannot be set from the "
                               "command line")
         value = raw.strip()
         if optional and value.lower() == "none":
@@ -123,7 +123,7 @@ def parse_overrides(items: list[str], sections: dict[str, object]) -> dict[str, 
             else:
                 typed = _SCALARS[kind](value)
         except ValueError:
-            raise ConfigError(f"--set {item!r}: field '{section}.{name}' needs {'an' if kind == 'int' else 'a'} {kind}"
+            raise ConfigError(f"{option} {item!r}: field '{section}.{name}' needs {'an' if kind == 'int' else 'a'} {kind}"
                               f"{' or none' if optional else ''}, got {value!r}") from None
         out.setdefault(section, {})[name] = typed
     return out
