@@ -54,9 +54,6 @@ def run(args) -> int:
     if args.calibrated_masks and args.perception != "net":
         raise ConfigError(f"--calibrated-masks: field 'perception' is {args.perception!r}; the calibrated labels are "
                           "the network's, so the flag needs --perception net")
-    if args.perception_cache is not None and args.perception != "net":
-        raise ConfigError(f"--perception-cache: field 'perception' is {args.perception!r}; only the network's outputs "
-                          "are cached (ground truth is read from the sequence)")
     if getattr(args, "model", None) is not None or args.calibrated_masks or args.perception_cache is not None:
         args.executor = "serial"
     if wants_sharded(args):  # --executor local|ray: sharded, same numbers (linemark/scale, docs/scale.md)

@@ -81,11 +81,18 @@ def config_from_args(args):
     fit = FittingConfig(method=args.fitting, **extra)
     be = BackendConfig() if args.sigma_threshold is None else \
         BackendConfig(sigma_threshold=args.sigma_threshold, gate_sigma=max(30.0, 3 * args.sigma_threshold))
-    sections = {"fitting": fit, "backend": be}
-    for section, kw in parse_overrides(getattr(args, "overrides", None) or [], sections).items():
-        # (the config's own checks run again on the new values: a bad one is a ConfigError naming its field)
-        sections[section] = dataclasses.replace(sections[section], **kw)
+    sections = with_overrides({"fitting": fit, "backend": be}, getattr(args, "overrides", None) or [])
     return PipelineConfig(fitting=sections["fitting"], backend=sections["backend"], filtering=not args.no_filter)
+
+
+def with_overrides(sections: dict[str, object], items: list[str], option: str = "--set") -> dict[str, object]:
+    """The configs ``sections`` (by name) with the ``SECTION.FIELD=VALUE`` items of ``option`` applied
+    (:func:`parse_overrides`); the configs' own checks run again on the new values, so a bad one is a ConfigError
+    naming its field."""
+    out = dict(sections)
+    for section, kw in parse_overrides(items, sections, option).items():
+        out[section] = dataclasses.replace(out[section], **kw)
+    return out
 
 
 _SCALARS = {"float": float, "int": int, "bool": bool, "str": str}

@@ -16,7 +16,6 @@ combination fills the cache. ``--json`` writes every row's settings and numbers.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import itertools
 import json
 import sys
@@ -82,7 +81,7 @@ def run_sweep(sequences: list[str], vary: list[tuple[str, list[str]]], fixed: li
               perception_cache: str | None = None, progress: bool = True) -> list[dict]:
     """One row (:func:`summary_row` plus its ``settings``) per combination of ``vary``, with ``fixed`` applied first."""
     from linemark.backend import BackendConfig
-    from linemark.commands.run import parse_overrides
+    from linemark.commands.run import with_overrides
     from linemark.data.sequence import Sequence
     from linemark.eval.report import evaluate_sequence, merge, report_json
     from linemark.fitting import FittingConfig
@@ -91,11 +90,8 @@ def run_sweep(sequences: list[str], vary: list[tuple[str, list[str]]], fixed: li
     combos = combinations(vary)
     configs = []
     for combo in combos:          # every setting is checked before anything runs
-        sections: dict[str, object] = {"fitting": FittingConfig(), "backend": BackendConfig()}
-        kws = [parse_overrides(fixed, sections), parse_overrides(combo, sections, "--vary")]
-        for kw_by_section in kws:
-            for section, kw in kw_by_section.items():
-                sections[section] = dataclasses.replace(sections[section], **kw)
+        sections = with_overrides({"fitting": FittingConfig(), "backend": BackendConfig()}, fixed)
+        sections = with_overrides(sections, combo, "--vary")
         configs.append(PipelineConfig(fitting=sections["fitting"], backend=sections["backend"]))
     seqs = [Sequence.open(s) for s in sequences]
     runtime = None

@@ -15,6 +15,7 @@ sequence go to another folder. Files are written atomically; one that cannot be 
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import zipfile
@@ -32,8 +33,16 @@ _BOX_FIELDS = ("boxes_xyxy", "scores", "camera", "track_id", "parked", "contact_
 def cache_folder(root: str | Path, seq, model_path: str | Path, calibrated: bool, score_threshold: float) -> Path:
     """The folder of ``seq``'s frames (an opened ``Sequence``) from the ONNX model at ``model_path``."""
     seq_key = f"{Path(seq.root).name}-{file_sha256(Path(seq.root) / 'sequence.json')[:12]}"
-    model_key = f"{file_sha256(model_path)[:12]}-{'calibrated' if calibrated else 'argmax'}-s{score_threshold:g}"
+    st = Path(model_path).stat()
+    model_key = (f"{_sha256(str(Path(model_path).resolve()), st.st_mtime_ns, st.st_size)[:12]}-"
+                 f"{'calibrated' if calibrated else 'argmax'}-s{score_threshold:g}")
     return Path(root) / seq_key / model_key
+
+
+@functools.lru_cache(maxsize=16)
+def _sha256(path: str, mtime_ns: int, size: int) -> str:
+    """file_sha256 of ``path``, once per version of the file (its mtime and size are part of the key)."""
+    return file_sha256(path)
 
 
 class CachedNetPerception:
