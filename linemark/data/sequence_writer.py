@@ -99,6 +99,27 @@ def _identity(d: dict[str, Any]) -> str:
     return json.dumps({k: d.get(k) for k in keys}, sort_keys=True)
 
 
+def folder_state(path: str | os.PathLike, meta: dict[str, Any], image_size: tuple[int, int], bev_spec: BevSpec,
+                 num_frames: int, image_ext: str = ".jpg", has_ground_truth: bool = True) -> str:
+    """What the folder ``path`` holds against the sequence a :class:`SequenceWriter` with these arguments would
+    write: ``"absent"`` (no folder or an empty one), ``"complete"`` (that sequence, marked complete with
+    ``num_frames`` frames), ``"incomplete"`` (that sequence, unfinished: a writer may overwrite it) or
+    ``"other"`` (another sequence, or files that are not one: a writer needs ``force``). The identity is what
+    decides whether a writer may overwrite a folder: ``meta``, image size and format, BEV, ground truth."""
+    root = Path(path)
+    if not root.is_dir() or not any(root.iterdir()):
+        return "other" if root.exists() and not root.is_dir() else "absent"
+    try:
+        old = json.loads((root / "sequence.json").read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+        return "other"
+    want = {"meta": json.loads(json.dumps(meta)), "image_size": list(image_size), "image_ext": image_ext,
+            "bev_spec": bev_spec_to_dict(bev_spec), "has_ground_truth": bool(has_ground_truth)}
+    if not isinstance(old, dict) or _identity(old) != _identity(want):
+        return "other"
+    return "complete" if old.get("complete") is True and old.get("num_frames") == num_frames else "incomplete"
+
+
 class SequenceWriter:
     """Write frames one by one: ``write_frame(images, timestamp_s, T_world_ego, gt)``, then ``close()``.
 

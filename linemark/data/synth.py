@@ -15,7 +15,7 @@ from pathlib import Path
 
 from linemark.data.presets import get_preset
 from linemark.data.scene import SyntheticScene
-from linemark.data.sequence_writer import SequenceWriter, bev_spec_to_dict, encode_frame
+from linemark.data.sequence_writer import SequenceWriter, bev_spec_to_dict, encode_frame, folder_state
 from linemark.errors import ConfigError
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.synthetic_rig import synthetic_rig
@@ -163,6 +163,17 @@ def generate_sequence_with_summary(out_dir: str | os.PathLike, frames: int, seed
     if bar is not None:
         bar.close()
     return GenerateSummary(Path(out_dir), frames, build_s, render_s, write_s, n_lines, n_boxes, cpu_s)
+
+
+def sequence_state(out_dir: str | os.PathLike, frames: int, seed: int, preset: str = "default",
+                   image_size=(1280, 960), bev_spec: BevSpec | None = None) -> str:
+    """What ``out_dir`` holds against what :func:`generate_sequence` with these arguments would write
+    (:func:`~linemark.data.sequence_writer.folder_state`): ``"complete"`` is exactly that sequence, finished (the
+    same preset, seed, frames, sizes and generator code: rendering it again is not needed); ``"other"`` needs
+    ``force`` (another sequence, or one the generator's code of another version rendered)."""
+    size = _check_args(frames, seed, image_size)
+    spec = bev_spec if bev_spec is not None else BevSpec()
+    return folder_state(out_dir, sequence_meta(frames, seed, preset, size, spec), size, spec, frames)
 
 
 def generate_sequence(out_dir: str | os.PathLike, frames: int, seed: int, preset: str = "default",

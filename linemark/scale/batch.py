@@ -162,9 +162,49 @@ def generate_sequences(out: str | Path, count: int, seed: int, preset: str, imag
     get_preset(preset)  # bad preset: one clear error before starting anything
     if count < 1:
         raise ConfigError(f"--count must be >= 1, got {count}")
-    tasks = [ShardTask(sequence_folder(out, count, seed + k, preset).name,
-                       (str(sequence_folder(out, count, seed + k, preset)), frames, seed + k, preset,
-                        tuple(image_size), bev_spec, force), frames=frames) for k in range(count)]
+    jobs = [(sequence_folder(out, count, seed + k, preset), frames, seed + k, preset, tuple(image_size), bev_spec)
+            for k in range(count)]
+    return _generate(jobs, executor, force, progress, shard_fn)
+
+
+def plan_jobs(plan, root: str | Path) -> tuple[list[tuple], list[Path]]:
+    """The sequences of ``plan`` (:class:`~linemark.scale.plan.SequencePlan`) under ``root`` -> (the jobs still to
+    render: (folder, frames, seed, preset, image size, BEV spec, state) each, in plan order, with the folder's
+    :func:`~linemark.data.synth.sequence_state`; the folders that already hold their sequence, complete and
+    current)."""
+    from linemark.data.synth import sequence_state
+    from linemark.geometry.bev import BevSpec
+
+    todo, done = [], []
+    for ps in plan.sequences:
+        spec = BevSpec() if ps.bev_shape is None else BevSpec().scaled_to(*ps.bev_shape)
+        folder = Path(root) / ps.name
+        state = sequence_state(folder, ps.frames, ps.seed, ps.preset, ps.image_size, spec)
+        if state == "complete":
+            done.append(folder)
+        else:
+            todo.append((folder, ps.frames, ps.seed, ps.preset, tuple(ps.image_size), spec, state))
+    return todo, done
+
+
+def generate_plan(plan, root: str | Path, *, executor: Executor, force: bool = False, progress: bool = True,
+                  shard_fn: Callable = generate_shard):
+    """Render the sequences of ``plan`` into ``root/<name>`` (one shard each) on ``executor``, skipping those
+    already there (:func:`plan_jobs`). Returns ``(BatchResult, [GenerateSummary, ...], [skipped folders])``.
+    A folder holding another sequence (another seed, or one rendered by other generator code) is refused
+    unless ``force``, as by ``linemark generate``."""
+    todo, done = plan_jobs(plan, root)
+    if not todo:
+        return BatchResult(), [], done
+    res, summaries = _generate([job[:6] for job in todo], executor, force, progress, shard_fn)
+    return res, summaries, done
+
+
+def _generate(jobs: list[tuple], executor: Executor, force: bool, progress: bool, shard_fn: Callable):
+    """Map the generate shards of ``jobs`` ((folder, frames, seed, preset, image size, BEV spec) each) on
+    ``executor`` -> (BatchResult, summaries of the shards that succeeded, in job order)."""
+    tasks = [ShardTask(Path(folder).name, (str(folder), frames, seed, preset, size, spec, force), frames=frames)
+             for folder, frames, seed, preset, size, spec in jobs]
     rep = executor.map(shard_fn, tasks, progress=progress, desc="generate")
     res = BatchResult(failed=rep.failure_summary().splitlines() if not rep.ok else [], shards=len(tasks),
                       wall_s=rep.wall_s)
