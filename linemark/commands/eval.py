@@ -72,6 +72,10 @@ def run(args) -> int:
                                            progress=not args.no_progress, rule=rule_from_args(args), runtime=runtime,
                                            calibrated_masks=args.calibrated_masks,
                                            perception_cache=args.perception_cache))
+            if evals[-1].cache_reads is not None:
+                hits, misses = evals[-1].cache_reads
+                print(f"perception cache {args.perception_cache}: {hits} frames read, {misses} inferred ({seq.name})",
+                      file=sys.stderr)
         except NoGroundTruthError as exc:
             unscored.append(str(exc))
             print(f"cannot score: {exc}", file=sys.stderr)

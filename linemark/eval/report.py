@@ -9,7 +9,6 @@ JSON layout: ``docs/metrics.md``.
 from __future__ import annotations
 
 import dataclasses
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,6 +47,9 @@ class SequenceEval:
     stage_ms: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in STAGES})
     failures: FailureTally = field(default_factory=FailureTally)   # of the primary lines (diagnosis.py)
     turning: dict[int, bool] = field(default_factory=dict)   # frame index -> the ego is turning (motion.py)
+    # with a perception cache (evaluate_sequence's perception_cache): frames read from it and frames inferred and
+    # written to it; None without one. Not part of the report: a cached and an uncached run score alike.
+    cache_reads: tuple[int, int] | None = None
 
     def set_motion(self, motion: list[tuple[int, float, float]]) -> None:
         """``turning`` from the scored frames' (index, timestamp s, yaw rad; NaN: no pose) in frame order
@@ -125,7 +127,7 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
         motion.append((res.index, res.timestamp_s, yaw_of(res.T_world_ego)))
     ev.set_motion(motion)
     if perception_cache is not None:
-        print(f"perception cache {perc.folder}: {perc.hits} frames read, {perc.misses} inferred", file=sys.stderr)
+        ev.cache_reads = (perc.hits, perc.misses)
     return ev
 
 
@@ -152,6 +154,8 @@ def merge(evals: list[SequenceEval]) -> SequenceEval:
         for k in STAGES:
             out.stage_ms[k] += e.stage_ms[k]
         out.frames += e.frames
+        if e.cache_reads is not None:
+            out.cache_reads = tuple(a + b for a, b in zip(out.cache_reads or (0, 0), e.cache_reads, strict=True))
         offset += max(e.frames, int(max((r[0] for r in e.raw.errors), default=-1)) + 1, max(e.turning, default=-1) + 1)
     return out
 

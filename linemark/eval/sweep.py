@@ -102,7 +102,11 @@ def run_sweep(sequences: list[str], vary: list[tuple[str, list[str]]], fixed: li
     for combo, cfg in tqdm(list(zip(combos, configs, strict=True)), desc="sweep", disable=not progress):
         evs = [evaluate_sequence(s, cfg, perception, progress=False, runtime=runtime,
                                  perception_cache=perception_cache) for s in seqs]
-        rows.append({"settings": fixed + combo, **summary_row(report_json(merge(evs) if len(evs) > 1 else evs[0]))})
+        ev = merge(evs) if len(evs) > 1 else evs[0]
+        if ev.cache_reads is not None and ev.cache_reads[1]:
+            print(f"perception cache {perception_cache}: {ev.cache_reads[0]} frames read, {ev.cache_reads[1]} inferred",
+                  file=sys.stderr)
+        rows.append({"settings": fixed + combo, **summary_row(report_json(ev))})
     return rows
 
 

@@ -97,6 +97,9 @@ def test_oblique_dashed_lines_are_fitted_per_collinear_cluster():
     assert len(lines) == 2
     for ln in lines:
         assert abs(_axis_deg(ln) - 106.0) < 1.5
-    offs = sorted(float(np.cross(d, ln.point_px)) for ln in lines)
-    want = sorted(float(np.cross(d, np.array(b))) for b in ((120.0, 330.0), (300.0, 390.0)))
+    def cross(a, b):          # the 2-D cross product (numpy 2 deprecates np.cross of 2-vectors)
+        return float(a[0] * b[1] - a[1] * b[0])
+
+    offs = sorted(cross(d, ln.point_px) for ln in lines)
+    want = sorted(cross(d, b) for b in ((120.0, 330.0), (300.0, 390.0)))
     np.testing.assert_allclose(offs, want, atol=2.0)

@@ -20,20 +20,19 @@ def seq(tmp_path_factory):
     return write_toy_sequence(tmp_path_factory.mktemp("fc") / "toy", frames=5)
 
 
-def _eval(seq, cache, **cfg):
-    return report_json(evaluate_sequence(Sequence.open(seq), PipelineConfig(**cfg), "net", progress=False,
-                                         perception_cache=cache))
+def _eval(seq, cache, reads=None, **cfg):
+    ev = evaluate_sequence(Sequence.open(seq), PipelineConfig(**cfg), "net", progress=False, perception_cache=cache)
+    assert ev.cache_reads == (None if cache is None else reads if reads is not None else ev.cache_reads)
+    return report_json(ev)
 
 
 def test_a_second_eval_reads_every_frame_back_and_scores_the_same(seq, tmp_path, capsys):
     cache = tmp_path / "cache"
     plain = _eval(seq, None)
-    first = _eval(seq, cache)
-    assert "0 frames read, 5 inferred" in capsys.readouterr().err
+    first = _eval(seq, cache, reads=(0, 5))
     files = sorted(cache.rglob("*.npz"))
     assert [f.name for f in files] == [f"{i:06d}.npz" for i in range(5)]
-    second = _eval(seq, cache)
-    assert "5 frames read, 0 inferred" in capsys.readouterr().err
+    second = _eval(seq, cache, reads=(5, 0))
     for k in SCORED:
         assert first[k] == plain[k] == second[k], k
     # the network's stage times are those of the run that inferred the frame
@@ -50,8 +49,7 @@ def test_another_score_threshold_is_another_folder_and_a_broken_file_is_inferred
     capsys.readouterr()
     broken = sorted(cache.glob("*/*-s0.3/000003.npz"))[0]
     broken.write_bytes(b"not a zip")
-    again = _eval(seq, cache)
-    assert "4 frames read, 1 inferred" in capsys.readouterr().err
+    again = _eval(seq, cache, reads=(4, 1))
     assert broken.stat().st_size > 100 and again["lines"] == _eval(seq, None)["lines"]
 
 
@@ -60,7 +58,9 @@ def test_cli_flag_and_refusal_for_ground_truth(seq, tmp_path, capsys):
     assert main(["eval", str(seq), "--perception-cache", str(cache), "--set", "backend.meas_ref_length_m=0",
                  "--json", str(j), "--no-progress"]) == 0
     assert json.loads(j.read_text())["frames"] == 5 and len(list(cache.rglob("*.npz"))) == 5
-    capsys.readouterr()
+    assert "perception cache" in capsys.readouterr().err   # the CLI says what the library counted
+    assert main(["eval", str(seq), "--perception-cache", str(cache), "--no-progress"]) == 0
+    assert "5 frames read, 0 inferred (toy)" in capsys.readouterr().err
     j2 = tmp_path / "gt.json"
     assert main(["eval", str(seq), "--perception", "gt", "--perception-cache", str(cache), "--json", str(j2),
                  "--no-progress"]) == 2
