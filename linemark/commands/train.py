@@ -66,9 +66,14 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--box-iou-weight", type=float, default=0.0, metavar="W",
                    help="weight of a GIoU loss on the vehicle boxes decoded at their centre cells, beside "
                         "CenterNet's L1s (default 0: the shipped recipe; the AP is scored at IoU 0.7)")
-    p.add_argument("--init", default=None, metavar="CKPT",
-                   help="start from this checkpoint's model weights (a fine-tune of, e.g., runs/small21/ckpt/best.pt); "
-                        "the optimiser and the schedule start afresh, and the graph must be the run's")
+    p.add_argument("--init", default=None, metavar="CKPT|ONNX",
+                   help="start from this checkpoint's model weights (a fine-tune of, e.g., runs/small21/ckpt/best.pt), "
+                        "or from a shipped ONNX file's (linemark/models/small.onnx, read back by "
+                        "linemark.net.onnx_import; its batch norms are folded, so they stay frozen); the optimiser and "
+                        "the schedule start afresh, and the graph must be the run's")
+    p.add_argument("--freeze-bn", action="store_true",
+                   help="keep every batch norm in eval mode while training (its statistics fixed; implied by an "
+                        "--init whose batch norms were folded by the export)")
     p.add_argument("--seed", type=int, default=0,
                    help="seed of the weights' initialisation, the batch order and the augmentation (default 0, "
                         "the shipped model's); the data set is --data-seed's. Two seeds of one recipe measure "
@@ -178,7 +183,8 @@ def run(args: argparse.Namespace) -> int:
                         channels_last=args.channels_last, contact_weight=args.contact_weight,
                         contact_heatmap=args.contact_heatmap, contact_own_conv=args.contact_own_conv,
                         contact_detach=args.contact_detach, seg_loss=args.seg_loss, class_weights=class_weights,
-                        box_iou_weight=args.box_iou_weight, seed=args.seed, init=args.init)
+                        box_iou_weight=args.box_iou_weight, seed=args.seed, init=args.init,
+                        freeze_bn=args.freeze_bn)
     metrics = train(opts, progress=not args.no_progress)
     print(" ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
     return 0

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -68,8 +69,10 @@ class TrainOptions:
     seg_loss: str = "dice"  # the segmentation's region term beside the CE (losses.SEG_LOSSES)
     class_weights: tuple[float, ...] = DEFAULT_CLASS_WEIGHTS  # CE weights of background, parking, lane, median
     box_iou_weight: float = 0.0  # weight of the boxes' GIoU term (losses.box_giou_loss); 0: L1s only
-    init: str | None = None  # a checkpoint whose model weights the run starts from (a fine-tune); the optimiser,
-                             # step and schedule start afresh. A run that resumes from its own last.pt ignores it
+    init: str | None = None  # a checkpoint (or a shipped ONNX file) whose model weights the run starts from (a
+                             # fine-tune); the optimiser, step and schedule start afresh. A run that resumes from its
+                             # own last.pt ignores it
+    freeze_bn: bool = False  # batch norms in eval mode throughout (implied by an --init with folded batch norms)
 
 
 def schedule_frac(step: int, steps: int, elapsed_s: float, budget_s: float) -> float:
@@ -98,7 +101,9 @@ def model_inputs(batch: dict[str, torch.Tensor], channels_last: bool = False) ->
 
 @torch.no_grad()
 def validate(model: torch.nn.Module, ds: LineMarkDataset, batch: int = 2) -> dict[str, float]:
-    """Per-class IoU, mean line IoU and AP/AR@0.7 of ``model`` on ``ds`` (no augmentation)."""
+    """Per-class IoU, mean line IoU and AP/AR@0.7 of ``model`` on ``ds`` (no augmentation); ``model``'s modules
+    are left in the modes they had."""
+    modes = {m: m.training for m in model.modules()}
     model.eval()
     seg, det = SegMeter(), DetMeter()
     cfg: NetConfig = ds.config
@@ -120,7 +125,8 @@ def validate(model: torch.nn.Module, ds: LineMarkDataset, batch: int = 2) -> dic
                 ci, i = ds.index[k]
                 gb, gc, go = ds.caches[ci].frame_boxes(i)
                 det.add(d.boxes_xyxy, d.scores, d.camera, gb, gc, eval_ignore(gb, go, cfg.fisheye_size[1]))
-    model.train()
+    for m, mode in modes.items():      # back to the caller's modes (frozen batch norms stay frozen)
+        m.train(mode)
     res: dict[str, float] = {}
     if "seg" in cfg.tasks:
         iou = seg.iou()
@@ -164,17 +170,34 @@ def train(opts: TrainOptions, progress: bool = True) -> dict:
     if opts.batch < 1 or opts.minutes <= 0:
         raise ConfigError(f"train: fields 'batch' ({opts.batch}) and 'minutes' ({opts.minutes}) must be positive")
     if opts.init and not (Path(opts.out) / "ckpt" / "last.pt").is_file():
-        _init_weights(opts.init, cfg)         # a bad --init fails now, not after the data are generated
+        _, folded = _init_weights(opts.init, cfg)     # a bad --init fails now, not after the data are generated
+        if folded and not opts.freeze_bn:
+            print(f"{opts.init}: its batch norms were folded by the export (no statistics): training with them "
+                  "frozen (freeze_bn)", file=sys.stderr)
+            opts = replace(opts, freeze_bn=True)
     train_ds, val_ds = prepare_datasets(opts, cfg, progress)
     return fit(opts, cfg, train_ds, val_ds, progress)
 
 
-def _init_weights(path: str, cfg: NetConfig) -> dict:
-    """The model weights of checkpoint ``path`` for a run of ``cfg``; :class:`ConfigError` naming the file and
-    field when it is missing, unreadable or of another graph."""
+def _init_weights(path: str, cfg: NetConfig) -> tuple[dict, bool]:
+    """(the model weights of ``path`` for a run of ``cfg``, whether its batch norms were folded: no statistics, so
+    they must stay frozen). ``path``: a training checkpoint, or an ONNX file with its sidecar (the shipped model, read
+    back by :func:`linemark.net.onnx_import.import_onnx`). :class:`ConfigError` naming the file and field when it is
+    missing, unreadable or of another graph."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"{p}: field 'init': no such checkpoint")
+    if p.suffix == ".onnx":
+        from linemark.errors import ModelError
+        from linemark.net.onnx_import import import_onnx
+        try:
+            imp = import_onnx(p)
+        except ModelError as exc:
+            raise ConfigError(f"field 'init': {exc}") from None
+        if imp.config != cfg:
+            raise ConfigError(f"{p}: field 'config' (its sidecar's): the model's graph ({imp.config.name!r}) is not "
+                              f"this run's ({cfg.name!r} with its options)")
+        return imp.model.state_dict(), imp.folded_norms > 0
     try:
         ck = torch.load(p, map_location="cpu", weights_only=False)
     except Exception as exc:      # (a truncated or foreign file: torch raises many kinds)
@@ -185,7 +208,17 @@ def _init_weights(path: str, cfg: NetConfig) -> dict:
     if isinstance(theirs, dict) and NetConfig.from_dict(theirs, str(p)) != cfg:
         raise ConfigError(f"{p}: field 'config': the checkpoint's graph ({theirs.get('name')!r}) is not this run's "
                           f"({cfg.name!r} with its options)")
-    return ck["model"]
+    return ck["model"], bool(ck.get("folded_norms"))
+
+
+def set_train_mode(model: torch.nn.Module, freeze_bn: bool) -> None:
+    """``model.train()``, with every batch norm back in eval mode when ``freeze_bn`` (their running statistics
+    fixed and used, as at inference; their affine weights still train)."""
+    model.train()
+    if freeze_bn:
+        for m in model.modules():
+            if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+                m.eval()
 
 
 def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: LineMarkDataset,
@@ -201,7 +234,11 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
     state = {"epoch": 0, "step": 0, "elapsed_s": 0.0, "best": -1.0}
     last = out / "ckpt" / "last.pt"
     if opts.init and not last.is_file():
-        model.load_state_dict(_init_weights(opts.init, cfg))
+        weights, folded = _init_weights(opts.init, cfg)
+        if folded and not opts.freeze_bn:
+            raise ConfigError(f"{opts.init}: field 'init': its batch norms were folded by the export; train it with "
+                              "freeze_bn (--freeze-bn)")
+        model.load_state_dict(weights)
     if last.is_file():
         ck = torch.load(last, map_location="cpu", weights_only=False)
         model.load_state_dict(ck["model"])
@@ -224,7 +261,7 @@ def fit(opts: TrainOptions, cfg: NetConfig, train_ds: LineMarkDataset, val_ds: L
         _save(path, {"model": model.state_dict(), "optim": optim.state_dict(), "state": dict(state),
                      "config": cfg.to_dict(), "options": asdict(opts), "metrics": metrics})
 
-    model.train()
+    set_train_mode(model, opts.freeze_bn)
     metrics: dict = {}
     t_start = time.monotonic() - state["elapsed_s"]
     last_save = time.monotonic()

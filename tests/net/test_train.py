@@ -283,7 +283,8 @@ def test_a_run_can_start_from_another_run_s_weights(fake_cache, tmp_path):
         progress=False)
     src = tmp_path / "a" / "ckpt" / "final.pt"
     weights = torch.load(src, weights_only=False)["model"]
-    assert all(torch.equal(weights[k], v) for k, v in _init_weights(str(src), cfg).items())
+    got, folded = _init_weights(str(src), cfg)
+    assert all(torch.equal(weights[k], v) for k, v in got.items()) and not folded
     # a fine-tune: the weights of the source, a fresh optimiser and step count; zero steps leave them as they were
     opts = TrainOptions(config="nano", out=str(tmp_path / "b"), minutes=5, steps=2, log_every=1, init=str(src), lr=0.0)
     fit(opts, cfg, tr, va, progress=False)

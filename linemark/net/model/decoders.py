@@ -129,12 +129,7 @@ class FusedCenterNetHead(nn.Module):
         self.conv = nn.Conv2d(c0.in_channels, sum(c.out_channels for c in convs), 3, padding=1)
         self.conv.weight.data = torch.cat([c.weight.data for c in convs], 0).clone()
         self.conv.bias.data = torch.cat([c.bias.data for c in convs], 0).clone()
-        ch = c0.out_channels
-        # outputs: (name, 1x1 conv, first input channel of the branch it reads)
-        outs = [("hm", head.heatmap, 0), ("off", head.offset, 0), ("wh", head.wh, 0), ("kp", head.contact, 0)]
-        if head.kp_heatmap is not None:
-            z0 = ch if head.kp_conv is not None else 0
-            outs += [("kp_hm", head.kp_heatmap, z0), ("kp_off", head.kp_offset, z0)]
+        outs = self._outputs(head)
         n_out = sum(c.out_channels for _, c, _ in outs)
         w = torch.zeros(n_out, self.conv.out_channels, 1, 1)
         b = torch.zeros(n_out)
@@ -148,6 +143,34 @@ class FusedCenterNetHead(nn.Module):
             r += k
         self.out = nn.Conv2d(self.conv.out_channels, n_out, 1)
         self.out.weight.data, self.out.bias.data = w, b
+
+    @staticmethod
+    def _outputs(head: CenterNetHead) -> list[tuple[str, nn.Conv2d, int]]:
+        """The head's 1x1 output convs: (name, conv, first input channel of the branch it reads), in the fused
+        order."""
+        outs = [("hm", head.heatmap, 0), ("off", head.offset, 0), ("wh", head.wh, 0), ("kp", head.contact, 0)]
+        if head.kp_heatmap is not None:
+            z0 = head.shared[0].out_channels if head.kp_conv is not None else 0
+            outs += [("kp_hm", head.kp_heatmap, z0), ("kp_off", head.kp_offset, z0)]
+        return outs
+
+    @torch.no_grad()
+    def unfuse(self, head: CenterNetHead) -> None:
+        """The inverse of the fusion: copy this module's weights into the trainable ``head`` (of the graph this
+        module was fused from; its modules are overwritten). The off-diagonal blocks of the fused 1x1 weight are
+        zero by construction and dropped (``linemark.net.onnx_import`` reads a shipped graph back this way)."""
+        convs = [head.shared[0]] + ([head.kp_conv[0]] if head.kp_conv is not None else [])
+        c0 = 0
+        for c in convs:
+            c.weight.copy_(self.conv.weight[c0:c0 + c.out_channels])
+            c.bias.copy_(self.conv.bias[c0:c0 + c.out_channels])
+            c0 += c.out_channels
+        r = 0
+        for _, c, start in self._outputs(head):
+            k = c.out_channels
+            c.weight.copy_(self.out.weight[r:r + k, start:start + c.in_channels])
+            c.bias.copy_(self.out.bias[r:r + k])
+            r += k
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         y = self.out(F.relu(self.conv(x)))
