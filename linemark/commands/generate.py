@@ -105,10 +105,11 @@ def _run_plan(args: argparse.Namespace) -> int:
         todo, done = plan_jobs(plan, args.out)
         for folder in done:
             print(f"up to date   {folder}")
-        for folder, frames, seed, preset, size, _, state in todo:
+        for job, state in todo:
             what = {"absent": "to render", "incomplete": "unfinished"}.get(state, "differs")
             why = "  holds another sequence or another generator version's: --force replaces it" if state == "other" else ""
-            print(f"{what:12s} {folder}  ({preset}, seed {seed}, {frames} frames, {size[0]}x{size[1]}){why}")
+            (w, h), seq = job.image_size, f"{job.preset}, seed {job.seed}, {job.frames} frames"
+            print(f"{what:12s} {job.folder}  ({seq}, {w}x{h}){why}")
         print(f"{plan.source}: {len(done)} of {len(plan.sequences)} sequence(s) up to date, {len(todo)} to render")
         return 0
     from linemark.scale.cli import _fail_if_shards_failed, _report_problems, executor_from_args

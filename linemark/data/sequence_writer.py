@@ -99,6 +99,13 @@ def _identity(d: dict[str, Any]) -> str:
     return json.dumps({k: d.get(k) for k in keys}, sort_keys=True)
 
 
+def _identity_fields(meta: dict[str, Any], image_size, image_ext: str, bev_spec: BevSpec,
+                     has_ground_truth: bool) -> dict[str, Any]:
+    """The header fields of a sequence that make its identity (:func:`_identity`), as the writer stores them."""
+    return {"meta": json.loads(json.dumps(meta)), "image_size": list(image_size), "image_ext": image_ext,
+            "bev_spec": bev_spec_to_dict(bev_spec), "has_ground_truth": bool(has_ground_truth)}
+
+
 def folder_state(path: str | os.PathLike, meta: dict[str, Any], image_size: tuple[int, int], bev_spec: BevSpec,
                  num_frames: int, image_ext: str = ".jpg", has_ground_truth: bool = True) -> str:
     """What the folder ``path`` holds against the sequence a :class:`SequenceWriter` with these arguments would
@@ -113,8 +120,7 @@ def folder_state(path: str | os.PathLike, meta: dict[str, Any], image_size: tupl
         old = json.loads((root / "sequence.json").read_text())
     except (OSError, json.JSONDecodeError, UnicodeDecodeError):
         return "other"
-    want = {"meta": json.loads(json.dumps(meta)), "image_size": list(image_size), "image_ext": image_ext,
-            "bev_spec": bev_spec_to_dict(bev_spec), "has_ground_truth": bool(has_ground_truth)}
+    want = _identity_fields(meta, image_size, image_ext, bev_spec, has_ground_truth)
     if not isinstance(old, dict) or _identity(old) != _identity(want):
         return "other"
     return "complete" if old.get("complete") is True and old.get("num_frames") == num_frames else "incomplete"
@@ -141,11 +147,12 @@ class SequenceWriter:
         self.image_size: tuple[int, int] = sizes.pop()  # type: ignore[assignment]
         self.image_ext = image_ext
         self.jpeg_quality = jpeg_quality
-        self.header: dict[str, Any] = {
+        ident = _identity_fields(meta, self.image_size, image_ext, self.bev_spec, has_ground_truth)
+        self.header: dict[str, Any] = {          # (the key order of sequence.json)
             "format": SEQUENCE_FORMAT, "version": SEQUENCE_VERSION, "name": name or self.root.name,
-            "num_frames": 0, "complete": False, "image_size": list(self.image_size), "image_ext": image_ext,
-            "cameras": [c.value for c in CAMERA_ORDER], "has_ground_truth": bool(has_ground_truth),
-            "bev_spec": bev_spec_to_dict(self.bev_spec), "meta": json.loads(json.dumps(meta)),
+            "num_frames": 0, "complete": False, "image_size": ident["image_size"], "image_ext": image_ext,
+            "cameras": [c.value for c in CAMERA_ORDER], "has_ground_truth": ident["has_ground_truth"],
+            "bev_spec": ident["bev_spec"], "meta": ident["meta"],
         }
         self._prepare_folder(force)
         self._timestamps: list[float] = []
@@ -158,16 +165,12 @@ class SequenceWriter:
         root = self.root
         if root.exists() and not root.is_dir():
             raise SequenceError(f"{root}: output path exists and is not a folder")
-        if root.is_dir() and any(root.iterdir()):
-            old_path = root / "sequence.json"
-            same = False
-            if old_path.is_file():
-                try:
-                    same = _identity(json.loads(old_path.read_text())) == _identity(self.header)
-                except (json.JSONDecodeError, UnicodeDecodeError):
-                    same = False
-            if not same and not force:
-                what = "a different sequence" if old_path.is_file() else "other files"
+        h = self.header
+        state = folder_state(root, h["meta"], self.image_size, self.bev_spec, 0, h["image_ext"],
+                             h["has_ground_truth"])
+        if state != "absent":
+            if state == "other" and not force:
+                what = "a different sequence" if (root / "sequence.json").is_file() else "other files"
                 raise SequenceError(f"{root}: output folder already holds {what} (field 'meta' differs); "
                                     f"use --force to overwrite")
             for entry in _OWN_ENTRIES:

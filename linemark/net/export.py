@@ -80,6 +80,16 @@ def inference_form(model: LineMarkNet) -> LineMarkNet:
     return m
 
 
+def write_graph(wrapper: ExportWrapper, fisheye: torch.Tensor, bev: torch.Tensor, path: str | os.PathLike) -> None:
+    """The one ``torch.onnx.export`` call of LineMark (TorchScript exporter, :data:`OPSET`, constant folding: batch
+    norms folded into their convs), of ``wrapper`` traced on ``fisheye`` / ``bev``, to ``path`` (no sidecar).
+    :mod:`linemark.net.onnx_import` reads files back by exporting a probe through this same call."""
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(wrapper, (fisheye, bev), str(path), opset_version=OPSET, input_names=["fisheye", "bev"],
+                          output_names=wrapper.names, dynamo=False, do_constant_folding=True)
+
+
 def export_onnx(model: LineMarkNet, out_path: str | os.PathLike, training: dict | None = None,
                 check: bool = True, seed: int = 0, fuse: bool = True) -> dict:
     """Write ``out_path`` (+ sidecar JSON). Returns ``{"max_abs_diff": ..., "size_bytes": ..., "params": ...}``.
@@ -100,10 +110,8 @@ def export_onnx(model: LineMarkNet, out_path: str | os.PathLike, training: dict 
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     tmp = out_path.with_suffix(".tmp.onnx")
-    with warnings.catch_warnings(), torch.no_grad():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(wrapper, (fish, bev), str(tmp), opset_version=OPSET, input_names=["fisheye", "bev"],
-                          output_names=wrapper.names, dynamo=False, do_constant_folding=True)
+    write_graph(wrapper, fish, bev, tmp)
+    with torch.no_grad():
         ref = ExportWrapper(model).eval()(fish, bev)
     os.replace(tmp, out_path)
     diff = float("nan")

@@ -35,7 +35,6 @@ import copy
 import os
 import sys
 import tempfile
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,16 +97,11 @@ def _probe(fused: torch.nn.Module, seed: int) -> None:
 
 def _export(module: torch.nn.Module, cfg, path: Path) -> None:
     """The graph of :func:`~linemark.net.export.export_onnx` for an inference-form ``module`` (no sidecar)."""
-    from linemark.net.export import OPSET, ExportWrapper
+    from linemark.net.export import ExportWrapper, write_graph
 
     W, H = cfg.fisheye_size
     bh, bw = cfg.bev_size
-    wrapper = ExportWrapper(module).eval()
-    with warnings.catch_warnings(), torch.no_grad():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(wrapper, (torch.zeros(4, 3, H, W), torch.zeros(1, 3, bh, bw)), str(path), opset_version=OPSET,
-                          input_names=["fisheye", "bev"], output_names=wrapper.names, dynamo=False,
-                          do_constant_folding=True)
+    write_graph(ExportWrapper(module).eval(), torch.zeros(4, 3, H, W), torch.zeros(1, 3, bh, bw), path)
 
 
 def import_onnx(onnx_path: str | os.PathLike, tolerance: float = DEFAULT_TOLERANCE, seed: int = 0) -> ImportedModel:

@@ -16,11 +16,15 @@ import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from linemark.scale.executor import Executor, ShardTask
 from linemark.scale.jobs import JobSpec, perceive_frames, shard_key
 from linemark.scale.merge import EvalAssembler, RunAssembler, skipped_ranges
 from linemark.scale.shards import DEFAULT_SHARD_FRAMES, split_frames
+
+if TYPE_CHECKING:
+    from linemark.geometry.bev import BevSpec
 
 
 @dataclass
@@ -148,6 +152,19 @@ def generate_shard(out_dir: str, frames: int, seed: int, preset: str, image_size
                                           progress=False, workers=1)
 
 
+@dataclass(frozen=True)
+class GenerateJob:
+    """One sequence to render: into ``folder``, ``frames`` frames of ``preset`` with ``seed``, camera images
+    ``image_size`` (W, H), GT masks at ``bev_spec`` (None: the default BEV)."""
+
+    folder: Path
+    frames: int
+    seed: int
+    preset: str
+    image_size: tuple[int, int]
+    bev_spec: BevSpec | None = None
+
+
 def generate_sequences(out: str | Path, count: int, seed: int, preset: str, image_size, bev_spec, *,
                        executor: Executor, frames: int = 100, force: bool = False, progress: bool = True,
                        shard_fn: Callable = generate_shard):
@@ -162,28 +179,27 @@ def generate_sequences(out: str | Path, count: int, seed: int, preset: str, imag
     get_preset(preset)  # bad preset: one clear error before starting anything
     if count < 1:
         raise ConfigError(f"--count must be >= 1, got {count}")
-    jobs = [(sequence_folder(out, count, seed + k, preset), frames, seed + k, preset, tuple(image_size), bev_spec)
-            for k in range(count)]
+    jobs = [GenerateJob(sequence_folder(out, count, seed + k, preset), frames, seed + k, preset, tuple(image_size),
+                        bev_spec) for k in range(count)]
     return _generate(jobs, executor, force, progress, shard_fn)
 
 
-def plan_jobs(plan, root: str | Path) -> tuple[list[tuple], list[Path]]:
+def plan_jobs(plan, root: str | Path) -> tuple[list[tuple[GenerateJob, str]], list[Path]]:
     """The sequences of ``plan`` (:class:`~linemark.scale.plan.SequencePlan`) under ``root`` -> (the jobs still to
-    render: (folder, frames, seed, preset, image size, BEV spec, state) each, in plan order, with the folder's
-    :func:`~linemark.data.synth.sequence_state`; the folders that already hold their sequence, complete and
-    current)."""
+    render, in plan order, each with its folder's :func:`~linemark.data.synth.sequence_state`; the folders that
+    already hold their sequence, complete and current)."""
     from linemark.data.synth import sequence_state
     from linemark.geometry.bev import BevSpec
 
     todo, done = [], []
     for ps in plan.sequences:
-        spec = BevSpec() if ps.bev_shape is None else BevSpec().scaled_to(*ps.bev_shape)
-        folder = Path(root) / ps.name
-        state = sequence_state(folder, ps.frames, ps.seed, ps.preset, ps.image_size, spec)
+        job = GenerateJob(Path(root) / ps.name, ps.frames, ps.seed, ps.preset, tuple(ps.image_size),
+                          BevSpec() if ps.bev_shape is None else BevSpec().scaled_to(*ps.bev_shape))
+        state = sequence_state(job.folder, job.frames, job.seed, job.preset, job.image_size, job.bev_spec)
         if state == "complete":
-            done.append(folder)
+            done.append(job.folder)
         else:
-            todo.append((folder, ps.frames, ps.seed, ps.preset, tuple(ps.image_size), spec, state))
+            todo.append((job, state))
     return todo, done
 
 
@@ -196,15 +212,15 @@ def generate_plan(plan, root: str | Path, *, executor: Executor, force: bool = F
     todo, done = plan_jobs(plan, root)
     if not todo:
         return BatchResult(), [], done
-    res, summaries = _generate([job[:6] for job in todo], executor, force, progress, shard_fn)
+    res, summaries = _generate([job for job, _ in todo], executor, force, progress, shard_fn)
     return res, summaries, done
 
 
-def _generate(jobs: list[tuple], executor: Executor, force: bool, progress: bool, shard_fn: Callable):
-    """Map the generate shards of ``jobs`` ((folder, frames, seed, preset, image size, BEV spec) each) on
-    ``executor`` -> (BatchResult, summaries of the shards that succeeded, in job order)."""
-    tasks = [ShardTask(Path(folder).name, (str(folder), frames, seed, preset, size, spec, force), frames=frames)
-             for folder, frames, seed, preset, size, spec in jobs]
+def _generate(jobs: list[GenerateJob], executor: Executor, force: bool, progress: bool, shard_fn: Callable):
+    """Map the generate shards of ``jobs`` on ``executor`` -> (BatchResult, summaries of the shards that succeeded,
+    in job order)."""
+    tasks = [ShardTask(j.folder.name, (str(j.folder), j.frames, j.seed, j.preset, j.image_size, j.bev_spec, force),
+                       frames=j.frames) for j in jobs]
     rep = executor.map(shard_fn, tasks, progress=progress, desc="generate")
     res = BatchResult(failed=rep.failure_summary().splitlines() if not rep.ok else [], shards=len(tasks),
                       wall_s=rep.wall_s)
