@@ -10,6 +10,7 @@ validation score, ``ckpt/final.pt`` when the budget ends);
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -189,9 +190,9 @@ def _init_weights(path: str, cfg: NetConfig) -> tuple[dict, bool]:
         raise ConfigError(f"{p}: field 'init': no such checkpoint")
     if p.suffix == ".onnx":
         from linemark.errors import ModelError
-        from linemark.net.onnx_import import import_onnx
         try:
-            imp = import_onnx(p)
+            st = p.stat()
+            imp = _imported(str(p.resolve()), st.st_mtime_ns, st.st_size)
         except ModelError as exc:
             raise ConfigError(f"field 'init': {exc}") from None
         if imp.config != cfg:
@@ -209,6 +210,16 @@ def _init_weights(path: str, cfg: NetConfig) -> tuple[dict, bool]:
         raise ConfigError(f"{p}: field 'config': the checkpoint's graph ({theirs.get('name')!r}) is not this run's "
                           f"({cfg.name!r} with its options)")
     return ck["model"], bool(ck.get("folded_norms"))
+
+
+@functools.lru_cache(maxsize=2)
+def _imported(path: str, mtime_ns: int, size: int):
+    """:func:`~linemark.net.onnx_import.import_onnx` once per version of a file (``train`` checks ``--init`` before
+    generating the data and ``fit`` loads it: one import of 7 s, not two). The weights are read-only to callers
+    (``load_state_dict`` copies them)."""
+    from linemark.net.onnx_import import import_onnx
+
+    return import_onnx(path)
 
 
 def set_train_mode(model: torch.nn.Module, freeze_bn: bool) -> None:
