@@ -1,25 +1,36 @@
-"""Image files of a sequence: RGB encode/decode, cheap integrity checks, PNG tags, video streams.
+"""A sequence's frame files: RGB encode/decode, cheap integrity checks, PNG tags, video streams, and the
+encoding of one frame's files (:func:`encode_frame`: its images, BEV mask PNG and ground-truth JSON).
 
-Images are RGB uint8 (H, W, 3) in memory; cv2 works in BGR, so conversion happens here only.
+Images are RGB uint8 (H, W, 3) in memory; cv2 works in BGR, so conversion happens here only. Everything that
+decides a frame file's bytes is here or in the modules this one imports, so the synthetic generator's code
+hash (:func:`~linemark.data.synth.generator_code_hash`) covers it; the folder around the frames (the
+writer's ``sequence.json``, ``odometry.json``) is versioned by :data:`SEQUENCE_VERSION` instead.
 """
 
 from __future__ import annotations
 
+import json
 import struct
 import zlib
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from linemark.errors import ImageError
+from linemark.data.ground_truth import FrameGroundTruth
+from linemark.errors import ImageError, SequenceError
+from linemark.geometry.rig import CAMERA_ORDER, CameraName
 
 IMAGE_EXTS = (".jpg", ".jpeg", ".png")
 VIDEO_EXTS = (".mp4", ".avi", ".mkv", ".mov", ".gif", ".tif", ".tiff")
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
+MASK_FORMAT = "linemark.bev_mask"
+SEQUENCE_VERSION = 1          # of the sequence folder's files (the frames here, the writer's JSON files)
+JPEG_QUALITY = 92             # of the sequences' JPEG images
 
 
-def encode_image(rgb: np.ndarray, ext: str, jpeg_quality: int = 92) -> bytes:
+def encode_image(rgb: np.ndarray, ext: str, jpeg_quality: int = JPEG_QUALITY) -> bytes:
     """(H, W, 3) uint8 RGB (or (H, W) uint8) -> encoded bytes of ``ext`` ('.jpg' or '.png')."""
     img = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR) if rgb.ndim == 3 else rgb
     params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if ext in (".jpg", ".jpeg") else [cv2.IMWRITE_PNG_COMPRESSION, 1]
@@ -141,3 +152,35 @@ class VideoStream:
         if img.ndim == 2:
             img = np.repeat(img[..., None], 3, axis=2)
         return np.ascontiguousarray(img[..., :3].astype(np.uint8, copy=False))
+
+
+@dataclass(frozen=True)
+class EncodedFrame:
+    """One frame's file contents: encoded images per camera, the mask PNG and the GT JSON."""
+
+    images: dict[CameraName, bytes]
+    image_ext: str
+    mask_png: bytes | None
+    gt_json: bytes | None
+
+
+def encode_frame(images: dict[CameraName, np.ndarray] | list[np.ndarray], gt: FrameGroundTruth | None,
+                 image_size: tuple[int, int], mask_shape: tuple[int, int], image_ext: str = ".jpg",
+                 jpeg_quality: int = JPEG_QUALITY, with_gt: bool = True, where: str = "sequence") -> EncodedFrame:
+    """Validate and encode a frame (images (H, W, 3) uint8 RGB at ``image_size`` (W, H))."""
+    imgs = images if isinstance(images, dict) else dict(zip(CAMERA_ORDER, images, strict=True))
+    w, h = image_size
+    out = {}
+    for cam in CAMERA_ORDER:
+        img = imgs[cam]
+        if img.shape != (h, w, 3) or img.dtype != np.uint8:
+            raise ImageError(f"{where}: camera '{cam.value}' image is {img.shape} {img.dtype}, expected ({h}, {w}, 3) uint8")
+        out[cam] = encode_image(img, image_ext, jpeg_quality)
+    if not with_gt:
+        return EncodedFrame(out, image_ext, None, None)
+    if gt is None:
+        raise SequenceError(f"{where}: frame has no ground truth but the sequence declares it")
+    if gt.bev_mask.shape != tuple(mask_shape):
+        raise SequenceError(f"{where}: bev_mask is {gt.bev_mask.shape}, bev_spec is {tuple(mask_shape)}")
+    png = png_with_text(encode_image(gt.bev_mask, ".png"), "linemark", f"{MASK_FORMAT} version {SEQUENCE_VERSION}")
+    return EncodedFrame(out, image_ext, png, json.dumps(gt.to_dict(), separators=(",", ":")).encode())

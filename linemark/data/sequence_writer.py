@@ -12,23 +12,20 @@ import json
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from linemark.data.frame_io import encode_image, png_with_text
+from linemark.data.frame_io import JPEG_QUALITY, SEQUENCE_VERSION, EncodedFrame, encode_frame
 from linemark.data.ground_truth import FrameGroundTruth
-from linemark.errors import ImageError, SequenceError
+from linemark.errors import SequenceError
 from linemark.fileio import atomic_write_text
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import CAMERA_ORDER, CameraName, Rig
 
 SEQUENCE_FORMAT = "linemark.sequence"
 ODOMETRY_FORMAT = "linemark.odometry"
-MASK_FORMAT = "linemark.bev_mask"
-SEQUENCE_VERSION = 1
 _OWN_ENTRIES = ("sequence.json", "rig.json", "odometry.json", "images", "gt")
 _FLUSH_EVERY = 100
 
@@ -60,38 +57,6 @@ def _write_fast(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-@dataclass(frozen=True)
-class EncodedFrame:
-    """One frame's file contents: encoded images per camera, the mask PNG and the GT JSON."""
-
-    images: dict[CameraName, bytes]
-    image_ext: str
-    mask_png: bytes | None
-    gt_json: bytes | None
-
-
-def encode_frame(images: dict[CameraName, np.ndarray] | list[np.ndarray], gt: FrameGroundTruth | None,
-                 image_size: tuple[int, int], mask_shape: tuple[int, int], image_ext: str = ".jpg",
-                 jpeg_quality: int = 92, with_gt: bool = True, where: str = "sequence") -> EncodedFrame:
-    """Validate and encode a frame (images (H, W, 3) uint8 RGB at ``image_size`` (W, H))."""
-    imgs = images if isinstance(images, dict) else dict(zip(CAMERA_ORDER, images, strict=True))
-    w, h = image_size
-    out = {}
-    for cam in CAMERA_ORDER:
-        img = imgs[cam]
-        if img.shape != (h, w, 3) or img.dtype != np.uint8:
-            raise ImageError(f"{where}: camera '{cam.value}' image is {img.shape} {img.dtype}, expected ({h}, {w}, 3) uint8")
-        out[cam] = encode_image(img, image_ext, jpeg_quality)
-    if not with_gt:
-        return EncodedFrame(out, image_ext, None, None)
-    if gt is None:
-        raise SequenceError(f"{where}: frame has no ground truth but the sequence declares it")
-    if gt.bev_mask.shape != tuple(mask_shape):
-        raise SequenceError(f"{where}: bev_mask is {gt.bev_mask.shape}, bev_spec is {tuple(mask_shape)}")
-    png = png_with_text(encode_image(gt.bev_mask, ".png"), "linemark", f"{MASK_FORMAT} version {SEQUENCE_VERSION}")
-    return EncodedFrame(out, image_ext, png, json.dumps(gt.to_dict(), separators=(",", ":")).encode())
 
 
 def _identity(d: dict[str, Any]) -> str:
@@ -134,7 +99,7 @@ class SequenceWriter:
     """
 
     def __init__(self, path: str | os.PathLike, rig: Rig, bev_spec: BevSpec | None, meta: dict[str, Any],
-                 force: bool = False, image_ext: str = ".jpg", jpeg_quality: int = 92,
+                 force: bool = False, image_ext: str = ".jpg", jpeg_quality: int = JPEG_QUALITY,
                  has_ground_truth: bool = True, name: str | None = None) -> None:
         if image_ext not in (".jpg", ".png"):
             raise SequenceError(f"{path}: image_ext must be '.jpg' or '.png', got {image_ext!r}")

@@ -13,12 +13,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from linemark.data.frame_io import encode_frame
 from linemark.data.presets import get_preset
 from linemark.data.scene import SyntheticScene
-from linemark.data.sequence_writer import SequenceWriter, bev_spec_to_dict, encode_frame, folder_state
+from linemark.data.sequence_writer import SequenceWriter, bev_spec_to_dict, folder_state
 from linemark.errors import ConfigError
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.synthetic_rig import synthetic_rig
+from linemark.source_hash import source_hash
 
 GENERATOR_VERSION = 4  # 2: vehicles_2d carry contact_uv; 3: boundary lines by the shared key-point rule;
 # 4: that rule on each car's contact point (cars across the ego's path count on their key point's side)
@@ -62,16 +64,18 @@ def _check_args(frames: int, seed: int, image_size) -> tuple[int, int]:
     return w, h
 
 
-def generator_code_hash() -> str:
-    """Short hash of the generator's source (linemark/data/*.py): a cached sequence made by other
-    code is a different sequence (its bytes would differ)."""
-    import hashlib
+GENERATOR_ROOTS = ("linemark.data.scene", "linemark.data.frame_io", "linemark.geometry.synthetic_rig")
+"""The modules that decide a synthetic sequence's bytes: the scene (world, trajectory, renderer, ground truth),
+the frame files' encoding and the rig. :func:`generator_code_hash` covers them and every module of the package
+they import (the camera models, the BEV, the landmark types), and nothing else: the reader, the writer's folder
+checks, the plans and this module's orchestration change no byte of a frame."""
 
-    h = hashlib.sha1()
-    for f in sorted(Path(__file__).parent.glob("*.py")):
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
-    return h.hexdigest()[:12]
+
+def generator_code_hash() -> str:
+    """Short hash of the generator's source (:data:`GENERATOR_ROOTS` and their import closure,
+    :func:`~linemark.source_hash.source_hash`): a cached sequence made by other code is a different sequence
+    (its bytes would differ)."""
+    return source_hash(GENERATOR_ROOTS)
 
 
 def sequence_meta(frames: int, seed: int, preset: str, image_size, bev_spec: BevSpec) -> dict:

@@ -10,7 +10,6 @@ does not.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -21,6 +20,7 @@ import onnx
 from linemark.errors import ModelError
 from linemark.paths import cache_dir
 from linemark.profile.opcount import load_model
+from linemark.source_hash import source_hash
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 
@@ -72,13 +72,10 @@ def _strip_weights(path: Path) -> None:
 
 
 def _export_key(config: dict) -> str:
-    """Cache key: the config and the source of the model and its export (a code change re-exports)."""
-    h = hashlib.sha1(json.dumps(config, sort_keys=True, default=str).encode())
-    net = Path(__file__).resolve().parents[1] / "net"
-    for src in sorted((net / "model").glob("*.py")) + [net / "export.py"]:
-        if src.is_file():
-            h.update(src.read_bytes())
-    return h.hexdigest()[:12]
+    """Cache key: the config and the source of the model and its export with the modules they import (a code
+    change re-exports; :func:`~linemark.source_hash.source_hash`)."""
+    return source_hash(("linemark.net.model", "linemark.net.export"),
+                       extra=json.dumps(config, sort_keys=True, default=str).encode())
 
 
 def export_config(name: str, out_dir: Path | None = None, progress: bool = True) -> Path:
