@@ -156,7 +156,15 @@ class RerunViewer:
 
     def close(self) -> None:
         """Stop the viewer: its whole process group (the wrapper and the binary it runs), SIGTERM then, after
-        5 s, SIGKILL."""
+        5 s, SIGKILL. The recording stream is flushed and disconnected first: a stream left connected to a
+        stopped viewer fails its final flush at exit ("gRPC connection severed")."""
+        rec = getattr(self, "rec", None)
+        if rec is not None:
+            self.rec = None
+            if self.alive():
+                with contextlib.suppress(Exception):    # (a viewer that stops on its own mid-flush)
+                    rec.flush()
+            rec.disconnect()
         pgid = self.proc.pid
         self.proc.poll()
         if not _group_alive(pgid):

@@ -227,3 +227,24 @@ def test_rerun_viewer_listens_on_localhost_only(tmp_path):
     # the viewer binary that ``python -m rerun_cli`` runs as its own child is gone too: nothing listens any more
     for port in (v.grpc_port, v.web_port):
         assert _listening_ips(port) == set(), port
+
+
+def test_closing_the_viewer_leaves_no_failed_flush_at_exit(tmp_path):
+    """A studio process that logged to the viewer and closed it exits without rerun's "gRPC connection
+    severed" error (the stream is flushed and disconnected before the viewer stops)."""
+    import subprocess
+    import sys
+
+    code = ("import rerun as rr\n"
+            "from linemark_studio.rerun_viewer import RerunViewer\n"
+            f"v = RerunViewer(log_path={str(tmp_path / 'viewer.log')!r})\n"
+            "for i in range(20):\n"
+            "    v.rec.set_time('frame', sequence=i)\n"
+            "    v.rec.log('curves/sigma/A', rr.Scalars(float(i)))\n"
+            "v.close()\n"
+            "assert not v.alive()\n"
+            "print('closed')\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "closed" in p.stdout
+    assert "severed" not in p.stderr and "ERROR" not in p.stderr, p.stderr[-2000:]
