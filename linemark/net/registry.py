@@ -95,6 +95,13 @@ class NetConfig:
         """Output stride of the CenterNet head on the fisheye views."""
         return 4
 
+    def weights_fit(self, other: NetConfig) -> bool:
+        """Whether the weights of ``other``'s graph fit this one tensor for tensor: the same config but for the
+        name and the fisheye views' input size. Nothing learnt depends on that size (the encoder and the heads
+        are convolutions; the graph transformer runs on the BEV, whose size is the same), so a model can be
+        fine-tuned at another input size from the other's weights (``linemark train --init``)."""
+        return replace(other, name=self.name, fisheye_size=self.fisheye_size) == self
+
     def with_tasks(self, tasks: tuple[str, ...] | list[str]) -> NetConfig:
         return replace(self, tasks=tuple(tasks))
 
@@ -120,6 +127,14 @@ REGISTRY: dict[str, NetConfig] = {
     ),
     "small": NetConfig(
         name="small", fisheye_size=(256, 192), bev_size=(240, 192),
+        dla_channels=(16, 16, 24, 48, 96, 144), dla_levels=(0, 1, 1, 2, 2, 1), stem_kernel=3, stem_stride=2,
+        gt_dim=32, gt_depths=(1, 1, 2, 1), head_ch=24,
+    ),
+    # experiment (session 30): `small` reading the fisheye views at twice the size per side (512x384, the
+    # cameras' 1280x960 / 2.5): the key points come from the views, and at 256x192 one view pixel is 5 camera
+    # pixels; fine-tuned from the shipped `small` (same weights: NetConfig.weights_fit)
+    "small-hr": NetConfig(
+        name="small-hr", fisheye_size=(512, 384), bev_size=(240, 192),
         dla_channels=(16, 16, 24, 48, 96, 144), dla_levels=(0, 1, 1, 2, 2, 1), stem_kernel=3, stem_stride=2,
         gt_dim=32, gt_depths=(1, 1, 2, 1), head_ch=24,
     ),

@@ -195,7 +195,7 @@ def _init_weights(path: str, cfg: NetConfig) -> tuple[dict, bool]:
             imp = _imported(str(p.resolve()), st.st_mtime_ns, st.st_size)
         except ModelError as exc:
             raise ConfigError(f"field 'init': {exc}") from None
-        if imp.config != cfg:
+        if not cfg.weights_fit(imp.config):
             raise ConfigError(f"{p}: field 'config' (its sidecar's): the model's graph ({imp.config.name!r}) is not "
                               f"this run's ({cfg.name!r} with its options)")
         return imp.model.state_dict(), imp.folded_norms > 0
@@ -206,7 +206,7 @@ def _init_weights(path: str, cfg: NetConfig) -> tuple[dict, bool]:
     if not isinstance(ck, dict) or not isinstance(ck.get("model"), dict):
         raise ConfigError(f"{p}: field 'model' is missing: not a linemark training checkpoint")
     theirs = ck.get("config")
-    if isinstance(theirs, dict) and NetConfig.from_dict(theirs, str(p)) != cfg:
+    if isinstance(theirs, dict) and not cfg.weights_fit(NetConfig.from_dict(theirs, str(p))):
         raise ConfigError(f"{p}: field 'config': the checkpoint's graph ({theirs.get('name')!r}) is not this run's "
                           f"({cfg.name!r} with its options)")
     return ck["model"], bool(ck.get("folded_norms"))

@@ -42,3 +42,31 @@ def test_registry_module_is_torch_free():
     import sys
     code = "import sys; sys.modules['torch'] = None; import linemark.net.registry, linemark.net.runtime, linemark.cli"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_weights_fit_across_the_fisheye_input_size_only():
+    small, hr = get_config("small"), get_config("small-hr")
+    assert hr.fisheye_size == (512, 384) and hr.bev_size == small.bev_size
+    assert hr.weights_fit(small) and small.weights_fit(hr) and small.weights_fit(small)
+    assert not hr.weights_fit(get_config("small-fine"))            # another BEV size: another graph
+    assert not hr.weights_fit(small.with_tasks(("seg",)))          # another set of heads
+    from dataclasses import replace
+    assert not hr.weights_fit(replace(small, contact_heatmap=True))
+
+
+def test_weights_of_one_input_size_load_into_the_other():
+    torch = pytest.importorskip("torch")
+    from linemark.net.model import build_model
+
+    torch.manual_seed(0)
+    a = build_model(get_config("nano"))
+    from dataclasses import replace
+    cfg_b = replace(get_config("nano"), name="nano-hr", fisheye_size=(256, 192))
+    assert cfg_b.weights_fit(get_config("nano"))
+    b = build_model(cfg_b)
+    b.load_state_dict(a.state_dict())                                # every tensor fits
+    a.eval(), b.eval()
+    with torch.no_grad():
+        out = b(torch.rand(4, 3, 192, 256), torch.rand(1, 3, *cfg_b.bev_size))
+    assert out["seg"].shape[-2:] == tuple(cfg_b.bev_size)
+    assert out["hm"].shape[-2:] == (192 // 4, 256 // 4)            # the views' outputs follow their size
