@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
 
     from linemark.commands.generate import parse_size
     from linemark.fileio import atomic_write_text
-    from linemark.net.cache import build_cache
+    from linemark.net.cache import build_cache, sized_cache_root
     from linemark.net.calibration import CalibrationSet, ClassCalibration, line_iou
     from linemark.net.data_plan import CALIB_SEED_BASE, PRESET_NAMES, calib_plan, ensure_sequences, sized_root
     from linemark.net.evaluate import CLASS_NAMES as ALL_CLASSES  # background first
@@ -72,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
     by_preset: dict[str, CalibrationSet] = {}
     for s in specs:
         d = ensure_sequences([s], root / "seq", image_size=render_size, progress=progress)[0]
-        c = build_cache(d, root / "cache" / d.name, rt.input_size, rt.bev_shape, progress)
+        c = build_cache(d, sized_cache_root(root / "cache", rt.input_size, rt.bev_shape) / d.name, rt.input_size, rt.bev_shape,
+                        progress)
         cs = by_preset.setdefault(s.preset, CalibrationSet(rt.config.num_classes))
         for i in tqdm(range(len(c)), desc=f"calibrate {d.name}", disable=not progress, leave=False):
             out = rt.infer(list(np.asarray(c.fisheye[i])), np.asarray(c.bev[i]))

@@ -79,6 +79,14 @@ def network_labels(mask: np.ndarray, bev_size: tuple[int, int], num_classes: int
     return np.where(frac.max(0) >= min_cover, best + 1, 0).astype(np.uint8)
 
 
+def sized_cache_root(root: str | os.PathLike, fisheye_size: tuple[int, int], bev_size: tuple[int, int]) -> Path:
+    """The folder under ``root`` for the caches of one network input size (``fisheye_size`` (W, H), ``bev_size``
+    (H, W)): ``root/views<W>x<H>-bev<H>x<W>``. Models of two input sizes evaluated or trained in turn on the
+    same sequences each keep their own caches instead of rebuilding each other's."""
+    (W, H), (bh, bw) = fisheye_size, bev_size
+    return Path(root) / f"views{int(W)}x{int(H)}-bev{int(bh)}x{int(bw)}"
+
+
 def build_cache(seq_dir: str | os.PathLike, cache_dir: str | os.PathLike, fisheye_size: tuple[int, int],
                 bev_size: tuple[int, int], progress: bool = True) -> NetCache:
     """Stitch every frame of the sequence at ``seq_dir`` into ``cache_dir`` (skipped if already complete).

@@ -19,7 +19,7 @@ import numpy as np
 from tqdm import tqdm
 
 from linemark.fileio import atomic_write_text
-from linemark.net.cache import NetCache, build_cache
+from linemark.net.cache import NetCache, build_cache, sized_cache_root
 from linemark.net.data_plan import (
     EXTRA_PRESETS,
     PRESET_NAMES,
@@ -119,7 +119,8 @@ def evaluate_presets(rt: LineMarkRuntime, root: Path, presets: tuple[str, ...] =
     by_preset: dict[str, list[NetCache]] = defaultdict(list)
     for s in test_plan(presets, seqs, frames):
         d = ensure_sequences([s], root / "seq", image_size=render_size, progress=progress)[0]
-        by_preset[s.preset].append(build_cache(d, root / "cache" / d.name, rt.input_size, rt.bev_shape, progress))
+        by_preset[s.preset].append(build_cache(d, sized_cache_root(root / "cache", rt.input_size, rt.bev_shape) / d.name, rt.input_size,
+                                                  rt.bev_shape, progress))
     return {p: {**evaluate_caches(rt, cs, progress=progress), "render_size": list(render_size)}
             for p, cs in by_preset.items()}
 

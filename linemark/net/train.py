@@ -25,7 +25,7 @@ from torch.utils.data import DataLoader
 from tqdm import tqdm
 
 from linemark.errors import ConfigError
-from linemark.net.cache import build_cache
+from linemark.net.cache import build_cache, sized_cache_root
 from linemark.net.data_plan import PRESET_NAMES, RENDER_SIZE, DataPlan, ensure_sequences
 from linemark.net.dataset import LineMarkDataset, collate
 from linemark.net.losses import DEFAULT_CLASS_WEIGHTS, DEFAULT_CONTACT_WEIGHT, linemark_loss
@@ -153,7 +153,8 @@ def prepare_datasets(opts: TrainOptions, cfg: NetConfig, progress: bool = True):
     caches = {}
     for split, specs in (("train", plan.train()), ("val", plan.val())):
         dirs = ensure_sequences(specs, data_root / split, image_size=tuple(opts.render_size), progress=progress)
-        caches[split] = [build_cache(d, data_root / "cache" / split / d.name, cfg.fisheye_size, cfg.bev_size, progress)
+        caches[split] = [build_cache(d, sized_cache_root(data_root / "cache", cfg.fisheye_size, cfg.bev_size) / split / d.name,
+                                   cfg.fisheye_size, cfg.bev_size, progress)
                          for d in dirs]
     train_ds = LineMarkDataset(caches["train"], cfg, augment=True, seed=opts.seed)
     val_ds = LineMarkDataset(caches["val"], cfg, augment=False)

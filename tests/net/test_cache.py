@@ -67,3 +67,20 @@ def test_a_root_of_another_render_size_is_refused_not_regenerated(tmp_path):
     # at its own size it is complete: kept as it is
     assert ensure_sequences([spec], tmp_path / "seq", image_size=(640, 480), progress=False) == [d]
     assert (d / "sequence.json").read_bytes() == before
+
+
+def test_caches_of_two_input_sizes_live_side_by_side(tmp_path):
+    """A cache per network input size (sized_cache_root): building one size leaves the other's as it was."""
+    from linemark.data.synth import generate_sequence
+    from linemark.net.cache import build_cache, sized_cache_root
+
+    seq = tmp_path / "seq"
+    generate_sequence(seq, frames=2, seed=5, image_size=(128, 96), progress=False)
+    sizes = (((128, 96), (60, 48)), ((256, 192), (60, 48)))
+    roots = [sized_cache_root(tmp_path / "cache", f, b) / "seq" for f, b in sizes]
+    assert roots[0] != roots[1] and roots[0].parent.name == "views128x96-bev60x48"
+    built = [build_cache(seq, r, f, b, progress=False) for r, (f, b) in zip(roots, sizes, strict=True)]
+    assert [c.fisheye.shape[-3:-1] for c in built] == [(96, 128), (192, 256)]
+    stamp = (roots[0] / "cache.json").stat().st_mtime_ns
+    again = build_cache(seq, roots[0], *sizes[0], progress=False)          # already there: not rebuilt
+    assert (roots[0] / "cache.json").stat().st_mtime_ns == stamp and len(again) == 2
