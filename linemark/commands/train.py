@@ -78,6 +78,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
                    help="seed of the weights' initialisation, the batch order and the augmentation (default 0, "
                         "the shipped model's); the data set is --data-seed's. Two seeds of one recipe measure "
                         "the run-to-run spread")
+    p.add_argument("--export", default=None, metavar="FILE.onnx",
+                   help="when the run ends, export its best checkpoint (ckpt/best.pt; final.pt without a validation) "
+                        "to this ONNX file and its sidecar, as linemark export does")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
@@ -124,7 +127,7 @@ def command_for(options: dict) -> str:
     parser = add_parser(sub)
     parts, flagged = ["linemark", "train"], set()
     for act in parser._actions:
-        if not act.option_strings or act.dest in ("help", "no_progress"):
+        if not act.option_strings or act.dest in ("help", "no_progress", "export"):
             continue
         flagged.add(act.dest)
         if act.dest not in options:
@@ -185,6 +188,17 @@ def run(args: argparse.Namespace) -> int:
                         contact_detach=args.contact_detach, seg_loss=args.seg_loss, class_weights=class_weights,
                         box_iou_weight=args.box_iou_weight, seed=args.seed, init=args.init,
                         freeze_bn=args.freeze_bn)
+    if args.export and not str(args.export).endswith(".onnx"):
+        raise ConfigError(f"--export: field 'export' is {args.export!r}, expected a path ending in .onnx")
     metrics = train(opts, progress=not args.no_progress)
     print(" ".join(f"{k}={v:.4f}" for k, v in metrics.items()))
-    return 0
+    if not args.export:
+        return 0
+    from pathlib import Path
+
+    from linemark.commands import export
+
+    ckpt = Path(opts.out) / "ckpt"
+    best = ckpt / "best.pt" if (ckpt / "best.pt").is_file() else ckpt / "final.pt"
+    parser = export.add_parser(argparse.ArgumentParser().add_subparsers())      # (its defaults: the parity tolerance)
+    return export.run(parser.parse_args([str(best), "--out", str(args.export)]))

@@ -88,3 +88,21 @@ def test_train_command_round_trips_the_options():
     assert "--box-iou-weight 2" in giou and "#" not in giou
     args = add_parser(argparse.ArgumentParser().add_subparsers()).parse_args(shlex.split(giou)[2:])
     assert args.box_iou_weight == 2.0
+
+
+def test_train_exports_its_best_checkpoint_when_asked(tmp_path):
+    """linemark train --export FILE.onnx: a (tiny) run ends with the ONNX file and its sidecar, whose training
+    field records the run's command and checkpoint."""
+    import json
+
+    onnx_path = tmp_path / "m.onnx"
+    args = ["train", "--config", "nano", "--out", str(tmp_path / "run"), "--steps", "2", "--minutes", "2",
+            "--presets", "default", "--seqs-per-preset", "1", "--frames", "2", "--render-size", "256x192",
+            "--export", str(onnx_path), "--no-progress"]
+    assert main([*args[:-3], "--export", str(tmp_path / "m.txt"), "--no-progress"]) == 2     # not an .onnx path
+    assert not (tmp_path / "run").exists()                                                 # refused before any work
+    assert main(args) == 0
+    side = json.loads(onnx_path.with_suffix(".json").read_text())
+    assert onnx_path.stat().st_size > 0 and side["config"]["name"] == "nano"
+    assert side["training"]["checkpoint"] in ("best.pt", "final.pt")
+    assert "--export" not in side["training"]["command"] and "--config nano" in side["training"]["command"]
