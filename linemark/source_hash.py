@@ -16,6 +16,7 @@ changes outputs is the caller's to record (the sequences' metadata keeps the gen
 from __future__ import annotations
 
 import ast
+import functools
 import hashlib
 from collections.abc import Iterable
 from pathlib import Path
@@ -84,11 +85,18 @@ def source_hash(roots: Iterable[str], extra: bytes = b"", package_dir: Path | No
                 length: int = 12) -> str:
     """Short SHA-1 (``length`` hex digits) of the :func:`module_closure` of ``roots``: each file's path relative
     to the package's parent and its bytes, in sorted order, then ``extra`` (e.g. a config). Moving, adding to
-    or editing any module in the closure changes it; editing a module outside it does not."""
+    or editing any module in the closure changes it; editing a module outside it does not. Memoised on the
+    package's files' sizes and modification times (parsing the closure takes about 0.1 s; their stat a few ms)."""
     pdir = Path(package_dir) if package_dir is not None else _PACKAGE_DIR
+    stamp = tuple((str(f), st.st_mtime_ns, st.st_size) for f in sorted(pdir.rglob("*.py")) for st in (f.stat(),))
+    return _source_hash(tuple(roots), bytes(extra), str(pdir), package, length, stamp)
+
+
+@functools.lru_cache(maxsize=16)
+def _source_hash(roots: tuple[str, ...], extra: bytes, pdir: str, package: str, length: int, stamp: tuple) -> str:
     h = hashlib.sha1()
-    for f in module_closure(roots, pdir, package):
-        h.update(f.relative_to(pdir.parent).as_posix().encode() + b"\0")
+    for f in module_closure(roots, Path(pdir), package):
+        h.update(f.relative_to(Path(pdir).parent).as_posix().encode() + b"\0")
         h.update(f.read_bytes())
     h.update(extra)
     return h.hexdigest()[:length]
