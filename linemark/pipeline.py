@@ -16,6 +16,7 @@ import math
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import cv2
@@ -162,38 +163,91 @@ class NoisyGtPerception:
 
 
 class NetPerception:
-    """The shipped LineMarkNet through onnxruntime (:class:`linemark.net.runtime.LineMarkRuntime`).
+    """The shipped LineMarkNet through onnxruntime (:class:`linemark.net.runtime.LineMarkRuntime`), and the contact
+    key-point refiner after it (:class:`linemark.net.keypoint_refiner.KeypointRefiner`).
 
     The masks the fitting reads are the network's **plain argmax**, also for a model with a calibration
     (``linemark calibrate``): the calibrated labels are fitted for the pixel IoU and paint the lines thinner,
     which breaks faint lines into pieces and costs the filtered lines' error reduction
     (``docs/evaluation.md``, session 17). ``calibrated_masks=True`` (``linemark eval --calibrated-masks``)
-    uses the calibrated labels instead, for comparison."""
+    uses the calibrated labels instead, for comparison.
+
+    ``refiner``: ``"auto"`` (default) the shipped refiner with the shipped network, none with another model;
+    a path (or a :class:`~linemark.net.keypoint_refiner.KeypointRefiner`) that refiner; None none. With a
+    refiner the parked boxes' key points are re-read in the full-resolution views (its time is part of
+    ``postprocess``), and the key-point calibrations (``keypoint_std_m``, ``keypoint_bias_share``,
+    ``contact_angled_outward_m``) are the refiner's sidecar's, measured with it (those it lacks: the network's).
+    The refiner picks its boxes by their ground position, so a :class:`Pipeline` gives it the rig
+    (:meth:`bind_rig`); without one it refines every parked box."""
 
     name = "net"
     needs_images = True
 
-    def __init__(self, runtime=None, score_threshold: float = 0.3, calibrated_masks: bool = False) -> None:
+    def __init__(self, runtime=None, score_threshold: float = 0.3, calibrated_masks: bool = False,
+                 refiner="auto") -> None:
         if runtime is None:
             from linemark.net.runtime import LineMarkRuntime
             runtime = LineMarkRuntime.load(None)
         self.runtime = runtime
-        self.keypoint_std_m = getattr(runtime, "keypoint_std_m", None)    # measured per model (its sidecar)
-        self.keypoint_bias_share = getattr(runtime, "keypoint_bias_share", None)
-        self.contact_angled_outward_m = getattr(runtime, "contact_angled_outward_m", None)
+        self.refiner = _resolve_refiner(refiner, runtime)
+        self.rig: Rig | None = None
+        for name in ("keypoint_std_m", "keypoint_bias_share", "contact_angled_outward_m"):
+            # measured per model (its sidecar), with a refiner measured with it (the refiner's sidecar)
+            v = getattr(self.refiner, name, None) if self.refiner is not None else None
+            setattr(self, name, v if v is not None else getattr(runtime, name, None))
         self.score_threshold = score_threshold
         self.calibrated_masks = calibrated_masks
 
-    def __call__(self, frame, bev, spec):
+    def bind_rig(self, rig: Rig | None) -> None:
+        """The rig whose IPM picks the boxes the refiner reads (the pipeline's)."""
+        self.rig = rig
+
+    def network(self, frame, bev):
+        """The network alone -> (masks, vehicles, stage times ms)."""
         if bev is None:
             raise ConfigError(f"frame {frame.index}: perception 'net' needs the stitched BEV (images missing)")
         out = self.runtime.infer(frame.images_list(), bev, score_threshold=self.score_threshold,
                                  calibrated=self.calibrated_masks)
         return out.masks, out.vehicles, dict(out.timings_ms)
 
+    def refine(self, frame, vehicles: VehicleBoxes, timings: dict[str, float]) -> tuple[VehicleBoxes, dict[str, float]]:
+        """``vehicles`` with the refiner's key points (unchanged without a refiner); its time is added to the
+        ``postprocess`` entry of ``timings`` (a new dict)."""
+        if self.refiner is None or not len(vehicles):
+            return vehicles, timings
+        vehicles, ms = self.refiner.refine(frame.images_list(), vehicles, self.rig)
+        t = dict(timings)
+        t["postprocess"] = float(t.get("postprocess", 0.0)) + ms
+        return vehicles, t
 
-def make_perception(name: str, seed: int = 0, score_threshold: float = 0.3, model: str | None = None) -> Perception:
-    """'net' | 'gt' | 'gt-noisy' -> a perception stage (``model``: the network, default the shipped one)."""
+    def __call__(self, frame, bev, spec):
+        masks, vehicles, timings = self.network(frame, bev)
+        vehicles, timings = self.refine(frame, vehicles, timings)
+        return masks, vehicles, timings
+
+
+def _resolve_refiner(refiner, runtime):
+    """``NetPerception``'s ``refiner`` argument -> a KeypointRefiner or None."""
+    if refiner is None or refiner == "none":
+        return None
+    from linemark.net.keypoint_refiner import SHIPPED_REFINER, KeypointRefiner
+
+    if isinstance(refiner, KeypointRefiner):
+        return refiner
+    if refiner == "auto":
+        from linemark.net.runtime import resolve_model_path
+
+        shipped = resolve_model_path(None).resolve()
+        if Path(runtime.path).resolve() != shipped or not SHIPPED_REFINER.is_file():
+            return None
+        return KeypointRefiner.load(SHIPPED_REFINER)
+    return KeypointRefiner.load(refiner)
+
+
+def make_perception(name: str, seed: int = 0, score_threshold: float = 0.3, model: str | None = None,
+                    refiner="auto") -> Perception:
+    """'net' | 'gt' | 'gt-noisy' -> a perception stage (``model``: the network, default the shipped one;
+    ``refiner``: its key-point refiner, see :class:`NetPerception`)."""
     if name == "gt":
         return GtPerception()
     if name == "gt-noisy":
@@ -201,8 +255,8 @@ def make_perception(name: str, seed: int = 0, score_threshold: float = 0.3, mode
     if name == "net":
         if model is not None:
             from linemark.net.runtime import LineMarkRuntime
-            return NetPerception(LineMarkRuntime.load(model), score_threshold=score_threshold)
-        return NetPerception(score_threshold=score_threshold)
+            return NetPerception(LineMarkRuntime.load(model), score_threshold=score_threshold, refiner=refiner)
+        return NetPerception(score_threshold=score_threshold, refiner=refiner)
     raise ConfigError(f"perception: field 'perception' is {name!r}, expected one of {', '.join(PERCEPTIONS)}")
 
 
@@ -265,6 +319,9 @@ class Pipeline:
         self.rig = rig
         self.bev_spec = bev_spec
         self.perception = perception if perception is not None else NetPerception(score_threshold=config.score_threshold)
+        bind = getattr(self.perception, "bind_rig", None)
+        if bind is not None and rig is not None:
+            bind(rig)
         config = resolve_config(config, self.perception)
         self.config = config
         self.tracker = LineTracker(bev_spec, config.backend)

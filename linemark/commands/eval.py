@@ -54,7 +54,8 @@ def run(args) -> int:
     if args.calibrated_masks and args.perception != "net":
         raise ConfigError(f"--calibrated-masks: field 'perception' is {args.perception!r}; the calibrated labels are "
                           "the network's, so the flag needs --perception net")
-    if getattr(args, "model", None) is not None or args.calibrated_masks or args.perception_cache is not None:
+    if (getattr(args, "model", None) is not None or args.calibrated_masks or args.perception_cache is not None
+            or getattr(args, "refiner", "auto") != "auto"):
         args.executor = "serial"
     if wants_sharded(args):  # --executor local|ray: sharded, same numbers (linemark/scale, docs/scale.md)
         return eval_command(args)
@@ -71,7 +72,8 @@ def run(args) -> int:
             evals.append(evaluate_sequence(seq, config, args.perception, args.seed, frames,
                                            progress=not args.no_progress, rule=rule_from_args(args), runtime=runtime,
                                            calibrated_masks=args.calibrated_masks,
-                                           perception_cache=args.perception_cache))
+                                           perception_cache=args.perception_cache,
+                                           refiner=getattr(args, "refiner", "auto")))
             if evals[-1].cache_reads is not None:
                 hits, misses = evals[-1].cache_reads
                 print(f"perception cache {args.perception_cache}: {hits} frames read, {misses} inferred ({seq.name})",

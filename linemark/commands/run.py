@@ -53,6 +53,11 @@ def add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default=None, metavar="NAME|PATH",
                    help="with --perception net: the model (a registry name or an .onnx with its sidecar; default: "
                         "the shipped model); runs in this process (--executor serial)")
+    p.add_argument("--refiner", default="auto", metavar="auto|none|PATH",
+                   help="with --perception net: the contact key-point refiner that re-reads the parked cars' key points "
+                        "in the full-resolution views (linemark/net/keypoint_refiner.py). auto: the shipped one with the "
+                        "shipped model, none with another; none: the network's key points; PATH: that refiner's .onnx "
+                        "(with its sidecar); not auto: runs in this process (--executor serial)")
     p.add_argument("--seed", type=int, default=0, help="seed of the gt-noisy perception (default 0)")
     p.add_argument("--frames", type=int, default=None, metavar="N", help="only the first N frames")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -151,7 +156,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def run(args) -> int:
     from linemark.scale.cli import run_command, wants_sharded
-    if getattr(args, "model", None) is not None:
+    if getattr(args, "model", None) is not None or getattr(args, "refiner", "auto") != "auto":
         args.executor = "serial"
     if wants_sharded(args):  # --executor local|ray: sharded, same files (linemark/scale, docs/scale.md)
         return run_command(args)
@@ -166,7 +171,8 @@ def run(args) -> int:
                           f"(sequence.json field 'has_ground_truth'); use --perception net")
     config = config_from_args(args)
     pipe = Pipeline(seq.rig, seq.bev_spec, config, make_perception(args.perception, args.seed, config.score_threshold,
-                                                                    model=getattr(args, "model", None)))
+                                                                    model=getattr(args, "model", None),
+                                                                    refiner=getattr(args, "refiner", "auto")))
     sink = None
     if args.rerun is not None:
         from linemark.log.rerun_sink import RerunSink

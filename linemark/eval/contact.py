@@ -86,6 +86,8 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
             raise LineMarkError(f"{d}/sequence.json: field 'has_ground_truth' is false: the contact profile needs ground truth")
         spec, half = seq.bev_spec, seq.rig.footprint.width_m / 2
         stitcher = Stitcher(seq.rig, spec)
+        if hasattr(perception, "bind_rig"):          # (the key-point refiner picks its boxes on the ground)
+            perception.bind_rig(seq.rig)
         for i in tqdm(range(0, len(seq), every), desc=seq.name, unit="frame", disable=not progress, leave=False):
             gt = seq.ground_truth(i)
             if gt.bev_mask is None:
@@ -243,11 +245,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="also run this perception and compare its cars before and after the refinement")
     ap.add_argument("--model", default=None, help="the network for --perception net (default: the shipped one; "
                                                   "--write-sidecar writes its sidecar)")
+    ap.add_argument("--refiner", default="auto", metavar="auto|none|PATH",
+                    help="with --perception net: the key-point refiner after the network (as linemark eval --refiner)")
     ap.add_argument("--json", default=None, help="write the numbers here")
     ap.add_argument("--write-sidecar", action="store_true",
                     help="store the suggested contact_angled_outward_m in the model's sidecar (field 'contact'; needs "
                          f"--perception net and at least {MIN_ANGLED_CARS} refined cars in angled rows), where the "
-                         "pipeline takes it")
+                         "pipeline takes it; with a refiner in the refiner's sidecar")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
@@ -264,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
         if a.perception is not None:
             from linemark.pipeline import make_perception
 
-            perception = make_perception(a.perception, model=a.model)
+            perception = make_perception(a.perception, model=a.model, refiner=a.refiner)
         r = measure(a.sequences, a.every, a.shift, cfg, progress=not a.no_progress, perception=perception)
     except LineMarkError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -275,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {a.json}")
     if a.write_sidecar:
         try:
-            p = write_angled_shift(perception.runtime.path, r, a.every, a.model)
+            p = write_angled_shift(perception.runtime.path, r, a.every, a.model, getattr(perception, "refiner", None))
         except LineMarkError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -283,10 +287,11 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def write_angled_shift(onnx_path, r: dict, every: int, model: str | None = None) -> Path:
+def write_angled_shift(onnx_path, r: dict, every: int, model: str | None = None, refiner=None) -> Path:
     """Store the measured angled-row shift of :func:`measure`'s result ``r`` (its perception part) in the
-    sidecar of ``onnx_path`` (field ``contact``); :class:`LineMarkError` and the sidecar unchanged when fewer
-    than :data:`MIN_ANGLED_CARS` refined cars in angled rows were measured."""
+    sidecar of ``onnx_path`` (field ``contact``), or with ``refiner`` (a KeypointRefiner after that network) in the
+    refiner's; :class:`LineMarkError` and the sidecar unchanged when fewer than :data:`MIN_ANGLED_CARS` refined
+    cars in angled rows were measured."""
     from linemark.net.sidecar import file_sha256, write_contact_calibration
 
     g = ((r.get("perception") or {}).get("angled") or {})
@@ -298,11 +303,17 @@ def write_angled_shift(onnx_path, r: dict, every: int, model: str | None = None)
     if not 0.0 <= shift < 1.0:
         raise LineMarkError(f"--write-sidecar: the suggested contact_angled_outward_m is {shift:.3f} m, outside [0, 1); "
                             "the sidecar is unchanged")
-    return write_contact_calibration(onnx_path, {
-        "angled_outward_m": round(shift, 4), "onnx_sha256": file_sha256(onnx_path), "measured_on": r["sequences"],
-        "angled_cars": n, "median_error_m_uncorrected": round(float(g["median_error_m_uncorrected"]), 4),
-        "command": "python -m linemark.eval.contact " + " ".join(r["sequences"])
-                   + f" --every {every} --perception net" + (f" --model {model}" if model else "") + " --write-sidecar"})
+    section = {"angled_outward_m": round(shift, 4), "measured_on": r["sequences"], "angled_cars": n,
+               "median_error_m_uncorrected": round(float(g["median_error_m_uncorrected"]), 4),
+               "command": "python -m linemark.eval.contact " + " ".join(r["sequences"])
+                          + f" --every {every} --perception net" + (f" --model {model}" if model else "")
+                          + (f" --refiner {refiner.path}" if refiner is not None else "") + " --write-sidecar"}
+    if refiner is not None:
+        from linemark.net.keypoint_refiner import write_refiner_calibration
+
+        return write_refiner_calibration(refiner.path, "contact", {
+            **section, "refiner_sha256": file_sha256(refiner.path), "network_sha256": file_sha256(onnx_path)})
+    return write_contact_calibration(onnx_path, {**section, "onnx_sha256": file_sha256(onnx_path)})
 
 
 if __name__ == "__main__":

@@ -225,9 +225,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the summary as JSON")
     ap.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
                     help="write the lateral errors per camera (histogram, and against the position along the ego)")
+    ap.add_argument("--refiner", default="auto", metavar="auto|none|PATH",
+                    help="with --perception net: the key-point refiner after the network (as linemark eval --refiner)")
+    ap.add_argument("--perception-cache", type=Path, default=None, metavar="DIR",
+                    help="with --perception net: the network's outputs per frame, read back where an earlier run left "
+                         "them (as linemark eval --perception-cache)")
     ap.add_argument("--write-sidecar", action="store_true",
                     help="store the suggested keypoint_std_m in the model's sidecar (needs --perception net), where the "
-                         "pipeline takes it")
+                         "pipeline takes it; with a refiner in the refiner's sidecar (measured with this network)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
@@ -238,7 +243,12 @@ def main(argv: list[str] | None = None) -> int:
         if a.perception == "net":
             from linemark.net.runtime import LineMarkRuntime
             runtime = LineMarkRuntime.load(a.model)
-        err = collect(a.sequences, a.perception, runtime, a.min_score, a.min_iou, progress=not a.no_progress)
+        perc = None
+        if a.perception == "net":
+            from linemark.pipeline import NetPerception
+            perc = NetPerception(runtime, refiner=a.refiner)
+        err = collect(a.sequences, a.perception, runtime, a.min_score, a.min_iou, progress=not a.no_progress,
+                      perception_cache=a.perception_cache, net=perc)
         s = summarize(err, a.max_lateral, a.min_lateral)
         s["sequences"] = [str(p) for p in a.sequences]
         print(format_summary(s))
@@ -254,11 +264,18 @@ def main(argv: list[str] | None = None) -> int:
                 raise LineMarkError(f"--write-sidecar: fewer than {MIN_GROUPS} cars followed by a camera over "
                                     f"{MIN_GROUP} frames (field 'bias_share'); the sidecar is unchanged")
             from linemark.net.sidecar import file_sha256, write_keypoint_noise
-            p = write_keypoint_noise(runtime.path, {
-                "keypoint_std_m": s["keypoint_std_m"], "bias_share": s["bias_share"],
-                "onnx_sha256": file_sha256(runtime.path), "measured_on": s["sequences"], "pooled": s["pooled"],
-                "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"])
-                           + (f" --model {a.model}" if a.model else "") + " --write-sidecar"})
+            section = {"keypoint_std_m": s["keypoint_std_m"], "bias_share": s["bias_share"],
+                       "measured_on": s["sequences"], "pooled": s["pooled"],
+                       "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"])
+                                  + (f" --model {a.model}" if a.model else "")
+                                  + (f" --refiner {a.refiner}" if a.refiner != "auto" else "") + " --write-sidecar"}
+            if perc.refiner is not None:
+                from linemark.net.keypoint_refiner import write_refiner_calibration
+                p = write_refiner_calibration(perc.refiner.path, "keypoints", {
+                    **section, "refiner_sha256": file_sha256(perc.refiner.path),
+                    "network_sha256": file_sha256(runtime.path)})
+            else:
+                p = write_keypoint_noise(runtime.path, {**section, "onnx_sha256": file_sha256(runtime.path)})
             print(f"keypoint_std_m and bias_share written to {p}")
     except LineMarkError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -267,20 +284,29 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def collect(sequences: list[Path], perception: str = "net", runtime=None, min_score: float = 0.5,
-            min_iou: float = 0.5, progress: bool = True) -> KeypointErrors:
+            min_iou: float = 0.5, progress: bool = True, perception_cache: Path | None = None,
+            net=None) -> KeypointErrors:
     """:func:`pair_keypoints` over every frame of ``sequences`` (each needs ground truth); ``runtime``: the
-    network for ``perception`` "net" (default: the shipped one)."""
+    network for ``perception`` "net" (default: the shipped one); ``net``: that perception already made (a
+    :class:`~linemark.pipeline.NetPerception`, e.g. with a refiner); ``perception_cache``: the network's outputs
+    per frame kept there (:mod:`linemark.net.frame_cache`)."""
     from tqdm import tqdm
 
     from linemark.data.sequence import Sequence
     from linemark.pipeline import NetPerception, Pipeline, PipelineConfig, make_perception
 
-    perc = NetPerception(runtime) if perception == "net" and runtime is not None else make_perception(perception)
+    base = net if net is not None else (NetPerception(runtime) if perception == "net" and runtime is not None
+                                        else make_perception(perception))
     parts = []
     for k, path in enumerate(sequences):
         seq = Sequence.open(path)
         if not seq.has_ground_truth:
             raise LineMarkError(f"{seq.root}: no ground truth (sequence.json field 'has_ground_truth' is false)")
+        perc = base
+        if perception_cache is not None and perception == "net":
+            from linemark.net.frame_cache import CachedNetPerception
+            perc = CachedNetPerception(base, perception_cache, seq)
+        # (the pipeline gives the perception the rig: the refiner picks its boxes by their ground position)
         stitcher = Pipeline(seq.rig, seq.bev_spec, PipelineConfig(), perc).stitcher if perc.needs_images else None
         for i in tqdm(range(len(seq)), desc=f"key points {seq.name}", unit="frame", disable=not progress, leave=False):
             f = seq[i]

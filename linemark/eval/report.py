@@ -79,11 +79,13 @@ class SequenceEval:
 
 def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, frames: list[int] | None = None,
                       progress: bool = True, rule: MatchRule | None = None, runtime=None,
-                      calibrated_masks: bool = False, perception_cache: str | Path | None = None) -> SequenceEval:
+                      calibrated_masks: bool = False, perception_cache: str | Path | None = None,
+                      refiner="auto") -> SequenceEval:
     """Run the pipeline over an opened ``Sequence`` (or a path) and score every frame. ``calibrated_masks``:
     with ``runtime``, fit on its calibrated labels instead of the plain argmax (:class:`NetPerception`).
     ``perception_cache`` (a folder; perception ``net`` only): the network's outputs per frame are read from it where
-    an earlier run left them, and written to it otherwise (:mod:`linemark.net.frame_cache`)."""
+    an earlier run left them, and written to it otherwise (:mod:`linemark.net.frame_cache`). ``refiner``: the
+    network's key-point refiner (:class:`~linemark.pipeline.NetPerception`; the cache keeps the unrefined outputs)."""
     rule = rule or MatchRule()
     from linemark.data.sequence import Sequence
     from linemark.data.visibility import PaintVisibility
@@ -97,8 +99,9 @@ def evaluate_sequence(seq, config=None, perception: str = "gt", seed: int = 0, f
     config = config or PipelineConfig()
     if perception != "net":
         config = dataclasses.replace(config, stitch=False)
-    perc = NetPerception(runtime, config.score_threshold, calibrated_masks) if (perception == "net" and runtime is not None) \
-        else make_perception(perception, seed=seed, score_threshold=config.score_threshold)
+    perc = NetPerception(runtime, config.score_threshold, calibrated_masks, refiner=refiner) \
+        if (perception == "net" and runtime is not None) \
+        else make_perception(perception, seed=seed, score_threshold=config.score_threshold, refiner=refiner)
     if perception_cache is not None:
         if perception != "net":
             raise ConfigError(f"--perception-cache: field 'perception' is {perception!r}; only the network's outputs "

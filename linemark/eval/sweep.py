@@ -78,7 +78,7 @@ def format_row(settings: list[str], row: dict) -> str:
 
 
 def run_sweep(sequences: list[str], vary: list[tuple[str, list[str]]], fixed: list[str], perception: str = "net",
-              perception_cache: str | None = None, progress: bool = True) -> list[dict]:
+              perception_cache: str | None = None, progress: bool = True, refiner="auto") -> list[dict]:
     """One row (:func:`summary_row` plus its ``settings``) per combination of ``vary``, with ``fixed`` applied first."""
     from linemark.backend import BackendConfig
     from linemark.commands.run import with_overrides
@@ -101,7 +101,7 @@ def run_sweep(sequences: list[str], vary: list[tuple[str, list[str]]], fixed: li
     rows = []
     for combo, cfg in tqdm(list(zip(combos, configs, strict=True)), desc="sweep", disable=not progress):
         evs = [evaluate_sequence(s, cfg, perception, progress=False, runtime=runtime,
-                                 perception_cache=perception_cache) for s in seqs]
+                                 perception_cache=perception_cache, refiner=refiner) for s in seqs]
         ev = merge(evs) if len(evs) > 1 else evs[0]
         if ev.cache_reads is not None and ev.cache_reads[1]:
             print(f"perception cache {perception_cache}: {ev.cache_reads[0]} frames read, {ev.cache_reads[1]} inferred",
@@ -121,12 +121,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--perception", default="net", choices=("net", "gt", "gt-noisy"))
     ap.add_argument("--perception-cache", default=None, metavar="DIR",
                     help="with --perception net: the network's outputs per frame, kept and read back (strongly advised)")
+    ap.add_argument("--refiner", default="auto", metavar="auto|none|PATH",
+                    help="with --perception net: the key-point refiner (as linemark eval --refiner; default auto)")
     ap.add_argument("--json", default=None, metavar="FILE", help="write every row here")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
         rows = run_sweep(a.sequences, parse_vary(a.vary), a.fixed, a.perception, a.perception_cache,
-                         progress=not a.no_progress)
+                         progress=not a.no_progress, refiner=a.refiner)
     except LineMarkError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

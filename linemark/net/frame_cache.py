@@ -10,7 +10,9 @@ boxes (every :class:`~linemark.structures.VehicleBoxes` field) and the network's
 comes back with those stage times (the report is the one an uncached run gives) and with one-hot probabilities
 (:meth:`~linemark.structures.BevMasks.from_labels`): the softmax is not kept, and nothing after the network but
 ``linemark calibrate`` reads it. Another model, another score threshold, the calibrated labels or a regenerated
-sequence go to another folder. Files are written atomically; one that cannot be read is inferred again and replaced.
+sequence go to another folder. Files are written atomically; one that cannot be read is inferred again and replaced. The cache holds the
+network's own outputs: a perception with a key-point refiner (:class:`~linemark.pipeline.NetPerception`) refines
+the cached boxes on every read, so one cache serves runs with and without it.
 """
 
 from __future__ import annotations
@@ -60,6 +62,13 @@ class CachedNetPerception:
         return getattr(self.inner, name)
 
     def __call__(self, frame, bev, spec):
+        masks, vehicles, timings = self._network(frame, bev, spec)
+        refine = getattr(self.inner, "refine", None)          # (the key-point refiner runs on the cached outputs)
+        if refine is not None:
+            vehicles, timings = refine(frame, vehicles, timings)
+        return masks, vehicles, timings
+
+    def _network(self, frame, bev, spec):
         path = self.folder / f"{int(frame.index):06d}.npz"
         if path.exists():
             try:
@@ -68,7 +77,8 @@ class CachedNetPerception:
                 return out
             except (OSError, ValueError, KeyError, zipfile.BadZipFile):
                 pass            # unreadable (an interrupted copy, another format): infer again and replace it
-        masks, vehicles, timings = self.inner(frame, bev, spec)
+        network = getattr(self.inner, "network", None)
+        masks, vehicles, timings = network(frame, bev) if network is not None else self.inner(frame, bev, spec)
         _save(path, masks.labels, vehicles, timings)
         self.misses += 1
         return masks, vehicles, timings
