@@ -137,7 +137,7 @@ class KeypointRefiner:
         return isinstance(kp, dict) and kp.get("network_sha256") == file_sha256(network_path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike | None = None, threads: int = 1,
+    def load(cls, path: str | os.PathLike | None = None, threads: int = 2,
              selection: RefineSelection | None = None) -> KeypointRefiner:
         """Open a refiner (None: the shipped one); :class:`ModelError` on a missing or corrupt file."""
         import onnxruntime as ort

@@ -277,7 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         loss.backward()
         opt.step()
         sched.step()
-        bar.set_postfix(loss=f"{float(loss):.3f}")
+        bar.set_postfix(loss=f"{float(loss.detach()):.3f}")
     metrics = validate(torch, model, vat, CROP_PX, a.jitter_px)
     check = _batch(torch, vat, torch.arange(min(64, len(va["target"]))), CROP_PX, a.jitter_px,
                    torch.Generator().manual_seed(1), augment=False)[0].numpy()

@@ -35,9 +35,11 @@ def test_a_second_eval_reads_every_frame_back_and_scores_the_same(seq, tmp_path,
     second = _eval(seq, cache, reads=(5, 0))
     for k in SCORED:
         assert first[k] == plain[k] == second[k], k
-    # the network's stage times are those of the run that inferred the frame
-    for k in ("preprocess", "inference", "postprocess"):
+    # the network's stage times are those of the run that inferred the frame (postprocess also holds the key-point
+    # refiner's time, measured at every read: the refiner runs on the cached outputs)
+    for k in ("preprocess", "inference"):
         assert second["stage_ms_mean"][k] == first["stage_ms_mean"][k] > 0
+    assert second["stage_ms_mean"]["postprocess"] > 0
 
 
 def test_another_score_threshold_is_another_folder_and_a_broken_file_is_inferred_again(seq, tmp_path, capsys):
