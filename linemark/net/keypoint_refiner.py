@@ -83,17 +83,11 @@ def crops_at(views: list[np.ndarray], uv: np.ndarray, camera: np.ndarray, size: 
 
 def read_refiner_sidecar(onnx_path: str | os.PathLike) -> dict[str, Any]:
     """The refiner's sidecar; :class:`ModelError` naming the file and field when unusable."""
+    from linemark.net.sidecar import read_json_sidecar
+
     p = sidecar_path(onnx_path)
-    try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise ModelError(f"{p}: refiner sidecar not found (train_refiner writes it next to the .onnx)") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ModelError(f"{p}: not valid JSON ({exc})") from None
-    if not isinstance(d, dict) or d.get("format") != REFINER_FORMAT:
-        raise ModelError(f"{p}: field 'format' must be '{REFINER_FORMAT}'")
-    if d.get("version") != REFINER_VERSION:
-        raise ModelError(f"{p}: field 'version' is {d.get('version')!r}, this LineMark reads {REFINER_VERSION}")
+    d = read_json_sidecar(onnx_path, REFINER_FORMAT, REFINER_VERSION,
+                          "refiner sidecar not found (train_refiner writes it next to the .onnx)")
     c = d.get("crop_px")
     if not (isinstance(c, int) and not isinstance(c, bool) and 16 <= c <= 512 and c % 4 == 0):
         raise ModelError(f"{p}: field 'crop_px' must be an integer in [16, 512] divisible by 4, got {c!r}")
@@ -140,20 +134,13 @@ class KeypointRefiner:
     def load(cls, path: str | os.PathLike | None = None, threads: int = 2,
              selection: RefineSelection | None = None) -> KeypointRefiner:
         """Open a refiner (None: the shipped one); :class:`ModelError` on a missing or corrupt file."""
-        import onnxruntime as ort
+        from linemark.net.runtime import open_session
 
         p = Path(path) if path is not None else SHIPPED_REFINER
         if not p.is_file():
             raise ModelError(f"{p}: refiner file not found")
         side = read_refiner_sidecar(p)
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = threads
-        so.inter_op_num_threads = 1
-        so.log_severity_level = 3
-        try:
-            sess = ort.InferenceSession(str(p), so, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own exception types
-            raise ModelError(f"{p}: not a readable ONNX model ({str(exc).splitlines()[0][:160]})") from None
+        sess = open_session(p, threads)
         shape = list(sess.get_inputs()[0].shape)
         if shape[1:] != [3, side["crop_px"], side["crop_px"]]:
             raise ModelError(f"{p}: input has shape {shape}, the sidecar field 'crop_px' says {side['crop_px']}")

@@ -72,6 +72,23 @@ def _check_rgb(img: object, what: str) -> np.ndarray:
     return img
 
 
+def open_session(path: Path, threads: int, spinning: bool = True):
+    """An onnxruntime CPU session of the ONNX file ``path`` (``threads`` intra-op threads, one inter-op; ``spinning``
+    False: no busy-waiting between runs); :class:`ModelError` naming the file when it is not a readable model."""
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    so.inter_op_num_threads = 1
+    so.log_severity_level = 3
+    if not spinning:
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    try:
+        return ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own exception types
+        raise ModelError(f"{path}: not a readable ONNX model ({str(exc).splitlines()[0][:160]})") from None
+
+
 class LineMarkRuntime:
     """An onnxruntime session of an exported LineMarkNet plus its sidecar; use :meth:`load`."""
 
@@ -115,22 +132,11 @@ class LineMarkRuntime:
         post-processing still overlap): on a machine where the threads share a core with other work,
         two graphs time-sliced on one core evict each other's activations from the cache, and each
         costs more CPU than when it runs alone."""
-        import onnxruntime as ort
-
         path = resolve_model_path(path_or_name)
         if not path.is_file():
             raise ModelError(f"{path}: model file not found")
         side = read_sidecar(path)
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = threads
-        so.inter_op_num_threads = 1
-        so.log_severity_level = 3
-        if not spinning:
-            so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        try:
-            sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own exception types
-            raise ModelError(f"{path}: not a readable ONNX model ({str(exc).splitlines()[0][:160]})") from None
+        sess = open_session(path, threads, spinning)
         inputs = {i.name: list(i.shape) for i in sess.get_inputs()}
         for name, shape in side["inputs"].items():
             if inputs.get(name) != list(shape):

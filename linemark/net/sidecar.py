@@ -135,19 +135,28 @@ def write_contact_calibration(onnx_path: str | os.PathLike, contact: dict[str, A
     return p
 
 
-def read_sidecar(onnx_path: str | os.PathLike) -> dict[str, Any]:
-    """The sidecar of ``onnx_path``; :class:`ModelError` naming the file and field when unusable."""
+def read_json_sidecar(onnx_path: str | os.PathLike, fmt: str, version: int, missing: str) -> dict[str, Any]:
+    """The JSON sidecar of ``onnx_path`` with its ``format`` ``fmt`` and ``version`` checked; :class:`ModelError`
+    naming the file and field when unusable (``missing``: what to say when there is none)."""
     p = sidecar_path(onnx_path)
     try:
         d = json.loads(p.read_text())
     except FileNotFoundError:
-        raise ModelError(f"{p}: model sidecar not found (export writes it next to the .onnx)") from None
+        raise ModelError(f"{p}: {missing}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ModelError(f"{p}: not valid JSON ({exc})") from None
-    if not isinstance(d, dict) or d.get("format") != MODEL_FORMAT:
-        raise ModelError(f"{p}: field 'format' must be '{MODEL_FORMAT}'")
-    if d.get("version") != MODEL_VERSION:
-        raise ModelError(f"{p}: field 'version' is {d.get('version')!r}, this LineMark reads {MODEL_VERSION}")
+    if not isinstance(d, dict) or d.get("format") != fmt:
+        raise ModelError(f"{p}: field 'format' must be '{fmt}'")
+    if d.get("version") != version:
+        raise ModelError(f"{p}: field 'version' is {d.get('version')!r}, this LineMark reads {version}")
+    return d
+
+
+def read_sidecar(onnx_path: str | os.PathLike) -> dict[str, Any]:
+    """The sidecar of ``onnx_path``; :class:`ModelError` naming the file and field when unusable."""
+    p = sidecar_path(onnx_path)
+    d = read_json_sidecar(onnx_path, MODEL_FORMAT, MODEL_VERSION,
+                          "model sidecar not found (export writes it next to the .onnx)")
     for key in ("config", "inputs", "outputs"):
         if not isinstance(d.get(key), dict):
             raise ModelError(f"{p}: field '{key}' is missing or not an object")
