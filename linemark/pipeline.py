@@ -238,7 +238,8 @@ def _resolve_refiner(refiner, runtime):
         from linemark.net.runtime import resolve_model_path
 
         shipped = resolve_model_path(None).resolve()
-        if Path(runtime.path).resolve() != shipped or not SHIPPED_REFINER.is_file():
+        path = getattr(runtime, "path", None)
+        if path is None or Path(path).resolve() != shipped or not SHIPPED_REFINER.is_file():
             return None
         return KeypointRefiner.load(SHIPPED_REFINER)
     return KeypointRefiner.load(refiner)

@@ -123,13 +123,6 @@ class KeypointRefiner:
         self.keypoint_bias_share = keypoint_bias_share(sidecar.get("keypoints"), where)
         self.contact_angled_outward_m = contact_angled_outward(sidecar.get("contact"), where)
 
-    def calibrated_for(self, network_path: str | os.PathLike) -> bool:
-        """Whether the sidecar's key-point noise was measured with the network file ``network_path``."""
-        from linemark.net.sidecar import file_sha256
-
-        kp = self.sidecar.get("keypoints")
-        return isinstance(kp, dict) and kp.get("network_sha256") == file_sha256(network_path)
-
     @classmethod
     def load(cls, path: str | os.PathLike | None = None, threads: int = 2,
              selection: RefineSelection | None = None) -> KeypointRefiner:
@@ -157,14 +150,15 @@ class KeypointRefiner:
         return origin + np.asarray(out, np.float64)
 
     def select(self, vehicles: VehicleBoxes, rig) -> np.ndarray:
-        """(N,) bool: the boxes of ``vehicles`` that :meth:`refine` moves (step 1 of the module doc)."""
+        """(N,) bool: the boxes of ``vehicles`` that :meth:`refine` moves (step 1 of the module doc); without a
+        ``rig`` (None) every parked box with a key point and the score, wherever it lies."""
         from linemark.fitting.boundary import keypoints_to_ground
 
         s = self.selection
         ok = vehicles.parked & (vehicles.scores >= s.min_score) & np.isfinite(vehicles.contact_uv).all(axis=1)
         ok &= (vehicles.camera >= 0) & (vehicles.camera < 4)
         idx = ok.nonzero()[0]
-        if len(idx):
+        if len(idx) and rig is not None:
             g = keypoints_to_ground(rig, vehicles.contact_uv[idx], vehicles.camera[idx])
             with np.errstate(invalid="ignore"):
                 ay = np.abs(g[:, 1])

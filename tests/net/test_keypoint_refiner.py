@@ -79,6 +79,7 @@ def test_only_the_cars_the_boundary_line_can_use_are_refined_by_the_graph(refine
     boxes = _boxes_beside(rig)
     assert np.isfinite(boxes.contact_uv[:2]).all()
     assert ref.select(boxes, rig).tolist() == [True, False, False, False, False]
+    assert ref.select(boxes, None).tolist() == [True, True, False, False, False]      # no rig: wherever it lies
     views = _views()
     out, ms = ref.refine(views, boxes, rig)
     assert ms >= 0
@@ -133,7 +134,6 @@ def test_calibrations_are_kept_for_this_refiner_file_only(refiner_file, tmp_path
     assert ref.keypoint_std_m == (0.3, 0.3, 0.2, 0.2) and ref.keypoint_bias_share == 0.2
     assert ref.contact_angled_outward_m == 0.1
     assert read_refiner_sidecar(path)["keypoints"]["network_sha256"] == "n" * 64
-    assert not ref.calibrated_for(path)
 
 
 def test_train_refiner_writes_a_loadable_refiner_with_its_validation(tmp_path, capsys):
