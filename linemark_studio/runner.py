@@ -212,6 +212,12 @@ class _PreparedPerception:
         self.next: Prepared | None = None
         self.current: Prepared | None = None  # the one being processed (its fitting memo)
 
+    def bind_rig(self, rig) -> None:
+        """The pipeline's rig, for the wrapped perception (its key-point refiner picks its boxes on the ground)."""
+        bind = getattr(self.inner, "bind_rig", None)
+        if bind is not None:
+            bind(rig)
+
     def __call__(self, frame, bev, spec):
         p, self.next = self.next, None
         if p is None or p.index != frame.index:

@@ -46,8 +46,10 @@ def test_builtin_plans_hold_the_documented_seeds():
     assert held["default_b"][:2] == ("default", 950003)
     assert len(held) == 6
     tune = load_plan("tuning").sequences
-    assert [s.seed for s in tune] == [971000, 971001, 971002, 971003, 971100, 971101, 971300]
+    assert [s.seed for s in tune] == [971000, 971001, 971002, 971003, 971100, 971101, 971300, 971400, 971500]
     assert all(s.name == f"{s.preset}_{s.seed}" for s in tune)
+    # (session 31's two: the presets the seven turning lots lack, 300 frames each)
+    assert [(s.preset, s.frames) for s in tune[-2:]] == [("perpendicular", 300), ("worn", 300)]
     # no seed is in both: the choices are made on data the figures are not measured on
     assert not {s.seed for s in tune} & {s[1] for s in held.values()}
 
