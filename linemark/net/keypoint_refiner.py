@@ -39,12 +39,12 @@ import numpy as np
 
 from linemark.errors import ModelError
 from linemark.fileio import atomic_write_text
+from linemark.net.runtime import MODELS_DIR, open_session
 from linemark.net.sidecar import sidecar_path
 from linemark.structures import VehicleBoxes
 
 REFINER_FORMAT = "linemark.refiner"
 REFINER_VERSION = 1
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 SHIPPED_REFINER = MODELS_DIR / "refiner.onnx"
 
 
@@ -127,8 +127,6 @@ class KeypointRefiner:
     def load(cls, path: str | os.PathLike | None = None, threads: int = 2,
              selection: RefineSelection | None = None) -> KeypointRefiner:
         """Open a refiner (None: the shipped one); :class:`ModelError` on a missing or corrupt file."""
-        from linemark.net.runtime import open_session
-
         p = Path(path) if path is not None else SHIPPED_REFINER
         if not p.is_file():
             raise ModelError(f"{p}: refiner file not found")
