@@ -189,7 +189,7 @@ class NetPerception:
             from linemark.net.runtime import LineMarkRuntime
             runtime = LineMarkRuntime.load(None)
         self.runtime = runtime
-        self.refiner = _resolve_refiner(refiner, runtime)
+        self.refiner = resolve_refiner(refiner, runtime)
         self.rig: Rig | None = None
         for name in ("keypoint_std_m", "keypoint_bias_share", "contact_angled_outward_m"):
             # measured per model (its sidecar), with a refiner measured with it (the refiner's sidecar)
@@ -226,8 +226,10 @@ class NetPerception:
         return masks, vehicles, timings
 
 
-def _resolve_refiner(refiner, runtime):
-    """``NetPerception``'s ``refiner`` argument -> a KeypointRefiner or None."""
+def resolve_refiner(refiner, runtime):
+    """``NetPerception``'s ``refiner`` argument (``"auto"``, ``"none"``, None, a path or a KeypointRefiner) -> a
+    KeypointRefiner or None, for the network ``runtime`` (``"auto"``: the shipped refiner only with the shipped
+    network). Resolve once and pass the result on to load the refiner once for many perceptions."""
     if refiner is None or refiner == "none":
         return None
     from linemark.net.keypoint_refiner import SHIPPED_REFINER, KeypointRefiner

@@ -292,7 +292,7 @@ def write_angled_shift(onnx_path, r: dict, every: int, model: str | None = None,
     sidecar of ``onnx_path`` (field ``contact``), or with ``refiner`` (a KeypointRefiner after that network) in the
     refiner's; :class:`LineMarkError` and the sidecar unchanged when fewer than :data:`MIN_ANGLED_CARS` refined
     cars in angled rows were measured."""
-    from linemark.net.sidecar import file_sha256, write_contact_calibration
+    from linemark.net.keypoint_refiner import write_calibration
 
     g = ((r.get("perception") or {}).get("angled") or {})
     n = int(g.get("refined", 0))
@@ -308,12 +308,7 @@ def write_angled_shift(onnx_path, r: dict, every: int, model: str | None = None,
                "command": "python -m linemark.eval.contact " + " ".join(r["sequences"])
                           + f" --every {every} --perception net" + (f" --model {model}" if model else "")
                           + (f" --refiner {refiner.path}" if refiner is not None else "") + " --write-sidecar"}
-    if refiner is not None:
-        from linemark.net.keypoint_refiner import write_refiner_calibration
-
-        return write_refiner_calibration(refiner.path, "contact", {
-            **section, "refiner_sha256": file_sha256(refiner.path), "network_sha256": file_sha256(onnx_path)})
-    return write_contact_calibration(onnx_path, {**section, "onnx_sha256": file_sha256(onnx_path)})
+    return write_calibration(onnx_path, refiner, "contact", section)
 
 
 if __name__ == "__main__":

@@ -263,19 +263,14 @@ def main(argv: list[str] | None = None) -> int:
             if s["bias_share"] is None:
                 raise LineMarkError(f"--write-sidecar: fewer than {MIN_GROUPS} cars followed by a camera over "
                                     f"{MIN_GROUP} frames (field 'bias_share'); the sidecar is unchanged")
-            from linemark.net.sidecar import file_sha256, write_keypoint_noise
+            from linemark.net.keypoint_refiner import write_calibration
+
             section = {"keypoint_std_m": s["keypoint_std_m"], "bias_share": s["bias_share"],
                        "measured_on": s["sequences"], "pooled": s["pooled"],
                        "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"])
                                   + (f" --model {a.model}" if a.model else "")
                                   + (f" --refiner {a.refiner}" if a.refiner != "auto" else "") + " --write-sidecar"}
-            if perc.refiner is not None:
-                from linemark.net.keypoint_refiner import write_refiner_calibration
-                p = write_refiner_calibration(perc.refiner.path, "keypoints", {
-                    **section, "refiner_sha256": file_sha256(perc.refiner.path),
-                    "network_sha256": file_sha256(runtime.path)})
-            else:
-                p = write_keypoint_noise(runtime.path, {**section, "onnx_sha256": file_sha256(runtime.path)})
+            p = write_calibration(runtime.path, perc.refiner, "keypoints", section)
             print(f"keypoint_std_m and bias_share written to {p}")
     except LineMarkError as exc:
         print(f"error: {exc}", file=sys.stderr)

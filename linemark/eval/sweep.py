@@ -97,7 +97,9 @@ def run_sweep(sequences: list[str], vary: list[tuple[str, list[str]]], fixed: li
     runtime = None
     if perception == "net":
         from linemark.net.runtime import LineMarkRuntime
+        from linemark.pipeline import resolve_refiner
         runtime = LineMarkRuntime.load(None)
+        refiner = resolve_refiner(refiner, runtime)         # loaded once for every sequence and combination
     rows = []
     for combo, cfg in tqdm(list(zip(combos, configs, strict=True)), desc="sweep", disable=not progress):
         evs = [evaluate_sequence(s, cfg, perception, progress=False, runtime=runtime,

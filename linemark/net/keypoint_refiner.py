@@ -201,3 +201,21 @@ def write_refiner_calibration(onnx_path: str | os.PathLike, key: str, section: d
     d[key] = section
     atomic_write_text(p, json.dumps(d, indent=1))
     return p
+
+
+def write_calibration(network_path: str | os.PathLike, refiner: KeypointRefiner | None, key: str,
+                      section: dict[str, Any]) -> Path:
+    """Store a key-point calibration ``section`` (``key``: ``"keypoints"`` or ``"contact"``) measured with the
+    network ``network_path``, and with ``refiner`` after it when given, where the pipeline takes it: the refiner's
+    sidecar (:func:`write_refiner_calibration`, the section naming both files) or, without a refiner, the network's
+    (:func:`~linemark.net.sidecar.write_keypoint_noise`, :func:`~linemark.net.sidecar.write_contact_calibration`);
+    atomically, every other field kept. Returns the sidecar's path."""
+    from linemark.net.sidecar import file_sha256, write_contact_calibration, write_keypoint_noise
+
+    if key not in ("keypoints", "contact"):
+        raise ValueError(f"unknown calibration field {key!r}")
+    if refiner is not None:
+        return write_refiner_calibration(refiner.path, key, {
+            **section, "refiner_sha256": file_sha256(refiner.path), "network_sha256": file_sha256(network_path)})
+    write = write_keypoint_noise if key == "keypoints" else write_contact_calibration
+    return write(network_path, {**section, "onnx_sha256": file_sha256(network_path)})

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 
 import numpy as np
 import pytest
@@ -187,7 +186,22 @@ def test_unfinished_writer_is_reported(tmp_path):
     assert any("did not finish" in r for r in seq.report)
 
 
-def test_10k_frames_open_lazily(tmp_path):
+def test_10k_frames_open_lazily(tmp_path, monkeypatch):
+    """A 10 000-frame sequence opens without opening a single image (they are listed; its speed is
+    benchmarks/bench_generate.py's business, not a timed test), reads any frame on demand, and verify() finds
+    a torn file."""
+    import linemark.data.sequence as sequence_module
+
+    opened: list[str] = []
+
+    def counting(fn):
+        def wrapped(path, *a, **k):
+            opened.append(str(path))
+            return fn(path, *a, **k)
+        return wrapped
+
+    monkeypatch.setattr(sequence_module, "looks_intact", counting(sequence_module.looks_intact))
+    monkeypatch.setattr(sequence_module, "read_image", counting(sequence_module.read_image))
     _write(tmp_path / "s", n=1, size=(16, 12))
     root = tmp_path / "s"
     n = 10_000
@@ -202,12 +216,10 @@ def test_10k_frames_open_lazily(tmp_path):
     d = json.loads((root / "sequence.json").read_text())
     d.update(num_frames=n, has_ground_truth=False)
     (root / "sequence.json").write_text(json.dumps(d))
-    t = time.perf_counter()
     seq = Sequence.open(root)  # long sequence: files listed, not opened
-    t_open = time.perf_counter() - t
-    assert len(seq) == n and seq.report == []
+    assert len(seq) == n and seq.report == [] and opened == []
     assert seq[9_999].images[CAMERA_ORDER[0]].shape == (12, 16, 3)
-    assert t_open < 1.0, t_open
+    assert len(opened) == len(CAMERA_ORDER) and all(p.endswith("009999.png") for p in opened)
     bad = root / "images" / "right" / "007000.png"
     bad.unlink()
     bad.write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 40)  # torn

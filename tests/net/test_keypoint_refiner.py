@@ -18,6 +18,7 @@ from linemark.net.keypoint_refiner import (  # noqa: E402
     KeypointRefiner,
     crops_at,
     read_refiner_sidecar,
+    write_calibration,
     write_refiner_calibration,
     write_refiner_sidecar,
 )
@@ -134,6 +135,22 @@ def test_calibrations_are_kept_for_this_refiner_file_only(refiner_file, tmp_path
     assert ref.keypoint_std_m == (0.3, 0.3, 0.2, 0.2) and ref.keypoint_bias_share == 0.2
     assert ref.contact_angled_outward_m == 0.1
     assert read_refiner_sidecar(path)["keypoints"]["network_sha256"] == "n" * 64
+
+
+def test_write_calibration_goes_to_the_refiners_sidecar_naming_both_files(refiner_file, tmp_path):
+    """With a refiner, a calibration measured with a network lands in the refiner's sidecar with both files' hashes
+    (the network's sidecar is not touched); an unknown field is refused."""
+    path, _ = refiner_file
+    net = tmp_path / "net.onnx"
+    net.write_bytes(b"a network")
+    p = write_calibration(net, KeypointRefiner.load(path), "contact", {"angled_outward_m": 0.2})
+    assert p == path.with_suffix(".json")
+    section = read_refiner_sidecar(path)["contact"]
+    assert section["network_sha256"] == file_sha256(net) and section["refiner_sha256"] == file_sha256(path)
+    assert KeypointRefiner.load(path).contact_angled_outward_m == 0.2
+    assert not net.with_suffix(".json").exists()
+    with pytest.raises(ValueError, match="unknown"):
+        write_calibration(net, None, "noise", {})
 
 
 def test_train_refiner_writes_a_loadable_refiner_with_its_validation(tmp_path, capsys):
