@@ -10,7 +10,8 @@
    direction of the ego's lateral axis there (the rig's IPM, by finite differences: ``lateral_dir``);
 2. **training:** each step takes ``--batch`` samples, each a ``CROP_PX`` crop of its square whose centre is
    the true key point moved by a random offset (normal, ``--jitter-px`` per axis, clipped at 30 px: the
-   network's key points are about 9 px off), flipped left-right half the time, with a random gain and offset
+   network's key points are about 9 px off at the median; a ``--wide-share`` of the crops instead uniform over a
+   disc of ``--wide-px``, for the quarter of them 20-40 px off), flipped left-right half the time, with a random gain and offset
    of the brightness. The loss is the smooth-L1 of the error along the lateral direction (the error that moves the
    boundary line) plus a quarter of the smooth-L1 of both components (camera pixels). AdamW, one-cycle
    learning rate, CPU;
@@ -39,8 +40,9 @@ from tqdm import tqdm
 from linemark.errors import LineMarkError
 from linemark.net.data_plan import EXTRA_PRESETS, PRESET_NAMES, DataPlan, ensure_sequences
 
-STORE_PX = 160          # the stored square around each true key point (room for the crop and its offset)
-MAX_JITTER_PX = 30
+STORE_PX = 192          # the stored square around each true key point (room for the crop and its offset)
+MAX_JITTER_PX = 30      # the normal offsets are clipped here
+MAX_WIDE_PX = (STORE_PX - 96) // 2      # the wide offsets' largest radius (the crop stays inside its square)
 SAMPLE_MAX_ALONG_M = 12.0
 SAMPLE_MAX_LATERAL_M = 8.0
 DEFAULT_PRESETS = PRESET_NAMES + ("yellow", "turns", "end_aisle")
@@ -119,10 +121,25 @@ def beside(ground: np.ndarray) -> np.ndarray:
     return (np.abs(ground[:, 1]) > 1.2) & (np.abs(ground[:, 1]) < 6.0) & (np.abs(ground[:, 0]) < 8.0)
 
 
-def _batch(torch, data, idx, crop: int, jitter: float, gen, augment: bool):
-    """Crops (B, 3, C, C) float32, their true key points (B, 2) and lateral directions (B, 2) for samples ``idx``."""
+def _offsets(torch, n: int, jitter: float, gen, wide_share: float = 0.0, wide_px: float = 0.0):
+    """(n, 2) int64 crop offsets (camera px): normal with std ``jitter`` per axis (clipped at ``MAX_JITTER_PX``),
+    and with ``wide_share`` > 0 that share of them uniform over the disc of radius ``wide_px`` instead (the network's
+    key points are more than 20 px off for about a quarter of the cars, docs/evaluation.md, session 32)."""
+    off = torch.clamp(torch.randn(n, 2, generator=gen) * jitter, -MAX_JITTER_PX, MAX_JITTER_PX)
+    if wide_share > 0:
+        r = wide_px * torch.sqrt(torch.rand(n, generator=gen))
+        phi = 2 * math.pi * torch.rand(n, generator=gen)
+        wide = torch.rand(n, generator=gen) < wide_share
+        off[wide] = torch.stack([r * torch.cos(phi), r * torch.sin(phi)], 1)[wide]
+    return off.round().long()
+
+
+def _batch(torch, data, idx, crop: int, jitter: float, gen, augment: bool, wide_share: float = 0.0,
+           wide_px: float = 0.0):
+    """Crops (B, 3, C, C) float32, their true key points (B, 2) and lateral directions (B, 2) for samples ``idx``
+    (offsets: :func:`_offsets`)."""
     n = len(idx)
-    off = torch.clamp(torch.randn(n, 2, generator=gen) * jitter, -MAX_JITTER_PX, MAX_JITTER_PX).round().long()
+    off = _offsets(torch, n, jitter, gen, wide_share, wide_px)
     c0 = (STORE_PX // 2 - crop // 2) + off                                   # each crop's top-left in its square
     x = torch.stack([data["crops"][int(i), :, int(c0[k, 1]):int(c0[k, 1]) + crop, int(c0[k, 0]):int(c0[k, 0]) + crop]
                      for k, i in enumerate(idx.tolist())]).float()
@@ -209,6 +226,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--width", type=int, default=48, help="channels of the refiner's stride-4 layers")
     ap.add_argument("--jitter-px", type=float, default=10.0, help="std of the training crops' offsets (camera px)")
+    ap.add_argument("--wide-share", type=float, default=0.0,
+                    help="the share of training crops offset uniformly within --wide-px instead (default 0)")
+    ap.add_argument("--wide-px", type=float, default=float(MAX_WIDE_PX),
+                    help=f"the radius of the wide offsets (camera px, at most {MAX_WIDE_PX})")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-progress", action="store_true")
@@ -220,6 +241,10 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(a, name) < 1:
             print(f"error: --{name.replace('_', '-')} must be at least 1, got {getattr(a, name)}", file=sys.stderr)
             return 2
+    if not 0.0 <= a.wide_share <= 1.0 or not 0.0 <= a.wide_px <= MAX_WIDE_PX:
+        print(f"error: --wide-share must lie in [0, 1] and --wide-px in [0, {MAX_WIDE_PX}], got {a.wide_share} and "
+              f"{a.wide_px}", file=sys.stderr)
+        return 2
     try:
         import torch
     except ImportError:
@@ -266,7 +291,8 @@ def main(argv: list[str] | None = None) -> int:
     bar = tqdm(range(a.steps), desc="train refiner", unit="step", disable=not progress)
     for _ in bar:
         idx = torch.randint(0, n, (a.batch,), generator=gen)
-        x, y, lat = _batch(torch, trt, idx, CROP_PX, a.jitter_px, gen, augment=True)
+        x, y, lat = _batch(torch, trt, idx, CROP_PX, a.jitter_px, gen, augment=True, wide_share=a.wide_share,
+                           wide_px=a.wide_px)
         e = model(x) - y
         loss = (torch.nn.functional.smooth_l1_loss((e * lat).sum(1), torch.zeros(len(e)))
                 + 0.25 * torch.nn.functional.smooth_l1_loss(e, torch.zeros_like(e)))

@@ -153,6 +153,20 @@ def test_write_calibration_goes_to_the_refiners_sidecar_naming_both_files(refine
         write_calibration(net, None, "noise", {})
 
 
+def test_training_offsets_normal_and_a_wide_share_over_the_disc():
+    """The training crops' offsets: normal and clipped at MAX_JITTER_PX, and with a wide share that share uniform
+    over the disc of --wide-px (reaching past 30 px, never past the radius); the same generator seed gives the same."""
+    from linemark.net.train_refiner import MAX_JITTER_PX, _offsets
+
+    normal = _offsets(torch, 20000, 10.0, torch.Generator().manual_seed(0)).numpy()
+    assert np.abs(normal).max() <= MAX_JITTER_PX and 9.0 < normal.std() < 11.0
+    wide = _offsets(torch, 20000, 10.0, torch.Generator().manual_seed(0), wide_share=0.4, wide_px=44).numpy()
+    r = np.hypot(wide[:, 0], wide[:, 1])
+    assert r.max() <= 44 + 1 and 0.17 < (r > 30).mean() < 0.26       # 0.4 * (1 - (30 / 44)^2) = 0.21
+    again = _offsets(torch, 20000, 10.0, torch.Generator().manual_seed(0), wide_share=0.4, wide_px=44).numpy()
+    assert np.array_equal(wide, again)
+
+
 def test_train_refiner_writes_a_loadable_refiner_with_its_validation(tmp_path, capsys):
     """python -m linemark.net.train_refiner on two tiny generated sequences: the ONNX and its sidecar (command,
     sample counts, validation before / after), loadable; a bad --out is refused before any work."""
@@ -164,6 +178,8 @@ def test_train_refiner_writes_a_loadable_refiner_with_its_validation(tmp_path, c
             "--batch", "4", "--width", "8", "--no-progress"]
     assert main([*args[2:], "--out", str(tmp_path / "r.txt")]) == 2
     assert "expected a .onnx path" in capsys.readouterr().err and not (tmp_path / "data").exists()
+    assert main([*args, "--wide-share", "1.5"]) == 2
+    assert "--wide-share" in capsys.readouterr().err and not (tmp_path / "data").exists()
     assert main(args) == 0
     side = read_refiner_sidecar(out)
     t = side["training"]
