@@ -32,12 +32,14 @@ from pathlib import Path
 import numpy as np
 
 from linemark.errors import LineMarkError
+from linemark.eval.matching import MatchRule
 from linemark.fileio import atomic_write_text
 from linemark.geometry.rig import CAMERA_ORDER, Rig
 from linemark.net.metrics import greedy_pairs
 from linemark.structures import VehicleBoxes
 
 PAIRS = (("front", "rear"), ("left", "right"))    # cameras pooled for the suggested stds
+TOL_M = MatchRule().max_mean_dist_m                # a boundary line this far off is still correct (docs/metrics.md)
 
 
 @dataclass(frozen=True)
@@ -117,7 +119,8 @@ def bias_share(err: KeypointErrors, sel: np.ndarray) -> tuple[float | None, int]
 
 def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float) -> dict:
     """Per camera and per pooled pair (:data:`PAIRS`): n, median, robust std (1.4826 MAD) and rms of the
-    lateral error, median longitudinal error and :func:`bias_share`, over key points with
+    lateral error, the median and 90th percentile of its magnitude, the share within :data:`TOL_M` (the line's
+    tolerance), median longitudinal error and :func:`bias_share`, over key points with
     ``min_lateral_m < |y| <= max_lateral_m``; ``keypoint_std_m``: the pooled rms in CAMERA_ORDER (None where a
     pair has fewer than 20 key points); ``bias_share``: over all four cameras (None: too few cars followed)."""
     near = (np.abs(err.gt_m[:, 1]) > min_lateral_m) & (np.abs(err.gt_m[:, 1]) <= max_lateral_m)
@@ -129,6 +132,9 @@ def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float) -
         med = float(np.median(lat))
         share, groups = bias_share(err, sel)
         return {"n": int(len(lat)), "lateral_median_m": round(med, 4),
+                "lateral_abs_median_m": round(float(np.median(np.abs(lat))), 4),
+                "lateral_abs_p90_m": round(float(np.percentile(np.abs(lat), 90)), 4),
+                "within_tol_share": round(float(np.mean(np.abs(lat) <= TOL_M)), 4),
                 "lateral_robust_std_m": round(float(1.4826 * np.median(np.abs(lat - med))), 4),
                 "lateral_rms_m": round(float(np.sqrt(np.mean(lat * lat))), 4),
                 "longitudinal_median_m": round(float(np.median(lon)), 4),
@@ -154,13 +160,15 @@ def format_summary(s: dict) -> str:
 
     lines = ["lateral error of the ground key points (+ away from the ego), m; bias: the share of its mean square "
              "that is a bias of the (car, camera) pair",
-             f"  {'camera':12s} {'n':>6s} {'median':>8s} {'rob.std':>8s} {'rms':>8s} {'bias':>7s}   longitudinal median"]
+             f"  {'camera':12s} {'n':>6s} {'median':>8s} {'rob.std':>8s} {'rms':>8s} {'|e| p50':>8s} {'|e| p90':>8s} "
+             f"{'<=' + format(TOL_M, '.2f') + ' m':>8s} {'bias':>7s}   longitudinal median"]
     for name, d in list(s["cameras"].items()) + list(s["pooled"].items()):
         if d["n"] == 0:
             lines.append(f"  {name:12s} {0:6d}")
             continue
         lines.append(f"  {name:12s} {d['n']:6d} {d['lateral_median_m']:+8.3f} {d['lateral_robust_std_m']:8.3f} "
-                     f"{d['lateral_rms_m']:8.3f} {pct(d.get('bias_share')):>7s}   {d['longitudinal_median_m']:+.3f}")
+                     f"{d['lateral_rms_m']:8.3f} {d['lateral_abs_median_m']:8.3f} {d['lateral_abs_p90_m']:8.3f} "
+                     f"{pct(d['within_tol_share']):>8s} {pct(d.get('bias_share')):>7s}   {d['longitudinal_median_m']:+.3f}")
     lines.append("suggested FittingConfig.keypoint_std_m (front, rear, left, right): "
                  + ", ".join("-" if v is None else f"{v:.2f}" for v in s["keypoint_std_m"]))
     b = s.get("bias_share")
@@ -233,9 +241,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--write-sidecar", action="store_true",
                     help="store the suggested keypoint_std_m in the model's sidecar (needs --perception net), where the "
                          "pipeline takes it; with a refiner in the refiner's sidecar (measured with this network)")
+    ap.add_argument("--every", type=int, default=1, help="read every N-th frame (default 1: all)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
+        if a.every < 1:
+            raise LineMarkError(f"--every: must be >= 1, got {a.every}")
         if a.write_sidecar and a.perception != "net":
             raise LineMarkError(f"--write-sidecar: field 'perception' is {a.perception!r}; the key-point noise is a "
                                 "network's, so the flag needs --perception net")
@@ -248,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
             from linemark.pipeline import NetPerception
             perc = NetPerception(runtime, refiner=a.refiner)
         err = collect(a.sequences, a.perception, runtime, a.min_score, a.min_iou, progress=not a.no_progress,
-                      perception_cache=a.perception_cache, net=perc)
+                      perception_cache=a.perception_cache, net=perc, every=a.every)
         s = summarize(err, a.max_lateral, a.min_lateral)
         s["sequences"] = [str(p) for p in a.sequences]
         print(format_summary(s))
@@ -269,7 +280,8 @@ def main(argv: list[str] | None = None) -> int:
                        "measured_on": s["sequences"], "pooled": s["pooled"],
                        "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"])
                                   + (f" --model {a.model}" if a.model else "")
-                                  + (f" --refiner {a.refiner}" if a.refiner != "auto" else "") + " --write-sidecar"}
+                                  + (f" --refiner {a.refiner}" if a.refiner != "auto" else "")
+                                  + (f" --every {a.every}" if a.every != 1 else "") + " --write-sidecar"}
             p = write_calibration(runtime.path, perc.refiner, "keypoints", section)
             print(f"keypoint_std_m and bias_share written to {p}")
     except LineMarkError as exc:
@@ -280,11 +292,11 @@ def main(argv: list[str] | None = None) -> int:
 
 def collect(sequences: list[Path], perception: str = "net", runtime=None, min_score: float = 0.5,
             min_iou: float = 0.5, progress: bool = True, perception_cache: Path | None = None,
-            net=None) -> KeypointErrors:
+            net=None, every: int = 1) -> KeypointErrors:
     """:func:`pair_keypoints` over every frame of ``sequences`` (each needs ground truth); ``runtime``: the
     network for ``perception`` "net" (default: the shipped one); ``net``: that perception already made (a
     :class:`~linemark.pipeline.NetPerception`, e.g. with a refiner); ``perception_cache``: the network's outputs
-    per frame kept there (:mod:`linemark.net.frame_cache`)."""
+    per frame kept there (:mod:`linemark.net.frame_cache`); ``every``: every N-th frame only."""
     from tqdm import tqdm
 
     from linemark.data.sequence import Sequence
@@ -303,7 +315,7 @@ def collect(sequences: list[Path], perception: str = "net", runtime=None, min_sc
             perc = CachedNetPerception(base, perception_cache, seq)
         # (the pipeline gives the perception the rig: the refiner picks its boxes by their ground position)
         stitcher = Pipeline(seq.rig, seq.bev_spec, PipelineConfig(), perc).stitcher if perc.needs_images else None
-        for i in tqdm(range(len(seq)), desc=f"key points {seq.name}", unit="frame", disable=not progress, leave=False):
+        for i in tqdm(range(0, len(seq), every), desc=f"key points {seq.name}", unit="frame", disable=not progress, leave=False):
             f = seq[i]
             bev = stitcher.stitch(f.images_list()) if stitcher is not None else None
             _, boxes, _ = perc(f, bev, seq.bev_spec)

@@ -67,6 +67,16 @@ def test_summary_pools_the_camera_pairs_and_suggests_their_rms():
     assert far["pooled"]["front+rear"]["n"] == 0 and far["keypoint_std_m"] == [None] * 4
 
 
+def test_summary_gives_the_share_within_the_line_tolerance_and_the_error_magnitude():
+    n = 100
+    cam = np.full(n, 2, np.int8)
+    gt = np.tile([0.0, 3.0], (n, 1))
+    lat = np.where(np.arange(n) < 70, 0.1, -0.4)           # 70 within 0.15 m, 30 beyond it, inward
+    d = summarize(KeypointErrors(cam, gt, lat, np.zeros(n)), max_lateral_m=6.0, min_lateral_m=1.0)["cameras"]["left"]
+    assert d["within_tol_share"] == 0.7
+    assert d["lateral_abs_median_m"] == 0.1 and d["lateral_abs_p90_m"] == 0.4
+
+
 def test_bias_share_is_the_part_of_the_error_each_car_and_camera_keeps():
     rng = np.random.default_rng(1)
     cars, frames = 40, 30
@@ -99,17 +109,22 @@ def test_cli_on_ground_truth_finds_no_error(tmp_path, capsys):
                                   progress=False)
     out, png = tmp_path / "kp.json", tmp_path / "kp.png"
     assert main([str(seq), "--perception", "gt", "--no-progress", "--json", str(out), "--max-lateral", "12",
-                 "--plot", str(png)]) == 0
+                 "--plot", str(png), "--every", "2"]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
     d = json.loads(out.read_text())
     paired = [c for c in d["cameras"].values() if c["n"]]
-    assert paired and all(c["lateral_rms_m"] == 0.0 for c in paired)
+    assert paired and all(c["lateral_rms_m"] == 0.0 and c["within_tol_share"] == 1.0 for c in paired)
     assert "suggested FittingConfig.keypoint_std_m" in capsys.readouterr().out
 
 
 def test_cli_reports_a_sequence_without_ground_truth(tmp_path, capsys):
     assert main([str(tmp_path / "missing"), "--perception", "gt", "--no-progress"]) == 2
     assert "error:" in capsys.readouterr().err
+
+
+def test_every_must_be_positive(tmp_path, capsys):
+    assert main([str(tmp_path), "--perception", "gt", "--every", "0", "--no-progress"]) == 2
+    assert "--every: must be >= 1" in capsys.readouterr().err
 
 
 def test_write_sidecar_needs_the_network(tmp_path, capsys):
