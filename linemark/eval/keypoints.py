@@ -117,13 +117,20 @@ def bias_share(err: KeypointErrors, sel: np.ndarray) -> tuple[float | None, int]
     return float(np.sum(mean[g] ** 2) / np.sum(e * e)), n_groups
 
 
-def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float) -> dict:
+def _near(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float, max_along_m: float) -> np.ndarray:
+    """(N,) bool: the key points ``min_lateral_m < |y| <= max_lateral_m`` and ``|x| <= max_along_m`` (ego m)."""
+    y = np.abs(err.gt_m[:, 1])
+    return (y > min_lateral_m) & (y <= max_lateral_m) & (np.abs(err.gt_m[:, 0]) <= max_along_m)
+
+
+def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float,
+              max_along_m: float = float("inf")) -> dict:
     """Per camera and per pooled pair (:data:`PAIRS`): n, median, robust std (1.4826 MAD) and rms of the
     lateral error, the median and 90th percentile of its magnitude, the share within :data:`TOL_M` (the line's
     tolerance), median longitudinal error and :func:`bias_share`, over key points with
-    ``min_lateral_m < |y| <= max_lateral_m``; ``keypoint_std_m``: the pooled rms in CAMERA_ORDER (None where a
+    ``min_lateral_m < |y| <= max_lateral_m`` and ``|x| <= max_along_m``; ``keypoint_std_m``: the pooled rms in CAMERA_ORDER (None where a
     pair has fewer than 20 key points); ``bias_share``: over all four cameras (None: too few cars followed)."""
-    near = (np.abs(err.gt_m[:, 1]) > min_lateral_m) & (np.abs(err.gt_m[:, 1]) <= max_lateral_m)
+    near = _near(err, max_lateral_m, min_lateral_m, max_along_m)
 
     def stats(sel: np.ndarray) -> dict:
         lat, lon = err.lateral_m[sel], err.longitudinal_m[sel]
@@ -178,7 +185,8 @@ def format_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_errors(path: str | Path, err: KeypointErrors, max_lateral_m: float, min_lateral_m: float, title: str = "") -> None:
+def plot_errors(path: str | Path, err: KeypointErrors, max_lateral_m: float, min_lateral_m: float, title: str = "",
+                max_along_m: float = float("inf")) -> None:
     """Write a PNG: per camera, the histogram of the lateral error (top) and the lateral error against the
     true key point's position along the ego (bottom), over the key points :func:`summarize` counts."""
     import io
@@ -190,7 +198,7 @@ def plot_errors(path: str | Path, err: KeypointErrors, max_lateral_m: float, min
 
     from linemark.fileio import atomic_write_bytes
 
-    near = (np.abs(err.gt_m[:, 1]) > min_lateral_m) & (np.abs(err.gt_m[:, 1]) <= max_lateral_m)
+    near = _near(err, max_lateral_m, min_lateral_m, max_along_m)
     fig, axes = plt.subplots(2, len(CAMERA_ORDER), figsize=(14, 6), sharey="row")
     bins = np.linspace(-1.5, 1.5, 61)
     for k, name in enumerate(CAMERA_ORDER):
@@ -230,6 +238,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--min-iou", type=float, default=0.5, help="a detected box pairs with a true one from this IoU")
     ap.add_argument("--max-lateral", type=float, default=6.0, help="key points farther to the side (m) are not summarised")
     ap.add_argument("--min-lateral", type=float, default=1.0, help="... nor those closer (beside the ego, m)")
+    ap.add_argument("--max-along", type=float, default=float("inf"),
+                    help="... nor those farther ahead or behind (m; default: every one, as the calibrations were "
+                         "measured; the boundary rule reads the BEV's range, about 8 m)")
     ap.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the summary as JSON")
     ap.add_argument("--plot", type=Path, default=None, metavar="FILE.png",
                     help="write the lateral errors per camera (histogram, and against the position along the ego)")
@@ -260,14 +271,14 @@ def main(argv: list[str] | None = None) -> int:
             perc = NetPerception(runtime, refiner=a.refiner)
         err = collect(a.sequences, a.perception, runtime, a.min_score, a.min_iou, progress=not a.no_progress,
                       perception_cache=a.perception_cache, net=perc, every=a.every)
-        s = summarize(err, a.max_lateral, a.min_lateral)
+        s = summarize(err, a.max_lateral, a.min_lateral, a.max_along)
         s["sequences"] = [str(p) for p in a.sequences]
         print(format_summary(s))
         if a.json:
             atomic_write_text(a.json, json.dumps(s, indent=1))
         if a.plot:
             plot_errors(a.plot, err, a.max_lateral, a.min_lateral,
-                        title=f"{a.perception} key points on {len(a.sequences)} sequence(s)")
+                        title=f"{a.perception} key points on {len(a.sequences)} sequence(s)", max_along_m=a.max_along)
         if a.write_sidecar:
             if None in s["keypoint_std_m"]:
                 raise LineMarkError("--write-sidecar: fewer than 20 key points of a camera pair; the sidecar is unchanged")
@@ -281,7 +292,9 @@ def main(argv: list[str] | None = None) -> int:
                        "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"])
                                   + (f" --model {a.model}" if a.model else "")
                                   + (f" --refiner {a.refiner}" if a.refiner != "auto" else "")
-                                  + (f" --every {a.every}" if a.every != 1 else "") + " --write-sidecar"}
+                                  + (f" --every {a.every}" if a.every != 1 else "")
+                                  + (f" --max-along {a.max_along:g}" if np.isfinite(a.max_along) else "")
+                                  + " --write-sidecar"}
             p = write_calibration(runtime.path, perc.refiner, "keypoints", section)
             print(f"keypoint_std_m and bias_share written to {p}")
     except LineMarkError as exc:

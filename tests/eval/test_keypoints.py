@@ -75,6 +75,10 @@ def test_summary_gives_the_share_within_the_line_tolerance_and_the_error_magnitu
     d = summarize(KeypointErrors(cam, gt, lat, np.zeros(n)), max_lateral_m=6.0, min_lateral_m=1.0)["cameras"]["left"]
     assert d["within_tol_share"] == 0.7
     assert d["lateral_abs_median_m"] == 0.1 and d["lateral_abs_p90_m"] == 0.4
+    # the cars far along the ego are left out with max_along_m (the boundary rule reads the BEV's range)
+    gt_far = np.where((np.arange(n) >= 70)[:, None], [20.0, 3.0], gt)
+    d = summarize(KeypointErrors(cam, gt_far, lat, np.zeros(n)), 6.0, 1.0, max_along_m=8.0)["cameras"]["left"]
+    assert d["n"] == 70 and d["within_tol_share"] == 1.0
 
 
 def test_bias_share_is_the_part_of_the_error_each_car_and_camera_keeps():
