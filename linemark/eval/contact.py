@@ -44,12 +44,12 @@ from pathlib import Path
 import numpy as np
 
 from linemark.errors import LineMarkError
+from linemark.eval.keypoints import TOL_M
 from linemark.fileio import atomic_write_text
 from linemark.fitting.config import FittingConfig
 from linemark.fitting.contact import contact_windows, refine_by_contact
 
 BANDS_M = ((0.0, 2.5), (2.5, 4.0), (4.0, 12.0))     # lateral distance bands of the profile (|y| of the key point)
-TOL_M = 0.15                                          # the boundary line's lateral match tolerance (docs/metrics.md)
 MIN_ANGLED_CARS = 50                                  # --write-sidecar needs this many refined cars in angled rows
 
 
