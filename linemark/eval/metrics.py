@@ -80,17 +80,24 @@ class LineScorer:
     counts: dict[LandmarkType, TypeCounts] = field(default_factory=lambda: {t: TypeCounts() for t in LandmarkType})
     errors: list[tuple[int, int, int, float, float]] = field(default_factory=list)   # frame, type, gt id, dC0, dC1
     signed: list[tuple[float, float]] = field(default_factory=list)   # the same rows' dC0, dC1 with their sign
+    # one row per scored frame: (frame, then per type in LandmarkType order: detections, false, gt lines, missed)
+    frame_counts: list[tuple[int, ...]] = field(default_factory=list)
 
     def add(self, frame_index: int, dets: LineDetections, match: FrameMatch) -> None:
         eligible = match.eligible(self.rule)
+        row = [int(frame_index)]
         for t in LandmarkType:
             c = self.counts[t]
             is_t = dets.type == int(t)
-            c.detections += int(is_t.sum())
-            c.false_detections += int((is_t & (match.det_gt < 0)).sum())
             g_t = np.array([int(g.type) == int(t) for g in match.gts], bool)
-            c.gt_lines += int((g_t & eligible).sum())
-            c.missed += int((g_t & eligible & (match.gt_det < 0)).sum())
+            n = (int(is_t.sum()), int((is_t & (match.det_gt < 0)).sum()), int((g_t & eligible).sum()),
+                 int((g_t & eligible & (match.gt_det < 0)).sum()))
+            c.detections += n[0]
+            c.false_detections += n[1]
+            c.gt_lines += n[2]
+            c.missed += n[3]
+            row += n
+        self.frame_counts.append(tuple(row))
         for t, gid, d0, d1 in pair_param_errors(dets, match, self.spec, self.rule, signed=True):
             self.errors.append((frame_index, t, gid, abs(d0), abs(d1)))
             self.signed.append((d0, d1))

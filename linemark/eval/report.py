@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from linemark.errors import ConfigError, LineMarkError
+from linemark.eval.bootstrap import BLOCK_FRAMES, DRAWS, LEVEL, rate_intervals
 from linemark.eval.curves import error_stats
 from linemark.eval.diagnosis import FailureTally, format_tally, segment_coverage, tally_frame
 from linemark.eval.headroom import ALL_TYPES, PAINTED, headroom
@@ -149,6 +150,7 @@ def merge(evals: list[SequenceEval]) -> SequenceEval:
                 for f in dataclasses.fields(src.counts[t]):
                     setattr(dst.counts[t], f.name, getattr(dst.counts[t], f.name) + getattr(src.counts[t], f.name))
             dst.errors += [(fr + offset, *rest) for fr, *rest in src.errors]
+            dst.frame_counts += [(fr + offset, *rest) for fr, *rest in src.frame_counts]
             dst.signed += src.signed
         out.boxes.merge(e.boxes)
         out.failures.merge(e.failures)
@@ -230,7 +232,15 @@ def report_json(ev: SequenceEval) -> dict:
         "failures": ev.failures.to_json(),
         "filter_headroom": {"painted": headroom(ev.raw, PAINTED), "all": headroom(ev.raw, ALL_TYPES)},
     }
+    # how sure the primary figures are (a block bootstrap over the frames, linemark/eval/bootstrap.py), and the
+    # per-frame counts behind them (python -m linemark.eval.compare pairs two runs' counts)
+    d["lines_interval"] = {"level": LEVEL, "block_frames": BLOCK_FRAMES, "draws": DRAWS,
+                           **rate_intervals(primary.frame_counts)}
+    d["frame_counts"] = {"columns": ["frame"] + [f"{t.slug}.{c}" for t in LandmarkType
+                                                 for c in ("detections", "false", "gt_lines", "missed")],
+                         "raw": [list(r) for r in ev.raw.frame_counts]}
     if ev.filtered is not None:
+        d["frame_counts"]["filtered"] = [list(r) for r in ev.filtered.frame_counts]
         d["lines_filtered"] = {t.slug: ev.filtered.counts[t].to_json() for t in LandmarkType}
         d["errors_filtered"] = _errors_json(ev.filtered)
         d["p95_reduction_pct"] = _reduction(d["errors_raw"], d["errors_filtered"])
@@ -259,6 +269,14 @@ def format_report(d: dict) -> str:
             c = d[key][t.slug]
             lines.append(f"  {t.slug + ' ' + label:18s} {_pct(c['fd_pct'])} {_pct(c['md_pct'])}  {c['detections']:6d} "
                          f"{c['false_detections']:6d} {c['gt_lines']:6d} {c['missed']:6d}")
+    iv = d.get("lines_interval")
+    if iv:
+        def rng(x):
+            return "-" if x is None else f"{x[0]:.1f}-{x[1]:.1f}"
+        lines.append(f"  {100 * iv['level']:.0f} % intervals ({'filtered' if 'lines_filtered' in d else 'raw'}; block "
+                     f"bootstrap, {iv['block_frames']}-frame blocks): "
+                     + "  ".join(f"{t.slug} {rng(iv[t.slug]['fd_pct'])} / {rng(iv[t.slug]['md_pct'])}"
+                                 for t in LandmarkType if d["lines"][t.slug]["detections"] or d["lines"][t.slug]["gt_lines"]))
     lines += ["", "Fig. 11  slope error dC0 (px/px) and intercept error dC1 (px), all matched lines"]
     for label, key in (("raw", "errors_raw"), ("filtered", "errors_filtered")):
         if key in d:

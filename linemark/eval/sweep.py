@@ -24,6 +24,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from linemark.errors import LineMarkError
+from linemark.eval.bootstrap import paired_difference
 from linemark.fileio import atomic_write_text
 from linemark.landmarks import LandmarkType
 
@@ -65,6 +66,22 @@ def summary_row(report: dict) -> dict:
     }
 
 
+def format_difference(diff: dict) -> str:
+    """One line of a :func:`~linemark.eval.bootstrap.paired_difference`: per type with lines, FD and MD B - A
+    in points and the interval."""
+    parts = []
+    for t, d in diff.items():
+        if d["fd_pct"]["diff"] is None and d["md_pct"]["diff"] is None:
+            continue
+        cell = []
+        for name in ("fd_pct", "md_pct"):
+            r = d[name]
+            iv = r["interval"]
+            cell.append("-" if r["diff"] is None else f"{r['diff']:+.1f}" + ("" if iv is None else f" [{iv[0]:+.1f},{iv[1]:+.1f}]"))
+        parts.append(f"{t[:4]} {' / '.join(cell)}")
+    return "  ".join(parts)
+
+
 def _pct(v) -> str:
     return "    -" if v is None else f"{v:5.1f}"
 
@@ -78,8 +95,10 @@ def format_row(settings: list[str], row: dict) -> str:
 
 
 def run_sweep(sequences: list[str], vary: list[tuple[str, list[str]]], fixed: list[str], perception: str = "net",
-              perception_cache: str | None = None, progress: bool = True, refiner="auto") -> list[dict]:
-    """One row (:func:`summary_row` plus its ``settings``) per combination of ``vary``, with ``fixed`` applied first."""
+              perception_cache: str | None = None, progress: bool = True, refiner="auto",
+              baseline: bool = False) -> list[dict]:
+    """One row (:func:`summary_row` plus its ``settings`` and the primary lines' ``frame_counts``) per combination of
+    ``vary``, with ``fixed`` applied first; ``baseline``: a first row with ``fixed`` alone."""
     from linemark.backend import BackendConfig
     from linemark.commands.run import with_overrides
     from linemark.data.sequence import Sequence
@@ -87,7 +106,7 @@ def run_sweep(sequences: list[str], vary: list[tuple[str, list[str]]], fixed: li
     from linemark.fitting import FittingConfig
     from linemark.pipeline import PipelineConfig
 
-    combos = combinations(vary)
+    combos = ([[]] if baseline else []) + combinations(vary)
     configs = []
     for combo in combos:          # every setting is checked before anything runs
         sections = with_overrides({"fitting": FittingConfig(), "backend": BackendConfig()}, fixed)
@@ -108,7 +127,9 @@ def run_sweep(sequences: list[str], vary: list[tuple[str, list[str]]], fixed: li
         if ev.cache_reads is not None and ev.cache_reads[1]:
             print(f"perception cache {perception_cache}: {ev.cache_reads[0]} frames read, {ev.cache_reads[1]} inferred",
                   file=sys.stderr)
-        rows.append({"settings": fixed + combo, **summary_row(report_json(ev))})
+        rep = report_json(ev)
+        rows.append({"settings": fixed + combo, **summary_row(rep),
+                     "frame_counts": rep["frame_counts"]["filtered" if "filtered" in rep["frame_counts"] else "raw"]})
     return rows
 
 
@@ -125,18 +146,24 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --perception net: the network's outputs per frame, kept and read back (strongly advised)")
     ap.add_argument("--refiner", default="auto", metavar="auto|none|PATH",
                     help="with --perception net: the key-point refiner (as linemark eval --refiner; default auto)")
+    ap.add_argument("--baseline", action="store_true",
+                    help="run the --set settings alone first, and give every other row's FD / MD difference from it "
+                         "with its 90 %% interval (a paired block bootstrap over the frames, linemark/eval/bootstrap.py)")
     ap.add_argument("--json", default=None, metavar="FILE", help="write every row here")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     try:
         rows = run_sweep(a.sequences, parse_vary(a.vary), a.fixed, a.perception, a.perception_cache,
-                         progress=not a.no_progress, refiner=a.refiner)
+                         progress=not a.no_progress, refiner=a.refiner, baseline=a.baseline)
     except LineMarkError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"{len(a.sequences)} sequence(s), pooled; filtered lines")
-    for r in rows:
+    for k, r in enumerate(rows):
         print(format_row(r["settings"], r))
+        if a.baseline and k:
+            r["vs_baseline"] = paired_difference(rows[0]["frame_counts"], r["frame_counts"])
+            print("    vs baseline: " + format_difference(r["vs_baseline"]))
     if a.json:
         atomic_write_text(Path(a.json), json.dumps({"sequences": a.sequences, "rows": rows}, indent=1))
         print(f"wrote {a.json}")

@@ -103,6 +103,9 @@ class FittingConfig:
     contact_ground_m: float = 0.25
     contact_min_rows: float = 0.5
     contact_std_m: float = 0.12
+    # a car whose shadow edge (after the angled-row shift) lies more than this far from its key point, m, is not
+    # moved: the edge disagrees with the key point by more than the key points' own error. None: no limit (shipped)
+    contact_max_shift_m: float | None = None
     # angled rows: on a side whose slot dividers lean more than ``contact_angled_lean_deg`` from the aisle's normal
     # (linemark.fitting.contact.row_lean_deg) a refined car is put ``contact_angled_outward_m`` further out (its
     # facing edge is slanted, and the shadow edge at the key point's x lies inward of the edge's middle). A
@@ -155,6 +158,8 @@ class FittingConfig:
         if self.contact_angled_outward_m is not None and not 0.0 <= self.contact_angled_outward_m <= self.contact_search_m:
             raise ConfigError(f"fitting config: field 'contact_angled_outward_m' must lie in [0, contact_search_m "
                               f"({self.contact_search_m})], got {self.contact_angled_outward_m}")
+        if self.contact_max_shift_m is not None and not self.contact_max_shift_m > 0:
+            raise ConfigError(f"fitting config: field 'contact_max_shift_m' must be > 0 or None, got {self.contact_max_shift_m}")
         if not 0.0 < self.contact_min_rows <= 1.0:
             raise ConfigError(f"fitting config: field 'contact_min_rows' must lie in (0, 1], got {self.contact_min_rows}")
         if not self.contact_ground_m < self.contact_search_m:

@@ -26,7 +26,10 @@ just inside the footprint edge are both visible). So, per car beside the ego (``
    nearer corner, and the refined points land 0.2 m inward of the middle (the point the boundary line runs
    through; from the true key points only 0.06-0.09 m). The shift is that measured median, a calibration of
    the perception's key points like their noise model, kept in the network's sidecar
-   (``python -m linemark.eval.contact ... --perception net --write-sidecar`` measures it).
+   (``python -m linemark.eval.contact ... --perception net --write-sidecar`` measures it);
+6. with ``contact_max_shift_m`` (None by default: no limit) a car whose edge, after step 5, lies farther than
+   that from its key point is left as it was (not moved, its variance kept): the edge and the key point disagree
+   by more than the refined key points' own error (session 34: measured, not shipped, ``docs/evaluation.md``).
 
 The ratio is a property of how dark contact shadows are against the floor. The shipped value was measured on
 the tuning layouts, not derived from the renderer (see ``docs/fitting.md``). It is a calibration, like the
@@ -249,7 +252,12 @@ def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np
                             aisle_heading_rad=aisle_heading_rad)
         shift = shift + np.array([cfg.contact_angled_outward_m if lean[s] > cfg.contact_angled_lean_deg else 0.0
                                   for s in win.side[good].tolist()])
-    out[kk, 1] = cars[kk, 1] + win.side[good] * shift
+    if cfg.contact_max_shift_m is not None:
+        near = np.abs(shift) <= cfg.contact_max_shift_m                  # step 6: an edge far from the key point
+        kk, shift, side = kk[near], shift[near], win.side[good][near]
+    else:
+        side = win.side[good]
+    out[kk, 1] = cars[kk, 1] + side * shift
     done[kk] = True
     if var_m2 is None:
         return out, None, done

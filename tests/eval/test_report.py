@@ -29,6 +29,12 @@ def test_gt_perception_scores_perfectly_on_painted_lines(seqs):
     assert bm["frames"] == d["frames"] and 0 <= bm["turning_frames"] <= bm["frames"]
     assert (bm["straight"]["all"]["raw"]["dC0"]["n"] + bm["turning"]["all"]["raw"]["dC0"]["n"]
             == d["errors_common"]["raw"]["dC0"]["n"])
+    # the per-frame counts add up to Table 1's, and the interval of an exact run is its figure
+    fc = d["frame_counts"]
+    assert len(fc["filtered"]) == len(fc["raw"]) == d["frames"] and len(fc["columns"]) == len(fc["raw"][0])
+    k = fc["columns"].index("parking.gt_lines")
+    assert sum(r[k] for r in fc["filtered"]) == d["lines"]["parking"]["gt_lines"]
+    assert d["lines_interval"]["parking"] == {"fd_pct": [0.0, 0.0], "md_pct": [0.0, 0.0]}
 
 
 def test_cli_json_plot_and_unscorable(seqs, tmp_path, capsys):

@@ -53,3 +53,17 @@ def test_bad_settings_are_refused_before_anything_runs(seq, tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and msg in err[0], (args, err)
         assert not j.exists()
+
+
+def test_baseline_row_and_paired_differences(seq, tmp_path, capsys):
+    j = tmp_path / "base.json"
+    assert main([str(seq), "--perception", "gt-noisy", "--baseline", "--vary", "backend.sigma_threshold=0.5,8",
+                 "--json", str(j), "--no-progress"]) == 0
+    rows = json.loads(j.read_text())["rows"]
+    assert [r["settings"] for r in rows] == [[], ["backend.sigma_threshold=0.5"], ["backend.sigma_threshold=8"]]
+    assert "vs_baseline" not in rows[0] and len(rows[0]["frame_counts"]) == 12
+    # 8 px is the default: no difference; 0.5 px rejects detections: the median lines are missed
+    assert all(r["diff"] in (0.0, None) for d in rows[2]["vs_baseline"].values() for r in d.values())
+    med = rows[1]["vs_baseline"]["median"]["md_pct"]
+    assert med["diff"] > 0 and med["interval"][0] <= med["diff"] <= med["interval"][1]
+    assert capsys.readouterr().out.count("vs baseline:") == 2

@@ -1,5 +1,7 @@
 """The parked cars' key points refined by their contact shadow in the BEV (linemark/fitting/contact.py)."""
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -44,6 +46,20 @@ def test_a_car_moves_to_its_shadow_edge_from_either_side(true_y, key_y):
     assert out[0, 0] == 1.0                                  # x is kept
     assert var[0] == pytest.approx(CFG.contact_std_m ** 2)   # the smaller of the two
     assert cars[0, 1] == key_y                               # the input is not modified
+
+
+def test_an_edge_farther_than_the_limit_from_the_key_point_leaves_the_car_alone():
+    # left: edge 0.25 m beyond its key point; right: 0.45 m. With a 0.3 m limit only the left car moves.
+    bev, labels = floor_with_cars([2.4, -3.1])
+    cars = np.array([[1.0, 2.15], [1.0, -2.65]])
+    var0 = np.array([0.3 ** 2, 0.3 ** 2])
+    out, var, done = refine_by_contact(cars, var0, bev, labels, SPEC, HALF_WIDTH, CFG)
+    assert done.tolist() == [True, True]                       # no limit: both move (the shipped default)
+    gated = dataclasses.replace(CFG, contact_max_shift_m=0.3)
+    out, var, done = refine_by_contact(cars, var0, bev, labels, SPEC, HALF_WIDTH, gated)
+    assert done.tolist() == [True, False]
+    assert out[0, 1] == pytest.approx(2.4, abs=1.5 * M) and out[1, 1] == -2.65
+    assert var[0] == pytest.approx(CFG.contact_std_m ** 2) and var[1] == pytest.approx(0.3 ** 2)
 
 
 def test_a_smaller_variance_is_kept_and_none_stays_none():
@@ -124,7 +140,7 @@ def test_off_or_empty_does_nothing_and_shapes_are_checked():
 @pytest.mark.parametrize("field, value", [("contact_ratio", 1.0), ("contact_ratio", -0.1), ("contact_min_rows", 0.0),
                                           ("contact_ground_m", 0.6), ("contact_std_m", 0.0), ("contact_rows_m", -1.0),
                                           ("contact_angled_lean_deg", 0.0), ("contact_angled_lean_deg", 90.0),
-                                          ("contact_angled_outward_m", -0.1), ("contact_angled_outward_m", 0.7)])
+                                          ("contact_angled_outward_m", -0.1), ("contact_angled_outward_m", 0.7), ("contact_max_shift_m", 0.0)])
 def test_bad_config_names_the_field(field, value):
     with pytest.raises(ConfigError, match=field):
         FittingConfig(**{field: value})
