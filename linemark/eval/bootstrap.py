@@ -118,3 +118,27 @@ def verdict(interval: list[float] | None) -> str:
         return "n/a"
     lo, hi = interval
     return "lower" if hi < 0 else "higher" if lo > 0 else "within noise"
+
+
+def p95_reduction_interval(frames, raw, filtered, block_frames: int = BLOCK_FRAMES, draws: int = DRAWS,
+                           level: float = LEVEL, seed: int = 0) -> dict[str, list[float] | None]:
+    """The interval of MS3's figure, 100 x (raw p95 - filtered p95) / raw p95 of dC0 and dC1, over common pairs:
+    ``frames`` (N,) each pair's frame, ``raw`` / ``filtered`` (N, 2) its dC0, dC1 without and with filtering. The
+    pairs are resampled by their frames' blocks, the same blocks for both sides (a paired bootstrap)."""
+    fr = np.asarray(frames, np.int64).reshape(-1)
+    ra, rb = np.asarray(raw, np.float64).reshape(-1, 2), np.asarray(filtered, np.float64).reshape(-1, 2)
+    if len(fr) < 2:
+        return {"dC0": None, "dC1": None}
+    _, blk = np.unique(fr // block_frames, return_inverse=True)
+    n_blocks = int(blk.max()) + 1
+    order = np.argsort(blk, kind="stable")
+    ra, rb, blk = ra[order], rb[order], blk[order]
+    starts = np.searchsorted(blk, np.arange(n_blocks + 1))
+    out = np.full((draws, 2), np.nan)
+    for k, pick in enumerate(_draws(n_blocks, draws, seed)):
+        idx = np.concatenate([np.arange(starts[b], starts[b + 1]) for b in pick])
+        p_raw = np.percentile(ra[idx], 95, axis=0)
+        p_filt = np.percentile(rb[idx], 95, axis=0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out[k] = np.where(p_raw > 0, 100.0 * (p_raw - p_filt) / p_raw, np.nan)
+    return {"dC0": _interval(out[:, 0], level), "dC1": _interval(out[:, 1], level)}

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from linemark.errors import ConfigError, LineMarkError
-from linemark.eval.bootstrap import BLOCK_FRAMES, DRAWS, LEVEL, rate_intervals
+from linemark.eval.bootstrap import BLOCK_FRAMES, DRAWS, LEVEL, p95_reduction_interval, rate_intervals
 from linemark.eval.curves import error_stats
 from linemark.eval.diagnosis import FailureTally, format_tally, segment_coverage, tally_frame
 from linemark.eval.headroom import ALL_TYPES, PAINTED, headroom
@@ -196,10 +196,16 @@ def _common_pairs(raw: LineScorer, filt: LineScorer, turning: dict[int, bool] | 
         o["p95_reduction_pct"] = _reduction({"all": o["raw"]}, {"all": o["filtered"]})
         return o
 
+    def interval(sel_keys):
+        return p95_reduction_interval([k[0] for k in sel_keys], [a[k] for k in sel_keys], [b[k] for k in sel_keys])
+
     out = stats(keys)
     out["per_type"] = {t.slug: stats([k for k in keys if k[2] == int(t)]) for t in LandmarkType}
     painted = [k for k in keys if k[2] in PAINTED]
     out["painted"] = stats(painted)
+    # how sure MS3's figures are (linemark/eval/bootstrap.py): the pairs resampled by blocks of frames
+    out["p95_reduction_interval"] = interval(keys)
+    out["painted"]["p95_reduction_interval"] = interval(painted)
     if turning:
         out["by_motion"] = {"turn_rate_deg_s": TURN_RATE_DEG_S, "turn_window_s": TURN_WINDOW_S,
                             "turning_frames": int(sum(turning.values())), "frames": len(turning)}
@@ -292,6 +298,12 @@ def format_report(d: dict) -> str:
         lines.append(f"  on the {c['raw']['dC0']['n']} (frame, line) pairs matched both ways: p95 dC0 "
                      f"{_f(c['raw']['dC0']['p95'])} -> {_f(c['filtered']['dC0']['p95'])}, dC1 {_f(c['raw']['dC1']['p95'])} -> "
                      f"{_f(c['filtered']['dC1']['p95'])}: reduction dC0 {rc['dC0']}%  dC1 {rc['dC1']}%")
+        for name, cc in (("all lines", c), ("painted lines", c["painted"])):
+            ri = cc.get("p95_reduction_interval")
+            if ri and (ri["dC0"] or ri["dC1"]):
+                lines.append(f"    {name}: 90 % interval of the reduction (block bootstrap over the frames) dC0 "
+                             + " / dC1 ".join("-" if ri[k] is None else f"{ri[k][0]:.1f} to {ri[k][1]:.1f} %"
+                                              for k in ("dC0", "dC1")))
         for name, cc in [("painted lines", c["painted"])] + [(t, v) for t, v in c["per_type"].items()]:
             if cc["raw"]["dC0"]["n"]:
                 r2 = cc["p95_reduction_pct"]

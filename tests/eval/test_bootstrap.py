@@ -74,3 +74,21 @@ def test_runs_of_other_frames_are_refused():
 def test_verdicts():
     assert verdict([-2.0, -0.5]) == "lower" and verdict([0.1, 3.0]) == "higher"
     assert verdict([-1.0, 1.0]) == "within noise" and verdict(None) == "n/a"
+
+
+def test_the_p95_reduction_interval_is_exact_for_a_uniform_gain_and_wide_for_a_few_frames():
+    from linemark.eval.bootstrap import p95_reduction_interval
+
+    rng = np.random.default_rng(0)
+    frames = np.repeat(np.arange(200), 3)
+    raw = rng.gamma(2.0, 1.0, size=(len(frames), 2))
+    iv = p95_reduction_interval(frames, raw, raw / 2, block_frames=20)
+    assert iv["dC0"] == pytest.approx([50.0, 50.0]) and iv["dC1"] == pytest.approx([50.0, 50.0])
+    # the gain only in the tail of one block of frames: the figure depends on whether that block is drawn
+    filt = raw.copy()
+    late = frames >= 180
+    filt[late] = raw[late] / 4
+    raw[late] *= 3                                      # that block holds the raw tail
+    lo, hi = p95_reduction_interval(frames, raw, filt, block_frames=20)["dC1"]
+    assert lo < 10 < 40 < hi
+    assert p95_reduction_interval([0], [[1.0, 1.0]], [[1.0, 1.0]]) == {"dC0": None, "dC1": None}

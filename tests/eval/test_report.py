@@ -35,6 +35,9 @@ def test_gt_perception_scores_perfectly_on_painted_lines(seqs):
     k = fc["columns"].index("parking.gt_lines")
     assert sum(r[k] for r in fc["filtered"]) == d["lines"]["parking"]["gt_lines"]
     assert d["lines_interval"]["parking"] == {"fd_pct": [0.0, 0.0], "md_pct": [0.0, 0.0]}
+    ri = d["errors_common"]["p95_reduction_interval"]
+    assert set(ri) == {"dC0", "dC1"} and ri["dC1"][0] <= ri["dC1"][1]
+    assert "p95_reduction_interval" in d["errors_common"]["painted"]
 
 
 def test_cli_json_plot_and_unscorable(seqs, tmp_path, capsys):
