@@ -96,10 +96,8 @@ def paired_difference(rows_a, rows_b, block_frames: int = BLOCK_FRAMES, draws: i
                          "needs the same sequences and frames")
     sa, sb = _block_sums(fa, ca, block_frames), _block_sums(fb, cb, block_frames)
     ra, rb = _rates(ca.sum(axis=0)), _rates(cb.sum(axis=0))                   # (T, 2)
-    d = np.full((draws, len(TYPES), 2), np.nan) if len(sa) == 0 else None
-    if d is None:
-        idx = _draws(len(sa), draws, seed)
-        d = _rates(sb[idx].sum(axis=1)) - _rates(sa[idx].sum(axis=1))
+    idx = _draws(len(sa), draws, seed) if len(sa) else np.zeros((0, 0), np.int64)
+    d = _rates(sb[idx].sum(axis=1)) - _rates(sa[idx].sum(axis=1))           # (D, T, 2); no draws without frames
     out = {}
     for k, t in enumerate(TYPES):
         out[t] = {}

@@ -24,11 +24,8 @@ from pathlib import Path
 from tqdm import tqdm
 
 from linemark.errors import LineMarkError
-from linemark.eval.bootstrap import paired_difference
+from linemark.eval.bootstrap import TYPES, paired_difference
 from linemark.fileio import atomic_write_text
-from linemark.landmarks import LandmarkType
-
-TYPES = [t.slug for t in LandmarkType]
 
 
 def parse_vary(items: list[str]) -> list[tuple[str, list[str]]]:
