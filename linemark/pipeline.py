@@ -191,7 +191,7 @@ class NetPerception:
         self.runtime = runtime
         self.refiner = resolve_refiner(refiner, runtime)
         self.rig: Rig | None = None
-        for name in ("keypoint_std_m", "keypoint_bias_share", "contact_angled_outward_m"):
+        for name in ("keypoint_std_m", "keypoint_bias_share", "contact_angled_outward_m", "keypoint_spread_std"):
             # measured per model (its sidecar), with a refiner measured with it (the refiner's sidecar)
             v = getattr(self.refiner, name, None) if self.refiner is not None else None
             setattr(self, name, v if v is not None else getattr(runtime, name, None))
@@ -303,6 +303,9 @@ def resolve_config(config: PipelineConfig, perception) -> PipelineConfig:
     std = getattr(perception, "keypoint_std_m", None)
     if config.fitting.keypoint_std_m is None and std is not None:
         fit["keypoint_std_m"] = tuple(std)
+    spread = getattr(perception, "keypoint_spread_std", None)
+    if config.fitting.keypoint_spread_std is None and spread is not None:
+        fit["keypoint_spread_std"] = tuple(tuple(t) for t in spread)
     shift = getattr(perception, "contact_angled_outward_m", None)
     if config.fitting.contact_angled_outward_m is None and shift is not None:
         fit["contact_angled_outward_m"] = float(shift)

@@ -54,6 +54,9 @@ class VehicleBoxes:
     footprint edge facing the ego, on the ground, projected into this view; it may lie outside the box
     or the image), NaN where unknown. Ground truth carries it; LineMarkNet regresses it (CenterNet
     keypoint offset); the boundary-line fit places it on the ground with the IPM.
+    ``contact_spread_px``: (N,) float32 how uncertain that key point is, camera pixels: the spread (root of the
+    summed u and v variances) of the contact refiner's soft-argmax distribution over its grid, where the refiner
+    re-read the key point (``linemark.net.keypoint_refiner``); NaN where unknown (ground truth, the network's own).
     """
 
     boxes_xyxy: np.ndarray
@@ -62,6 +65,7 @@ class VehicleBoxes:
     track_id: np.ndarray = field(default=None)  # type: ignore[assignment]
     parked: np.ndarray = field(default=None)  # type: ignore[assignment]
     contact_uv: np.ndarray = field(default=None)  # type: ignore[assignment]
+    contact_spread_px: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         b = np.asarray(self.boxes_xyxy, dtype=np.float32).reshape(-1, 4)
@@ -76,6 +80,9 @@ class VehicleBoxes:
         kp = (np.full((n, 2), np.nan, np.float32) if self.contact_uv is None
               else np.asarray(self.contact_uv, np.float32).reshape(n, 2))
         object.__setattr__(self, "contact_uv", kp)
+        sp = (np.full(n, np.nan, np.float32) if self.contact_spread_px is None
+              else np.asarray(self.contact_spread_px, np.float32).reshape(n))
+        object.__setattr__(self, "contact_spread_px", sp)
 
     def __len__(self) -> int:
         return len(self.boxes_xyxy)
@@ -86,7 +93,7 @@ class VehicleBoxes:
 
     def __getitem__(self, idx) -> VehicleBoxes:
         return VehicleBoxes(self.boxes_xyxy[idx], self.scores[idx], self.camera[idx], self.track_id[idx], self.parked[idx],
-                            self.contact_uv[idx])
+                            self.contact_uv[idx], self.contact_spread_px[idx])
 
     def for_camera(self, cam: CameraName | str) -> VehicleBoxes:
         return self[self.camera == CAMERA_ORDER.index(CameraName(cam))]

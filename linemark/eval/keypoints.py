@@ -47,25 +47,30 @@ class KeypointErrors:
     """Paired key points on the ground, all fields of length N: ``camera`` (N,) index into CAMERA_ORDER;
     ``gt_m`` (N, 2) the true key point (ego x, y m); ``lateral_m`` (N,) error across the ego heading,
     + away from the ego; ``longitudinal_m`` (N,) error along it (+ forward); ``car_id`` (N,) int64 the true
-    car's identity (its ground-truth track id, unique over the collection; -1 unknown)."""
+    car's identity (its ground-truth track id, unique over the collection; -1 unknown); ``spread_x_m`` (N,) the
+    detected key point's refiner spread times the ground's lateral metres per camera pixel there (m: what
+    ``FittingConfig.keypoint_spread_std`` is read at; NaN without a spread)."""
 
     camera: np.ndarray
     gt_m: np.ndarray
     lateral_m: np.ndarray
     longitudinal_m: np.ndarray
     car_id: np.ndarray = None  # type: ignore[assignment]
+    spread_x_m: np.ndarray = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         n = len(self.lateral_m)
         cid = np.full(n, -1, np.int64) if self.car_id is None else np.asarray(self.car_id, np.int64).reshape(n)
         object.__setattr__(self, "car_id", cid)
+        sx = np.full(n, np.nan) if self.spread_x_m is None else np.asarray(self.spread_x_m, np.float64).reshape(n)
+        object.__setattr__(self, "spread_x_m", sx)
 
     @classmethod
     def concat(cls, parts: list[KeypointErrors]) -> KeypointErrors:
         if not parts:
             return cls(np.zeros(0, np.int8), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
         return cls(*(np.concatenate([getattr(p, f) for p in parts])
-                     for f in ("camera", "gt_m", "lateral_m", "longitudinal_m", "car_id")))
+                     for f in ("camera", "gt_m", "lateral_m", "longitudinal_m", "car_id", "spread_x_m")))
 
 
 def pair_keypoints(det: VehicleBoxes, gt: VehicleBoxes, rig: Rig, min_score: float = 0.5,
@@ -74,7 +79,7 @@ def pair_keypoints(det: VehicleBoxes, gt: VehicleBoxes, rig: Rig, min_score: flo
     ground-truth parked boxes of their camera (:func:`~linemark.net.metrics.greedy_pairs`, the network
     evaluation's pairing: by decreasing score, IoU >= ``min_iou``), their key points on the ground compared
     (pairs whose key point misses the ground in either are left out)."""
-    from linemark.fitting.boundary import keypoints_to_ground
+    from linemark.fitting.boundary import keypoints_to_ground, lateral_m_per_px
 
     det_ok = (det.scores >= min_score) & det.parked & np.all(np.isfinite(det.contact_uv), axis=1)
     gt_ok = gt.parked & np.all(np.isfinite(gt.contact_uv), axis=1)
@@ -89,8 +94,11 @@ def pair_keypoints(det: VehicleBoxes, gt: VehicleBoxes, rig: Rig, min_score: flo
     ok = np.all(np.isfinite(pd), axis=1) & np.all(np.isfinite(pg), axis=1)
     pd, pg = pd[ok], pg[ok]
     side = np.where(pg[:, 1] >= 0, 1.0, -1.0)
+    spread = det.contact_spread_px[ia][ok].astype(np.float64)
+    if np.isfinite(spread).any():
+        spread = spread * lateral_m_per_px(rig, det.contact_uv[ia][ok].astype(np.float64), cams[ok])
     return KeypointErrors(cams[ok].astype(np.int8), pg, side * (pd[:, 1] - pg[:, 1]), pd[:, 0] - pg[:, 0],
-                          gt.track_id[ib][ok].astype(np.int64))
+                          gt.track_id[ib][ok].astype(np.int64), spread)
 
 
 MIN_GROUP = 10       # a (car, camera) pair needs this many key points for the bias share
@@ -115,6 +123,31 @@ def bias_share(err: KeypointErrors, sel: np.ndarray) -> tuple[float | None, int]
     g = inv[big]
     mean = np.bincount(g, weights=e, minlength=len(cnt)) / np.maximum(np.bincount(g, minlength=len(cnt)), 1)
     return float(np.sum(mean[g] ** 2) / np.sum(e * e)), n_groups
+
+
+SPREAD_BINS = 8      # the spread table: this many bins of equal counts of the spread ...
+SPREAD_MIN_BIN = 50  # ... of at least this many key points each
+
+
+def spread_table(err: KeypointErrors, sel: np.ndarray) -> dict | None:
+    """The key points' ground noise against their spread (``FittingConfig.keypoint_spread_std``) over the key
+    points ``sel`` (N,) bool that carry a spread: :data:`SPREAD_BINS` bins of equal counts of ``spread_x_m``,
+    each bin's median ``x_m`` and its root-mean-square lateral error ``std_m`` (the rms, as the per-camera noise:
+    the few gross errors are what the weights must see), made non-decreasing along x (running maximum); with
+    ``n`` per bin. None with fewer than :data:`SPREAD_MIN_BIN` key points a bin."""
+    ok = sel & np.isfinite(err.spread_x_m)
+    n = int(np.count_nonzero(ok))
+    if n < SPREAD_BINS * SPREAD_MIN_BIN:
+        return None
+    x, e = err.spread_x_m[ok], err.lateral_m[ok]
+    order = np.argsort(x, kind="stable")
+    bins = np.array_split(order, SPREAD_BINS)
+    xs = [float(np.median(x[b])) for b in bins]
+    sd = np.maximum.accumulate([float(np.sqrt(np.mean(e[b] ** 2))) for b in bins])
+    if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
+        return None                                     # (ties: a spread that does not vary)
+    return {"x_m": [round(v, 5) for v in xs], "std_m": [round(float(v), 4) for v in sd],
+            "n": [int(len(b)) for b in bins]}
 
 
 def _near(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float, max_along_m: float) -> np.ndarray:
@@ -158,6 +191,7 @@ def summarize(err: KeypointErrors, max_lateral_m: float, min_lateral_m: float,
     share, groups = bias_share(err, near)
     out["bias_share"] = None if share is None else round(share, 4)
     out["bias_groups"] = groups
+    out["spread_std"] = spread_table(err, near)
     return out
 
 
@@ -182,6 +216,11 @@ def format_summary(s: dict) -> str:
     lines.append("suggested BackendConfig.car_bias_share (all cameras): "
                  + (f"{b:.3f} ({s['bias_groups']} (car, camera) pairs of >= {MIN_GROUP} key points)" if b is not None
                     else f"- (fewer than {MIN_GROUPS} (car, camera) pairs of >= {MIN_GROUP} key points)"))
+    t = s.get("spread_std")
+    if t is not None:
+        lines.append("suggested FittingConfig.keypoint_spread_std (key points with a refiner's spread; x = spread x "
+                     "lateral m per px -> rms lateral error):")
+        lines.append("  " + "  ".join(f"{x:.3f}->{sd:.3f}" for x, sd in zip(t["x_m"], t["std_m"], strict=True)))
     return "\n".join(lines)
 
 
@@ -288,6 +327,7 @@ def main(argv: list[str] | None = None) -> int:
             from linemark.net.keypoint_refiner import write_calibration
 
             section = {"keypoint_std_m": s["keypoint_std_m"], "bias_share": s["bias_share"],
+                       **({"spread_std": s["spread_std"]} if s.get("spread_std") is not None else {}),
                        "measured_on": s["sequences"], "pooled": s["pooled"],
                        "command": "python -m linemark.eval.keypoints " + " ".join(s["sequences"])
                                   + (f" --model {a.model}" if a.model else "")

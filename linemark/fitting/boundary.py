@@ -145,9 +145,10 @@ def keypoints_to_ground(rig: Rig, pixels: np.ndarray, camera: np.ndarray) -> np.
     return _rig_lut(rig)(np.asarray(pixels, np.float64).reshape(-1, 2), np.asarray(camera, np.int64).reshape(-1))
 
 
-def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
+def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig, with_index: bool = False):
     """Ground key points of the usable boxes -> ((M, 2) ego x, y metres, (M,) camera index), camera by
-    camera in ``CAMERA_ORDER``, boxes in their order within a camera (all cameras in one vectorised pass)."""
+    camera in ``CAMERA_ORDER``, boxes in their order within a camera (all cameras in one vectorised pass);
+    ``with_index``: and (M,) each key point's box (its index in ``vehicles``) third."""
     # a source that gives contact points at all (ground truth v2, LineMarkNet) is trusted alone: its boxes
     # without one (the contact outside the view) are skipped, not replaced by the biased bottom mid-point
     finite = np.isfinite(vehicles.contact_uv)
@@ -162,7 +163,7 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
         ok &= np.isin(vehicles.camera, [CAMERA_ORDER.index(c) for c in cfg.keypoint_cameras])
     idx = ok.nonzero()[0]
     if len(idx) == 0:
-        return np.zeros((0, 2)), np.zeros(0, np.int8)
+        return (np.zeros((0, 2)), np.zeros(0, np.int8)) + ((np.zeros(0, np.intp),) if with_index else ())
     idx = idx[vehicles.camera[idx].argsort(kind="stable")]      # camera by camera, box order within a camera
     cam = vehicles.camera[idx].astype(np.int64)
     lut = _rig_lut(rig)
@@ -173,10 +174,35 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> t
         w, h = lut.image_wh[cam, 0], lut.image_wh[cam, 1]
         # a box cut by the image border has no true bottom mid-point (the car continues outside)
         uncut = (b[:, 3] < h - 1.5) & (b[:, 0] > 0.5) & (b[:, 2] < w - 1.5)
-        px, cam = np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1)[uncut], cam[uncut]
+        px, cam, idx = np.stack([(b[:, 0] + b[:, 2]) / 2.0, b[:, 3]], axis=1)[uncut], cam[uncut], idx[uncut]
     g = lut(px, cam)
     good = np.isfinite(g[:, 0] + g[:, 1])               # = np.all(np.isfinite(g), axis=1) (metres, or NaN)
+    if with_index:
+        return g[good], cam[good].astype(np.int8), idx[good]
     return g[good], cam[good].astype(np.int8)
+
+
+def lateral_m_per_px(rig: Rig, pixels: np.ndarray, camera: np.ndarray) -> np.ndarray:
+    """(N,) metres across the ego heading (ego y) that one camera pixel of error moves a ground key point at
+    ``pixels`` (N, 2) of cameras ``camera`` (N,), for an error in a random direction: the root mean square of
+    the y-derivatives along u and v of the tabulated IPM (central differences over +-1 px). NaN where the IPM
+    misses the ground."""
+    px = np.asarray(pixels, np.float64).reshape(-1, 2)
+    cam = np.asarray(camera, np.int64).reshape(-1)
+    lut = _rig_lut(rig)
+    d = [(lut(px + o, cam)[:, 1] - lut(px - o, cam)[:, 1]) / 2.0 for o in (np.array([1.0, 0.0]), np.array([0.0, 1.0]))]
+    return np.sqrt((d[0] ** 2 + d[1] ** 2) / 2.0)
+
+
+def spread_std_m(rig: Rig, pixels: np.ndarray, camera: np.ndarray, spread_px: np.ndarray,
+                 table: tuple[tuple[float, ...], tuple[float, ...]]) -> np.ndarray:
+    """(N,) ground noise (std, m) of key points at ``pixels`` (N, 2) of cameras ``camera`` (N,) whose refiner
+    spread is ``spread_px`` (N,) camera pixels: ``table`` ((x_m ...), (std_m ...)) read at the spread times the
+    ground's lateral metres per pixel there (:func:`lateral_m_per_px`), linearly between its points and held
+    beyond its ends (``FittingConfig.keypoint_spread_std``). NaN where the spread or the IPM is."""
+    x = np.asarray(spread_px, np.float64).reshape(-1) * lateral_m_per_px(rig, pixels, camera)
+    out = np.interp(np.nan_to_num(x), np.asarray(table[0], np.float64), np.asarray(table[1], np.float64))
+    return np.where(np.isfinite(x), out, np.nan)
 
 
 def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float,
@@ -251,10 +277,20 @@ def parked_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[n
     Without ``keypoint_std_m`` (None, the default): :func:`vehicle_cars` and None."""
     if cfg.keypoint_std_m is None:
         return vehicle_cars(vehicles, rig, cfg), None
-    pts, cams = _finite_keypoints(vehicles, rig, cfg)
+    if not np.isfinite(vehicles.boxes_xyxy).all():
+        vehicles = vehicles[np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)]
+    pts, cams, idx = vehicle_keypoints(vehicles, rig, cfg, with_index=True)
     if len(pts) == 0:
         return np.zeros((0, 2)), np.zeros(0)
     var = keypoint_variance(pts, np.asarray(cfg.keypoint_std_m, np.float64)[cams.astype(np.intp)], cfg.keypoint_noise_ref_m)
+    if cfg.keypoint_spread and cfg.keypoint_spread_std is not None:
+        # the refined key points: their own noise, from the refiner's spread (the others: their camera's)
+        spread = vehicles.contact_spread_px[idx]
+        k = np.isfinite(spread).nonzero()[0]
+        if len(k):
+            sd = spread_std_m(rig, vehicles.contact_uv[idx[k]], cams[k], spread[k], cfg.keypoint_spread_std)
+            ok = np.isfinite(sd)
+            var[k[ok]] = sd[ok] ** 2
     return associate_views(pts, cams, cfg.boundary_assoc_m, var)
 
 

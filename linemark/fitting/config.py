@@ -86,6 +86,14 @@ class FittingConfig:
     # none: plain means, the anchored row and the filter's own ``car_meas_std_m`` (ground truth's key points are exact)
     keypoint_std_m: tuple[float, float, float, float] | None = None
     keypoint_noise_ref_m: float = 4.0
+    # with a key-point noise model, the noise of a key point that carries a refiner's spread
+    # (``VehicleBoxes.contact_spread_px``) is read from this table instead of its camera's: ((x_m ...), (std_m ...)),
+    # std (m) against the spread times the ground's lateral metres per camera pixel at the key point (x, m;
+    # ``linemark.fitting.boundary.spread_std_m``: linear between the points, held beyond the ends). None (the
+    # default): the perception's (the refiner's sidecar, ``python -m linemark.eval.keypoints --write-sidecar``),
+    # else none; ``keypoint_spread`` False: never (every key point its camera's noise)
+    keypoint_spread_std: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    keypoint_spread: bool = True
     # the cameras whose boxes give key points at all; None: every camera (the side cameras alone: see session 19)
     keypoint_cameras: tuple[str, ...] | None = None
     # the boundary line is placed this far farther from the ego than its cars' (weighted) mean, m: a knob for
@@ -134,6 +142,12 @@ class FittingConfig:
             raise ConfigError(f"fitting config: field 'boundary_recentre_m' must lie in [0, 5) m, got {self.boundary_recentre_m}")
         if not abs(self.boundary_outward_m) < 2.0:      # also NaN: a calibration, not another row of cars
             raise ConfigError(f"fitting config: field 'boundary_outward_m' must lie in (-2, 2) m, got {self.boundary_outward_m}")
+        if self.keypoint_spread_std is not None:
+            xs, sd = (tuple(float(v) for v in t) for t in self.keypoint_spread_std)
+            if len(xs) < 2 or len(xs) != len(sd) or any(b <= a for a, b in zip(xs, xs[1:], strict=False)) \
+                    or xs[0] < 0 or min(sd) <= 0:
+                raise ConfigError("fitting config: field 'keypoint_spread_std' must be ((x_m ...), (std_m ...)): >= 2 "
+                                  f"strictly increasing x >= 0 and as many stds > 0, got {self.keypoint_spread_std}")
         if self.keypoint_std_m is not None and (len(self.keypoint_std_m) != 4 or not all(float(v) > 0 for v in self.keypoint_std_m)):
             raise ConfigError(f"fitting config: field 'keypoint_std_m' must be 4 stds > 0 (front, rear, left, right), "
                               f"got {self.keypoint_std_m}")

@@ -11,7 +11,9 @@ such key point and returns the key point inside it:
    lies beside the ego within reach of the boundary line (:class:`RefineSelection`). The others keep theirs.
 2. **the crops:** (N, S, S, 3) uint8, the view's pixels ``floor(uv) - S/2 ..`` (zeros outside the image), all
    boxes of a frame in one onnxruntime call;
-3. **the key point:** the crop's origin plus the graph's (N, 2) output (crop pixels, pixel centres at k + 0.5).
+3. **the key point:** the crop's origin plus the graph's (N, 2) output (crop pixels, pixel centres at k + 0.5);
+   with a graph that has the second output ``spread`` (:mod:`linemark.net.refiner_spread`), each refined box's
+   ``VehicleBoxes.contact_spread_px`` (the soft-argmax's spread: how uncertain the key point is).
 
 The refined key points have other errors than the network's, so the pipeline's key-point calibrations (the ground
 noise per camera, the bias share, the angled-row shift: ``linemark.pipeline.resolve_config``) are measured for the
@@ -22,7 +24,7 @@ network *with* this refiner and kept in the refiner's sidecar (``<refiner>.json`
 Sidecar (``<refiner>.json``)::
 
     {"format": "linemark.refiner", "version": 1, "crop_px": 96, "inputs": {"crops": ["n", 3, 96, 96]},
-     "outputs": {"uv": ["n", 2]}, "onnx_sha256": "...", "training": {"command": "...", "options": {...},
+     "outputs": {"uv": ["n", 2], "spread": ["n"]}, "onnx_sha256": "...", "training": {"command": "...", "options": {...},
      "metrics": {...}}, "keypoints": {...}, "contact": {...}}
 """
 
@@ -95,10 +97,11 @@ def read_refiner_sidecar(onnx_path: str | os.PathLike) -> dict[str, Any]:
 
 
 def write_refiner_sidecar(onnx_path: str | os.PathLike, crop_px: int, training: dict[str, Any]) -> Path:
+    from linemark.net.refiner_spread import SPREAD_OUTPUT
     from linemark.net.sidecar import file_sha256
 
     d = {"format": REFINER_FORMAT, "version": REFINER_VERSION, "crop_px": int(crop_px),
-         "inputs": {"crops": ["n", 3, int(crop_px), int(crop_px)]}, "outputs": {"uv": ["n", 2]},
+         "inputs": {"crops": ["n", 3, int(crop_px), int(crop_px)]}, "outputs": {"uv": ["n", 2], SPREAD_OUTPUT: ["n"]},
          "onnx_sha256": file_sha256(onnx_path), "training": training}
     p = sidecar_path(onnx_path)
     atomic_write_text(p, json.dumps(d, indent=1))
@@ -108,10 +111,18 @@ def write_refiner_sidecar(onnx_path: str | os.PathLike, crop_px: int, training: 
 class KeypointRefiner:
     """An onnxruntime session of an exported :class:`~linemark.net.model.refiner.ContactRefiner` plus its sidecar;
     use :meth:`load`. ``keypoint_std_m``, ``keypoint_bias_share`` and ``contact_angled_outward_m``: the key-point
-    calibrations measured with this refiner (None where not measured)."""
+    calibrations measured with this refiner (None where not measured); ``keypoint_spread_std`` the table that
+    turns a key point's spread into its ground noise (None where not measured, or without the ``spread`` output);
+    ``has_spread``: whether the graph gives the spread."""
 
     def __init__(self, session, sidecar: dict, path: Path, selection: RefineSelection | None = None) -> None:
-        from linemark.net.sidecar import contact_angled_outward, keypoint_bias_share, keypoint_std
+        from linemark.net.refiner_spread import SPREAD_OUTPUT
+        from linemark.net.sidecar import (
+            contact_angled_outward,
+            keypoint_bias_share,
+            keypoint_spread_std,
+            keypoint_std,
+        )
 
         self._session = session
         self.sidecar = sidecar
@@ -122,6 +133,12 @@ class KeypointRefiner:
         self.keypoint_std_m = keypoint_std(sidecar.get("keypoints"), where)
         self.keypoint_bias_share = keypoint_bias_share(sidecar.get("keypoints"), where)
         self.contact_angled_outward_m = contact_angled_outward(sidecar.get("contact"), where)
+        self.has_spread = SPREAD_OUTPUT in [o.name for o in session.get_outputs()]
+        spread = keypoint_spread_std(sidecar.get("keypoints"), where)
+        if spread is not None and not self.has_spread:
+            raise ModelError(f"{where}: field 'keypoints.spread_std' needs the graph's output {SPREAD_OUTPUT!r}, "
+                             f"which {self.path} lacks (python -m linemark.net.refiner_spread adds it)")
+        self.keypoint_spread_std = spread
 
     @classmethod
     def load(cls, path: str | os.PathLike | None = None, threads: int = 2,
@@ -139,13 +156,20 @@ class KeypointRefiner:
 
     def refine_uv(self, views: list[np.ndarray], uv: np.ndarray, camera: np.ndarray) -> np.ndarray:
         """(N, 2) key points ``uv`` of cameras ``camera`` (N,) in ``views`` -> (N, 2) float64 refined key points."""
+        return self.refine_uv_spread(views, uv, camera)[0]
+
+    def refine_uv_spread(self, views: list[np.ndarray], uv: np.ndarray, camera: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`refine_uv` and (N,) float64 each key point's spread, camera pixels (NaN without the graph's
+        ``spread`` output)."""
         uv = np.asarray(uv, np.float64).reshape(-1, 2)
         if len(uv) == 0:
-            return uv.copy()
+            return uv.copy(), np.zeros(0)
         crops, origin = crops_at(views, uv, camera, self.crop_px)
         x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), np.float32)
-        (out,) = self._session.run(None, {"crops": x})
-        return origin + np.asarray(out, np.float64)
+        out = self._session.run(None, {"crops": x})
+        spread = np.asarray(out[1], np.float64).reshape(len(uv)) if self.has_spread else np.full(len(uv), np.nan)
+        return origin + np.asarray(out[0], np.float64), spread
 
     def select(self, vehicles: VehicleBoxes, rig) -> np.ndarray:
         """(N,) bool: the boxes of ``vehicles`` that :meth:`refine` moves (step 1 of the module doc); without a
@@ -172,9 +196,10 @@ class KeypointRefiner:
         if not sel.any():
             return vehicles, (time.perf_counter() - t0) * 1e3
         uv = vehicles.contact_uv.astype(np.float64)
-        uv[sel] = self.refine_uv(views, uv[sel], vehicles.camera[sel])
+        spread = vehicles.contact_spread_px.copy()
+        uv[sel], spread[sel] = self.refine_uv_spread(views, uv[sel], vehicles.camera[sel])
         out = VehicleBoxes(vehicles.boxes_xyxy, vehicles.scores, vehicles.camera, vehicles.track_id, vehicles.parked,
-                           uv.astype(np.float32))
+                           uv.astype(np.float32), spread)
         return out, (time.perf_counter() - t0) * 1e3
 
 
@@ -183,7 +208,12 @@ def write_refiner_calibration(onnx_path: str | os.PathLike, key: str, section: d
     linemark.eval.keypoints --write-sidecar``; ``"contact"``: the angled-row shift, ``python -m linemark.eval.contact
     --write-sidecar``), atomically; the rest is kept. The section must name this refiner file (``refiner_sha256``)
     and the network it was measured with (``network_sha256``), and hold valid values."""
-    from linemark.net.sidecar import contact_angled_outward, keypoint_bias_share, keypoint_std
+    from linemark.net.sidecar import (
+        contact_angled_outward,
+        keypoint_bias_share,
+        keypoint_spread_std,
+        keypoint_std,
+    )
 
     if key not in ("keypoints", "contact"):
         raise ValueError(f"unknown refiner sidecar field {key!r}")
@@ -196,6 +226,7 @@ def write_refiner_calibration(onnx_path: str | os.PathLike, key: str, section: d
     if key == "keypoints":
         keypoint_std(section, str(p))
         keypoint_bias_share(section, str(p))
+        keypoint_spread_std(section, str(p))
     else:
         contact_angled_outward(section, str(p))
     d[key] = section

@@ -97,6 +97,30 @@ def keypoint_std(keypoints: dict[str, Any] | None, where: str) -> tuple[float, f
     return tuple(float(x) for x in v)
 
 
+def keypoint_spread_std(keypoints: dict[str, Any] | None, where: str) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    """The ``spread_std`` table of a sidecar's ``"keypoints"`` field as ((x_m ...), (std_m ...)), None without one:
+    a key point's ground noise (std, m) against its spread times the ground's lateral metres per camera pixel
+    there (``x_m``, m; strictly increasing, >= 0), interpolated linearly and held at the ends
+    (``FittingConfig.keypoint_spread_std``); :class:`ModelError` naming the file and field when it is malformed."""
+    v = keypoints.get("spread_std") if isinstance(keypoints, dict) else None
+    if v is None:
+        return None
+
+    def nums(key: str, lo: float, strict_lo: bool) -> list[float] | None:
+        xs = v.get(key) if isinstance(v, dict) else None
+        if not (isinstance(xs, list) and len(xs) >= 2
+                and all(isinstance(x, int | float) and not isinstance(x, bool) and (x > lo if strict_lo else x >= lo)
+                        for x in xs)):
+            return None
+        return [float(x) for x in xs]
+
+    x, sd = nums("x_m", 0.0, False), nums("std_m", 0.0, True)
+    if x is None or sd is None or len(x) != len(sd) or any(b <= a for a, b in zip(x, x[1:], strict=False)):
+        raise ModelError(f"{where}: field 'keypoints.spread_std' must hold 'x_m' (>= 2 strictly increasing "
+                         f"numbers >= 0) and 'std_m' (as many numbers > 0), got {v!r}")
+    return tuple(x), tuple(sd)
+
+
 def keypoint_bias_share(keypoints: dict[str, Any] | None, where: str) -> float | None:
     """The ``bias_share`` of a sidecar's ``"keypoints"`` field (the share of the key points' mean square
     lateral error that is a bias of the (car, camera) pair), None without one; :class:`ModelError` naming the

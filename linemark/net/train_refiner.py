@@ -192,17 +192,23 @@ def export_onnx(torch, model, path: Path, crop: int, check: np.ndarray) -> float
         torch.onnx.export(model, torch.zeros(1, 3, crop, crop), buf, input_names=["crops"], output_names=["uv"],
                           dynamic_axes={"crops": {0: "n"}, "uv": {0: "n"}}, opset_version=17, dynamo=False,
                           do_constant_folding=True)
-    sess = ort.InferenceSession(buf.getvalue(), providers=["CPUExecutionProvider"])
+    import onnx
+
+    from linemark.net.refiner_spread import SPREAD_OUTPUT, add_spread_output, spread_from_grid
+
+    data = add_spread_output(onnx.load_from_string(buf.getvalue()), crop).SerializeToString()
+    sess = ort.InferenceSession(data, providers=["CPUExecutionProvider"])
     with torch.no_grad():
-        ref = model(torch.from_numpy(check)).numpy()
-    got = sess.run(None, {"crops": check})[0]
-    err = float(np.abs(got - ref).max()) if len(check) else 0.0
+        x = torch.from_numpy(check)
+        ref, ref_spread = model(x).numpy(), spread_from_grid(model.grid(x).numpy(), crop)
+    got, got_spread = sess.run(["uv", SPREAD_OUTPUT], {"crops": check})
+    err = float(max(np.abs(got - ref).max(), np.abs(got_spread - ref_spread).max())) if len(check) else 0.0
     if err > 0.05:
         raise LineMarkError(f"{path}: the exported refiner differs from torch by {err:.3f} px")
     from linemark.fileio import atomic_write_bytes
 
     path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, data)
     return err
 
 

@@ -1,5 +1,6 @@
 """Key-point precision per camera (linemark/eval/keypoints.py)."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,6 +12,7 @@ from linemark.eval.keypoints import (
     format_summary,
     main,
     pair_keypoints,
+    spread_table,
     summarize,
 )
 from linemark.geometry.ipm import ground_to_pixel
@@ -65,6 +67,29 @@ def test_summary_pools_the_camera_pairs_and_suggests_their_rms():
     # key points beyond the lateral range are not summarised
     far = summarize(KeypointErrors(cam, gt * [1, 2], lat, np.zeros(n)), max_lateral_m=6.0, min_lateral_m=1.0)
     assert far["pooled"]["front+rear"]["n"] == 0 and far["keypoint_std_m"] == [None] * 4
+
+
+def test_spread_table_is_the_rms_error_per_bin_of_the_spread():
+    rng = np.random.default_rng(1)
+    n = 1600
+    x = rng.uniform(0.05, 0.8, n)                              # spread x m per px
+    lat = rng.normal(0, 0.5 * x)                               # the error grows with it: std = x / 2
+    gt = np.stack([rng.uniform(-8, 8, n), rng.choice([-4.0, 4.0], n)], axis=1)
+    err = KeypointErrors(np.full(n, 2, np.int8), gt, lat, np.zeros(n), spread_x_m=x)
+    t = spread_table(err, np.ones(n, bool))
+    assert len(t["x_m"]) == len(t["std_m"]) == 8 and sum(t["n"]) == n
+    assert np.all(np.diff(t["x_m"]) > 0) and np.all(np.diff(t["std_m"]) >= 0)
+    assert np.array(t["std_m"]) == pytest.approx(0.5 * np.array(t["x_m"]), rel=0.2)
+    s = summarize(err, max_lateral_m=6.0, min_lateral_m=1.0)
+    assert s["spread_std"] == t and "keypoint_spread_std" in format_summary(s)
+    # a bin whose rms dips below the one before is held at it (more spread is never less noise)
+    dip = lat.copy()
+    dip[x > 0.6] *= 0.1
+    assert np.all(np.diff(spread_table(dataclasses.replace(err, lateral_m=dip), np.ones(n, bool))["std_m"]) >= 0)
+    # too few key points with a spread, or none: no table
+    assert spread_table(err, np.arange(n) < 300) is None
+    none = KeypointErrors(err.camera, gt, lat, np.zeros(n))
+    assert spread_table(none, np.ones(n, bool)) is None and summarize(none, 6.0, 1.0)["spread_std"] is None
 
 
 def test_summary_gives_the_share_within_the_line_tolerance_and_the_error_magnitude():

@@ -210,9 +210,74 @@ def test_parked_cars_weight_views_by_camera_noise():
     assert len(parked_cars(VehicleBoxes.empty(), RIG, cfg)[0]) == 0
 
 
+def test_lateral_metres_per_pixel_is_the_ipms_slope_across_the_ego():
+    from linemark.fitting.boundary import keypoints_to_ground, lateral_m_per_px
+    from linemark.geometry.ipm import pixel_to_ground
+
+    pts = {"left": [[0.0, 3.0], [3.0, 4.0]], "front": [[4.0, 2.5]]}
+    for cam, p in pts.items():
+        px = ground_to_pixel(RIG[cam], np.asarray([[x, y, 0.0] for x, y in p]))
+        c = np.full(len(px), CAMERA_ORDER.index(CameraName(cam)))
+        got = lateral_m_per_px(RIG, px, c)
+        d = [(pixel_to_ground(RIG[cam], px + o)[:, 1] - pixel_to_ground(RIG[cam], px - o)[:, 1]) / 2
+             for o in (np.array([1.0, 0.0]), np.array([0.0, 1.0]))]
+        assert got == pytest.approx(np.sqrt((d[0] ** 2 + d[1] ** 2) / 2), rel=0.1)
+        assert np.isfinite(keypoints_to_ground(RIG, px, c)).all()
+    # farther from the camera one pixel covers more ground; off the image: NaN
+    left = CAMERA_ORDER.index(CameraName.LEFT)
+    near, far = lateral_m_per_px(RIG, ground_to_pixel(RIG["left"], np.array([[0.0, 2.0, 0.0], [0.0, 5.0, 0.0]])),
+                                 np.array([left, left]))
+    assert far > 2 * near
+    assert np.isnan(lateral_m_per_px(RIG, np.array([[-50.0, -50.0]]), np.array([left]))).all()
+
+
+def test_spread_std_reads_the_table_at_spread_times_metres_per_pixel():
+    from linemark.fitting.boundary import lateral_m_per_px, spread_std_m
+
+    left = CAMERA_ORDER.index(CameraName.LEFT)
+    px = ground_to_pixel(RIG["left"], np.array([[0.0, 3.0, 0.0]] * 4))
+    cam = np.full(4, left)
+    mpp = lateral_m_per_px(RIG, px[:1], cam[:1])[0]
+    table = ((0.1, 0.3), (0.05, 0.25))
+    # x below the table, at its middle, beyond it, and no spread
+    spread = np.array([0.05 / mpp, 0.2 / mpp, 1.0 / mpp, np.nan])
+    got = spread_std_m(RIG, px, cam, spread, table)
+    assert got[:3] == pytest.approx([0.05, 0.15, 0.25])
+    assert np.isnan(got[3])
+
+
+def test_parked_cars_take_a_refined_key_points_noise_from_its_spread():
+    from linemark.fitting.boundary import lateral_m_per_px, parked_cars
+
+    # two cars in the left camera, one with a refiner's spread, one without
+    vb = boxes_at({"left": [[-1.0, 3.0], [2.0, 3.2]]})         # within 4 m: no growth
+    vb = VehicleBoxes(vb.boxes_xyxy, vb.scores, vb.camera, parked=vb.parked,
+                      contact_uv=np.stack([(vb.boxes_xyxy[:, 0] + vb.boxes_xyxy[:, 2]) / 2, vb.boxes_xyxy[:, 3]], 1),
+                      contact_spread_px=[np.nan, 6.0])
+    x = 6.0 * lateral_m_per_px(RIG, vb.contact_uv[1:].astype(float), vb.camera[1:])[0]
+    table = ((0.0, 2 * x), (0.05, 0.15))                    # std 0.1 m at this spread
+    base = FittingConfig(keypoint_std_m=(0.6, 0.6, 0.3, 0.3))
+    _, var = parked_cars(vb, RIG, base)
+    assert var == pytest.approx([0.09, 0.09])               # the camera's noise for both (no table)
+    _, var = parked_cars(vb, RIG, FittingConfig(keypoint_std_m=(0.6, 0.6, 0.3, 0.3), keypoint_spread_std=table))
+    assert var == pytest.approx([0.09, 0.01])
+    off = FittingConfig(keypoint_std_m=(0.6, 0.6, 0.3, 0.3), keypoint_spread_std=table, keypoint_spread=False)
+    assert parked_cars(vb, RIG, off)[1] == pytest.approx([0.09, 0.09])
+    # a box with a non-finite coordinate is left out, and the spreads stay with their boxes
+    bad = VehicleBoxes(np.r_[[[np.nan, 0, 1, 1]], vb.boxes_xyxy], np.r_[1.0, vb.scores], np.r_[2, vb.camera],
+                       parked=np.r_[True, vb.parked], contact_uv=np.r_[[[1.0, 1.0]], vb.contact_uv],
+                       contact_spread_px=np.r_[1.0, vb.contact_spread_px])
+    assert parked_cars(bad, RIG, FittingConfig(keypoint_std_m=(0.6, 0.6, 0.3, 0.3), keypoint_spread_std=table))[1] \
+        == pytest.approx([0.09, 0.01])
+
+
 @pytest.mark.parametrize("field, value", [("keypoint_std_m", (0.3, 0.3, 0.3)), ("keypoint_std_m", (0.3, 0.0, 0.3, 0.3)),
                                           ("keypoint_cameras", ()), ("keypoint_cameras", ("left", "top")),
-                                          ("keypoint_noise_ref_m", 0.0)])
+                                          ("keypoint_noise_ref_m", 0.0),
+                                          ("keypoint_spread_std", ((0.1,), (0.1,))),
+                                          ("keypoint_spread_std", ((0.2, 0.1), (0.1, 0.2))),
+                                          ("keypoint_spread_std", ((0.1, 0.2), (0.1, 0.0))),
+                                          ("keypoint_spread_std", ((0.1, 0.2), (0.1,)))])
 def test_keypoint_config_is_checked(field, value):
     from linemark.errors import ConfigError
 

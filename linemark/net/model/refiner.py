@@ -11,6 +11,9 @@ pixels, 0.05-0.2 m on the ground beside the ego, and its contact key points are 
     -> 1x1 conv: one logit per cell of the stride-4 grid (S/4 x S/4)
     -> softmax over the grid -> the expected cell centre (soft-argmax)  = (N, 2) (x, y) crop pixels
 
+The exported graph has a second output, the distribution's spread (:mod:`linemark.net.refiner_spread`, added to
+the graph after the export): how uncertain each key point is.
+
 Each conv is followed by batch norm and ReLU. The soft-argmax is differentiable and reads positions
 finer than its cells (a weighted mean of cell centres), so the loss is on the point itself.
 """
@@ -44,10 +47,15 @@ class ContactRefiner(nn.Module):
                                   _conv(w, w, dilation=4), _conv(w, w, dilation=8), _conv(w, w))
         self.head = nn.Conv2d(w, 1, 1)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def grid(self, x: torch.Tensor) -> torch.Tensor:
+        """(N, 3, S, S) -> (N, S/4, S/4) the softmax over the grid (rows y, columns x)."""
         h = self.head(self.body((x - INPUT_MEAN) / INPUT_STD))        # (N, 1, S/4, S/4)
         n, _, gh, gw = h.shape
-        p = torch.softmax(h.reshape(n, gh * gw), dim=1).reshape(n, gh, gw)
+        return torch.softmax(h.reshape(n, gh * gw), dim=1).reshape(n, gh, gw)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        p = self.grid(x)
+        gh, gw = p.shape[1], p.shape[2]
         cx = (torch.arange(gw, dtype=x.dtype, device=x.device) + 0.5) * (x.shape[3] / gw)
         cy = (torch.arange(gh, dtype=x.dtype, device=x.device) + 0.5) * (x.shape[2] / gh)
         return torch.stack([(p.sum(dim=1) * cx).sum(dim=1), (p.sum(dim=2) * cy).sum(dim=1)], dim=1)
