@@ -159,3 +159,15 @@ def test_a_spread_table_needs_the_spread_output_and_is_checked(tmp_path):
     assert resolve_config(PipelineConfig(), P()).fitting.keypoint_spread_std == ref.keypoint_spread_std
     own = PipelineConfig(fitting=FittingConfig(keypoint_spread_std=((0.0, 1.0), (0.1, 0.2))))
     assert resolve_config(own, P()).fitting.keypoint_spread_std == ((0.0, 1.0), (0.1, 0.2))
+
+
+def test_the_shipped_refiner_gives_the_spread_and_its_table():
+    from linemark.net.keypoint_refiner import SHIPPED_REFINER, read_refiner_sidecar
+
+    ref = KeypointRefiner.load()
+    assert ref.has_spread and ref.keypoint_spread_std is not None
+    xs, sd = ref.keypoint_spread_std
+    assert np.all(np.diff(xs) > 0) and np.all(np.diff(sd) >= 0)
+    side = read_refiner_sidecar(SHIPPED_REFINER)
+    sha = file_sha256(SHIPPED_REFINER)
+    assert side["onnx_sha256"] == sha == side["keypoints"]["refiner_sha256"] == side["contact"]["refiner_sha256"]
