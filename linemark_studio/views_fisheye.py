@@ -72,12 +72,21 @@ def project_polyline(cam: RigCamera, points_m: np.ndarray, scale: float, step_m:
 
 
 def draw_boxes(img: np.ndarray, boxes: VehicleBoxes, scale: float, color, thickness: int = 2, label: bool = True) -> None:
+    """Each box, its score (``label``, below 1), and its ground-contact key point (the boundary line's: a cross)
+    with, where the refiner gave one, a circle of its spread (``contact_spread_px``: the larger, the less sure)."""
     for k in range(len(boxes)):
         x0, y0, x1, y1 = (boxes.boxes_xyxy[k] * scale).round().astype(int)
         cv2.rectangle(img, (x0, y0), (x1, y1), color, thickness, cv2.LINE_8)  # axis-aligned: no AA needed
         if label and boxes.scores[k] < 1.0:
             cv2.putText(img, f"{boxes.scores[k]:.2f}", (x0 + 2, max(10, y0 - 3)), cv2.FONT_HERSHEY_SIMPLEX, 0.35,
                         color, 1, cv2.LINE_AA)
+        uv = boxes.contact_uv[k]
+        if np.isfinite(uv).all():
+            c = (int(round(float(uv[0]) * scale)), int(round(float(uv[1]) * scale)))
+            cv2.drawMarker(img, c, color, cv2.MARKER_CROSS, 7, 1, cv2.LINE_8)
+            sp = float(boxes.contact_spread_px[k])
+            if np.isfinite(sp):
+                cv2.circle(img, c, max(2, int(round(sp * scale))), color, 1, cv2.LINE_AA)
 
 
 def render_fisheye(display: np.ndarray, cam: RigCamera, scale: float, schema: LabelSchema, *,

@@ -153,6 +153,23 @@ def test_fisheye_projection_of_ground_line(tiny_sequence):
     assert (p[:, 0] >= -w).all() and (p[:, 1] < 2 * h).all()
 
 
+def test_boxes_show_their_key_point_and_the_refiners_spread():
+    from linemark.structures import VehicleBoxes
+    from linemark_studio.views_fisheye import draw_boxes
+
+    boxes = VehicleBoxes(np.array([[10, 10, 90, 70], [110, 10, 190, 70], [10, 110, 90, 170]], np.float32),
+                         np.array([0.9, 0.9, 0.9]), np.zeros(3, np.int8),
+                         contact_uv=np.array([[50.0, 60.0], [150.0, 60.0], [np.nan, np.nan]]),
+                         contact_spread_px=np.array([np.nan, 12.0, 5.0]))
+    img = np.zeros((200, 200, 3), np.uint8)
+    draw_boxes(img, boxes, 1.0, (255, 0, 0), 1, label=False)
+    red = img[:, :, 0] > 0
+    assert red[60, 50] and red[60, 150]                     # the key points' crosses
+    assert red[60, 162] or red[60, 161] or red[60, 163]     # the circle of 12 px around the second
+    assert not red[60, 36:46].any()                         # no spread: no circle around the first
+    assert not red[140, 30:70].any()                        # no key point: nothing inside the third box
+
+
 def test_perception_auto_switches_to_the_net_when_the_model_exists(monkeypatch, tmp_path):
     from linemark.net import runtime
     from linemark_studio import runner
