@@ -227,7 +227,9 @@ def format_summary(s: dict) -> str:
 def plot_errors(path: str | Path, err: KeypointErrors, max_lateral_m: float, min_lateral_m: float, title: str = "",
                 max_along_m: float = float("inf")) -> None:
     """Write a PNG: per camera, the histogram of the lateral error (top) and the lateral error against the
-    true key point's position along the ego (bottom), over the key points :func:`summarize` counts."""
+    true key point's position along the ego (middle), over the key points :func:`summarize` counts; with a
+    refiner's spreads a third row: the error's magnitude against the spread x metres per pixel, with the rms of
+    the pooled :func:`spread_table` (the noise the fitting gives them) and that camera's own rms per bin."""
     import io
 
     import matplotlib
@@ -238,7 +240,9 @@ def plot_errors(path: str | Path, err: KeypointErrors, max_lateral_m: float, min
     from linemark.fileio import atomic_write_bytes
 
     near = _near(err, max_lateral_m, min_lateral_m, max_along_m)
-    fig, axes = plt.subplots(2, len(CAMERA_ORDER), figsize=(14, 6), sharey="row")
+    table = spread_table(err, near)
+    rows = 3 if table is not None else 2
+    fig, axes = plt.subplots(rows, len(CAMERA_ORDER), figsize=(14, 3 * rows), sharey="row")
     bins = np.linspace(-1.5, 1.5, 61)
     for k, name in enumerate(CAMERA_ORDER):
         sel = near & (err.camera == k)
@@ -256,6 +260,24 @@ def plot_errors(path: str | Path, err: KeypointErrors, max_lateral_m: float, min
         bottom.axhline(0.0, color="k", lw=0.8)
         bottom.set_xlabel("true key point x (m, ego forward)")
         bottom.grid(alpha=0.3)
+        if table is not None:
+            ax = axes[2, k]
+            sx = err.spread_x_m[sel]
+            ok = np.isfinite(sx)
+            ax.scatter(sx[ok], np.maximum(np.abs(lat[ok]), 1e-3), s=2, alpha=0.2)
+            ax.plot(table["x_m"], table["std_m"], "o-", color="tab:red", lw=1.2, ms=3, label="table (all cameras)")
+            if ok.sum() >= SPREAD_BINS * 10:
+                b = np.array_split(np.argsort(sx[ok]), SPREAD_BINS)
+                ax.plot([np.median(sx[ok][i]) for i in b], [np.sqrt(np.mean(lat[ok][i] ** 2)) for i in b], "s--",
+                        color="tab:green", lw=1, ms=3, label="this camera's rms")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.axhline(TOL_M, color="tab:red", lw=0.8, ls="--")
+            ax.set_xlabel("refiner spread x lateral m per px (m)")
+            ax.grid(alpha=0.3, which="both")
+            if k == 0:
+                ax.set_ylabel("|lateral error| (m)")
+                ax.legend(fontsize=7, loc="upper left")
     axes[0, 0].set_ylabel("key points")
     axes[1, 0].set_ylabel("lateral error (m)")
     if title:

@@ -69,7 +69,7 @@ def test_summary_pools_the_camera_pairs_and_suggests_their_rms():
     assert far["pooled"]["front+rear"]["n"] == 0 and far["keypoint_std_m"] == [None] * 4
 
 
-def test_spread_table_is_the_rms_error_per_bin_of_the_spread():
+def test_spread_table_is_the_rms_error_per_bin_of_the_spread(tmp_path):
     rng = np.random.default_rng(1)
     n = 1600
     x = rng.uniform(0.05, 0.8, n)                              # spread x m per px
@@ -86,6 +86,14 @@ def test_spread_table_is_the_rms_error_per_bin_of_the_spread():
     dip = lat.copy()
     dip[x > 0.6] *= 0.1
     assert np.all(np.diff(spread_table(dataclasses.replace(err, lateral_m=dip), np.ones(n, bool))["std_m"]) >= 0)
+    # the picture gains a row for the spread
+    import imageio.v3 as iio
+
+    from linemark.eval.keypoints import plot_errors
+
+    plot_errors(tmp_path / "with.png", err, 6.0, 1.0)
+    plot_errors(tmp_path / "without.png", KeypointErrors(err.camera, gt, lat, np.zeros(n)), 6.0, 1.0)
+    assert iio.imread(tmp_path / "with.png").shape[0] == 1.5 * iio.imread(tmp_path / "without.png").shape[0]
     # too few key points with a spread, or none: no table
     assert spread_table(err, np.arange(n) < 300) is None
     none = KeypointErrors(err.camera, gt, lat, np.zeros(n))
