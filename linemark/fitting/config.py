@@ -75,6 +75,10 @@ class FittingConfig:
     # car, which under key-point noise is the most inward error); 0, or exact key points (no noise model: ground
     # truth): the anchored row of the shared definition (landmarks.BOUNDARY_ROW_TOL_M), as ground truth draws it
     boundary_recentre_m: float = 0.8
+    # ... but only for a row whose cars are noisy: the anchored row's rms key-point std (the root of the mean of its
+    # cars' variances) above this, m; a row of precise cars keeps the anchored row of the shared definition, as its
+    # nearest car is then no more inward than the others. None (shipped): every row is re-centred
+    boundary_recentre_min_std_m: float | None = None
     boundary_min_score: float = 0.5    # vehicle boxes below this score are not key points
     boundary_parked_only: bool = True  # only boxes flagged parked (stationary) give key points
     # key-point noise (std, m) of one box's ground key point per camera (CAMERA_ORDER: front, rear, left, right) at up
@@ -138,6 +142,9 @@ class FittingConfig:
             raise ConfigError(f"fitting config: field 'split_gap_m' must be >= 0, got {self.split_gap_m}")
         if self.max_passes < 1:
             raise ConfigError(f"fitting config: field 'max_passes' must be >= 1, got {self.max_passes}")
+        if self.boundary_recentre_min_std_m is not None and not self.boundary_recentre_min_std_m >= 0.0:
+            raise ConfigError("fitting config: field 'boundary_recentre_min_std_m' must be >= 0 m or None, got "
+                              f"{self.boundary_recentre_min_std_m}")
         if not 0.0 <= self.boundary_recentre_m < 5.0:
             raise ConfigError(f"fitting config: field 'boundary_recentre_m' must lie in [0, 5) m, got {self.boundary_recentre_m}")
         if not abs(self.boundary_outward_m) < 2.0:      # also NaN: a calibration, not another row of cars

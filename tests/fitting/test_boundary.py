@@ -1,5 +1,7 @@
 """Stationary-vehicle boundary line (linemark/fitting/boundary.py)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -309,3 +311,13 @@ def test_recentred_row_is_centred_on_the_row_not_on_its_most_inward_car():
                                SPEC).center_m[0, 1]) == pytest.approx(centred)
     with pytest.raises(Exception, match="boundary_recentre_m"):
         FittingConfig(boundary_recentre_m=-0.1)
+    # with a noise floor: a row of precise cars keeps the anchored row, a row of noisy ones is re-centred
+    gated = FittingConfig(keypoint_std_m=noisy, boundary_recentre_m=0.7, boundary_recentre_min_std_m=0.1)
+    def offset_var(cfg, std):
+        lines = boundary_from_cars(cars, SPEC, 0.95, cfg, np.full(len(cars), std ** 2))
+        return float(to_detections(lines, SPEC).center_m[0, 1])
+    assert offset_var(gated, 0.05) == pytest.approx(anchored)
+    assert offset_var(gated, 0.3) == pytest.approx(centred)
+    assert offset_var(dataclasses.replace(gated, boundary_recentre_min_std_m=None), 0.05) == pytest.approx(centred)
+    with pytest.raises(Exception, match="boundary_recentre_min_std_m"):
+        FittingConfig(boundary_recentre_min_std_m=-0.1)
