@@ -344,7 +344,8 @@ def boundary_segments(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cf
         sel = [car for car in c if car[1] <= lat_lim]
         if cfg.boundary_recentre_m > 0 and cfg.keypoint_std_m is not None:     # noisy key points (see the config)
             lim = cfg.boundary_recentre_min_std_m
-            if lim is None or len(sel) / sum(wk for _, _, wk in sel) > lim * lim:      # (the mean variance)
+            # (the anchor: the row's nearest car; its weight is 1 / its variance)
+            if lim is None or min(sel, key=lambda car: car[1])[2] * lim * lim < 1.0:
                 sel = _recentred_row(c, sel, cfg.boundary_recentre_m)
         # their (weighted) mean offset (of |y|, signed after: the sums of -y are exactly the negated ones)
         y = side * (sum(wk * ay for _, ay, wk in sel) / sum(wk for _, _, wk in sel))

@@ -75,9 +75,9 @@ class FittingConfig:
     # car, which under key-point noise is the most inward error); 0, or exact key points (no noise model: ground
     # truth): the anchored row of the shared definition (landmarks.BOUNDARY_ROW_TOL_M), as ground truth draws it
     boundary_recentre_m: float = 0.8
-    # ... but only for a row whose cars are noisy: the anchored row's rms key-point std (the root of the mean of its
-    # cars' variances) above this, m; a row of precise cars keeps the anchored row of the shared definition, as its
-    # nearest car is then no more inward than the others. None (shipped): every row is re-centred
+    # ... but only a row whose anchor is noisy: its nearest car's key-point std above this, m; a row anchored at a
+    # precise car keeps the anchored row of the shared definition (the anchor is then not an inward error).
+    # None (shipped): every row is re-centred
     boundary_recentre_min_std_m: float | None = None
     boundary_min_score: float = 0.5    # vehicle boxes below this score are not key points
     boundary_parked_only: bool = True  # only boxes flagged parked (stationary) give key points

@@ -311,13 +311,17 @@ def test_recentred_row_is_centred_on_the_row_not_on_its_most_inward_car():
                                SPEC).center_m[0, 1]) == pytest.approx(centred)
     with pytest.raises(Exception, match="boundary_recentre_m"):
         FittingConfig(boundary_recentre_m=-0.1)
-    # with a noise floor: a row of precise cars keeps the anchored row, a row of noisy ones is re-centred
+    # with a noise floor: a row anchored at a precise car keeps the anchored row, one anchored at a noisy car is
+    # re-centred (the anchor is the nearest car, 3.4; the others' noise does not decide)
     gated = FittingConfig(keypoint_std_m=noisy, boundary_recentre_m=0.7, boundary_recentre_min_std_m=0.1)
-    def offset_var(cfg, std):
-        lines = boundary_from_cars(cars, SPEC, 0.95, cfg, np.full(len(cars), std ** 2))
+    def offset_var(cfg, anchor_std, others_std):
+        var = np.full(len(cars), others_std ** 2)
+        var[0] = anchor_std ** 2
+        lines = boundary_from_cars(cars, SPEC, 0.95, cfg, var)
         return float(to_detections(lines, SPEC).center_m[0, 1])
-    assert offset_var(gated, 0.05) == pytest.approx(anchored)
-    assert offset_var(gated, 0.3) == pytest.approx(centred)
-    assert offset_var(dataclasses.replace(gated, boundary_recentre_min_std_m=None), 0.05) == pytest.approx(centred)
+    assert offset_var(gated, 0.05, 0.05) == pytest.approx(anchored)
+    assert offset_var(gated, 0.05, 0.3) == pytest.approx(np.average(ys[:5], weights=[400] + [1 / 0.09] * 4))
+    assert offset_var(gated, 0.3, 0.3) == pytest.approx(centred)
+    assert offset_var(dataclasses.replace(gated, boundary_recentre_min_std_m=None), 0.05, 0.05) == pytest.approx(centred)
     with pytest.raises(Exception, match="boundary_recentre_min_std_m"):
         FittingConfig(boundary_recentre_min_std_m=-0.1)
