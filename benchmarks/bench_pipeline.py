@@ -141,7 +141,7 @@ def main() -> None:
     stage = {k: [] for k in STAGES}
     total = []
     m = min(a.pipeline_frames, len(seq))
-    for i in range(m + 1):
+    for i in range(m + 1 if m > 0 else 0):          # (--pipeline-frames 0: fitting + backend alone)
         t0 = time.perf_counter()
         f = seq[i % len(seq)]
         dec = (time.perf_counter() - t0) * 1e3
@@ -159,7 +159,8 @@ def main() -> None:
         "fitting_plus_backend_best_of_repeat_ms": stats(best_ms) if best_ms else None,
         "outputs_digest": outputs_digest(outputs) if outputs else None,
         "load_average": list(os.getloadavg()), "cpus": os.cpu_count(), "machine_probe": probe,
-        "pipeline_stage_ms": {k: stats(v) for k, v in stage.items()}, "pipeline_total_ms": stats(total),
+        "pipeline_stage_ms": {k: stats(v) for k, v in stage.items()} if total else None,
+        "pipeline_total_ms": stats(total) if total else None,
     }
     if fit_ms:
         fb = out["fitting_plus_backend_ms"]
@@ -172,10 +173,11 @@ def main() -> None:
               f"{out['fitting_plus_backend_best_of_repeat_ms']['p95']:.3f} ms; load average {out['load_average'][0]:.1f} "
               f"on {out['cpus']} CPUs")
         print(f"outputs digest {out['outputs_digest']} (every raw and filtered line of these frames)")
-    print(f"whole pipeline per frame ({m} frames, perception {a.perception}): median {out['pipeline_total_ms']['median']:.1f} ms")
-    for k in STAGES:
-        s = out["pipeline_stage_ms"][k]
-        print(f"  {k:12s} median {s['median']:8.3f} ms   p95 {s['p95']:8.3f} ms")
+    if total:
+        print(f"whole pipeline per frame ({m} frames, perception {a.perception}): median {out['pipeline_total_ms']['median']:.1f} ms")
+        for k in STAGES:
+            s = out["pipeline_stage_ms"][k]
+            print(f"  {k:12s} median {s['median']:8.3f} ms   p95 {s['p95']:8.3f} ms")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(out, fh, indent=1)
