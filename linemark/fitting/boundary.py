@@ -253,17 +253,17 @@ def keypoint_variance(points_m: np.ndarray, std_m: np.ndarray | float, ref_m: fl
     return (np.asarray(std_m, np.float64) * np.maximum(1.0, np.hypot(p[:, 0], p[:, 1]) / ref_m)) ** 2
 
 
-def _finite_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`vehicle_keypoints` of the boxes whose coordinates are all finite."""
-    if np.isfinite(vehicles.boxes_xyxy).all():          # the usual case: no per-box test
-        return vehicle_keypoints(vehicles, rig, cfg)
-    return vehicle_keypoints(vehicles[np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)], rig, cfg)
+def _finite_boxes(vehicles: VehicleBoxes) -> VehicleBoxes:
+    """The boxes whose coordinates are all finite (``vehicles`` itself when every one is: the usual case)."""
+    if np.isfinite(vehicles.boxes_xyxy).all():          # no per-box test
+        return vehicles
+    return vehicles[np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)]
 
 
 def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.ndarray:
     """Steps 1-2: the parked cars of a frame as (K, 2) ego x, y metres (key points, views associated);
     boxes with a non-finite coordinate are ignored."""
-    pts, cams = _finite_keypoints(vehicles, rig, cfg)
+    pts, cams = vehicle_keypoints(_finite_boxes(vehicles), rig, cfg)
     if len(pts) == 0:
         return np.zeros((0, 2))
     return associate_views(pts, cams, cfg.boundary_assoc_m)
@@ -277,8 +277,7 @@ def parked_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[n
     Without ``keypoint_std_m`` (None, the default): :func:`vehicle_cars` and None."""
     if cfg.keypoint_std_m is None:
         return vehicle_cars(vehicles, rig, cfg), None
-    if not np.isfinite(vehicles.boxes_xyxy).all():
-        vehicles = vehicles[np.all(np.isfinite(vehicles.boxes_xyxy), axis=1)]
+    vehicles = _finite_boxes(vehicles)
     pts, cams, idx = vehicle_keypoints(vehicles, rig, cfg, with_index=True)
     if len(pts) == 0:
         return np.zeros((0, 2)), np.zeros(0)
