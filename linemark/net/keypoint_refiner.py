@@ -41,6 +41,7 @@ import numpy as np
 
 from linemark.errors import ModelError
 from linemark.fileio import atomic_write_text
+from linemark.net.refiner_spread import SPREAD_OUTPUT
 from linemark.net.runtime import MODELS_DIR, open_session
 from linemark.net.sidecar import sidecar_path
 from linemark.structures import VehicleBoxes
@@ -97,7 +98,6 @@ def read_refiner_sidecar(onnx_path: str | os.PathLike) -> dict[str, Any]:
 
 
 def write_refiner_sidecar(onnx_path: str | os.PathLike, crop_px: int, training: dict[str, Any]) -> Path:
-    from linemark.net.refiner_spread import SPREAD_OUTPUT
     from linemark.net.sidecar import file_sha256
 
     d = {"format": REFINER_FORMAT, "version": REFINER_VERSION, "crop_px": int(crop_px),
@@ -116,7 +116,6 @@ class KeypointRefiner:
     ``has_spread``: whether the graph gives the spread."""
 
     def __init__(self, session, sidecar: dict, path: Path, selection: RefineSelection | None = None) -> None:
-        from linemark.net.refiner_spread import SPREAD_OUTPUT
         from linemark.net.sidecar import (
             contact_angled_outward,
             keypoint_bias_share,
@@ -167,7 +166,8 @@ class KeypointRefiner:
             return uv.copy(), np.zeros(0)
         crops, origin = crops_at(views, uv, camera, self.crop_px)
         x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), np.float32)
-        out = self._session.run(None, {"crops": x})
+        names = ["uv", SPREAD_OUTPUT] if self.has_spread else ["uv"]     # (by name: not the graph's output order)
+        out = self._session.run(names, {"crops": x})
         spread = np.asarray(out[1], np.float64).reshape(len(uv)) if self.has_spread else np.full(len(uv), np.nan)
         return origin + np.asarray(out[0], np.float64), spread
 
