@@ -189,9 +189,15 @@ def lateral_m_per_px(rig: Rig, pixels: np.ndarray, camera: np.ndarray) -> np.nda
     misses the ground."""
     px = np.asarray(pixels, np.float64).reshape(-1, 2)
     cam = np.asarray(camera, np.int64).reshape(-1)
-    lut = _rig_lut(rig)
-    d = [(lut(px + o, cam)[:, 1] - lut(px - o, cam)[:, 1]) / 2.0 for o in (np.array([1.0, 0.0]), np.array([0.0, 1.0]))]
-    return np.sqrt((d[0] ** 2 + d[1] ** 2) / 2.0)
+    n = len(px)
+    # the four offset pixels of every key point in one look-up (elementwise: the values of four calls)
+    y = _rig_lut(rig)(np.concatenate([px + _LATERAL_OFFSETS[k] for k in range(4)]), np.tile(cam, 4))[:, 1]
+    du, dv = (y[:n] - y[n:2 * n]) / 2.0, (y[2 * n:3 * n] - y[3 * n:]) / 2.0
+    return np.sqrt((du ** 2 + dv ** 2) / 2.0)
+
+
+# +u, -u, +v, -v: one camera pixel each way (lateral_m_per_px's central differences)
+_LATERAL_OFFSETS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 
 def spread_std_m(rig: Rig, pixels: np.ndarray, camera: np.ndarray, spread_px: np.ndarray,

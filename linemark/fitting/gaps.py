@@ -261,14 +261,20 @@ def _drop_duplicates(lines: list[FittedLine], pieces: set[int], tol: float) -> l
 
 def runs_along(a: FittedLine, b: FittedLine, tol: float) -> bool:
     """Whether ``a`` lies within ``tol`` px across ``b`` at both ends of their common stretch, and that stretch
-    (along ``b``, within its extent) is at least half the shorter one's length."""
-    ends = a.endpoints_px()
-    normal = np.array([-b.direction_px[1], b.direction_px[0]])
-    t = (ends - b.point_px) @ b.direction_px
-    lo, hi = max(min(t), b.t0), min(max(t), b.t1)
-    if hi - lo < 0.5 * min(a.length_px, b.length_px) or t[1] == t[0]:
+    (along ``b``, within its extent) is at least half the shorter one's length. (Scalar math: a frame compares a
+    handful of pairs, and numpy's per-call cost on 2-vectors was most of the time.)"""
+    (pu, pv), (du, dv) = a.point_px.tolist(), a.direction_px.tolist()
+    (qu, qv), (eu, ev) = b.point_px.tolist(), b.direction_px.tolist()
+    at0, at1, bt0, bt1 = float(a.t0), float(a.t1), float(b.t0), float(b.t1)
+    # a's two ends (endpoints_px), relative to b's point, and their positions along b
+    e0u, e0v, e1u, e1v = pu + at0 * du - qu, pv + at0 * dv - qv, pu + at1 * du - qu, pv + at1 * dv - qv
+    ta, tb = e0u * eu + e0v * ev, e1u * eu + e1v * ev
+    lo, hi = max(min(ta, tb), bt0), min(max(ta, tb), bt1)
+    if hi - lo < 0.5 * min(at1 - at0, bt1 - bt0) or tb == ta:
         return False
-    # a's distance from b at the two ends of their common stretch
-    frac = (np.array([lo, hi]) - t[0]) / (t[1] - t[0])
-    pts = ends[0] + frac[:, None] * (ends[1] - ends[0])
-    return bool(np.all(np.abs((pts - b.point_px) @ normal) <= tol))
+    # a's distance from b at the two ends of their common stretch (b's normal (-ev, eu))
+    for x in (lo, hi):
+        f = (x - ta) / (tb - ta)
+        if not abs((e0u + f * (e1u - e0u)) * -ev + (e0v + f * (e1v - e0v)) * eu) <= tol:
+            return False
+    return True
