@@ -191,7 +191,8 @@ class NetPerception:
         self.runtime = runtime
         self.refiner = resolve_refiner(refiner, runtime)
         self.rig: Rig | None = None
-        for name in ("keypoint_std_m", "keypoint_bias_share", "contact_angled_outward_m", "keypoint_spread_std"):
+        for name in ("keypoint_std_m", "keypoint_bias_share", "contact_angled_outward_m", "keypoint_spread_std",
+                     "contact_refined_outward_m"):
             # measured per model (its sidecar), with a refiner measured with it (the refiner's sidecar)
             v = getattr(self.refiner, name, None) if self.refiner is not None else None
             setattr(self, name, v if v is not None else getattr(runtime, name, None))
@@ -295,8 +296,8 @@ class FitStage:
 def resolve_config(config: PipelineConfig, perception) -> PipelineConfig:
     """``config`` with the perception's calibrations of its vehicle key points where it leaves them None: its
     ground noise per camera (``FittingConfig.keypoint_std_m``), the share of that noise that is a bias of the
-    car (``BackendConfig.car_bias_share``) and the angled-row shift of the contact refinement
-    (``FittingConfig.contact_angled_outward_m``). A network has them in its sidecar (``linemark.net.sidecar``);
+    car (``BackendConfig.car_bias_share``) and the angled-row shifts of the contact refinement
+    (``FittingConfig.contact_angled_outward_m``, and ``contact_refined_outward_m`` for a key-point refiner's cars). A network has them in its sidecar (``linemark.net.sidecar``);
     ground truth has none. A value the perception lacks stays None, which the stages read as 0 (no bias share,
     no shift) and, for the noise, as exact key points. A value set in ``config`` always wins."""
     fit: dict = {}
@@ -306,9 +307,10 @@ def resolve_config(config: PipelineConfig, perception) -> PipelineConfig:
     spread = getattr(perception, "keypoint_spread_std", None)
     if config.fitting.keypoint_spread_std is None and spread is not None:
         fit["keypoint_spread_std"] = tuple(tuple(t) for t in spread)
-    shift = getattr(perception, "contact_angled_outward_m", None)
-    if config.fitting.contact_angled_outward_m is None and shift is not None:
-        fit["contact_angled_outward_m"] = float(shift)
+    for name in ("contact_angled_outward_m", "contact_refined_outward_m"):
+        shift = getattr(perception, name, None)
+        if getattr(config.fitting, name) is None and shift is not None:
+            fit[name] = float(shift)
     share = getattr(perception, "keypoint_bias_share", None)
     if fit:
         config = dataclasses.replace(config, fitting=dataclasses.replace(config.fitting, **fit))
@@ -391,16 +393,18 @@ class Pipeline:
         A pure function of its arguments and ``config.fitting`` (the pipeline's state enters only as
         ``aisle_prior_rad``): two pipelines that differ only in the backend may share its output."""
         fc = self.config.fitting
-        cars, var = parked_cars(vehicles, self.rig, fc) if self.rig is not None else (None, None)
+        cars, var, refined = parked_cars(vehicles, self.rig, fc, with_refined=True) if self.rig is not None else (None, None, None)
         keys = cars
         painted = None
-        if bev is not None and cars is not None and len(cars) and fc.contact_ratio > 0 and fc.keypoint_std_m is not None:
+        if (bev is not None and cars is not None and len(cars) and fc.contact_ratio > 0 and fc.keypoint_std_m is not None
+                and (fc.contact_refined or not refined.all())):
             # the painted lines first: their aisle angle is the one the rows' lean is read against
             if masks.labels.shape == self.bev_spec.shape:
                 painted = fit_painted(masks.labels, fc, self.bev_spec.m_per_px, aisle_prior_rad)
             cars, var, _ = refine_by_contact(cars, var, bev, masks.labels, self.bev_spec, self.rig.footprint.width_m / 2, fc,
                                              None if painted is None else
-                                             painted_aisle_heading(painted, aisle_prior_rad, fc.aisle_clusters_deg))
+                                             painted_aisle_heading(painted, aisle_prior_rad, fc.aisle_clusters_deg),
+                                             fixed=refined)
         raw = fit_frame(masks, vehicles, self.rig, self.bev_spec, fc, aisle_prior_rad, cars_m=cars,
                         cars_var_m2=var, painted=painted)
         return FitStage(cars, var, keys, raw)

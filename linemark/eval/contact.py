@@ -29,6 +29,12 @@ on labelled frames. This script does that on sequences with ground truth:
         runs/tune1280/night_970201 runs/tune1280/occluded_970100 runs/tune1280/occluded_970101 \\
         runs/tune1280/occluded_970102 --every 4 --perception net --write-sidecar
 
+4. with a key-point refiner (``--refiner``, the shipped one by default), **the refiner's own cars**: since session
+   36 the pipeline does not move them by a shadow edge (``FittingConfig.contact_refined`` false: their key points
+   are better than the edge read from them). Their lateral error overall and in angled rows, where minus the
+   median is the suggested ``contact_refined_outward_m`` (the refiner's own inward bias on slanted edges), stored
+   by ``--write-sidecar`` in the refiner's sidecar beside the angled-row shift (``contact.refined_outward_m``).
+
 Ground-truth paint labels stand in for the network's (painted pixels are neither floor nor shadow).
 """
 
@@ -76,6 +82,7 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
 
         p_cfg = resolve_config(PipelineConfig(fitting=cfg), perception).fitting     # its key-point calibrations
     p_rows: list[tuple[bool, float, float, float]] = []     # the perception's refined cars (_perception_cars)
+    p_held: list[tuple[bool, float]] = []                   # and its key-point refiner's cars
     n_p_cars = 0
     errors: list[float] = []
     n_refined = n_cars = 0
@@ -117,7 +124,7 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
                 n_refined += int(done.sum())
                 errors.extend((np.abs(got[done, 1]) - np.abs(beside[done, 1])).tolist())
             if p_cfg is not None:
-                n_p_cars += _perception_cars(perception, seq[i], bev, spec, seq.rig, half, p_cfg, truth, p_rows)
+                n_p_cars += _perception_cars(perception, seq[i], bev, spec, seq.rig, half, p_cfg, truth, p_rows, p_held)
     if offsets is None or not rows["all"]:
         raise LineMarkError(f"{', '.join(seq_dirs)}: no parked car beside the ego in the frames read (--every {every})")
     profile = {}
@@ -141,20 +148,23 @@ def measure(seq_dirs: list[str], every: int = 10, shift_m: float = 0.3, cfg: Fit
                   "p90_abs_error_m": float(np.percentile(np.abs(err), 90)) if len(err) else None},
         "perception": None if p_cfg is None else _before_after(perception, n_p_cars, p_rows,
                                                                p_cfg.contact_angled_outward_m or 0.0),
+        "refiner_cars": None if p_cfg is None else _held_cars(p_held, p_cfg.contact_refined_outward_m or 0.0),
     }
 
 
 def _perception_cars(perception, frame, bev, spec, rig, half: float, cfg: FittingConfig, truth: np.ndarray,
-                     rows: list[tuple[bool, float, float, float]]) -> int:
-    """One frame of part 3: appends, per refined car matched to a true key point, (in an angled row?, signed
-    lateral error (+ outward) before, after without the angled-row correction, after as the pipeline refines) to
-    ``rows``; returns the number of its cars beside the ego matched to a true key point."""
+                     rows: list[tuple[bool, float, float, float]], held: list[tuple[bool, float]] | None = None) -> int:
+    """One frame of part 3: appends, per car the step refined matched to a true key point, (in an angled row?,
+    signed lateral error (+ outward) before, after without the angled-row correction, after as the step refines
+    every car) to ``rows``; and to ``held``, per car with a key point of the key-point refiner matched to a true
+    one beside the ego, (in an angled row?, its signed lateral error); returns the number of its cars beside the
+    ego matched to a true key point."""
     from linemark.fitting.boundary import parked_cars
     from linemark.fitting.contact import row_lean_deg
     from linemark.fitting.fit import fit_painted, painted_aisle_heading
 
     masks, boxes, _ = perception(frame, bev, spec)
-    cars, var = parked_cars(boxes, rig, cfg)
+    cars, var, refined = parked_cars(boxes, rig, cfg, with_refined=True)
     if len(cars) == 0 or len(truth) == 0 or cfg.keypoint_std_m is None:
         return 0
     # (as the pipeline: the rows' lean against the aisle angle of the frame's painted lines; no prior here)
@@ -171,7 +181,32 @@ def _perception_cars(perception, frame, bev, spec, rig, half: float, cfg: Fittin
         s, t = float(side[k]), truth[j[k], 1]
         angled = bool(lean[1.0 if cars[k, 1] > 0 else -1.0] > cfg.contact_angled_lean_deg)
         rows.append((angled, s * (cars[k, 1] - t), s * (plain[k, 1] - t), s * (got[k, 1] - t)))
+    if held is not None:            # the refiner's cars, which the pipeline does not move by an edge (step 7)
+        for k in np.flatnonzero(matched & refined).tolist():
+            s, t = float(side[k]), truth[j[k], 1]
+            held.append((bool(lean[1.0 if cars[k, 1] > 0 else -1.0] > cfg.contact_angled_lean_deg), s * (cars[k, 1] - t)))
     return int(matched.sum())
+
+
+def _held_cars(held: list[tuple[bool, float]], shift_in_use: float = 0.0) -> dict:
+    """Part 3's numbers for the key-point refiner's cars (not moved by an edge in the pipeline): all of them, and
+    those in angled rows before and after the outward shift ``shift_in_use`` m (``contact_refined_outward_m``;
+    its suggested value is minus their median error)."""
+    out: dict = {"cars": len(held), "angled": {"cars": int(sum(a for a, _ in held))}}
+    if not held:
+        return out
+    a = np.asarray(held, float)
+    ang, e = a[:, 0] > 0, a[:, 1]
+    out.update({"within_tol_share": float(np.mean(np.abs(e) <= TOL_M)), "median_error_m": float(np.median(e))})
+    if ang.any():
+        after = np.where(ang, e + shift_in_use, e)
+        out["within_tol_share_after"] = float(np.mean(np.abs(after) <= TOL_M))
+        out["angled"].update({
+            "within_tol_share": float(np.mean(np.abs(e[ang]) <= TOL_M)),
+            "within_tol_share_after": float(np.mean(np.abs(e[ang] + shift_in_use) <= TOL_M)),
+            "median_error_m": float(np.median(e[ang])), "suggested_contact_refined_outward_m": float(max(-np.median(e[ang]), 0.0)),
+            "shift_in_use_m": shift_in_use})
+    return out
 
 
 def _before_after(perception, n_cars: int, rows: list[tuple[bool, float, float, float]], shift_in_use: float = 0.0) -> dict:
@@ -231,6 +266,18 @@ def report(r: dict) -> str:
         else:
             lines.append(f"Perception '{p['name']}': none of its {p['cars']} cars was refined (no key-point noise model, "
                          "or no edge found)")
+    h = r.get("refiner_cars")
+    if h is not None and h["cars"]:
+        lines.append(f"Its key-point refiner's cars beside the ego (the pipeline does not move them by an edge: "
+                     f"contact_refined false): {h['cars']}, within {TOL_M} m {100 * h['within_tol_share']:.1f} %, median error "
+                     f"{h['median_error_m']:+.3f} m")
+        g = h["angled"]
+        if g["cars"]:
+            lines.append(f"  in angled rows ({g['cars']} cars): within {TOL_M} m {100 * g['within_tol_share']:.1f} % "
+                         f"(median error {g['median_error_m']:+.3f} m) -> {100 * g['within_tol_share_after']:.1f} % with "
+                         f"the shift in use ({g['shift_in_use_m']:.3f} m); all of them -> "
+                         f"{100 * h['within_tol_share_after']:.1f} %; suggested contact_refined_outward_m: "
+                         f"{g['suggested_contact_refined_outward_m']:.3f}")
     return "\n".join(lines)
 
 
@@ -283,14 +330,15 @@ def main(argv: list[str] | None = None) -> int:
         except LineMarkError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
-        print(f"contact_angled_outward_m written to {p}")
+        print(f"the contact calibration (contact_angled_outward_m, and a refiner's contact_refined_outward_m) written to {p}")
     return 0
 
 
 def write_angled_shift(onnx_path, r: dict, every: int, model: str | None = None, refiner=None) -> Path:
     """Store the measured angled-row shift of :func:`measure`'s result ``r`` (its perception part) in the
     sidecar of ``onnx_path`` (field ``contact``), or with ``refiner`` (a KeypointRefiner after that network) in the
-    refiner's; :class:`LineMarkError` and the sidecar unchanged when fewer than :data:`MIN_ANGLED_CARS` refined
+    refiner's, with the refiner's own cars' shift (``refined_outward_m``) when at least :data:`MIN_ANGLED_CARS` of
+    them were in angled rows; :class:`LineMarkError` and the sidecar unchanged when fewer than :data:`MIN_ANGLED_CARS` refined
     cars in angled rows were measured."""
     from linemark.net.keypoint_refiner import write_calibration
 
@@ -308,6 +356,12 @@ def write_angled_shift(onnx_path, r: dict, every: int, model: str | None = None,
                "command": "python -m linemark.eval.contact " + " ".join(r["sequences"])
                           + f" --every {every} --perception net" + (f" --model {model}" if model else "")
                           + (f" --refiner {refiner.path}" if refiner is not None else "") + " --write-sidecar"}
+    h = ((r.get("refiner_cars") or {}).get("angled") or {})
+    if refiner is not None and int(h.get("cars", 0)) >= MIN_ANGLED_CARS and h.get("suggested_contact_refined_outward_m") is not None:
+        # the refiner's own cars in angled rows (FittingConfig.contact_refined_outward_m), measured in the same run
+        section.update({"refined_outward_m": round(float(h["suggested_contact_refined_outward_m"]), 4),
+                        "refined_angled_cars": int(h["cars"]),
+                        "refined_median_error_m": round(float(h["median_error_m"]), 4)})
     return write_calibration(onnx_path, refiner, "contact", section)
 
 

@@ -216,18 +216,23 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float,
     """Merge key points of different cameras closer than ``radius_m`` (union-find) -> (K, 2) cars, in the
     order of their union-find roots: the mean of their key points. With ``var_m2`` (M,) the key points'
     variances m^2: the inverse-variance weighted mean, and ((K, 2) cars, (K,) their variances) is returned."""
+    return _merge_views(points_m, view_groups(points_m, camera, radius_m), var_m2)
+
+
+def view_groups(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -> np.ndarray | None:
+    """The car of each key point (M, 2) ego m of cameras ``camera`` (M,) as :func:`associate_views` merges them:
+    (M,) int64 car indices, in the order of their union-find roots; None when no two key points merge (every key
+    point is a car, in its order)."""
     n = len(points_m)
     if n < 2:
-        xy = np.asarray(points_m, np.float64).reshape(-1, 2).copy()
-        return xy if var_m2 is None else (xy, np.asarray(var_m2, np.float64).reshape(-1).copy())
+        return None
     x, y = points_m[:, 0], points_m[:, 1]
     dx, dy = x[:, None] - x[None], y[:, None] - y[None]
     close = (np.sqrt(dx * dx + dy * dy) < radius_m) & (camera[:, None] != camera[None])    # = np.linalg.norm
     ii, jj = np.divmod(close.ravel().nonzero()[0], n)   # row-major (flat: numpy's 2-D nonzero is slow)
     upper = ii < jj                                     # each pair once, i < j
     if not upper.any():                    # nothing to merge: every key point is a car
-        xy = np.asarray(points_m, np.float64).copy()
-        return xy if var_m2 is None else (xy, np.asarray(var_m2, np.float64).reshape(-1).copy())
+        return None
     ii, jj = ii[upper], jj[upper]
     parent = list(range(n))
 
@@ -241,7 +246,15 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float,
         parent[find(i)] = find(j)
     roots = [find(i) for i in range(n)]
     index = {r: k for k, r in enumerate(sorted(set(roots)))}
-    lab = np.array([index[r] for r in roots], np.int64)
+    return np.array([index[r] for r in roots], np.int64)
+
+
+def _merge_views(points_m: np.ndarray, lab: np.ndarray | None, var_m2: np.ndarray | None = None
+                 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """The cars of :func:`associate_views` from the key points' groups ``lab`` (:func:`view_groups`)."""
+    if lab is None:
+        xy = np.asarray(points_m, np.float64).reshape(-1, 2).copy()
+        return xy if var_m2 is None else (xy, np.asarray(var_m2, np.float64).reshape(-1).copy())
     if var_m2 is not None:
         w = 1.0 / np.asarray(var_m2, np.float64).reshape(-1)
         sw = np.bincount(lab, w)
@@ -275,28 +288,37 @@ def vehicle_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> np.nda
     return associate_views(pts, cams, cfg.boundary_assoc_m)
 
 
-def parked_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig) -> tuple[np.ndarray, np.ndarray | None]:
+def parked_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig, with_refined: bool = False):
     """Steps 1-2 with each key point weighted by its camera's noise (``cfg.keypoint_std_m``, growing beyond
     ``cfg.keypoint_noise_ref_m``: :func:`keypoint_variance`): ((K, 2) ego x, y metres of the parked cars, (K,)
     the variance m^2 of each, after the inverse-variance merge of its views). The pipeline's cars: the raw
     boundary line weights its row by them, and the backend's car filter takes them as measurement noise.
-    Without ``keypoint_std_m`` (None, the default): :func:`vehicle_cars` and None."""
+    Without ``keypoint_std_m`` (None, the default): :func:`vehicle_cars` and None.
+
+    ``with_refined``: and third (K,) bool, the cars with at least one key point the refiner placed (a finite
+    ``VehicleBoxes.contact_spread_px``; all False without a noise model)."""
     if cfg.keypoint_std_m is None:
-        return vehicle_cars(vehicles, rig, cfg), None
+        cars = vehicle_cars(vehicles, rig, cfg)
+        return (cars, None, np.zeros(len(cars), bool)) if with_refined else (cars, None)
     vehicles = _finite_boxes(vehicles)
     pts, cams, idx = vehicle_keypoints(vehicles, rig, cfg, with_index=True)
     if len(pts) == 0:
-        return np.zeros((0, 2)), np.zeros(0)
+        return (np.zeros((0, 2)), np.zeros(0)) + ((np.zeros(0, bool),) if with_refined else ())
     var = keypoint_variance(pts, np.asarray(cfg.keypoint_std_m, np.float64)[cams.astype(np.intp)], cfg.keypoint_noise_ref_m)
+    spread = vehicles.contact_spread_px[idx]
+    refined = np.isfinite(spread)
     if cfg.keypoint_spread and cfg.keypoint_spread_std is not None:
         # the refined key points: their own noise, from the refiner's spread (the others: their camera's)
-        spread = vehicles.contact_spread_px[idx]
-        k = np.isfinite(spread).nonzero()[0]
+        k = refined.nonzero()[0]
         if len(k):
             sd = spread_std_m(rig, vehicles.contact_uv[idx[k]], cams[k], spread[k], cfg.keypoint_spread_std)
             ok = np.isfinite(sd)
             var[k[ok]] = sd[ok] ** 2
-    return associate_views(pts, cams, cfg.boundary_assoc_m, var)
+    lab = view_groups(pts, cams, cfg.boundary_assoc_m)
+    cars, car_var = _merge_views(pts, lab, var)
+    if not with_refined:
+        return cars, car_var
+    return cars, car_var, (refined if lab is None else np.bincount(lab, refined, minlength=len(cars)) > 0)
 
 
 def boundary_from_cars(cars_m: np.ndarray, spec: BevSpec, half_width_m: float, cfg: FittingConfig,

@@ -118,6 +118,14 @@ class FittingConfig:
     # a car whose shadow edge (after the angled-row shift) lies more than this far from its key point, m, is not
     # moved: the edge disagrees with the key point by more than the key points' own error. None: no limit (shipped)
     contact_max_shift_m: float | None = None
+    # whether the contact step also moves the cars the key-point refiner placed (a finite refiner spread on one of
+    # their key points). False (shipped, session 36): the refined key points (median lateral error 0.04 m) are
+    # better than the shadow edge read from them; the step moves only the network's own key points
+    contact_refined: bool = False
+    # those refined cars, in an angled row (as step 5), are put this far further out, m: the refiner's own inward bias
+    # on slanted edges. None takes the perception's calibration (the refiner's sidecar, ``contact.refined_outward_m``),
+    # 0 without one; 0: no correction. Only with ``contact_refined`` False
+    contact_refined_outward_m: float | None = None
     # angled rows: on a side whose slot dividers lean more than ``contact_angled_lean_deg`` from the aisle's normal
     # (linemark.fitting.contact.row_lean_deg) a refined car is put ``contact_angled_outward_m`` further out (its
     # facing edge is slanted, and the shadow edge at the key point's x lies inward of the edge's middle). A
@@ -179,6 +187,9 @@ class FittingConfig:
         if self.contact_angled_outward_m is not None and not 0.0 <= self.contact_angled_outward_m <= self.contact_search_m:
             raise ConfigError(f"fitting config: field 'contact_angled_outward_m' must lie in [0, contact_search_m "
                               f"({self.contact_search_m})], got {self.contact_angled_outward_m}")
+        if self.contact_refined_outward_m is not None and not 0.0 <= self.contact_refined_outward_m <= self.contact_search_m:
+            raise ConfigError(f"fitting config: field 'contact_refined_outward_m' must lie in [0, contact_search_m "
+                              f"({self.contact_search_m})], got {self.contact_refined_outward_m}")
         if self.contact_max_shift_m is not None and not self.contact_max_shift_m > 0:
             raise ConfigError(f"fitting config: field 'contact_max_shift_m' must be > 0 or None, got {self.contact_max_shift_m}")
         if not 0.0 < self.contact_min_rows <= 1.0:

@@ -214,53 +214,78 @@ def row_lean_deg(labels: np.ndarray, spec: BevSpec, half_width_m: float,
 
 
 def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np.ndarray, labels: np.ndarray,
-                      spec: BevSpec, half_width_m: float, cfg: FittingConfig, aisle_heading_rad: float | None = None
-                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+                      spec: BevSpec, half_width_m: float, cfg: FittingConfig, aisle_heading_rad: float | None = None,
+                      fixed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Cars (K, 2) ego m with variances (K,) m^2 (or None), the stitched BEV ``bev_rgb`` (H, W, 3) uint8 and the
     class ids ``labels`` (H, W) at ``spec`` -> (the cars with refined y (K, 2), their variances (K,) or None,
     (K,) bool which cars were refined). ``aisle_heading_rad``: the frame's aisle angle in the ego frame (the
     fitted lane / median lines', :func:`~linemark.fitting.fit.painted_aisle_heading`) for the rows' lean (step
-    5), None for the ego heading. The inputs are not modified; with ``cfg.contact_ratio`` 0 nothing is."""
+    5), None for the ego heading. ``fixed`` (K,) bool: cars never moved (the refiner's, unless
+    ``cfg.contact_refined``); they still count for which cars are candidates. The inputs are not modified; with
+    ``cfg.contact_ratio`` 0 nothing is."""
     cars = np.asarray(cars_m, np.float64).reshape(-1, 2)
     done = np.zeros(len(cars), bool)
     if cfg.contact_ratio <= 0 or len(cars) == 0:
         return cars, var_m2, done
     cand = boundary_candidates(cars, spec, half_width_m, cfg)
-    if not cand:
+    held: list[int] = []            # the refiner's cars among them, beside the ego: not moved by an edge (step 7)
+    if fixed is not None and not cfg.contact_refined:
+        free = ~np.asarray(fixed, bool).reshape(len(cars))
+        held = [k for k in cand if not free[k] and abs(cars[k, 1]) > half_width_m]
+        cand = [k for k in cand if free[k]]
+    shift_held = cfg.contact_refined_outward_m or 0.0
+    if not held or shift_held <= 0:
+        held = []
+    if not cand and not held:
         return cars, var_m2, done
-    cand = np.asarray(cand)
-    win = contact_windows(cars[cand], bev_rgb, labels, spec, half_width_m, cfg)     # (every candidate is beside)
-    n_ground = win.ground_cols
-    dark = win.darker_than(cfg.contact_ratio)
-    dark = dark[:, :, n_ground:-1] & dark[:, :, n_ground + 1:]             # two in a row, beyond the floor's columns
-    found = dark.any(axis=2)                                                                 # (K, R)
-    n_found = found.sum(axis=1)
-    good = (n_found >= cfg.contact_min_rows * dark.shape[1]) & win.inside
-    if not good.any():
-        return cars, var_m2, done
-    # the median column of each good car's rows with an edge (rows without one sorted last)
-    srt = np.sort(np.where(found[good], dark[good].argmax(axis=2) + n_ground, len(win.offsets_m)), axis=1)
-    n = n_found[good]
-    rows = np.arange(len(n))
-    med = 0.5 * (srt[rows, (n - 1) // 2] + srt[rows, n // 2])
     out = cars.copy()
-    kk = cand[win.index[good]]
-    shift = med * spec.m_per_px + win.offsets_m[0]
-    if cfg.contact_angled_outward_m:
-        # cars in angled rows: their edge read outward by the calibration (step 5 of the module doc)
-        lean = row_lean_deg(labels, spec, half_width_m, sides=set(win.side[good].tolist()),
-                            aisle_heading_rad=aisle_heading_rad)
-        shift = shift + np.array([cfg.contact_angled_outward_m if lean[s] > cfg.contact_angled_lean_deg else 0.0
-                                  for s in win.side[good].tolist()])
-    if cfg.contact_max_shift_m is not None:
-        near = np.abs(shift) <= cfg.contact_max_shift_m                  # step 6: an edge far from the key point
-        kk, shift, side = kk[near], shift[near], win.side[good][near]
-    else:
-        side = win.side[good]
-    out[kk, 1] = cars[kk, 1] + side * shift
-    done[kk] = True
-    if var_m2 is None:
-        return out, None, done
-    var = np.asarray(var_m2, np.float64).copy()
-    var[kk] = np.minimum(var[kk], cfg.contact_std_m ** 2)
+    var = None if var_m2 is None else np.asarray(var_m2, np.float64).copy()
+    lean: dict[float, float] = {}
+
+    def leans(sides: set[float]) -> dict[float, float]:
+        # the rows' lean per side (row_lean_deg), read once per frame for the sides asked so far
+        missing = {s for s in sides if s not in lean}
+        if missing:
+            lean.update(row_lean_deg(labels, spec, half_width_m, sides=missing, aisle_heading_rad=aisle_heading_rad))
+        return lean
+
+    if cand:
+        cand_a = np.asarray(cand)
+        win = contact_windows(cars[cand_a], bev_rgb, labels, spec, half_width_m, cfg)     # (every candidate is beside)
+        n_ground = win.ground_cols
+        dark = win.darker_than(cfg.contact_ratio)
+        dark = dark[:, :, n_ground:-1] & dark[:, :, n_ground + 1:]             # two in a row, beyond the floor's columns
+        found = dark.any(axis=2)                                                                 # (K, R)
+        n_found = found.sum(axis=1)
+        good = (n_found >= cfg.contact_min_rows * dark.shape[1]) & win.inside
+        if good.any():
+            # the median column of each good car's rows with an edge (rows without one sorted last)
+            srt = np.sort(np.where(found[good], dark[good].argmax(axis=2) + n_ground, len(win.offsets_m)), axis=1)
+            n = n_found[good]
+            rows = np.arange(len(n))
+            med = 0.5 * (srt[rows, (n - 1) // 2] + srt[rows, n // 2])
+            kk = cand_a[win.index[good]]
+            shift = med * spec.m_per_px + win.offsets_m[0]
+            if cfg.contact_angled_outward_m:
+                # cars in angled rows: their edge read outward by the calibration (step 5 of the module doc)
+                lv = leans(set(win.side[good].tolist()))
+                shift = shift + np.array([cfg.contact_angled_outward_m if lv[s] > cfg.contact_angled_lean_deg else 0.0
+                                          for s in win.side[good].tolist()])
+            if cfg.contact_max_shift_m is not None:
+                near = np.abs(shift) <= cfg.contact_max_shift_m                  # step 6: an edge far from the key point
+                kk, shift, side = kk[near], shift[near], win.side[good][near]
+            else:
+                side = win.side[good]
+            out[kk, 1] = cars[kk, 1] + side * shift
+            done[kk] = True
+            if var is not None:
+                var[kk] = np.minimum(var[kk], cfg.contact_std_m ** 2)
+    if held:
+        # step 7: the refiner's cars in angled rows, put outward by its own calibration (their variance kept)
+        sides = [1.0 if cars[k, 1] > 0 else -1.0 for k in held]
+        lv = leans(set(sides))
+        for k, s in zip(held, sides, strict=True):
+            if lv[s] > cfg.contact_angled_lean_deg:
+                out[k, 1] = cars[k, 1] + s * shift_held
+                done[k] = True
     return out, var, done

@@ -110,14 +110,15 @@ def write_refiner_sidecar(onnx_path: str | os.PathLike, crop_px: int, training: 
 
 class KeypointRefiner:
     """An onnxruntime session of an exported :class:`~linemark.net.model.refiner.ContactRefiner` plus its sidecar;
-    use :meth:`load`. ``keypoint_std_m``, ``keypoint_bias_share`` and ``contact_angled_outward_m``: the key-point
-    calibrations measured with this refiner (None where not measured); ``keypoint_spread_std`` the table that
+    use :meth:`load`. ``keypoint_std_m``, ``keypoint_bias_share``, ``contact_angled_outward_m`` and
+    ``contact_refined_outward_m``: the key-point calibrations measured with this refiner (None where not measured); ``keypoint_spread_std`` the table that
     turns a key point's spread into its ground noise (None where not measured, or without the ``spread`` output);
     ``has_spread``: whether the graph gives the spread."""
 
     def __init__(self, session, sidecar: dict, path: Path, selection: RefineSelection | None = None) -> None:
         from linemark.net.sidecar import (
             contact_angled_outward,
+            contact_refined_outward,
             keypoint_bias_share,
             keypoint_spread_std,
             keypoint_std,
@@ -132,6 +133,7 @@ class KeypointRefiner:
         self.keypoint_std_m = keypoint_std(sidecar.get("keypoints"), where)
         self.keypoint_bias_share = keypoint_bias_share(sidecar.get("keypoints"), where)
         self.contact_angled_outward_m = contact_angled_outward(sidecar.get("contact"), where)
+        self.contact_refined_outward_m = contact_refined_outward(sidecar.get("contact"), where)
         self.has_spread = SPREAD_OUTPUT in [o.name for o in session.get_outputs()]
         spread = keypoint_spread_std(sidecar.get("keypoints"), where)
         if spread is not None and not self.has_spread:
@@ -210,6 +212,7 @@ def write_refiner_calibration(onnx_path: str | os.PathLike, key: str, section: d
     and the network it was measured with (``network_sha256``), and hold valid values."""
     from linemark.net.sidecar import (
         contact_angled_outward,
+        contact_refined_outward,
         keypoint_bias_share,
         keypoint_spread_std,
         keypoint_std,
@@ -229,6 +232,7 @@ def write_refiner_calibration(onnx_path: str | os.PathLike, key: str, section: d
         keypoint_spread_std(section, str(p))
     else:
         contact_angled_outward(section, str(p))
+        contact_refined_outward(section, str(p))
     d[key] = section
     atomic_write_text(p, json.dumps(d, indent=1))
     return p

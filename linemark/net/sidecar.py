@@ -9,12 +9,14 @@
      "calibration": {"class_weights": [1, ...], "onnx_sha256": "...", ...},     # optional, linemark calibrate
      "keypoints": {"keypoint_std_m": [F, R, L, R], "bias_share": b, "onnx_sha256": "...", ...},
                                                             # optional, python -m linemark.eval.keypoints
-     "contact": {"angled_outward_m": d, "onnx_sha256": "...", ...}}   # optional, python -m linemark.eval.contact
+     "contact": {"angled_outward_m": d, "refined_outward_m": r, "onnx_sha256": "...", ...}}
+                                                            # optional, python -m linemark.eval.contact
 
 The last two calibrate the network's vehicle key points for the pipeline (``linemark.pipeline.resolve_config``):
 their ground noise per camera and the share of it that is a bias of the car (``BackendConfig.car_bias_share``),
 and how far the contact refinement lands inward of the true key point in angled rows
-(``FittingConfig.contact_angled_outward_m``). Each is measured on this ONNX file (its ``onnx_sha256``).
+(``FittingConfig.contact_angled_outward_m``), and a key-point refiner's own points there
+(``FittingConfig.contact_refined_outward_m``, in a refiner's sidecar). Each is measured on this ONNX file (its ``onnx_sha256``).
 """
 
 from __future__ import annotations
@@ -145,6 +147,19 @@ def contact_angled_outward(contact: dict[str, Any] | None, where: str) -> float 
     return float(v)
 
 
+def contact_refined_outward(contact: dict[str, Any] | None, where: str) -> float | None:
+    """The ``refined_outward_m`` of a sidecar's ``"contact"`` field (m the key-point refiner's cars of angled rows
+    are moved outward, ``FittingConfig.contact_refined_outward_m``), None without one (the field is optional: a
+    calibration written before session 36 lacks it); :class:`ModelError` naming the file and field when it is not
+    a number in [0, 1)."""
+    if not isinstance(contact, dict) or "refined_outward_m" not in contact:
+        return None
+    v = contact["refined_outward_m"]
+    if not (isinstance(v, int | float) and not isinstance(v, bool) and 0.0 <= v < 1.0):
+        raise ModelError(f"{where}: field 'contact.refined_outward_m' must be a number in [0, 1) m, got {v!r}")
+    return float(v)
+
+
 def write_contact_calibration(onnx_path: str | os.PathLike, contact: dict[str, Any]) -> Path:
     """Set the sidecar's ``"contact"`` field (``python -m linemark.eval.contact --perception net
     --write-sidecar``), atomically; the rest is kept as it is. It must have been measured on this ONNX file
@@ -154,6 +169,7 @@ def write_contact_calibration(onnx_path: str | os.PathLike, contact: dict[str, A
     if contact.get("onnx_sha256") != d.get("onnx_sha256"):
         raise ModelError(f"{p}: the contact calibration was measured on another model file (field 'onnx_sha256')")
     contact_angled_outward(contact, str(p))
+    contact_refined_outward(contact, str(p))
     d["contact"] = contact
     atomic_write_text(p, json.dumps(d, indent=1))
     return p

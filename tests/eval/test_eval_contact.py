@@ -59,6 +59,8 @@ def test_a_perception_s_cars_before_and_after(rendered):
     assert 0 < g["refined"] <= p["refined"]
     assert g["suggested_contact_angled_outward_m"] == pytest.approx(-g["median_error_m_uncorrected"])
     assert "in angled rows" in report(r) and "suggested contact_angled_outward_m" in report(r)
+    # the noisy oracle has no key-point refiner: none of its cars is the refiner's
+    assert r["refiner_cars"]["cars"] == 0 and "key-point refiner" not in report(r)
     # without a noise model nothing is refined, and the report says so
     r = measure([str(rendered)], every=1, progress=False, perception=NoisyGtPerception(0))
     assert r["perception"]["refined"] == 0 and "none of its" in report(r)
@@ -102,3 +104,20 @@ def test_the_angled_shift_is_written_to_a_sidecar_only_when_measured_enough(rend
     assert "needs --perception net" in capsys.readouterr().err
     assert main([str(rendered), "--no-progress", "--model", str(onnx)]) == 2
     assert "needs --perception net" in capsys.readouterr().err
+
+
+def test_the_refiners_cars_give_their_own_angled_shift():
+    from linemark.eval.contact import _held_cars
+
+    # (angled?, signed lateral error m): three angled cars 0.05 m inward at the median, two others
+    h = _held_cars([(True, -0.02), (True, -0.05), (True, -0.18), (False, 0.01), (False, 0.30)], shift_in_use=0.05)
+    assert h["cars"] == 5 and h["angled"]["cars"] == 3
+    assert h["median_error_m"] == pytest.approx(-0.02)
+    assert h["within_tol_share"] == pytest.approx(3 / 5)
+    g = h["angled"]
+    assert g["median_error_m"] == pytest.approx(-0.05) and g["suggested_contact_refined_outward_m"] == pytest.approx(0.05)
+    assert g["within_tol_share"] == pytest.approx(2 / 3) and g["within_tol_share_after"] == pytest.approx(1.0)
+    assert h["within_tol_share_after"] == pytest.approx(4 / 5)
+    # cars landing outward suggest no shift (never an inward one)
+    assert _held_cars([(True, 0.1)])["angled"]["suggested_contact_refined_outward_m"] == 0.0
+    assert _held_cars([]) == {"cars": 0, "angled": {"cars": 0}}

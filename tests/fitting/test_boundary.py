@@ -273,6 +273,25 @@ def test_parked_cars_take_a_refined_key_points_noise_from_its_spread():
         == pytest.approx([0.09, 0.01])
 
 
+def test_parked_cars_say_which_cars_hold_a_refined_key_point():
+    from linemark.fitting.boundary import parked_cars
+
+    # a car seen by the left and the front camera (merged: its left key point is refined), and a car of its own
+    vb = boxes_at({"left": [[2.0, 3.0], [-2.0, 3.0]], "front": [[2.0, 3.2]]})
+    vb = VehicleBoxes(vb.boxes_xyxy, vb.scores, vb.camera, parked=vb.parked,
+                      contact_uv=np.stack([(vb.boxes_xyxy[:, 0] + vb.boxes_xyxy[:, 2]) / 2, vb.boxes_xyxy[:, 3]], 1),
+                      contact_spread_px=[5.0, np.nan, np.nan])
+    cfg = FittingConfig(keypoint_std_m=(0.6, 0.6, 0.2, 0.2))
+    xy, var, refined = parked_cars(vb, RIG, cfg, with_refined=True)
+    assert len(xy) == 2
+    assert refined[np.argmin(np.abs(xy[:, 0] - 2.0))] and not refined[np.argmin(np.abs(xy[:, 0] + 2.0))]
+    xy2, var2 = parked_cars(vb, RIG, cfg)                   # the same cars without the flags
+    assert xy2.tolist() == xy.tolist() and var2.tolist() == var.tolist()
+    # without a noise model nothing counts as refined; no key point: empty
+    assert parked_cars(vb, RIG, FittingConfig(), with_refined=True)[2].tolist() == [False, False]
+    assert len(parked_cars(VehicleBoxes.empty(), RIG, cfg, with_refined=True)[2]) == 0
+
+
 @pytest.mark.parametrize("field, value", [("keypoint_std_m", (0.3, 0.3, 0.3)), ("keypoint_std_m", (0.3, 0.0, 0.3, 0.3)),
                                           ("keypoint_cameras", ()), ("keypoint_cameras", ("left", "top")),
                                           ("keypoint_noise_ref_m", 0.0),

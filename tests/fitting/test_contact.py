@@ -251,3 +251,39 @@ def test_a_car_in_an_angled_row_is_put_further_out_by_the_calibration():
     plain = FittingConfig(keypoint_std_m=CFG.keypoint_std_m, contact_ratio=0.8, contact_angled_outward_m=0.0)
     out, _, _ = refine_by_contact(cars, None, bev, labels, SPEC, HALF_WIDTH, plain)
     assert out[0, 1] == pytest.approx(2.6, abs=1.5 * M)
+
+
+def test_the_refiners_cars_are_not_moved_by_an_edge_unless_asked():
+    # both cars 0.25 m inward of their shadow edge; the left one's key point is the refiner's
+    bev, labels = floor_with_cars([2.4, -3.1])
+    cars = np.array([[1.0, 2.15], [1.0, -2.85]])
+    var0 = np.array([0.1 ** 2, 0.3 ** 2])
+    fixed = np.array([True, False])
+    out, var, done = refine_by_contact(cars, var0, bev, labels, SPEC, HALF_WIDTH, CFG, fixed=fixed)
+    assert done.tolist() == [False, True]
+    assert out[0].tolist() == cars[0].tolist() and var[0] == var0[0]       # kept, with its own variance
+    assert out[1, 1] == pytest.approx(-3.1, abs=1.5 * M)
+    # contact_refined: the step moves every car, as before session 36
+    both = dataclasses.replace(CFG, contact_refined=True)
+    out, _, done = refine_by_contact(cars, var0, bev, labels, SPEC, HALF_WIDTH, both, fixed=fixed)
+    assert done.all() and out[0, 1] == pytest.approx(2.4, abs=1.5 * M)
+    # every candidate fixed: nothing is read or moved
+    out, var, done = refine_by_contact(cars, var0, bev, labels, SPEC, HALF_WIDTH, CFG, fixed=np.array([True, True]))
+    assert not done.any() and out.tolist() == cars.tolist() and var.tolist() == var0.tolist()
+
+
+def test_the_refiners_cars_in_an_angled_row_are_put_out_by_their_own_calibration():
+    bev, _ = floor_with_cars([2.6, -2.6])
+    labels = np.zeros(SPEC.shape, np.uint8)
+    slot_row(labels, +1, 30.0, entrance_m=1.7)           # the left row is angled, the right one perpendicular
+    slot_row(labels, -1, 0.0, entrance_m=1.7)
+    cars = np.array([[-0.5, 2.45], [-0.5, -2.45]])
+    var0 = np.array([0.05 ** 2, 0.05 ** 2])
+    cfg = dataclasses.replace(CFG, contact_refined_outward_m=0.07)
+    out, var, done = refine_by_contact(cars, var0, bev, labels, SPEC, HALF_WIDTH, cfg, fixed=np.array([True, True]))
+    assert done.tolist() == [True, False]
+    assert out[0, 1] == pytest.approx(2.45 + 0.07)               # the key point itself, not the edge, moved out
+    assert out[1, 1] == -2.45
+    assert var.tolist() == var0.tolist()
+    with pytest.raises(ConfigError, match="contact_refined_outward_m"):
+        dataclasses.replace(CFG, contact_refined_outward_m=-0.1)

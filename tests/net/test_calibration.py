@@ -291,6 +291,16 @@ def test_bias_share_and_angled_shift_in_the_sidecar_reach_the_pipeline(shipped_c
     assert cfg.backend.car_bias_share == 0.5 and cfg.fitting.contact_angled_outward_m == 0.0
     gt = Pipeline(rig, spec, PipelineConfig(), GtPerception()).config
     assert gt.backend.car_bias_share is None and gt.fitting.contact_angled_outward_m is None
+    # a refiner's own cars' shift (contact_refined_outward_m) is taken the same way, and a config's own wins
+    from linemark.pipeline import resolve_config
+
+    class WithRefiner(GtPerception):
+        contact_refined_outward_m = 0.04
+
+    assert resolve_config(PipelineConfig(), WithRefiner()).fitting.contact_refined_outward_m == 0.04
+    own = PipelineConfig(fitting=FittingConfig(contact_refined_outward_m=0.0))
+    assert resolve_config(own, WithRefiner()).fitting.contact_refined_outward_m == 0.0
+    assert resolve_config(PipelineConfig(), GtPerception()).fitting.contact_refined_outward_m is None
     # bad fields are refused before anything is written, naming the file and the field
     before = side_path.read_text()
     with pytest.raises(ModelError, match=r"small.json: field 'keypoints.bias_share'"):

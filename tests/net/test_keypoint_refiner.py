@@ -133,7 +133,15 @@ def test_calibrations_are_kept_for_this_refiner_file_only(refiner_file, tmp_path
                                                 "refiner_sha256": file_sha256(path)})
     ref = KeypointRefiner.load(path)
     assert ref.keypoint_std_m == (0.3, 0.3, 0.2, 0.2) and ref.keypoint_bias_share == 0.2
-    assert ref.contact_angled_outward_m == 0.1
+    assert ref.contact_angled_outward_m == 0.1 and ref.contact_refined_outward_m is None   # (optional: not measured)
+    # the refiner's own cars' shift (session 36) beside it: read back, and a bad one refused with the file unchanged
+    good = {"angled_outward_m": 0.1, "refined_outward_m": 0.04, "network_sha256": "n" * 64, "refiner_sha256": file_sha256(path)}
+    write_refiner_calibration(path, "contact", good)
+    assert KeypointRefiner.load(path).contact_refined_outward_m == 0.04
+    kept = path.with_suffix(".json").read_text()
+    with pytest.raises(ModelError, match="contact.refined_outward_m"):
+        write_refiner_calibration(path, "contact", {**good, "refined_outward_m": 1.5})
+    assert path.with_suffix(".json").read_text() == kept
     assert read_refiner_sidecar(path)["keypoints"]["network_sha256"] == "n" * 64
 
 
