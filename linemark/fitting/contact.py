@@ -29,7 +29,11 @@ just inside the footprint edge are both visible). So, per car beside the ego (``
    (``python -m linemark.eval.contact ... --perception net --write-sidecar`` measures it);
 6. with ``contact_max_shift_m`` (None by default: no limit) a car whose edge, after step 5, lies farther than
    that from its key point is left as it was (not moved, its variance kept): the edge and the key point disagree
-   by more than the refined key points' own error (session 34: measured, not shipped, ``docs/evaluation.md``).
+   by more than the refined key points' own error (session 34: measured, not shipped, ``docs/evaluation.md``);
+7. a car with a key point the key-point refiner placed (``fixed``: a finite refiner spread) is not moved by an
+   edge unless ``contact_refined``: the refined key points are better than the edge read from them (session 36,
+   ``docs/evaluation.md``). In an angled row (as step 5) it is put ``contact_refined_outward_m`` further out instead,
+   its variance kept: the refiner's own inward bias on slanted edges, kept in the refiner's sidecar.
 
 The ratio is a property of how dark contact shadows are against the floor. The shipped value was measured on
 the tuning layouts, not derived from the renderer (see ``docs/fitting.md``). It is a calibration, like the
