@@ -47,14 +47,19 @@ def outputs_digest(outputs) -> str:
 
 
 def fitting_overrides(items: list[str]) -> FittingConfig:
-    """``FIELD=VALUE`` strings -> a FittingConfig with those fields (numbers as the field's type); SystemExit
-    with a one-line message naming the field for anything else."""
+    """``FIELD=VALUE`` strings -> a FittingConfig with those fields (numbers as the field's type, true / false for
+    a bool one); SystemExit with a one-line message naming the field for anything else."""
     types = {f.name: f.type for f in dataclasses.fields(FittingConfig)}
     kw = {}
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or name not in types:
             raise SystemExit(f"error: --fitting {item!r}: expected FIELD=VALUE with a FittingConfig field")
+        if types[name] == "bool":
+            if value.lower() not in ("true", "false"):
+                raise SystemExit(f"error: --fitting {item!r}: field '{name}' needs true or false")
+            kw[name] = value.lower() == "true"
+            continue
         try:
             kw[name] = int(value) if types[name] == "int" else float(value)
         except ValueError:
