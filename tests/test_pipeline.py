@@ -153,6 +153,16 @@ def test_fit_stage_refines_noisy_cars_by_the_bev_contact_shadow(toy):
     assert np.array_equal(pipe.fit_stage(masks, vehicles, None).cars_m, cars)
     exact = Pipeline(toy.rig, spec, PipelineConfig(fitting=FittingConfig(contact_ratio=0.8)), GtPerception())
     assert np.array_equal(exact.fit_stage(masks, vehicles, None, bev).cars_m, exact.fit_stage(masks, vehicles, None).cars_m)
+    # boxes whose key points the refiner placed (a finite spread): their cars are left as they are, unless the
+    # config asks for the step on them too (contact_refined)
+    from linemark.structures import VehicleBoxes
+
+    spread = VehicleBoxes(vehicles.boxes_xyxy, vehicles.scores, vehicles.camera, vehicles.track_id, vehicles.parked,
+                          vehicles.contact_uv, np.full(len(vehicles), 3.0))
+    assert np.array_equal(pipe.fit_stage(masks, spread, None, bev).cars_m, plain.fit_stage(masks, spread, None).cars_m)
+    both = Pipeline(toy.rig, spec, PipelineConfig(fitting=FittingConfig(keypoint_std_m=std, contact_ratio=0.8,
+                                                                        contact_refined=True)), GtPerception())
+    assert np.array_equal(both.fit_stage(masks, spread, None, bev).cars_m, cars2)
 
 
 def _median_lines(headings_deg, lengths_m):
