@@ -26,7 +26,7 @@ from linemark.backend import BackendConfig, LineTracker
 from linemark.errors import ConfigError, SequenceError
 from linemark.fitting import FittingConfig, fit_frame
 from linemark.fitting.boundary import boundary_detections, parked_cars
-from linemark.fitting.contact import refine_by_contact
+from linemark.fitting.contact import moves_any, refine_by_contact
 from linemark.fitting.fit import aisle_heading_of, fit_painted, painted_aisle_heading
 from linemark.geometry.bev import BevSpec
 from linemark.geometry.rig import Rig
@@ -396,8 +396,7 @@ class Pipeline:
         cars, var, refined = parked_cars(vehicles, self.rig, fc, with_refined=True) if self.rig is not None else (None, None, None)
         keys = cars
         painted = None
-        if (bev is not None and cars is not None and len(cars) and fc.contact_ratio > 0 and fc.keypoint_std_m is not None
-                and (fc.contact_refined or not refined.all())):
+        if bev is not None and cars is not None and len(cars) and fc.keypoint_std_m is not None and moves_any(fc, refined):
             # the painted lines first: their aisle angle is the one the rows' lean is read against
             if masks.labels.shape == self.bev_spec.shape:
                 painted = fit_painted(masks.labels, fc, self.bev_spec.m_per_px, aisle_prior_rad)

@@ -217,6 +217,18 @@ def row_lean_deg(labels: np.ndarray, spec: BevSpec, half_width_m: float,
     return out
 
 
+def moves_any(cfg: FittingConfig, fixed: np.ndarray | None) -> bool:
+    """Whether :func:`refine_by_contact` with ``cfg`` can move a car when ``fixed`` (K,) bool of them are the
+    refiner's: the step is on (``contact_ratio`` > 0) and some car is not fixed, or the fixed ones are moved too
+    (``contact_refined``), or they take their angled-row shift (``contact_refined_outward_m`` > 0). The pipeline
+    skips the step (and the painted lines it needs first) otherwise."""
+    if cfg.contact_ratio <= 0:
+        return False
+    if fixed is None or cfg.contact_refined or (cfg.contact_refined_outward_m or 0.0) > 0:
+        return True
+    return not np.asarray(fixed, bool).all()
+
+
 def refine_by_contact(cars_m: np.ndarray, var_m2: np.ndarray | None, bev_rgb: np.ndarray, labels: np.ndarray,
                       spec: BevSpec, half_width_m: float, cfg: FittingConfig, aisle_heading_rad: float | None = None,
                       fixed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:

@@ -287,3 +287,14 @@ def test_the_refiners_cars_in_an_angled_row_are_put_out_by_their_own_calibration
     assert var.tolist() == var0.tolist()
     with pytest.raises(ConfigError, match="contact_refined_outward_m"):
         dataclasses.replace(CFG, contact_refined_outward_m=-0.1)
+
+
+def test_the_step_runs_while_it_can_move_a_car():
+    from linemark.fitting.contact import moves_any
+
+    all_fixed, some = np.array([True, True]), np.array([True, False])
+    assert moves_any(CFG, None) and moves_any(CFG, some)
+    assert not moves_any(CFG, all_fixed)                                        # the refiner's cars only, no shift
+    assert moves_any(dataclasses.replace(CFG, contact_refined_outward_m=0.03), all_fixed)   # their angled-row shift
+    assert moves_any(dataclasses.replace(CFG, contact_refined=True), all_fixed)
+    assert not moves_any(dataclasses.replace(CFG, contact_ratio=0.0), some)
