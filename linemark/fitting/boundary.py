@@ -182,6 +182,10 @@ def vehicle_keypoints(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig, with
     return g[good], cam[good].astype(np.int8)
 
 
+# +u, -u, +v, -v: one camera pixel each way (lateral_m_per_px's central differences)
+_LATERAL_OFFSETS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+
+
 def lateral_m_per_px(rig: Rig, pixels: np.ndarray, camera: np.ndarray) -> np.ndarray:
     """(N,) metres across the ego heading (ego y) that one camera pixel of error moves a ground key point at
     ``pixels`` (N, 2) of cameras ``camera`` (N,), for an error in a random direction: the root mean square of
@@ -195,9 +199,6 @@ def lateral_m_per_px(rig: Rig, pixels: np.ndarray, camera: np.ndarray) -> np.nda
     du, dv = (y[:n] - y[n:2 * n]) / 2.0, (y[2 * n:3 * n] - y[3 * n:]) / 2.0
     return np.sqrt((du ** 2 + dv ** 2) / 2.0)
 
-
-# +u, -u, +v, -v: one camera pixel each way (lateral_m_per_px's central differences)
-_LATERAL_OFFSETS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 
 def spread_std_m(rig: Rig, pixels: np.ndarray, camera: np.ndarray, spread_px: np.ndarray,
