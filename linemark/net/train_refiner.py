@@ -219,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data-root", type=Path, default=Path("runs/refiner-data"),
                     help="where the training and validation sequences are (generated when missing)")
     ap.add_argument("--data-seed", type=int, default=5000)
-    ap.add_argument("--seqs-per-preset", type=int, default=4)
+    ap.add_argument("--seqs-per-preset", type=int, default=8)
     ap.add_argument("--frames", type=int, default=50)
     ap.add_argument("--val-frames", type=int, default=20)
     ap.add_argument("--render-size", default="1280x960", metavar="WxH",
@@ -227,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--presets", default=",".join(DEFAULT_PRESETS),
                     help=f"comma-separated, of {', '.join(PRESET_NAMES + EXTRA_PRESETS)}")
     ap.add_argument("--every", type=int, default=2, help="every n-th frame of a training sequence gives samples")
-    ap.add_argument("--steps", type=int, default=6000)
+    ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--width", type=int, default=48, help="channels of the refiner's stride-4 layers")
