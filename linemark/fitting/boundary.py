@@ -200,7 +200,6 @@ def lateral_m_per_px(rig: Rig, pixels: np.ndarray, camera: np.ndarray) -> np.nda
     return np.sqrt((du ** 2 + dv ** 2) / 2.0)
 
 
-
 def spread_std_m(rig: Rig, pixels: np.ndarray, camera: np.ndarray, spread_px: np.ndarray,
                  table: tuple[tuple[float, ...], tuple[float, ...]]) -> np.ndarray:
     """(N,) ground noise (std, m) of key points at ``pixels`` (N, 2) of cameras ``camera`` (N,) whose refiner
