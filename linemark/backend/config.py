@@ -68,6 +68,13 @@ class BackendConfig:
     # the perception's measured share (the model's sidecar, python -m linemark.eval.keypoints --write-sidecar;
     # docs/backend.md), 0 without one
     car_bias_share: float | None = None
+    # the lot's grid as a prior on the painted lines' slopes (linemark/backend/grid.py): a painted track within
+    # grid_tolerance_deg of the grid the frame's other updated tracks define is pulled to it, as by a measurement
+    # of its slope with this std (deg: how far real paint deviates from its grid); 0 turns the prior off.
+    # No grid without grid_min_agreement (the supports' mean resultant length of 4 x their angles, in [0, 1])
+    grid_std_deg: float = 0.5
+    grid_tolerance_deg: float = 5.0
+    grid_min_agreement: float = 0.9
 
     def __post_init__(self) -> None:
         for name in ("lambda_center", "lambda_intercept", "lambda_slope"):
@@ -91,6 +98,12 @@ class BackendConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"backend config: field '{name}' must be a finite number >= 0, got {v}")
+        if not (math.isfinite(self.grid_std_deg) and self.grid_std_deg >= 0):
+            raise ConfigError(f"backend config: field 'grid_std_deg' must be a finite number >= 0, got {self.grid_std_deg}")
+        if not 0 < self.grid_tolerance_deg < 45:
+            raise ConfigError(f"backend config: field 'grid_tolerance_deg' must lie in (0, 45), got {self.grid_tolerance_deg}")
+        if not 0 <= self.grid_min_agreement <= 1:
+            raise ConfigError(f"backend config: field 'grid_min_agreement' must lie in [0, 1], got {self.grid_min_agreement}")
         if self.car_max_misses < 0:
             raise ConfigError(f"backend config: field 'car_max_misses' must be >= 0, got {self.car_max_misses}")
         if self.boundary_confirm_hits < 1 or self.boundary_publish_coast_frames < 0:

@@ -37,6 +37,7 @@ from filterpy.kalman import KalmanFilter
 from linemark.backend.association import assign
 from linemark.backend.cars import ParkedCarFilter
 from linemark.backend.config import BackendConfig
+from linemark.backend.grid import pull_to_grid
 from linemark.backend.kalman import (
     choose_axis,
     inconsistency,
@@ -337,6 +338,26 @@ class LineTracker:
         for kf, Pk in zip(filters, P, strict=True):
             kf.P = Pk
 
+    def _grid_states(self, pub: list[Track]) -> dict[int, np.ndarray]:
+        """The lot's grid as a prior on the published painted lines' slopes (:func:`~linemark.backend.grid.pull_to_grid`):
+        the supports are the confirmed painted tracks updated this frame, the targets the published painted ones
+        -> {id(track): its pulled state (4,)} for those pulled. The tracks' own states are not changed: the
+        association and sigma see the lines as measured (a pulled state compared with a fragment's biased fit
+        at the ego row would reject it), only the published line takes the grid."""
+        c = self.config
+        trs = [tr for tr in self.tracks if tr.type != LandmarkType.VEHICLE_BOUNDARY]
+        if c.grid_std_deg <= 0 or len(trs) < 2:
+            return {}
+        want = {id(tr) for tr in pub}
+        target = np.array([id(tr) in want for tr in trs])
+        if not target.any():
+            return {}
+        X = np.concatenate([tr.kf.x for tr in trs], axis=1).T
+        X2, _, pulled = pull_to_grid(X, np.array([tr.kf.P for tr in trs]), np.array([tr.axis == "u" for tr in trs]),
+                                     np.array([tr.status == CONFIRMED and tr.misses == 0 for tr in trs]), target,
+                                     c.grid_tolerance_deg, c.grid_std_deg, c.grid_min_agreement)
+        return {id(trs[i]): X2[i] for i in pulled.nonzero()[0].tolist()}
+
     def _length_factor(self, length_m: np.ndarray) -> np.ndarray:
         """(M,) the factor of the measurement covariance of detections with visible lengths ``length_m`` (M,) m:
         ``(meas_ref_length_m / L) ** meas_length_power`` below the reference, 1 at or above it (and for L = 0)."""
@@ -387,7 +408,8 @@ class LineTracker:
         self.tracks = alive
 
     def published(self) -> LineDetections:
-        """The filtered lines: confirmed tracks within ``publish_coast_frames`` of their last update."""
+        """The filtered lines: confirmed tracks within ``publish_coast_frames`` of their last update, painted ones
+        with the lot's grid as a prior on their slopes (:meth:`_grid_states`)."""
         pub = [tr for tr in self.tracks
                if tr.status == CONFIRMED and tr.misses <= self.config.publish_coast_frames_for(tr.type)]
         # a coasting track is not published next to an updated track of its type that it overlaps
@@ -400,9 +422,11 @@ class LineTracker:
         h, w = self.spec.shape
         eu, ev, m = self.spec.ego_u, self.spec.ego_v, self.spec.m_per_px
         kept, points, dirs, extents = [], [], [], []
+        grid = self._grid_states(pub)
         for tr in pub:
-            # the posterior line (state_to_line, in scalar math)
-            cp, cq, th, b = tr.kf.x[:, 0].tolist()
+            # the posterior line (state_to_line, in scalar math), or its state pulled to the lot's grid
+            g = grid.get(id(tr))
+            cp, cq, th, b = tr.kf.x[:, 0].tolist() if g is None else g.tolist()
             nn = math.hypot(1.0, b)
             t = (cp + (cq - th) * b) / (nn * nn)                # anchor_center(x, x): the centre's foot
             if tr.axis == "v":

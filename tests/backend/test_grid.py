@@ -1,0 +1,150 @@
+"""The lot's grid as a prior on the tracked lines' slopes (linemark/backend/grid.py) and its use in the tracker."""
+
+import math
+
+import numpy as np
+import pytest
+from _backend_helpers import SPEC, dets_from_ego, pose
+
+from linemark.backend import BackendConfig, LineTracker
+from linemark.backend.grid import grid_angle, pull_to_grid, turn_about_centre
+from linemark.errors import ConfigError
+from linemark.landmarks import LandmarkType
+
+TOL, STD, AGREE = 5.0, 0.3, 0.9
+
+
+def state(deg: float, axis_u: bool = False, centre=(40.0, 10.0), var_beta: float = 1e-4):
+    """A line state at BEV angle ``deg`` (from the v axis toward u) through the centre (p, q), axis 'v' or
+    'u', with a diagonal covariance whose slope variance is ``var_beta``."""
+    gamma = math.radians(90.0 - deg if axis_u else deg)        # phi = pi/2 - atan(beta) on axis 'u'
+    b = math.tan(gamma)
+    cp, cq = centre
+    x = np.array([cp, cq, cq - b * cp, b])
+    return x, np.diag([4.0, 4.0, 4.0, var_beta])
+
+
+def stack(*states):
+    return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+
+def test_grid_angle_agrees_along_and_across_and_drops_an_angled_divider():
+    phi = np.radians([2.0, 92.0, -88.0])
+    g, w, agree = grid_angle(phi, np.ones(3), math.radians(TOL))
+    assert math.degrees(g) == pytest.approx(2.0, abs=1e-9) and w == 3 and agree == pytest.approx(1.0)
+    # a slot divider 30 deg off is out of the second round
+    g, w, agree = grid_angle(np.radians([0.0, 0.0, 30.0]), np.array([1.0, 1.0, 1.0]), math.radians(TOL))
+    assert math.degrees(g) == pytest.approx(0.0, abs=1e-9) and w == 2 and agree == pytest.approx(1.0)
+    assert grid_angle(np.zeros(2), np.zeros(2), 0.1) is None
+
+
+def test_an_uncertain_line_is_turned_to_the_grid_about_its_centre():
+    X, P = stack(state(0.0), state(90.0, axis_u=True, centre=(-30.0, 60.0)), state(3.0, var_beta=1e-2))
+    X2, P2, pulled = pull_to_grid(X, P, np.array([False, True, False]), np.array([True, True, False]),
+                                  np.ones(3, bool), TOL, STD, AGREE)
+    assert pulled.tolist() == [True, True, True]
+    # the uncertain one ends within 0.1 deg of the grid (0), from 3 deg
+    assert math.degrees(math.atan(X2[2, 3])) == pytest.approx(0.0, abs=0.1)
+    # its line still passes through its centre's foot: q at p = c_p unchanged
+    cp, cq = X[2, :2]
+    foot = (cp + (cq - X[2, 2]) * X[2, 3]) / (1 + X[2, 3] ** 2)
+    q_before = X[2, 2] + X[2, 3] * foot
+    assert X2[2, 2] + X2[2, 3] * foot == pytest.approx(q_before, abs=1e-9)
+    assert P2[2, 3, 3] < P[2, 3, 3]                                # the slope is better known
+    for Pk in P2:
+        assert np.allclose(Pk, Pk.T) and np.linalg.eigvalsh(Pk).min() > 0
+    # the precise supports hardly move (each other's grid is theirs)
+    assert np.allclose(X2[:2], X[:2], atol=1e-9)
+    # the inputs are untouched
+    assert math.degrees(math.atan(X[2, 3])) == pytest.approx(3.0)
+
+
+def test_a_line_on_axis_u_is_pulled_to_the_grid_across():
+    X, P = stack(state(1.0), state(1.0, centre=(-50.0, -40.0)), state(93.0, axis_u=True, var_beta=1e-2))
+    X2, _, pulled = pull_to_grid(X, P, np.array([False, False, True]), np.array([True, True, False]),
+                                 np.ones(3, bool), TOL, STD, AGREE)
+    assert pulled[2]
+    assert 90.0 - math.degrees(math.atan(X2[2, 3])) == pytest.approx(91.0, abs=0.1)
+
+
+def test_off_grid_lines_and_disagreeing_supports_are_left_alone():
+    # 10 deg off: beyond the tolerance (an angled row's divider)
+    X, P = stack(state(0.0), state(0.0, centre=(0.0, -60.0)), state(10.0, var_beta=1e-2))
+    X2, P2, pulled = pull_to_grid(X, P, np.zeros(3, bool), np.array([True, True, False]), np.ones(3, bool),
+                                  TOL, STD, AGREE)
+    assert not pulled[2] and np.array_equal(X2[2], X[2]) and np.array_equal(P2[2], P[2])
+    # supports that disagree (0 and 9 deg: agreement cos(18 deg) = 0.95) give no grid at 0.99
+    X, P = stack(state(0.0), state(9.0, centre=(0.0, -60.0)), state(4.0, var_beta=1e-2))
+    _, _, pulled = pull_to_grid(X, P, np.zeros(3, bool), np.array([True, True, False]), np.ones(3, bool),
+                                TOL, STD, 0.99)
+    assert not pulled.any()
+    # a lone support defines no grid for anything
+    _, _, pulled = pull_to_grid(X, P, np.zeros(3, bool), np.array([True, False, False]), np.ones(3, bool),
+                                TOL, STD, AGREE)
+    assert not pulled.any()
+
+
+def _lot_frame(k: int, short_deg: float):
+    """Frame k of a drive along x at 0.2 m per frame: two long parking lines along the aisle (the visible part of
+    lines along x) and a short median piece at world x = 6 m whose every fit is ``short_deg`` off (a biased
+    fragment, as the same paint behind the same occluder), all in ego metres."""
+    x = k * 0.2
+    a = math.radians(short_deg)
+    cx = 6.0 - x
+    segs = [(1, (-8.0, 3.0), (8.0, 3.0)), (1, (-8.0, -3.0), (8.0, -3.0)),
+            (3, (cx - 1.5 * math.cos(a), -5.0 - 1.5 * math.sin(a)), (cx + 1.5 * math.cos(a), -5.0 + 1.5 * math.sin(a)))]
+    return dets_from_ego(segs), pose(x)
+
+
+@pytest.mark.parametrize("std,expect_pulled", [(0.0, False), (0.3, True)])
+def test_tracker_pulls_a_biased_fragment_to_the_lots_grid(std, expect_pulled):
+    tr = LineTracker(SPEC, BackendConfig(grid_std_deg=std))
+    for k in range(30):
+        d, T = _lot_frame(k, 3.0)
+        out = tr.step(d, T, k * 0.1)
+    f = out.filtered
+    med = f.type == int(LandmarkType.MEDIAN)
+    assert med.sum() == 1
+    ang = abs(math.degrees(float(f.heading_rad[med][0])))
+    if expect_pulled:
+        assert ang < 0.3
+    else:
+        assert ang == pytest.approx(3.0, abs=0.3)
+    # the parking lines stay on the grid and where they are
+    park = f.type == int(LandmarkType.PARKING)
+    assert sorted(np.round(f.lateral_m[park], 2).tolist()) == [-3.0, 3.0]
+
+
+@pytest.mark.parametrize("field,value", [("grid_std_deg", -1.0), ("grid_std_deg", float("nan")),
+                                         ("grid_tolerance_deg", 0.0), ("grid_tolerance_deg", 45.0),
+                                         ("grid_min_agreement", 1.5)])
+def test_grid_fields_are_validated(field, value):
+    with pytest.raises(ConfigError, match=field):
+        BackendConfig(**{field: value})
+
+
+def test_turn_about_centre_is_the_update_with_the_intercept_at_the_centre():
+    """The closed form equals the update done explicitly: re-express theta at the centre's foot (A), a Kalman
+    update of the slope alone in that state (Joseph form), map back (A^-1)."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        L = rng.normal(size=(4, 4))
+        P = L @ L.T + 0.1 * np.eye(4)
+        x = np.array([rng.normal(0, 50), rng.normal(0, 50), rng.normal(0, 50), rng.normal(0, 0.3)])
+        b_star, r = x[3] + rng.normal(0, 0.05), rng.uniform(1e-5, 1e-2)
+        X2, P2 = turn_about_centre(x[None], P[None], np.array([b_star]), np.array([r]))
+        cp, cq, th, b = x
+        t = (cp + (cq - th) * b) / (1 + b * b)
+        A = np.eye(4)
+        A[2, 3] = t
+        Py = A @ P @ A.T
+        k = Py[3, 3] / (Py[3, 3] + r)
+        M = np.eye(4)
+        M[3, 3] = 1 - k
+        Py = M @ Py @ M.T
+        Py[3, 3] += k * k * r
+        y = A @ x
+        y[3] += k * (b_star - y[3])
+        Ai = np.linalg.inv(A)
+        assert np.allclose(X2[0], Ai @ y, atol=1e-9)
+        assert np.allclose(P2[0], Ai @ Py @ Ai.T, atol=1e-9)
