@@ -219,16 +219,21 @@ def associate_views(points_m: np.ndarray, camera: np.ndarray, radius_m: float,
     return _merge_views(points_m, view_groups(points_m, camera, radius_m), var_m2)
 
 
-def view_groups(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -> np.ndarray | None:
+def view_groups(points_m: np.ndarray, camera: np.ndarray, radius_m: float, along_m: float = 0.0,
+                across_m: float = 0.0) -> np.ndarray | None:
     """The car of each key point (M, 2) ego m of cameras ``camera`` (M,) as :func:`associate_views` merges them:
     (M,) int64 car indices, in the order of their union-find roots; None when no two key points merge (every key
-    point is a car, in its order)."""
+    point is a car, in its order). Two key points of different cameras merge when they are closer than
+    ``radius_m``, or (``along_m`` and ``across_m`` both > 0) within ``along_m`` in x and ``across_m`` in y."""
     n = len(points_m)
     if n < 2:
         return None
     x, y = points_m[:, 0], points_m[:, 1]
     dx, dy = x[:, None] - x[None], y[:, None] - y[None]
-    close = (np.sqrt(dx * dx + dy * dy) < radius_m) & (camera[:, None] != camera[None])    # = np.linalg.norm
+    close = np.sqrt(dx * dx + dy * dy) < radius_m                                            # = np.linalg.norm
+    if along_m > 0 and across_m > 0:
+        close |= (np.abs(dx) <= along_m) & (np.abs(dy) <= across_m)
+    close &= camera[:, None] != camera[None]
     ii, jj = np.divmod(close.ravel().nonzero()[0], n)   # row-major (flat: numpy's 2-D nonzero is slow)
     upper = ii < jj                                     # each pair once, i < j
     if not upper.any():                    # nothing to merge: every key point is a car
@@ -249,12 +254,19 @@ def view_groups(points_m: np.ndarray, camera: np.ndarray, radius_m: float) -> np
     return np.array([index[r] for r in roots], np.int64)
 
 
-def _merge_views(points_m: np.ndarray, lab: np.ndarray | None, var_m2: np.ndarray | None = None
-                 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
-    """The cars of :func:`associate_views` from the key points' groups ``lab`` (:func:`view_groups`)."""
+def _merge_views(points_m: np.ndarray, lab: np.ndarray | None, var_m2: np.ndarray | None = None,
+                 best: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """The cars of :func:`associate_views` from the key points' groups ``lab`` (:func:`view_groups`); ``best``
+    (with ``var_m2``): each car is its view with the smallest variance (the first of equal ones), with that
+    variance, instead of their inverse-variance weighted mean."""
     if lab is None:
         xy = np.asarray(points_m, np.float64).reshape(-1, 2).copy()
         return xy if var_m2 is None else (xy, np.asarray(var_m2, np.float64).reshape(-1).copy())
+    if var_m2 is not None and best:
+        v = np.asarray(var_m2, np.float64).reshape(-1)
+        order = np.lexsort((np.arange(len(v)), v, lab))             # by car, then variance, then index
+        first = order[np.r_[True, lab[order][1:] != lab[order][:-1]]]   # (K,) each car's best view, car order
+        return np.asarray(points_m, np.float64)[first].copy(), v[first].copy()
     if var_m2 is not None:
         w = 1.0 / np.asarray(var_m2, np.float64).reshape(-1)
         sw = np.bincount(lab, w)
@@ -314,8 +326,8 @@ def parked_cars(vehicles: VehicleBoxes, rig: Rig, cfg: FittingConfig, with_refin
             sd = spread_std_m(rig, vehicles.contact_uv[idx[k]], cams[k], spread[k], cfg.keypoint_spread_std)
             ok = np.isfinite(sd)
             var[k[ok]] = sd[ok] ** 2
-    lab = view_groups(pts, cams, cfg.boundary_assoc_m)
-    cars, car_var = _merge_views(pts, lab, var)
+    lab = view_groups(pts, cams, cfg.boundary_assoc_m, cfg.boundary_assoc_along_m, cfg.boundary_assoc_across_m)
+    cars, car_var = _merge_views(pts, lab, var, best=cfg.boundary_merge == "best")
     if not with_refined:
         return cars, car_var
     return cars, car_var, (refined if lab is None else np.bincount(lab, refined, minlength=len(cars)) > 0)

@@ -6,6 +6,7 @@ lengths in metres are converted with ``BevSpec.m_per_px`` so the defaults hold a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from linemark.errors import ConfigError
@@ -62,6 +63,15 @@ class FittingConfig:
     # neither, docs/fitting.md); 0: never
     grid_tolerance_deg: float = 15.0
     boundary_assoc_m: float = 0.25     # multi-view association of vehicle key points (paper §3.3.1)
+    # beyond the paper: two key points of different cameras are one car also when they are within
+    # boundary_assoc_along_m along the ego heading and boundary_assoc_across_m across it (one car's two views disagree
+    # mostly across: the front camera's view of a car 4-6 m ahead is 0.3-0.8 m off, where cars in a row stand
+    # 2.5 m or more apart along it; docs/fitting.md, session 38); 0: the radius alone
+    boundary_assoc_along_m: float = 0.0
+    boundary_assoc_across_m: float = 0.0
+    # the merged car's position (with a key-point noise model): "mean", the inverse-variance weighted mean of its
+    # views; "best", the view with the smallest variance (the mean of a right view and a grossly wrong one is wrong)
+    boundary_merge: str = "mean"
     boundary_lateral_tol_m: float = BOUNDARY_ROW_TOL_M    # cars this much farther out than the nearest still count
     boundary_max_lateral_m: float = BOUNDARY_MAX_LATERAL_M   # key points farther out to the side (or outside the BEV) are ignored
     boundary_extent_pad_m: float = BOUNDARY_PAD_M     # the line extends this far beyond the first and last key point
@@ -197,6 +207,11 @@ class FittingConfig:
         if not self.contact_ground_m < self.contact_search_m:
             raise ConfigError(f"fitting config: field 'contact_ground_m' must be < contact_search_m "
                               f"({self.contact_search_m}), got {self.contact_ground_m}")
+        if self.boundary_merge not in ("mean", "best"):
+            raise ConfigError(f"fitting config: field 'boundary_merge' must be 'mean' or 'best', got {self.boundary_merge!r}")
+        for name in ("boundary_assoc_along_m", "boundary_assoc_across_m"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ConfigError(f"fitting config: field '{name}' must be a finite number >= 0, got {getattr(self, name)}")
         for name in ("min_line_length_m", "boundary_min_length_m", "min_solid_length_m", "extent_tolerance_px", "parking_min_run_m", "boundary_assoc_m",
                      "keypoint_noise_ref_m", "contact_search_m", "contact_rows_m", "contact_ground_m", "contact_std_m"):
             if not getattr(self, name) > 0:

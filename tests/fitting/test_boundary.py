@@ -186,6 +186,43 @@ def test_associate_views_weighted_mean_and_variance():
     assert associate_views(pts, cams, 0.25)[merged] == pytest.approx([1.0, 3.1])
 
 
+def test_view_gate_along_and_across_merges_one_cars_two_views_only():
+    from linemark.fitting.boundary import view_groups
+
+    # a car seen by the left camera at y 3.0 and by the front camera 0.6 m inward; its row neighbour 2.5 m along
+    pts = np.array([[1.0, 3.0], [1.1, 2.4], [3.5, 3.0]])
+    cams = np.array([2, 0, 0])
+    assert view_groups(pts, cams, 0.25) is None                          # beyond the paper's 25 cm radius
+    lab = view_groups(pts, cams, 0.25, along_m=1.0, across_m=1.2)
+    assert lab[0] == lab[1] != lab[2]                                     # not the neighbour 2.5 m along
+    # one camera's two key points never merge, whatever the gate
+    assert view_groups(pts, np.array([0, 0, 0]), 0.25, along_m=1.0, across_m=1.2) is None
+    # both gate sizes are needed for the box gate
+    assert view_groups(pts, cams, 0.25, along_m=1.0, across_m=0.0) is None
+
+
+def test_best_merge_keeps_the_view_with_the_smallest_variance():
+    from linemark.fitting.boundary import _merge_views
+
+    pts = np.array([[1.0, 3.0], [1.1, 2.4], [3.5, 3.0], [3.4, 3.1]])
+    lab = np.array([0, 0, 1, 1])
+    var = np.array([0.01, 0.09, 0.04, 0.04])
+    xy, v = _merge_views(pts, lab, var, best=True)
+    assert xy.tolist() == [[1.0, 3.0], [3.5, 3.0]]                        # equal variances: the first view
+    assert v.tolist() == [0.01, 0.04]
+    xy_mean, _ = _merge_views(pts, lab, var)                              # the weighted mean is pulled inward
+    assert xy_mean[0, 1] == pytest.approx((3.0 / 0.01 + 2.4 / 0.09) / (1 / 0.01 + 1 / 0.09))
+
+
+@pytest.mark.parametrize("field,value", [("boundary_merge", "median"), ("boundary_assoc_along_m", -1.0),
+                                         ("boundary_assoc_across_m", float("inf"))])
+def test_view_gate_fields_are_validated(field, value):
+    from linemark.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=field):
+        FittingConfig(**{field: value})
+
+
 def test_keypoint_variance_grows_beyond_the_reference_distance():
     from linemark.fitting.boundary import keypoint_variance
 
