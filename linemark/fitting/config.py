@@ -67,8 +67,8 @@ class FittingConfig:
     # boundary_assoc_along_m along the ego heading and boundary_assoc_across_m across it (one car's two views disagree
     # mostly across: the front camera's view of a car 4-6 m ahead is 0.3-0.8 m off, where cars in a row stand
     # 2.5 m or more apart along it; docs/fitting.md, session 38); 0: the radius alone
-    boundary_assoc_along_m: float = 0.0
-    boundary_assoc_across_m: float = 0.0
+    boundary_assoc_along_m: float = 1.0
+    boundary_assoc_across_m: float = 1.2
     # the merged car's position (with a key-point noise model): "mean", the inverse-variance weighted mean of its
     # views; "best", the view with the smallest variance (the mean of a right view and a grossly wrong one is wrong)
     boundary_merge: str = "mean"
