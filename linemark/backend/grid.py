@@ -16,8 +16,12 @@ tracks' updates (:meth:`~linemark.backend.tracker.LineTracker.step`):
    supports' agreement (their mean resultant length, squared); no grid is used when that agreement is below
    ``grid_min_agreement``;
 3. the update turns the line about its centre (the intercept at the centre is kept, only the slope is
-   measured): a Kalman update in the state re-expressed with the intercept at the centre's foot, Joseph form,
-   then mapped back.
+   measured): a Kalman update of the slope alone in the state re-expressed with the intercept at the centre's
+   foot t (theta_c = theta + t beta), mapped back: the gain k = P_bb / (P_bb + r) on the slope's innovation and
+   -t k on the intercept's. Only the published line takes it (:meth:`~linemark.backend.tracker.LineTracker.published`),
+   so the state alone is returned, not its covariance.
+
+Plain floats throughout: a frame has a dozen tracks, where numpy's per-call cost would be most of the time.
 
 Angles: phi is the line's direction in the BEV measured from the v axis toward u, rad; a track on axis 'v' has
 ``phi = atan(beta)``, one on axis 'u' ``phi = pi / 2 - atan(beta)`` (the same mod 90 deg as ``-atan(beta)``).
@@ -26,93 +30,91 @@ Angles: phi is the line's direction in the BEV measured from the v axis toward u
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
 
-def grid_angle(phi: np.ndarray, weight: np.ndarray, tolerance_rad: float) -> tuple[float, float, float] | None:
+def grid_angle(phi: Sequence[float], weight: Sequence[float], tolerance_rad: float) -> tuple[float, float, float] | None:
     """The grid of lines at BEV angles ``phi`` (N,) rad with weights ``weight`` (N,) -> (grid angle rad in
-    [-pi/4, pi/4), the weights' sum, the agreement: mean resultant length of ``4 phi`` in [0, 1]) of the
+    [-pi/4, pi/4], the weights' sum, the agreement: mean resultant length of ``4 phi`` in [0, 1]) of the
     two-round mean (:func:`grid_weights`), or None without any weight."""
     w = grid_weights(phi, weight, tolerance_rad)
-    sw = float(w.sum())
+    sw = sum(w)
     if not sw > 0:
         return None
-    zz = (w * np.exp(4j * np.asarray(phi, np.float64))).sum()
-    return float(np.angle(zz)) / 4, sw, float(abs(zz)) / sw
+    zc, zs = _resultant(phi, w)
+    return math.atan2(zs, zc) / 4, sw, math.hypot(zc, zs) / sw
 
 
-def grid_weights(phi: np.ndarray, weight: np.ndarray, tolerance_rad: float) -> np.ndarray:
+def grid_weights(phi: Sequence[float], weight: Sequence[float], tolerance_rad: float) -> list[float]:
     """The supports' weights (N,) for the grid's second round (module docstring, step 1): ``weight`` where the
     line at ``phi`` (N,) rad lies within ``2 * tolerance_rad`` of the first round's grid (the weighted mean of
     ``4 phi``), else 0; all 0 without any weight."""
-    phi = np.asarray(phi, np.float64)
-    w = np.asarray(weight, np.float64)
-    if not len(w) or not w.sum() > 0:
-        return np.zeros(len(w))
-    g = float(np.angle((w * np.exp(4j * phi)).sum())) / 4
-    return np.where(np.abs(_wrap_quarter(phi - g)) <= 2 * tolerance_rad, w, 0.0)
+    w = [float(v) for v in weight]
+    if not sum(w) > 0:
+        return [0.0] * len(w)
+    zc, zs = _resultant(phi, w)
+    g = math.atan2(zs, zc) / 4
+    return [wi if abs(_wrap_quarter(p - g)) <= 2 * tolerance_rad else 0.0 for p, wi in zip(phi, w, strict=True)]
 
 
-def _wrap_quarter(a: np.ndarray | float) -> np.ndarray | float:
-    """Angles (rad) mod 90 deg into [-pi/4, pi/4)."""
-    return (np.asarray(a) + math.pi / 4) % (math.pi / 2) - math.pi / 4
+def _resultant(phi: Sequence[float], w: Sequence[float]) -> tuple[float, float]:
+    """The weighted sum of ``exp(4 i phi)``: (real, imaginary)."""
+    return (sum(wi * math.cos(4 * p) for p, wi in zip(phi, w, strict=True) if wi),
+            sum(wi * math.sin(4 * p) for p, wi in zip(phi, w, strict=True) if wi))
 
 
-def pull_to_grid(X: np.ndarray, P: np.ndarray, axis_u: np.ndarray, support: np.ndarray, target: np.ndarray,
-                 tolerance_deg: float, std_deg: float, min_agreement: float
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Line states ``X`` (N, 4) ``[c_p, c_q, theta, beta]`` with covariances ``P`` (N, 4, 4) (BEV px, see
-    :mod:`linemark.backend.kalman`), ``axis_u`` (N,) bool (True: axis 'u'), ``support`` (N,) bool the tracks that
-    define the grid, ``target`` (N,) bool those that may be pulled -> (X', P', (N,) bool which were pulled); the
-    inputs are not modified. The module docstring gives the steps."""
-    X = np.array(X, np.float64).reshape(-1, 4)
-    P = np.array(P, np.float64).reshape(-1, 4, 4)
-    n = len(X)
-    pulled = np.zeros(n, bool)
-    sup, tgt = np.asarray(support, bool) & np.isfinite(X).all(axis=1), np.asarray(target, bool)
-    if n == 0 or sup.sum() < 2 or not tgt.any():
-        return X, P, pulled
-    s = np.where(np.asarray(axis_u, bool), -1.0, 1.0)            # phi = s * atan(beta) (mod 90 deg)
-    beta = X[:, 3]
-    gamma = np.arctan(beta)
-    phi = s * gamma
-    var = P[:, 3, 3] / (1.0 + beta * beta) ** 2                    # var(atan beta)
+def _wrap_quarter(a: float) -> float:
+    """An angle (rad) mod 90 deg into [-pi/4, pi/4)."""
+    return (a + math.pi / 4) % (math.pi / 2) - math.pi / 4
+
+
+def pull_to_grid(X: Sequence[Sequence[float]], var_beta: Sequence[float], axis_u: Sequence[bool],
+                 support: Sequence[bool], target: Sequence[bool], tolerance_deg: float, std_deg: float,
+                 min_agreement: float) -> tuple[list[tuple[float, float, float, float]], list[bool]]:
+    """Line states ``X`` (N, 4) ``[c_p, c_q, theta, beta]`` (BEV px, see :mod:`linemark.backend.kalman`) with their
+    slopes' variances ``var_beta`` (N,) (P[3, 3]), ``axis_u`` (N,) bool (True: axis 'u'), ``support`` (N,) bool
+    the tracks that define the grid, ``target`` (N,) bool those that may be pulled -> (X' as N 4-tuples, (N,) bool
+    which were pulled); the inputs are not modified. The module docstring gives the steps."""
+    rows = [tuple(float(v) for v in r) for r in (X.tolist() if isinstance(X, np.ndarray) else X)]
+    n = len(rows)
+    out, pulled = list(rows), [False] * n
+    finite = [math.isfinite(sum(r)) for r in rows]
+    if n < 2 or not any(target):
+        return out, pulled
+    s = [-1.0 if u else 1.0 for u in axis_u]                     # phi = s * atan(beta) (mod 90 deg)
+    gamma = [math.atan(r[3]) if ok else 0.0 for r, ok in zip(rows, finite, strict=True)]
+    phi = [si * g for si, g in zip(s, gamma, strict=True)]
+    w = []
+    for r, pb, ok, sup in zip(rows, var_beta, finite, support, strict=True):
+        var = float(pb) / (1.0 + r[3] * r[3]) ** 2 if ok else 0.0    # var(atan beta)
+        w.append(1.0 / var if sup and ok and var > 0 else 0.0)
+    if sum(1 for v in w if v > 0) < 2:
+        return out, pulled
     tol = math.radians(tolerance_deg)
-    w = grid_weights(phi, np.where(sup & (var > 0), 1.0 / np.where(var > 0, var, 1.0), 0.0), tol)
-    z = w * np.exp(4j * phi)
-    Z, W, nsup = z.sum(), float(w.sum()), np.count_nonzero(w)
-    # each target's grid from the other supports (its own estimate left out)
-    Zi, Wi = Z - z, W - w
-    others = nsup - (w > 0) >= 1
-    ok = tgt & np.isfinite(X).all(axis=1) & others & (Wi > 0)
-    agree = np.abs(Zi) / np.where(ok, Wi, 1.0)
-    delta = _wrap_quarter(np.angle(Zi) / 4 - phi)
-    ok &= (agree >= min_agreement) & (np.abs(delta) <= tol)
-    i = ok.nonzero()[0]
-    if not len(i):
-        return X, P, pulled
-    b_star = np.tan(gamma[i] + s[i] * delta[i])
-    r = (math.radians(std_deg) ** 2 + 1.0 / (Wi[i] * agree[i] ** 2)) * (1.0 + b_star * b_star) ** 2   # beta units
-    X[i], P[i] = turn_about_centre(X[i], P[i], b_star, r)
-    pulled[i] = True
-    return X, P, pulled
-
-
-def turn_about_centre(X: np.ndarray, P: np.ndarray, b_star: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """States (M, 4) and covariances (M, 4, 4) after a measurement ``b_star`` (M,) of their slopes with variances
-    ``r`` (M,), the intercept at each centre's foot on its line held (module docstring, step 3). In the state with
-    the intercept taken at the foot t (theta_c = theta + t beta) the update has the gain k = P_bb / (P_bb + r) on
-    the slope alone; mapped back, that is the gain G = k (0, 0, -t, 1) on the slope's innovation, and the Joseph
-    form ``P' = (I - G h) P (I - G h)^T + r G G^T`` with h = (0, 0, 0, 1)."""
-    cp, cq, th, b = X.T
-    t = (cp + (cq - th) * b) / (1.0 + b * b)                     # the centre's foot (anchor_center)
-    k = P[:, 3, 3] / (P[:, 3, 3] + r)
-    G = np.zeros((len(X), 4))
-    G[:, 2], G[:, 3] = -t * k, k
-    innov = b_star - b
-    X2 = X + G * innov[:, None]
-    I_Gh = np.broadcast_to(np.eye(4), P.shape).copy()
-    I_Gh[:, :, 3] -= G
-    P2 = I_Gh @ P @ I_Gh.transpose(0, 2, 1) + r[:, None, None] * G[:, :, None] * G[:, None, :]
-    return X2, 0.5 * (P2 + P2.transpose(0, 2, 1))
+    w = grid_weights(phi, w, tol)
+    zc, zs = _resultant(phi, w)
+    W, nsup = sum(w), sum(1 for v in w if v > 0)
+    std2 = math.radians(std_deg) ** 2
+    for i in range(n):
+        wi = w[i]
+        if not (target[i] and finite[i]) or nsup - (wi > 0) < 1:
+            continue
+        ci, si_, Wi = zc - wi * math.cos(4 * phi[i]), zs - wi * math.sin(4 * phi[i]), W - wi
+        if not Wi > 0:
+            continue
+        agree = math.hypot(ci, si_) / Wi                             # the other supports' grid
+        delta = _wrap_quarter(math.atan2(si_, ci) / 4 - phi[i])
+        if agree < min_agreement or abs(delta) > tol:
+            continue
+        cp, cq, th, b = rows[i]
+        b_star = math.tan(gamma[i] + s[i] * delta)
+        r = (std2 + 1.0 / (Wi * agree * agree)) * (1.0 + b_star * b_star) ** 2   # in beta units
+        pb = float(var_beta[i])
+        k = pb / (pb + r)
+        t = (cp + (cq - th) * b) / (1.0 + b * b)                     # the centre's foot (anchor_center)
+        step = k * (b_star - b)
+        out[i] = (cp, cq, th - t * step, b + step)
+        pulled[i] = True
+    return out, pulled

@@ -338,10 +338,10 @@ class LineTracker:
         for kf, Pk in zip(filters, P, strict=True):
             kf.P = Pk
 
-    def _grid_states(self, pub: list[Track]) -> dict[int, np.ndarray]:
+    def _grid_states(self, pub: list[Track]) -> dict[int, tuple[float, float, float, float]]:
         """The lot's grid as a prior on the published painted lines' slopes (:func:`~linemark.backend.grid.pull_to_grid`):
         the supports are the confirmed painted tracks updated this frame, the targets the published painted ones
-        -> {id(track): its pulled state (4,)} for those pulled. The tracks' own states are not changed: the
+        -> {id(track): its pulled state (4-tuple)} for those pulled. The tracks' own states are not changed: the
         association and sigma see the lines as measured (a pulled state compared with a fragment's biased fit
         at the ego row would reject it), only the published line takes the grid."""
         c = self.config
@@ -349,14 +349,13 @@ class LineTracker:
         if c.grid_std_deg <= 0 or len(trs) < 2:
             return {}
         want = {id(tr) for tr in pub}
-        target = np.array([id(tr) in want for tr in trs])
-        if not target.any():
+        target = [id(tr) in want for tr in trs]
+        if not any(target):
             return {}
-        X = np.concatenate([tr.kf.x for tr in trs], axis=1).T
-        X2, _, pulled = pull_to_grid(X, np.array([tr.kf.P for tr in trs]), np.array([tr.axis == "u" for tr in trs]),
-                                     np.array([tr.status == CONFIRMED and tr.misses == 0 for tr in trs]), target,
-                                     c.grid_tolerance_deg, c.grid_std_deg, c.grid_min_agreement)
-        return {id(trs[i]): X2[i] for i in pulled.nonzero()[0].tolist()}
+        X2, pulled = pull_to_grid(np.concatenate([tr.kf.x for tr in trs], axis=1).T, [float(tr.kf.P[3, 3]) for tr in trs],
+                                  [tr.axis == "u" for tr in trs], [tr.status == CONFIRMED and tr.misses == 0 for tr in trs],
+                                  target, c.grid_tolerance_deg, c.grid_std_deg, c.grid_min_agreement)
+        return {id(tr): x for tr, x, p in zip(trs, X2, pulled, strict=True) if p}
 
     def _length_factor(self, length_m: np.ndarray) -> np.ndarray:
         """(M,) the factor of the measurement covariance of detections with visible lengths ``length_m`` (M,) m:
@@ -426,7 +425,7 @@ class LineTracker:
         for tr in pub:
             # the posterior line (state_to_line, in scalar math), or its state pulled to the lot's grid
             g = grid.get(id(tr))
-            cp, cq, th, b = tr.kf.x[:, 0].tolist() if g is None else g.tolist()
+            cp, cq, th, b = tr.kf.x[:, 0].tolist() if g is None else g
             nn = math.hypot(1.0, b)
             t = (cp + (cq - th) * b) / (nn * nn)                # anchor_center(x, x): the centre's foot
             if tr.axis == "v":

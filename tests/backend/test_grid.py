@@ -7,7 +7,7 @@ import pytest
 from _backend_helpers import SPEC, dets_from_ego, pose
 
 from linemark.backend import BackendConfig, LineTracker
-from linemark.backend.grid import grid_angle, pull_to_grid, turn_about_centre
+from linemark.backend.grid import grid_angle, pull_to_grid
 from linemark.errors import ConfigError
 from linemark.landmarks import LandmarkType
 
@@ -25,7 +25,8 @@ def state(deg: float, axis_u: bool = False, centre=(40.0, 10.0), var_beta: float
 
 
 def stack(*states):
-    return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+    """-> (X (N, 4), the slopes' variances (N,))."""
+    return np.array([s[0] for s in states]), [float(s[1][3, 3]) for s in states]
 
 
 def test_grid_angle_agrees_along_and_across_and_drops_an_angled_divider():
@@ -40,9 +41,9 @@ def test_grid_angle_agrees_along_and_across_and_drops_an_angled_divider():
 
 def test_an_uncertain_line_is_turned_to_the_grid_about_its_centre():
     X, P = stack(state(0.0), state(90.0, axis_u=True, centre=(-30.0, 60.0)), state(3.0, var_beta=1e-2))
-    X2, P2, pulled = pull_to_grid(X, P, np.array([False, True, False]), np.array([True, True, False]),
-                                  np.ones(3, bool), TOL, STD, AGREE)
-    assert pulled.tolist() == [True, True, True]
+    X2, pulled = pull_to_grid(X, P, [False, True, False], [True, True, False], [True] * 3, TOL, STD, AGREE)
+    X2 = np.array(X2)
+    assert pulled == [True, True, True]
     # the uncertain one ends within 0.1 deg of the grid (0), from 3 deg
     assert math.degrees(math.atan(X2[2, 3])) == pytest.approx(0.0, abs=0.1)
     # its line still passes through its centre's foot: q at p = c_p unchanged
@@ -50,9 +51,9 @@ def test_an_uncertain_line_is_turned_to_the_grid_about_its_centre():
     foot = (cp + (cq - X[2, 2]) * X[2, 3]) / (1 + X[2, 3] ** 2)
     q_before = X[2, 2] + X[2, 3] * foot
     assert X2[2, 2] + X2[2, 3] * foot == pytest.approx(q_before, abs=1e-9)
-    assert P2[2, 3, 3] < P[2, 3, 3]                                # the slope is better known
-    for Pk in P2:
-        assert np.allclose(Pk, Pk.T) and np.linalg.eigvalsh(Pk).min() > 0
+    # the gain is the slope's variance against the grid's: r = (0.3 deg)^2 + 1 / (sum of the supports' precision)
+    k = 1e-2 / (1e-2 + (math.radians(STD) ** 2 + 1 / (2 / 1e-4)) * (1 + X2[2, 3] ** 2) ** 2)
+    assert math.atan(X2[2, 3]) == pytest.approx((1 - k) * math.radians(3.0), rel=0.02)
     # the precise supports hardly move (each other's grid is theirs)
     assert np.allclose(X2[:2], X[:2], atol=1e-9)
     # the inputs are untouched
@@ -61,27 +62,23 @@ def test_an_uncertain_line_is_turned_to_the_grid_about_its_centre():
 
 def test_a_line_on_axis_u_is_pulled_to_the_grid_across():
     X, P = stack(state(1.0), state(1.0, centre=(-50.0, -40.0)), state(93.0, axis_u=True, var_beta=1e-2))
-    X2, _, pulled = pull_to_grid(X, P, np.array([False, False, True]), np.array([True, True, False]),
-                                 np.ones(3, bool), TOL, STD, AGREE)
+    X2, pulled = pull_to_grid(X, P, [False, False, True], [True, True, False], [True] * 3, TOL, STD, AGREE)
     assert pulled[2]
-    assert 90.0 - math.degrees(math.atan(X2[2, 3])) == pytest.approx(91.0, abs=0.1)
+    assert 90.0 - math.degrees(math.atan(X2[2][3])) == pytest.approx(91.0, abs=0.1)
 
 
 def test_off_grid_lines_and_disagreeing_supports_are_left_alone():
     # 10 deg off: beyond the tolerance (an angled row's divider)
     X, P = stack(state(0.0), state(0.0, centre=(0.0, -60.0)), state(10.0, var_beta=1e-2))
-    X2, P2, pulled = pull_to_grid(X, P, np.zeros(3, bool), np.array([True, True, False]), np.ones(3, bool),
-                                  TOL, STD, AGREE)
-    assert not pulled[2] and np.array_equal(X2[2], X[2]) and np.array_equal(P2[2], P[2])
+    X2, pulled = pull_to_grid(X, P, [False] * 3, [True, True, False], [True] * 3, TOL, STD, AGREE)
+    assert not pulled[2] and X2[2] == tuple(X[2])
     # supports that disagree (0 and 9 deg: agreement cos(18 deg) = 0.95) give no grid at 0.99
     X, P = stack(state(0.0), state(9.0, centre=(0.0, -60.0)), state(4.0, var_beta=1e-2))
-    _, _, pulled = pull_to_grid(X, P, np.zeros(3, bool), np.array([True, True, False]), np.ones(3, bool),
-                                TOL, STD, 0.99)
-    assert not pulled.any()
+    _, pulled = pull_to_grid(X, P, [False] * 3, [True, True, False], [True] * 3, TOL, STD, 0.99)
+    assert not any(pulled)
     # a lone support defines no grid for anything
-    _, _, pulled = pull_to_grid(X, P, np.zeros(3, bool), np.array([True, False, False]), np.ones(3, bool),
-                                TOL, STD, AGREE)
-    assert not pulled.any()
+    _, pulled = pull_to_grid(X, P, [False] * 3, [True, False, False], [True] * 3, TOL, STD, AGREE)
+    assert not any(pulled)
 
 
 def _lot_frame(k: int, short_deg: float):
@@ -122,29 +119,3 @@ def test_grid_fields_are_validated(field, value):
     with pytest.raises(ConfigError, match=field):
         BackendConfig(**{field: value})
 
-
-def test_turn_about_centre_is_the_update_with_the_intercept_at_the_centre():
-    """The closed form equals the update done explicitly: re-express theta at the centre's foot (A), a Kalman
-    update of the slope alone in that state (Joseph form), map back (A^-1)."""
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        L = rng.normal(size=(4, 4))
-        P = L @ L.T + 0.1 * np.eye(4)
-        x = np.array([rng.normal(0, 50), rng.normal(0, 50), rng.normal(0, 50), rng.normal(0, 0.3)])
-        b_star, r = x[3] + rng.normal(0, 0.05), rng.uniform(1e-5, 1e-2)
-        X2, P2 = turn_about_centre(x[None], P[None], np.array([b_star]), np.array([r]))
-        cp, cq, th, b = x
-        t = (cp + (cq - th) * b) / (1 + b * b)
-        A = np.eye(4)
-        A[2, 3] = t
-        Py = A @ P @ A.T
-        k = Py[3, 3] / (Py[3, 3] + r)
-        M = np.eye(4)
-        M[3, 3] = 1 - k
-        Py = M @ Py @ M.T
-        Py[3, 3] += k * k * r
-        y = A @ x
-        y[3] += k * (b_star - y[3])
-        Ai = np.linalg.inv(A)
-        assert np.allclose(X2[0], Ai @ y, atol=1e-9)
-        assert np.allclose(P2[0], Ai @ Py @ Ai.T, atol=1e-9)
