@@ -3,8 +3,8 @@
 A parking lot's painted lines run on one grid: the aisle's lane and median lines, the slot entrance and end
 lines along it, the cross aisles across it. A short or partly hidden piece of paint is fitted a degree or more
 off that grid, and the same bias repeats frame after frame (the same paint, the same occluder), so the line's own
-Kalman filter cannot average it away. The other lines of the frame know the grid better. Per frame, after the
-tracks' updates (:meth:`~linemark.backend.tracker.LineTracker.step`):
+Kalman filter cannot average it away. The other lines of the frame know the grid better. Per frame, when the
+tracks are published (:meth:`~linemark.backend.tracker.LineTracker.published`):
 
 1. every painted, confirmed track updated this frame is a *support* with its line angle phi in the BEV and
    the precision ``1 / var(phi)`` of its filtered slope; the grid angle is their precision-weighted mean of
@@ -18,8 +18,8 @@ tracks' updates (:meth:`~linemark.backend.tracker.LineTracker.step`):
 3. the update turns the line about its centre (the intercept at the centre is kept, only the slope is
    measured): a Kalman update of the slope alone in the state re-expressed with the intercept at the centre's
    foot t (theta_c = theta + t beta), mapped back: the gain k = P_bb / (P_bb + r) on the slope's innovation and
-   -t k on the intercept's. Only the published line takes it (:meth:`~linemark.backend.tracker.LineTracker.published`),
-   so the state alone is returned, not its covariance.
+   -t k on the intercept's. Only the published line takes it, so the state alone is returned, not its
+   covariance.
 
 Plain floats throughout: a frame has a dozen tracks, where numpy's per-call cost would be most of the time.
 
@@ -33,18 +33,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-
-
-def grid_angle(phi: Sequence[float], weight: Sequence[float], tolerance_rad: float) -> tuple[float, float, float] | None:
-    """The grid of lines at BEV angles ``phi`` (N,) rad with weights ``weight`` (N,) -> (grid angle rad in
-    [-pi/4, pi/4], the weights' sum, the agreement: mean resultant length of ``4 phi`` in [0, 1]) of the
-    two-round mean (:func:`grid_weights`), or None without any weight."""
-    w = grid_weights(phi, weight, tolerance_rad)
-    sw = sum(w)
-    if not sw > 0:
-        return None
-    zc, zs = _resultant(phi, w)
-    return math.atan2(zs, zc) / 4, sw, math.hypot(zc, zs) / sw
 
 
 def grid_weights(phi: Sequence[float], weight: Sequence[float], tolerance_rad: float) -> list[float]:

@@ -7,7 +7,7 @@ import pytest
 from _backend_helpers import SPEC, dets_from_ego, pose
 
 from linemark.backend import BackendConfig, LineTracker
-from linemark.backend.grid import grid_angle, pull_to_grid
+from linemark.backend.grid import grid_weights, pull_to_grid
 from linemark.errors import ConfigError
 from linemark.landmarks import LandmarkType
 
@@ -29,14 +29,12 @@ def stack(*states):
     return np.array([s[0] for s in states]), [float(s[1][3, 3]) for s in states]
 
 
-def test_grid_angle_agrees_along_and_across_and_drops_an_angled_divider():
-    phi = np.radians([2.0, 92.0, -88.0])
-    g, w, agree = grid_angle(phi, np.ones(3), math.radians(TOL))
-    assert math.degrees(g) == pytest.approx(2.0, abs=1e-9) and w == 3 and agree == pytest.approx(1.0)
+def test_grid_weights_agree_along_and_across_and_drop_an_angled_divider():
+    # lines along and across the grid agree mod 90 deg: all kept
+    assert grid_weights(np.radians([2.0, 92.0, -88.0]), [1.0, 2.0, 3.0], math.radians(TOL)) == [1.0, 2.0, 3.0]
     # a slot divider 30 deg off is out of the second round
-    g, w, agree = grid_angle(np.radians([0.0, 0.0, 30.0]), np.array([1.0, 1.0, 1.0]), math.radians(TOL))
-    assert math.degrees(g) == pytest.approx(0.0, abs=1e-9) and w == 2 and agree == pytest.approx(1.0)
-    assert grid_angle(np.zeros(2), np.zeros(2), 0.1) is None
+    assert grid_weights(np.radians([0.0, 0.0, 30.0]), [1.0, 1.0, 1.0], math.radians(TOL)) == [1.0, 1.0, 0.0]
+    assert grid_weights([0.0, 0.0], [0.0, 0.0], 0.1) == [0.0, 0.0]
 
 
 def test_an_uncertain_line_is_turned_to_the_grid_about_its_centre():
